@@ -1,0 +1,358 @@
+//! Typed publish/subscribe over iceoryx2 `ipc` services named `cb/<group>/<topic>`.
+//!
+//! * [`GroupContext`] owns the iceoryx2 node of one member of one group, with the group's own
+//!   iceoryx2 prefix, so resources of different groups never mix.
+//! * [`Publisher`] stamps the [`Header`](cb_shm_types::Header) (seq, `CLOCK_MONOTONIC` time,
+//!   tick) and never blocks: services use safe overflow, so a slow subscriber loses its own
+//!   oldest samples.
+//! * [`Subscriber`] counts the samples it missed from gaps in `seq`.
+
+use crate::clock::monotonic_ns;
+use cb_shm_types::{service_name, Payload};
+use iceoryx2::port::publisher::Publisher as IoxPublisher;
+use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
+use iceoryx2::prelude::*;
+
+/// Errors of the IPC layer.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// A group, member or topic name is not usable as an iceoryx2 name.
+    #[error("invalid name `{name}`: {reason}")]
+    InvalidName {
+        /// The offending name.
+        name: String,
+        /// Why it was refused.
+        reason: String,
+    },
+    /// The iceoryx2 node could not be created.
+    #[error("cannot create the iceoryx2 node `{member}` of group `{group}`: {source:?}")]
+    Node {
+        /// Group.
+        group: String,
+        /// Member.
+        member: String,
+        /// iceoryx2's error.
+        source: iceoryx2::node::NodeCreationFailure,
+    },
+    /// A service could not be opened or created (e.g. opened with a different payload type).
+    #[error("cannot open service `{service}` ({type_name}): {detail}")]
+    Service {
+        /// Service name.
+        service: String,
+        /// Payload type name.
+        type_name: &'static str,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// A port (publisher or subscriber) could not be created.
+    #[error("cannot create a {kind} on `{service}`: {detail}")]
+    Port {
+        /// "publisher" or "subscriber".
+        kind: &'static str,
+        /// Service name.
+        service: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// Sending failed (the shared memory is exhausted or corrupted).
+    #[error("send failed: {0}")]
+    Send(String),
+    /// Receiving failed.
+    #[error("receive failed: {0}")]
+    Receive(String),
+}
+
+/// Default iceoryx2 file prefix of a group: `cb_<group>_`.
+pub fn default_prefix(group: &str) -> String {
+    format!("cb_{group}_")
+}
+
+/// The iceoryx2 configuration of a group: the default configuration with `prefix` as the
+/// global prefix, so each group's (and each test's) files in /dev/shm and /tmp are its own.
+pub fn group_config(prefix: &str) -> Result<Config, IpcError> {
+    let mut config = Config::default();
+    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| IpcError::InvalidName {
+        name: prefix.to_string(),
+        reason: format!("{e:?}"),
+    })?;
+    Ok(config)
+}
+
+/// One member's connection to its group: the iceoryx2 node and the group's naming.
+pub struct GroupContext {
+    group: String,
+    member: String,
+    config: Config,
+    node: Node<ipc::Service>,
+}
+
+impl core::fmt::Debug for GroupContext {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("GroupContext")
+            .field("group", &self.group)
+            .field("member", &self.member)
+            .finish()
+    }
+}
+
+fn check_name(name: &str) -> Result<(), IpcError> {
+    let ok = !name.is_empty()
+        && name.len() <= 64
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    if ok {
+        Ok(())
+    } else {
+        Err(IpcError::InvalidName {
+            name: name.to_string(),
+            reason: "use 1-64 characters of [A-Za-z0-9_-]".into(),
+        })
+    }
+}
+
+impl GroupContext {
+    /// Joins `group` as `member`, with the iceoryx2 prefix `prefix` (see [`default_prefix`]).
+    ///
+    /// iceoryx2's own signal handling is disabled: members handle SIGINT/SIGTERM themselves
+    /// (see [`crate::signals`]).
+    pub fn new(group: &str, member: &str, prefix: &str) -> Result<Self, IpcError> {
+        check_name(group)?;
+        check_name(member)?;
+        let config = group_config(prefix)?;
+        let node_name = NodeName::new(member).map_err(|e| IpcError::InvalidName {
+            name: member.into(),
+            reason: format!("{e:?}"),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .config(&config)
+            .create::<ipc::Service>()
+            .map_err(|source| IpcError::Node {
+                group: group.into(),
+                member: member.into(),
+                source,
+            })?;
+        Ok(Self {
+            group: group.into(),
+            member: member.into(),
+            config,
+            node,
+        })
+    }
+
+    /// The group name.
+    pub fn group(&self) -> &str {
+        &self.group
+    }
+
+    /// This member's name.
+    pub fn member(&self) -> &str {
+        &self.member
+    }
+
+    /// The iceoryx2 configuration (with the group's prefix).
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// The iceoryx2 node.
+    pub fn node(&self) -> &Node<ipc::Service> {
+        &self.node
+    }
+
+    /// The full service name of payload `T` in this group.
+    pub fn service_name<T: Payload>(&self) -> String {
+        service_name(&self.group, T::TOPIC)
+    }
+
+    fn service<T: Payload>(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+        IpcError,
+    > {
+        let name = self.service_name::<T>();
+        let sname = ServiceName::new(&name).map_err(|e| IpcError::InvalidName {
+            name: name.clone(),
+            reason: format!("{e:?}"),
+        })?;
+        self.node
+            .service_builder(&sname)
+            .publish_subscribe::<T>()
+            .enable_safe_overflow(true)
+            .subscriber_max_buffer_size(T::BUFFER)
+            .history_size(T::HISTORY)
+            .subscriber_max_borrowed_samples(2)
+            .max_publishers(MAX_PUBLISHERS)
+            .max_subscribers(MAX_SUBSCRIBERS)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| IpcError::Service {
+                service: name,
+                type_name: T::TYPE_NAME,
+                detail: format!("{e:?}"),
+            })
+    }
+
+    /// A publisher of `T` on `cb/<group>/<T::TOPIC>`.
+    pub fn publisher<T: Payload>(&self) -> Result<Publisher<T>, IpcError> {
+        let service = self.service::<T>()?;
+        let inner = service
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .max_loaned_samples(2)
+            .create()
+            .map_err(|e| IpcError::Port {
+                kind: "publisher",
+                service: self.service_name::<T>(),
+                detail: format!("{e:?}"),
+            })?;
+        Ok(Publisher {
+            inner,
+            _service: service,
+            seq: 0,
+        })
+    }
+
+    /// A subscriber of `T` queuing up to `buffer` samples (clamped to `1..=T::BUFFER`). A
+    /// control loop that only wants the newest sample uses a small buffer; a logger the
+    /// largest.
+    pub fn subscriber<T: Payload>(&self, buffer: usize) -> Result<Subscriber<T>, IpcError> {
+        let service = self.service::<T>()?;
+        let inner = service
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, T::BUFFER))
+            .create()
+            .map_err(|e| IpcError::Port {
+                kind: "subscriber",
+                service: self.service_name::<T>(),
+                detail: format!("{e:?}"),
+            })?;
+        Ok(Subscriber {
+            inner,
+            _service: service,
+            last_seq: 0,
+            missed: 0,
+            received: 0,
+        })
+    }
+}
+
+/// Most publishers one topic may have (e.g. a sim and a restarted sim during hand-over).
+pub const MAX_PUBLISHERS: usize = 8;
+/// Most subscribers one topic may have (servo, learner, logger, supervisor, `cb status`, ...).
+pub const MAX_SUBSCRIBERS: usize = 16;
+/// Most nodes one service may have open.
+pub const MAX_NODES: usize = 32;
+
+/// A never-blocking publisher of `T` that stamps each sample's header.
+pub struct Publisher<T: Payload> {
+    inner: IoxPublisher<ipc::Service, T, ()>,
+    _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    seq: u64,
+}
+
+impl<T: Payload> Publisher<T> {
+    /// Publishes `value` for `tick`: sets `header.tick`, `header.seq` (1, 2, ...) and
+    /// `header.stamp_ns` (now, `CLOCK_MONOTONIC`). Never blocks and never allocates; returns the
+    /// stamp written.
+    #[inline]
+    pub fn publish(&mut self, mut value: T, tick: u64) -> Result<u64, IpcError> {
+        self.seq += 1;
+        let stamp = monotonic_ns();
+        {
+            let h = value.header_mut();
+            h.tick = tick;
+            h.seq = self.seq;
+            h.stamp_ns = stamp;
+        }
+        let sample = self
+            .inner
+            .loan_uninit()
+            .map_err(|e| IpcError::Send(format!("{e:?}")))?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|e| IpcError::Send(format!("{e:?}")))?;
+        Ok(stamp)
+    }
+
+    /// Publishes `value` with its header exactly as given (a relay or replay keeps the
+    /// original seq and stamps).
+    pub fn publish_raw(&mut self, value: T) -> Result<(), IpcError> {
+        let sample = self
+            .inner
+            .loan_uninit()
+            .map_err(|e| IpcError::Send(format!("{e:?}")))?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|e| IpcError::Send(format!("{e:?}")))?;
+        Ok(())
+    }
+
+    /// Samples published so far (the last seq).
+    pub fn sent(&self) -> u64 {
+        self.seq
+    }
+}
+
+/// A subscriber of `T` that counts missed samples from `seq` gaps.
+pub struct Subscriber<T: Payload> {
+    inner: IoxSubscriber<ipc::Service, T, ()>,
+    _service: iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    last_seq: u64,
+    missed: u64,
+    received: u64,
+}
+
+impl<T: Payload> Subscriber<T> {
+    /// The next queued sample, copied out, or `None`. Never blocks.
+    ///
+    /// A `seq` that does not follow the previous one counts the gap as missed; a `seq` that
+    /// goes back (a restarted publisher) starts a new stream and counts nothing.
+    #[inline]
+    pub fn receive(&mut self) -> Result<Option<T>, IpcError> {
+        match self.inner.receive() {
+            Ok(Some(sample)) => {
+                let v: T = *sample;
+                let seq = v.header().seq;
+                if self.last_seq != 0 && seq > self.last_seq + 1 {
+                    self.missed += seq - self.last_seq - 1;
+                }
+                self.last_seq = seq;
+                self.received += 1;
+                Ok(Some(v))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => Err(IpcError::Receive(format!("{e:?}"))),
+        }
+    }
+
+    /// Drains the queue and returns the newest sample, if any arrived.
+    #[inline]
+    pub fn latest(&mut self) -> Result<Option<T>, IpcError> {
+        let mut newest = None;
+        while let Some(v) = self.receive()? {
+            newest = Some(v);
+        }
+        Ok(newest)
+    }
+
+    /// Samples lost so far (gaps in `seq`).
+    pub fn missed(&self) -> u64 {
+        self.missed
+    }
+
+    /// Samples received so far.
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    /// Whether any publisher is connected... approximated by whether samples are queued.
+    pub fn has_samples(&self) -> bool {
+        self.inner.has_samples().unwrap_or(false)
+    }
+}

@@ -1,0 +1,504 @@
+//! Launch files: which processes form a group, in which mode, with which real-time settings.
+//!
+//! ```toml
+//! group = "stepping"          # services are cb/<group>/<topic>
+//! mode = "lockstep"           # "realtime" | "lockstep"
+//! duration_s = 60.0           # optional default run length, s of robot time
+//!
+//! [[member]]
+//! name = "sim"
+//! binary = "cb-sim"           # looked up beside `cb`, then on PATH; or a path
+//! args = ["--model", "assets/cb_biped.urdf"]
+//! rt_priority = 80            # SCHED_FIFO 1..=99, optional
+//! cpu = 1                     # pin, optional
+//! restart = "on-failure"      # "never" (default) | "on-failure"
+//! restart_limit = 3           # with on-failure
+//! env = { RUST_LOG = "info" }
+//! after = []                  # members that must be up (first heartbeat) before this one
+//! clock_master = true         # its clean exit ends the run
+//! ```
+//!
+//! Unknown keys and bad values are errors that name the file, the line and the field.
+
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Timing mode of a group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Mode {
+    /// The clock master sleeps to absolute 1 ms deadlines; nobody waits on a soft process.
+    Realtime,
+    /// Virtual time: the clock master computes tick k+1 as soon as the command for tick k
+    /// arrives. Deterministic for a seed.
+    Lockstep,
+}
+
+impl std::str::FromStr for Mode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "realtime" => Ok(Mode::Realtime),
+            "lockstep" => Ok(Mode::Lockstep),
+            _ => Err(format!(
+                "unknown mode `{s}` (expected `realtime` or `lockstep`)"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Mode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Mode::Realtime => "realtime",
+            Mode::Lockstep => "lockstep",
+        })
+    }
+}
+
+/// When the supervisor restarts a member that exited.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RestartPolicy {
+    /// Never; a member that fails ends the run.
+    #[default]
+    Never,
+    /// After a failure (non-zero exit or a signal), up to `restart_limit` times.
+    OnFailure,
+}
+
+/// A SCHED_FIFO priority, 1..=99.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+pub struct Priority(pub u8);
+
+impl<'de> Deserialize<'de> for Priority {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = i64::deserialize(d)?;
+        if (1..=99).contains(&v) {
+            Ok(Priority(v as u8))
+        } else {
+            Err(serde::de::Error::custom(format!(
+                "rt_priority {v} is out of range (SCHED_FIFO takes 1..=99)"
+            )))
+        }
+    }
+}
+
+/// A member name: 1–32 characters of `[A-Za-z0-9_-]`.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
+pub struct MemberName(pub String);
+
+impl<'de> Deserialize<'de> for MemberName {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        let ok = !s.is_empty()
+            && s.len() <= cb_shm_types::NAME_LEN
+            && s.chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if ok {
+            Ok(MemberName(s))
+        } else {
+            Err(serde::de::Error::custom(format!(
+                "member name `{s}` must be 1-32 characters of [A-Za-z0-9_-]"
+            )))
+        }
+    }
+}
+
+/// One process of the group.
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct MemberSpec {
+    /// Member name, unique in the file.
+    pub name: MemberName,
+    /// Executable: a bare name is looked up beside `cb` and then on PATH; a name with `/` is
+    /// a path relative to the working directory.
+    pub binary: String,
+    /// Arguments.
+    #[serde(default)]
+    pub args: Vec<String>,
+    /// SCHED_FIFO priority of the member's hard loop.
+    #[serde(default)]
+    pub rt_priority: Option<Priority>,
+    /// CPU to pin the member to.
+    #[serde(default)]
+    pub cpu: Option<usize>,
+    /// Restart policy.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// Most restarts with `on-failure`.
+    #[serde(default = "default_restart_limit")]
+    pub restart_limit: u32,
+    /// Extra environment variables.
+    #[serde(default)]
+    pub env: BTreeMap<String, String>,
+    /// Members that must have sent their first heartbeat before this one starts.
+    #[serde(default)]
+    pub after: Vec<MemberName>,
+    /// A clean exit (status 0) of this member ends the run.
+    #[serde(default)]
+    pub clock_master: bool,
+    /// Whether the member sends heartbeats (the supervisor waits for the first one).
+    #[serde(default = "yes")]
+    pub heartbeat: bool,
+}
+
+fn default_restart_limit() -> u32 {
+    3
+}
+fn yes() -> bool {
+    true
+}
+
+/// A parsed, validated launch file.
+#[derive(Debug, Clone, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchFile {
+    /// Group name (services `cb/<group>/<topic>`).
+    pub group: String,
+    /// Timing mode.
+    pub mode: Mode,
+    /// Default run length, s of robot time.
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    /// How long to wait for each member's first heartbeat, s.
+    #[serde(default = "default_startup_timeout")]
+    pub startup_timeout_s: f64,
+    /// The members, started in dependency order (`after`), file order otherwise.
+    #[serde(rename = "member")]
+    pub members: Vec<MemberSpec>,
+    /// Where the file was read from (set by [`LaunchFile::load`]).
+    #[serde(skip)]
+    pub path: PathBuf,
+}
+
+fn default_startup_timeout() -> f64 {
+    10.0
+}
+
+/// Errors reading a launch file.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// Syntax error, unknown key, or a bad value.
+    #[error("{file}:{line}:{column}: {field}{message}")]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// "field `x`: " when the field is known, else empty.
+        field: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// A member's binary exists nowhere it was looked for.
+    #[error("{file}: member `{member}`: binary `{binary}` not found (looked in {searched})")]
+    MissingBinary {
+        /// The file.
+        file: PathBuf,
+        /// The member.
+        member: String,
+        /// The binary named.
+        binary: String,
+        /// Where it looked.
+        searched: String,
+    },
+}
+
+fn line_col(src: &str, offset: usize) -> (usize, usize) {
+    let offset = offset.min(src.len());
+    let before = &src[..offset];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rfind('\n').map_or(offset, |p| offset - p - 1) + 1;
+    (line, col)
+}
+
+/// The key assigned on `line` (1-based), if the line reads `key = ...`.
+fn key_on_line(src: &str, line: usize) -> Option<String> {
+    let l = src.lines().nth(line.checked_sub(1)?)?;
+    let (k, _) = l.split_once('=')?;
+    let k = k.trim().trim_matches('"');
+    (!k.is_empty() && !k.starts_with('[') && !k.starts_with('#')).then(|| k.to_string())
+}
+
+/// Offset of the `n`-th (0-based) `[[member]]` header in `src`, to point at a member.
+fn member_offset(src: &str, n: usize) -> usize {
+    src.match_indices("[[member]]").nth(n).map_or(0, |(i, _)| i)
+}
+
+impl LaunchFile {
+    /// Reads and validates `path`.
+    pub fn load(path: &Path) -> Result<Self, LaunchError> {
+        let src = std::fs::read_to_string(path).map_err(|source| LaunchError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::parse(&src, path)
+    }
+
+    /// Parses and validates `src`; `path` is only used in messages.
+    pub fn parse(src: &str, path: &Path) -> Result<Self, LaunchError> {
+        let invalid = |offset: usize, field: Option<String>, message: String| {
+            let (line, column) = line_col(src, offset);
+            let field = field
+                .or_else(|| key_on_line(src, line))
+                .map(|f| format!("field `{f}`: "))
+                .unwrap_or_default();
+            LaunchError::Invalid {
+                file: path.to_path_buf(),
+                line,
+                column,
+                field,
+                message,
+            }
+        };
+        let mut lf: LaunchFile = toml::from_str(src).map_err(|e| {
+            let off = e.span().map_or(0, |s| s.start);
+            invalid(off, None, e.message().to_string())
+        })?;
+        lf.path = path.to_path_buf();
+
+        let group_off = src.find("group").unwrap_or(0);
+        let group_ok = !lf.group.is_empty()
+            && lf.group.len() <= 32
+            && lf
+                .group
+                .chars()
+                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+        if !group_ok {
+            return Err(invalid(
+                group_off,
+                Some("group".into()),
+                format!("`{}` must be 1-32 characters of [A-Za-z0-9_-]", lf.group),
+            ));
+        }
+        if let Some(d) = lf.duration_s {
+            if !(d.is_finite() && d > 0.0) {
+                return Err(invalid(
+                    src.find("duration_s").unwrap_or(0),
+                    Some("duration_s".into()),
+                    format!("{d} is not a positive number of seconds"),
+                ));
+            }
+        }
+        if !(lf.startup_timeout_s.is_finite() && lf.startup_timeout_s > 0.0) {
+            return Err(invalid(
+                src.find("startup_timeout_s").unwrap_or(0),
+                Some("startup_timeout_s".into()),
+                "must be a positive number of seconds".into(),
+            ));
+        }
+        if lf.members.is_empty() {
+            return Err(invalid(
+                0,
+                Some("member".into()),
+                "the group has no [[member]]".into(),
+            ));
+        }
+        for (i, m) in lf.members.iter().enumerate() {
+            let off = member_offset(src, i);
+            if lf.members[..i].iter().any(|o| o.name == m.name) {
+                return Err(invalid(
+                    off,
+                    Some("name".into()),
+                    format!("member name `{}` is used twice", m.name.0),
+                ));
+            }
+            if m.binary.trim().is_empty() {
+                return Err(invalid(off, Some("binary".into()), "is empty".into()));
+            }
+            for dep in &m.after {
+                if !lf.members.iter().any(|o| &o.name == dep) {
+                    return Err(invalid(
+                        off,
+                        Some("after".into()),
+                        format!(
+                            "member `{}` waits for `{}`, which is not in the file",
+                            m.name.0, dep.0
+                        ),
+                    ));
+                }
+                if dep == &m.name {
+                    return Err(invalid(
+                        off,
+                        Some("after".into()),
+                        "a member cannot wait for itself".into(),
+                    ));
+                }
+            }
+        }
+        if lf.start_order().is_none() {
+            return Err(invalid(
+                0,
+                Some("after".into()),
+                "the `after` dependencies form a cycle".into(),
+            ));
+        }
+        Ok(lf)
+    }
+
+    /// Member indices in start order: dependencies first, file order among equals. `None` on a
+    /// cycle.
+    pub fn start_order(&self) -> Option<Vec<usize>> {
+        let n = self.members.len();
+        let mut done = vec![false; n];
+        let mut order = Vec::with_capacity(n);
+        while order.len() < n {
+            let next = (0..n).find(|&i| {
+                !done[i]
+                    && self.members[i].after.iter().all(|d| {
+                        self.members
+                            .iter()
+                            .position(|m| &m.name == d)
+                            .is_some_and(|j| done[j])
+                    })
+            })?;
+            done[next] = true;
+            order.push(next);
+        }
+        Some(order)
+    }
+
+    /// Resolves every member's binary, or names the first missing one.
+    pub fn resolve_binaries(&self) -> Result<Vec<PathBuf>, LaunchError> {
+        self.members
+            .iter()
+            .map(|m| {
+                resolve_binary(&m.binary).map_err(|searched| LaunchError::MissingBinary {
+                    file: self.path.clone(),
+                    member: m.name.0.clone(),
+                    binary: m.binary.clone(),
+                    searched,
+                })
+            })
+            .collect()
+    }
+}
+
+/// Finds `binary`: a path if it contains `/`; else beside the running executable (and its
+/// parent, for test binaries in `target/*/deps`), then on `PATH`. On failure returns where it
+/// looked.
+pub fn resolve_binary(binary: &str) -> Result<PathBuf, String> {
+    let is_exec = |p: &Path| p.is_file();
+    if binary.contains('/') {
+        let p = PathBuf::from(binary);
+        return if is_exec(&p) {
+            Ok(p)
+        } else {
+            Err(format!("`{}`", p.display()))
+        };
+    }
+    let mut dirs = Vec::new();
+    if let Ok(exe) = std::env::current_exe() {
+        if let Some(d) = exe.parent() {
+            dirs.push(d.to_path_buf());
+            if let Some(pp) = d.parent() {
+                dirs.push(pp.to_path_buf());
+            }
+        }
+    }
+    if let Some(path) = std::env::var_os("PATH") {
+        dirs.extend(std::env::split_paths(&path));
+    }
+    for d in &dirs {
+        let c = d.join(binary);
+        if is_exec(&c) {
+            return Ok(c);
+        }
+    }
+    Err(format!(
+        "the directory of `cb` and PATH ({} places)",
+        dirs.len()
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+group = "g1"
+mode = "lockstep"
+
+[[member]]
+name = "a"
+binary = "cb-ticker"
+clock_master = true
+after = ["b"]
+
+[[member]]
+name = "b"
+binary = "cb-echo"
+restart = "on-failure"
+restart_limit = 2
+rt_priority = 50
+"#;
+
+    fn err(src: &str) -> String {
+        LaunchFile::parse(src, Path::new("x.toml"))
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn a_good_file_parses_and_orders_dependencies_first() {
+        let lf = LaunchFile::parse(GOOD, Path::new("x.toml")).unwrap();
+        assert_eq!(lf.mode, Mode::Lockstep);
+        assert_eq!(lf.members[1].restart, RestartPolicy::OnFailure);
+        assert_eq!(lf.members[1].rt_priority, Some(Priority(50)));
+        assert_eq!(lf.start_order().unwrap(), vec![1, 0]);
+    }
+
+    #[test]
+    fn an_unknown_key_names_file_line_and_field() {
+        let src = GOOD.replace("restart_limit = 2", "restart_limt = 2");
+        let e = err(&src);
+        assert!(e.starts_with("x.toml:17:"), "{e}");
+        assert!(e.contains("restart_limt"), "{e}");
+    }
+
+    #[test]
+    fn a_bad_value_names_the_field() {
+        let e = err(&GOOD.replace("rt_priority = 50", "rt_priority = 150"));
+        assert!(
+            e.contains("x.toml:18:") && e.contains("field `rt_priority`"),
+            "{e}"
+        );
+        let e = err(&GOOD.replace("\"lockstep\"", "\"fast\""));
+        assert!(e.contains("x.toml:3:") && e.contains("field `mode`"), "{e}");
+        let e = err(&GOOD.replace("restart = \"on-failure\"", "restart = \"always\""));
+        assert!(e.contains("field `restart`"), "{e}");
+    }
+
+    #[test]
+    fn semantic_errors_are_caught() {
+        assert!(err(&GOOD.replace("after = [\"b\"]", "after = [\"zz\"]")).contains("`zz`"));
+        assert!(err(&GOOD.replace("name = \"b\"", "name = \"a\"")).contains("used twice"));
+        let cyc = GOOD.replace("rt_priority = 50", "rt_priority = 50\nafter = [\"a\"]");
+        assert!(err(&cyc).contains("cycle"));
+        assert!(err("group = \"g\"\nmode = \"realtime\"\nmember = []\n").contains("no [[member]]"));
+        assert!(err(&GOOD.replace("group = \"g1\"", "group = \"a/b\"")).contains("field `group`"));
+    }
+
+    #[test]
+    fn a_missing_binary_is_named() {
+        let src = GOOD.replace("cb-ticker", "no-such-binary-xyz");
+        let lf = LaunchFile::parse(&src, Path::new("x.toml")).unwrap();
+        let e = lf.resolve_binaries().unwrap_err().to_string();
+        assert!(
+            e.contains("no-such-binary-xyz") && e.contains("member `a`"),
+            "{e}"
+        );
+    }
+}

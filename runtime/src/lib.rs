@@ -1,0 +1,30 @@
+//! The CB runtime: iceoryx2 plumbing, the periodic real-time loop, launch files and the
+//! supervisor. Knows payloads (from `cb-shm-types`) but no process's logic.
+//!
+//! * [`ipc`]: typed, never-blocking publishers and gap-counting subscribers on
+//!   `cb/<group>/<topic>`.
+//! * [`periodic`]: the absolute-deadline 1 kHz loop with wake-up and compute histograms.
+//! * [`rt`]: SCHED_FIFO, mlockall, CPU pinning.
+//! * [`launch`] and [`supervisor`]: the process group.
+//! * [`member`]: what a member reads from its supervisor, and its heartbeat.
+//! * [`lockstep`]: how a lockstep member waits for its input.
+
+#![deny(missing_docs)]
+
+pub mod clock;
+pub mod histogram;
+pub mod ipc;
+pub mod launch;
+pub mod lockstep;
+pub mod member;
+pub mod monitor;
+pub mod periodic;
+pub mod rt;
+pub mod signals;
+pub mod supervisor;
+
+pub use histogram::Histogram;
+pub use ipc::{GroupContext, IpcError, Publisher, Subscriber};
+pub use launch::{LaunchFile, Mode};
+pub use member::{Heartbeater, MemberEnv};
+pub use periodic::PeriodicLoop;

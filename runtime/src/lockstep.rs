@@ -1,0 +1,63 @@
+//! How a lockstep member waits for its next input: spin, then yield, then sleep.
+//!
+//! On a 2-core machine two busy-spinning processes plus a logger would starve each other, so
+//! the wait spins only briefly (the answer usually comes within microseconds), then yields the
+//! core, then sleeps in short naps. Measured in `cb bench ipc` / `cb bench sim`.
+
+use crate::clock::{monotonic_ns, sleep_ns};
+
+/// The phases of a [`Waiter`], in ns since the wait began.
+#[derive(Debug, Clone, Copy)]
+pub struct WaitPolicy {
+    /// Busy-spin this long (ns).
+    pub spin_ns: u64,
+    /// Then `sched_yield` until this long (ns).
+    pub yield_ns: u64,
+    /// Then sleep this long per nap (ns).
+    pub nap_ns: u64,
+}
+
+impl Default for WaitPolicy {
+    /// 20 µs spin, yield up to 200 µs, then 50 µs naps (chosen here, see `docs/PERFORMANCE.md`).
+    fn default() -> Self {
+        Self {
+            spin_ns: 20_000,
+            yield_ns: 200_000,
+            nap_ns: 50_000,
+        }
+    }
+}
+
+/// Calls `poll` until it returns `Some`, or `give_up` returns true (checked between phases and
+/// at each nap); then `None`.
+#[inline]
+pub fn wait_for<T>(
+    policy: &WaitPolicy,
+    mut poll: impl FnMut() -> Option<T>,
+    mut give_up: impl FnMut(u64) -> bool,
+) -> Option<T> {
+    let t0 = monotonic_ns();
+    let mut iter: u32 = 0;
+    loop {
+        if let Some(v) = poll() {
+            return Some(v);
+        }
+        iter = iter.wrapping_add(1);
+        // Reading the clock costs ~20 ns; do it every 16 polls.
+        if iter % 16 != 0 {
+            core::hint::spin_loop();
+            continue;
+        }
+        let dt = monotonic_ns() - t0;
+        if dt < policy.spin_ns {
+            core::hint::spin_loop();
+        } else if dt < policy.yield_ns {
+            std::thread::yield_now();
+        } else {
+            if give_up(dt) {
+                return None;
+            }
+            sleep_ns(policy.nap_ns);
+        }
+    }
+}

@@ -1,0 +1,141 @@
+//! What a member process learns from its supervisor, and the heartbeat it sends back.
+//!
+//! The supervisor starts each member with these environment variables; a member run by hand
+//! may set them itself or take the defaults (group `default`, mode `realtime`).
+//!
+//! | variable | meaning |
+//! |---|---|
+//! | `CB_GROUP` | group name |
+//! | `CB_MEMBER` | this member's name in the launch file |
+//! | `CB_MODE` | `realtime` or `lockstep` |
+//! | `CB_IOX_PREFIX` | iceoryx2 file prefix of the group |
+//! | `CB_DURATION_S` | run length, s of robot time (the clock master stops after it) |
+//! | `CB_RT_PRIORITY` | SCHED_FIFO priority for the member's hard loop |
+//! | `CB_CPU` | CPU to pin the hard loop to |
+//! | `CB_OUT` | the run folder, where members may write reports |
+
+use crate::clock::monotonic_ns;
+use crate::ipc::{default_prefix, GroupContext, IpcError, Publisher};
+use crate::launch::Mode;
+use crate::rt::RtRequest;
+use cb_shm_types::{encode_name, Heartbeat};
+use std::path::PathBuf;
+
+/// A member's view of its group, read from the environment (see the module docs).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MemberEnv {
+    /// Group name.
+    pub group: String,
+    /// Member name.
+    pub member: String,
+    /// Timing mode.
+    pub mode: Mode,
+    /// iceoryx2 prefix.
+    pub prefix: String,
+    /// Run length, s of robot time; `None` runs until stopped.
+    pub duration_s: Option<f64>,
+    /// Real-time request for the hard loop.
+    pub rt: RtRequest,
+    /// Run folder.
+    pub out: Option<PathBuf>,
+}
+
+impl MemberEnv {
+    /// Reads the environment; `default_member` names the member when `CB_MEMBER` is unset.
+    /// Malformed values are errors naming the variable.
+    pub fn from_env(default_member: &str) -> Result<Self, String> {
+        let var = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+        let group = var("CB_GROUP").unwrap_or_else(|| "default".into());
+        let member = var("CB_MEMBER").unwrap_or_else(|| default_member.into());
+        let mode = match var("CB_MODE").as_deref() {
+            None => Mode::Realtime,
+            Some(m) => m.parse().map_err(|e| format!("CB_MODE: {e}"))?,
+        };
+        let prefix = var("CB_IOX_PREFIX").unwrap_or_else(|| default_prefix(&group));
+        let duration_s = match var("CB_DURATION_S") {
+            None => None,
+            Some(s) => Some(
+                s.parse::<f64>()
+                    .ok()
+                    .filter(|d| d.is_finite() && *d > 0.0)
+                    .ok_or_else(|| {
+                        format!("CB_DURATION_S: `{s}` is not a positive number of seconds")
+                    })?,
+            ),
+        };
+        let priority = match var("CB_RT_PRIORITY") {
+            None => None,
+            Some(s) => Some(
+                s.parse::<u8>()
+                    .ok()
+                    .filter(|p| (1..=99).contains(p))
+                    .ok_or_else(|| format!("CB_RT_PRIORITY: `{s}` is not in 1..=99"))?,
+            ),
+        };
+        let cpu = match var("CB_CPU") {
+            None => None,
+            Some(s) => Some(
+                s.parse::<usize>()
+                    .map_err(|_| format!("CB_CPU: `{s}` is not a CPU index"))?,
+            ),
+        };
+        Ok(Self {
+            group,
+            member,
+            mode,
+            prefix,
+            duration_s,
+            rt: RtRequest {
+                priority,
+                cpu,
+                lock_memory: priority.is_some(),
+            },
+            out: var("CB_OUT").map(PathBuf::from),
+        })
+    }
+
+    /// Joins the group as this member.
+    pub fn connect(&self) -> Result<GroupContext, IpcError> {
+        GroupContext::new(&self.group, &self.member, &self.prefix)
+    }
+}
+
+/// Sends a [`Heartbeat`] at most every `interval_ns`; cheap to call every cycle.
+pub struct Heartbeater {
+    publisher: Publisher<Heartbeat>,
+    beat: Heartbeat,
+    interval_ns: u64,
+    next_ns: u64,
+}
+
+/// Heartbeat period, ns (10 Hz; chosen here: fast enough for the supervisor's 100 ms
+/// dead-member report to rest on `waitpid`, not on missed beats).
+pub const HEARTBEAT_INTERVAL_NS: u64 = 100_000_000;
+
+impl Heartbeater {
+    /// A heartbeat publisher for `member` of the group behind `ctx`.
+    pub fn new(ctx: &GroupContext) -> Result<Self, IpcError> {
+        let mut beat = Heartbeat::default();
+        beat.member = encode_name(ctx.member());
+        beat.pid = std::process::id();
+        Ok(Self {
+            publisher: ctx.publisher()?,
+            beat,
+            interval_ns: HEARTBEAT_INTERVAL_NS,
+            next_ns: 0,
+        })
+    }
+
+    /// Sends a beat if the interval has passed (or `force`). Never allocates.
+    #[inline]
+    pub fn beat(&mut self, state: u32, progress: u64, force: bool) -> Result<(), IpcError> {
+        let now = monotonic_ns();
+        if force || now >= self.next_ns {
+            self.next_ns = now + self.interval_ns;
+            self.beat.state = state;
+            self.beat.progress = progress;
+            self.publisher.publish(self.beat, progress)?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,141 @@
+//! The supervisor's view of a locomotion run: robot time, falls, sections, forward speed.
+//!
+//! It reads the sensor and section topics like any other subscriber (it is never in the data
+//! path) and turns them into the figures of `summary.json`.
+
+use crate::ipc::{GroupContext, IpcError, Subscriber};
+use cb_shm_types::{sensor_flags, SectionSample, SensorState};
+use serde_json::{json, Value};
+
+/// Watches a run's sensor and section streams.
+pub struct RunMonitor {
+    sensor: Subscriber<SensorState>,
+    section: Subscriber<SectionSample>,
+    print_sections: bool,
+    first: Option<SensorState>,
+    last: Option<SensorState>,
+    falls: u64,
+    was_fallen: bool,
+    sections: u64,
+    psi_roll: Vec<f64>,
+    last_reset: u32,
+    trial_start: Option<SensorState>,
+    distance_m: f64,
+    walked_s: f64,
+}
+
+impl RunMonitor {
+    /// Subscribes to the group behind `ctx`; `print_sections` prints a line per section.
+    pub fn new(ctx: &GroupContext, print_sections: bool) -> Result<Self, IpcError> {
+        Ok(Self {
+            sensor: ctx.subscriber(SensorState::BUFFER_FOR_MONITOR)?,
+            section: ctx.subscriber(256)?,
+            print_sections,
+            first: None,
+            last: None,
+            falls: 0,
+            was_fallen: false,
+            sections: 0,
+            psi_roll: Vec::new(),
+            last_reset: 0,
+            trial_start: None,
+            distance_m: 0.0,
+            walked_s: 0.0,
+        })
+    }
+
+    fn close_trial(&mut self) {
+        if let (Some(a), Some(b)) = (self.trial_start, self.last) {
+            self.distance_m += b.base_pos[0] - a.base_pos[0];
+            self.walked_s += b.time_s - a.time_s;
+        }
+    }
+
+    /// Drains both topics.
+    pub fn poll(&mut self) {
+        while let Ok(Some(s)) = self.sensor.receive() {
+            if self.first.is_none() {
+                self.first = Some(s);
+                self.trial_start = Some(s);
+                self.last_reset = s.reset_count;
+            }
+            if s.reset_count != self.last_reset {
+                self.close_trial();
+                self.trial_start = Some(s);
+                self.last_reset = s.reset_count;
+                self.was_fallen = false;
+            }
+            let fallen = s.flags & sensor_flags::FALLEN != 0;
+            if fallen && !self.was_fallen {
+                self.falls += 1;
+                println!("[cb] fall at t = {:.3} s", s.time_s);
+            }
+            self.was_fallen = fallen;
+            self.last = Some(s);
+        }
+        while let Ok(Some(s)) = self.section.receive() {
+            self.sections += 1;
+            self.psi_roll.push(s.psi_roll);
+            if self.print_sections {
+                println!(
+                    "section {:4}  t = {:7.3} s  psi_roll = {:+6.2} deg  dpsi_pitch/dt = {:+6.3} rad/s  x = {:+.3} m",
+                    s.section_index,
+                    s.time_s,
+                    s.psi_roll.to_degrees(),
+                    s.psi_pitch_rate,
+                    s.base_pos[0]
+                );
+            }
+        }
+    }
+
+    /// The run's figures: `sim_seconds`, `falls`, `sections`, `avg_forward_speed_mps`,
+    /// `psi_roll_deg_mean`, `psi_roll_deg_std`, `sensor_missed`.
+    pub fn to_json(&mut self) -> Value {
+        self.close_trial();
+        self.trial_start = self.last;
+        let sim_seconds = self.last.map_or(0.0, |s| s.time_s);
+        let n = self.psi_roll.len() as f64;
+        let mean = if n > 0.0 {
+            self.psi_roll.iter().sum::<f64>() / n
+        } else {
+            0.0
+        };
+        let std = if n > 1.0 {
+            (self
+                .psi_roll
+                .iter()
+                .map(|p| (p - mean).powi(2))
+                .sum::<f64>()
+                / (n - 1.0))
+                .sqrt()
+        } else {
+            0.0
+        };
+        let speed = if self.walked_s > 0.0 {
+            self.distance_m / self.walked_s
+        } else {
+            0.0
+        };
+        json!({
+            "sim_seconds": sim_seconds,
+            "ticks": self.last.map_or(0, |s| s.header.tick),
+            "falls": self.falls,
+            "sections": self.sections,
+            "avg_forward_speed_mps": speed,
+            "forward_distance_m": self.distance_m,
+            "psi_roll_deg_mean": mean.to_degrees(),
+            "psi_roll_deg_std": std.to_degrees(),
+            "sensor_missed": self.sensor.missed(),
+            "section_missed": self.section.missed(),
+        })
+    }
+}
+
+/// Buffer sizes the monitor asks for.
+trait MonitorBuffer {
+    const BUFFER_FOR_MONITOR: usize;
+}
+impl MonitorBuffer for SensorState {
+    const BUFFER_FOR_MONITOR: usize = 4096;
+}

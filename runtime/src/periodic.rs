@@ -1,0 +1,225 @@
+//! The periodic real-time loop: absolute deadlines on `CLOCK_MONOTONIC`, wake-up latency and
+//! compute-time histograms, and overruns that skip missed cycles.
+//!
+//! Missed cycles are skipped, not caught up (as ros2_control does): after a stall the next
+//! deadline is the first one still in the future, and every period jumped over counts as one
+//! overrun. A burst of back-to-back cycles after a stall would hit the robot with stale
+//! commands at 10x rate; skipping keeps the period.
+
+use crate::clock::{monotonic_ns, sleep_until_ns};
+use crate::histogram::Histogram;
+use cb_shm_types::{encode_name, LoopStats};
+
+/// What one [`PeriodicLoop::wait`] found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Wake {
+    /// Cycle index, from 0, counting skipped cycles too (so it tracks wall time / period).
+    pub cycle: u64,
+    /// The deadline this wake-up was for, ns `CLOCK_MONOTONIC`.
+    pub deadline_ns: u64,
+    /// Actual wake-up minus deadline, ns.
+    pub latency_ns: u64,
+    /// Periods skipped because the previous cycle ran past them.
+    pub skipped: u64,
+}
+
+/// A fixed-period loop. Construct it before the hot loop (it allocates its histograms once);
+/// [`wait`](Self::wait) and [`end_cycle`](Self::end_cycle) never allocate.
+#[derive(Debug)]
+pub struct PeriodicLoop {
+    period_ns: u64,
+    next_deadline_ns: u64,
+    cycle: u64,
+    cycles_run: u64,
+    overruns: u64,
+    woke_at_ns: u64,
+    wakeup: Histogram,
+    compute: Histogram,
+}
+
+impl PeriodicLoop {
+    /// A loop with period `period_ns` whose first deadline is one period from now.
+    pub fn new(period_ns: u64) -> Self {
+        Self::starting_at(period_ns, monotonic_ns() + period_ns)
+    }
+
+    /// A loop whose first deadline is `first_deadline_ns` (to run in phase with another loop).
+    pub fn starting_at(period_ns: u64, first_deadline_ns: u64) -> Self {
+        assert!(period_ns > 0, "period must be positive");
+        Self {
+            period_ns,
+            next_deadline_ns: first_deadline_ns,
+            cycle: 0,
+            cycles_run: 0,
+            overruns: 0,
+            woke_at_ns: 0,
+            wakeup: Histogram::new(),
+            compute: Histogram::new(),
+        }
+    }
+
+    /// Sleeps to the next deadline and returns what the wake-up looked like.
+    #[inline]
+    pub fn wait(&mut self) -> Wake {
+        let deadline = self.next_deadline_ns;
+        sleep_until_ns(deadline);
+        let now = monotonic_ns();
+        let latency = now.saturating_sub(deadline);
+        self.wakeup.record(latency);
+        self.woke_at_ns = now;
+        // Next deadline: the first one strictly after now; count the ones jumped over.
+        let mut skipped = 0;
+        let mut next = deadline + self.period_ns;
+        if next <= now {
+            skipped = (now - next) / self.period_ns + 1;
+            next += skipped * self.period_ns;
+        }
+        self.overruns += skipped;
+        let wake = Wake {
+            cycle: self.cycle,
+            deadline_ns: deadline,
+            latency_ns: latency,
+            skipped,
+        };
+        self.cycle += 1 + skipped;
+        self.cycles_run += 1;
+        self.next_deadline_ns = next;
+        wake
+    }
+
+    /// Marks the end of the cycle's work: records its compute time. An end past the next
+    /// deadline is caught as an overrun by the following [`wait`](Self::wait).
+    #[inline]
+    pub fn end_cycle(&mut self) -> u64 {
+        let dt = monotonic_ns().saturating_sub(self.woke_at_ns);
+        self.compute.record(dt);
+        dt
+    }
+
+    /// Period, ns.
+    pub fn period_ns(&self) -> u64 {
+        self.period_ns
+    }
+
+    /// Deadlines missed so far.
+    pub fn overruns(&self) -> u64 {
+        self.overruns
+    }
+
+    /// Cycles actually run.
+    pub fn cycles_run(&self) -> u64 {
+        self.cycles_run
+    }
+
+    /// Wake-up latency histogram, ns.
+    pub fn wakeup_histogram(&self) -> &Histogram {
+        &self.wakeup
+    }
+
+    /// Compute-time histogram, ns.
+    pub fn compute_histogram(&self) -> &Histogram {
+        &self.compute
+    }
+
+    /// The loop's statistics as a payload (no allocation).
+    pub fn stats(
+        &self,
+        member: &str,
+        missed_samples: u64,
+        realtime: bool,
+        locked: bool,
+    ) -> LoopStats {
+        let mut s = LoopStats::default();
+        s.member = encode_name(member);
+        s.cycles = self.cycles_run;
+        s.overruns = self.overruns;
+        s.period_ns = self.period_ns;
+        s.wakeup_ns = self.wakeup.summary();
+        s.compute_ns = self.compute.summary();
+        s.missed_samples = missed_samples;
+        s.realtime = u32::from(realtime);
+        s.memory_locked = u32::from(locked);
+        s
+    }
+}
+
+/// Compute-time statistics for a loop driven by input (lockstep) rather than by a clock.
+#[derive(Debug, Default)]
+pub struct CycleMeter {
+    cycles: u64,
+    compute: Histogram,
+    start_ns: u64,
+}
+
+impl CycleMeter {
+    /// A meter with an empty histogram.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Marks the start of a cycle.
+    #[inline]
+    pub fn start(&mut self) {
+        self.start_ns = monotonic_ns();
+    }
+
+    /// Marks its end and records the compute time, ns.
+    #[inline]
+    pub fn end(&mut self) -> u64 {
+        let dt = monotonic_ns().saturating_sub(self.start_ns);
+        self.compute.record(dt);
+        self.cycles += 1;
+        dt
+    }
+
+    /// The statistics as a payload (wake-up fields zero: there is no clock to wake to).
+    pub fn stats(&self, member: &str, missed_samples: u64) -> LoopStats {
+        let mut s = LoopStats::default();
+        s.member = encode_name(member);
+        s.cycles = self.cycles;
+        s.compute_ns = self.compute.summary();
+        s.missed_samples = missed_samples;
+        s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_stall_is_skipped_and_counted_not_caught_up() {
+        let period = 1_000_000;
+        let mut l = PeriodicLoop::new(period);
+        let w0 = l.wait();
+        assert_eq!(w0.cycle, 0);
+        // stall for ~3.5 periods
+        crate::clock::sleep_ns(3 * period + period / 2);
+        let w1 = l.wait();
+        assert!(w1.skipped >= 3, "skipped {}", w1.skipped);
+        assert_eq!(l.overruns(), w1.skipped);
+        // the next wake-up is at most one period away: no burst
+        let before = monotonic_ns();
+        let w2 = l.wait();
+        assert_eq!(w2.skipped, 0);
+        assert!(w2.deadline_ns > before || w2.latency_ns < period);
+        assert_eq!(w2.cycle, w1.cycle + 1 + w1.skipped);
+        assert_eq!(l.cycles_run(), 3);
+    }
+
+    #[test]
+    fn deadlines_are_absolute_multiples_of_the_period() {
+        let period = 500_000;
+        let first = monotonic_ns() + period;
+        let mut l = PeriodicLoop::starting_at(period, first);
+        for i in 0..20 {
+            let w = l.wait();
+            assert_eq!((w.deadline_ns - first) % period, 0);
+            assert!(w.deadline_ns >= first + i * period);
+            l.end_cycle();
+        }
+        let s = l.stats("t", 0, false, false);
+        assert_eq!(s.cycles, 20);
+        assert!(s.wakeup_ns[0] <= s.wakeup_ns[3]);
+    }
+}

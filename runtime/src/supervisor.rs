@@ -1,0 +1,689 @@
+//! The supervisor: starts a group in dependency order, watches it, restarts by policy, stops
+//! it, cleans up, and writes the run's `summary.json`.
+//!
+//! It is a soft process: it never sits in a member's data path. It polls every member with
+//! `waitpid(WNOHANG)` every [`POLL_NS`], so a dead member is reported within that time (well
+//! inside 100 ms), and reads heartbeats and loop statistics from the group's topics.
+
+use crate::clock::{monotonic_ns, sleep_ns};
+use crate::ipc::{default_prefix, group_config, GroupContext, IpcError, Subscriber};
+use crate::launch::{LaunchError, LaunchFile, Mode, RestartPolicy};
+use crate::monitor::RunMonitor;
+use crate::signals;
+use cb_shm_types::{decode_name, Heartbeat, LoopStats};
+use iceoryx2::prelude::*;
+use serde_json::{json, Value};
+use std::collections::BTreeMap;
+use std::os::unix::process::ExitStatusExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+
+/// How often the supervisor polls its members, ns (10 ms; chosen here).
+pub const POLL_NS: u64 = 10_000_000;
+/// How long members get to exit after SIGTERM before SIGKILL, ns.
+pub const STOP_GRACE_NS: u64 = 5_000_000_000;
+
+/// Errors of the supervisor.
+#[derive(Debug, thiserror::Error)]
+pub enum SupervisorError {
+    /// The launch file is bad.
+    #[error(transparent)]
+    Launch(#[from] LaunchError),
+    /// Shared memory could not be set up.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// A member could not be spawned.
+    #[error("cannot start member `{member}` ({binary}): {source}")]
+    Spawn {
+        /// Member.
+        member: String,
+        /// Binary path.
+        binary: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+    /// A member exited or stayed silent before its first heartbeat.
+    #[error("member `{member}` did not come up: {reason}")]
+    Startup {
+        /// Member.
+        member: String,
+        /// Why.
+        reason: String,
+    },
+    /// The group is already running under another supervisor.
+    #[error("group `{group}` is already running (supervisor pid {pid}); `cb stop --group {group}` first")]
+    AlreadyRunning {
+        /// Group.
+        group: String,
+        /// Its supervisor.
+        pid: i32,
+    },
+    /// The run folder or state file could not be written.
+    #[error("{path}: {source}")]
+    Io {
+        /// Path.
+        path: PathBuf,
+        /// OS error.
+        source: std::io::Error,
+    },
+}
+
+/// Overrides given on the command line.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Group name instead of the file's.
+    pub group: Option<String>,
+    /// Mode instead of the file's.
+    pub mode: Option<Mode>,
+    /// Run length, s of robot time, instead of the file's.
+    pub duration_s: Option<f64>,
+    /// Run folder (gets `summary.json`).
+    pub out: Option<PathBuf>,
+    /// iceoryx2 prefix instead of `cb_<group>_`.
+    pub prefix: Option<String>,
+    /// Print one line per Poincaré section.
+    pub print_sections: bool,
+}
+
+/// One life-cycle event, for the summary.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct Event {
+    /// `CLOCK_MONOTONIC`, ns.
+    pub stamp_ns: u64,
+    /// Member.
+    pub member: String,
+    /// What happened ("started", "died", "restarted", "exited").
+    pub what: String,
+    /// Details (exit status).
+    pub detail: String,
+}
+
+struct Member {
+    idx: usize,
+    binary: PathBuf,
+    child: Option<Child>,
+    pid: i32,
+    restarts: u32,
+    exit: Option<ExitStatus>,
+    last_stats: Option<LoopStats>,
+    first_beat: bool,
+}
+
+/// Where `cb status` and `cb stop` find a running group: `$CB_STATE_DIR` or
+/// `/tmp/cb-state`, one JSON file per group.
+pub fn state_dir() -> PathBuf {
+    std::env::var_os("CB_STATE_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("/tmp/cb-state"))
+}
+
+/// The state file of `group`.
+pub fn state_file(group: &str) -> PathBuf {
+    state_dir().join(format!("{group}.json"))
+}
+
+/// Whether process `pid` exists.
+pub fn pid_alive(pid: i32) -> bool {
+    // SAFETY: signal 0 only checks existence and permission.
+    pid > 0 && unsafe { libc::kill(pid, 0) } == 0
+}
+
+/// Describes an exit status: "exit code 0" or "signal 9 (SIGKILL)".
+pub fn describe_exit(st: &ExitStatus) -> String {
+    if let Some(c) = st.code() {
+        format!("exit code {c}")
+    } else if let Some(s) = st.signal() {
+        let name = match s {
+            libc::SIGKILL => "SIGKILL",
+            libc::SIGTERM => "SIGTERM",
+            libc::SIGINT => "SIGINT",
+            libc::SIGSEGV => "SIGSEGV",
+            libc::SIGABRT => "SIGABRT",
+            _ => "",
+        };
+        format!("signal {s} ({name})")
+    } else {
+        "unknown".into()
+    }
+}
+
+/// Removes the iceoryx2 resources of dead nodes under `prefix`; returns how many it removed.
+pub fn remove_stale_resources(prefix: &str) -> Result<usize, IpcError> {
+    let config = group_config(prefix)?;
+    let mut dead = Vec::new();
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        if let NodeState::Dead(view) = state {
+            dead.push(view);
+        }
+        CallbackProgression::Continue
+    });
+    let mut n = 0;
+    for view in dead {
+        if view.try_remove_stale_resources().is_ok() {
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+/// Removes the group's iceoryx2 domain segment once no node of `prefix` is alive, so a clean
+/// stop leaves nothing in /dev/shm. Returns whether it removed it.
+pub fn remove_domain_if_unused(prefix: &str) -> bool {
+    let Ok(config) = group_config(prefix) else {
+        return false;
+    };
+    let mut alive = 0;
+    let _ = Node::<ipc::Service>::list(&config, |state| {
+        if matches!(state, NodeState::Alive(_)) {
+            alive += 1;
+        }
+        CallbackProgression::Continue
+    });
+    // SAFETY: no node of this (group-private) domain is alive, which is the function's
+    // precondition; a process that joins the domain concurrently recreates the segment.
+    alive == 0
+        && unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) }
+            .unwrap_or(false)
+}
+
+/// Files of `prefix` left in /dev/shm (a clean stop leaves none).
+pub fn shm_leftovers(prefix: &str) -> Vec<PathBuf> {
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+                .map(|e| e.path())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// A group under supervision.
+pub struct Supervisor {
+    launch: LaunchFile,
+    group: String,
+    mode: Mode,
+    prefix: String,
+    opts: RunOptions,
+    duration_s: Option<f64>,
+    members: Vec<Member>,
+    events: Vec<Event>,
+    start_ns: u64,
+}
+
+impl Supervisor {
+    /// Prepares a run of `launch` with `opts`; checks every binary exists. Starts nothing.
+    pub fn new(launch: LaunchFile, opts: RunOptions) -> Result<Self, SupervisorError> {
+        let binaries = launch.resolve_binaries()?;
+        let group = opts.group.clone().unwrap_or_else(|| launch.group.clone());
+        let mode = opts.mode.unwrap_or(launch.mode);
+        let prefix = opts
+            .prefix
+            .clone()
+            .unwrap_or_else(|| default_prefix(&group));
+        let duration_s = opts.duration_s.or(launch.duration_s);
+        let members = binaries
+            .into_iter()
+            .enumerate()
+            .map(|(idx, binary)| Member {
+                idx,
+                binary,
+                child: None,
+                pid: 0,
+                restarts: 0,
+                exit: None,
+                last_stats: None,
+                first_beat: false,
+            })
+            .collect();
+        Ok(Self {
+            launch,
+            group,
+            mode,
+            prefix,
+            opts,
+            duration_s,
+            members,
+            events: Vec::new(),
+            start_ns: monotonic_ns(),
+        })
+    }
+
+    /// The group name in force.
+    pub fn group(&self) -> &str {
+        &self.group
+    }
+
+    fn event(&mut self, member: &str, what: &str, detail: String) {
+        let e = Event {
+            stamp_ns: monotonic_ns(),
+            member: member.into(),
+            what: what.into(),
+            detail,
+        };
+        // One line per life-cycle event: the user sees deaths as they happen.
+        println!("[cb] {} {}: {} {}", self.group, e.member, e.what, e.detail);
+        self.events.push(e);
+    }
+
+    fn spawn(&mut self, i: usize) -> Result<(), SupervisorError> {
+        let spec = self.launch.members[self.members[i].idx].clone();
+        let mut cmd = Command::new(&self.members[i].binary);
+        cmd.args(&spec.args)
+            .env("CB_GROUP", &self.group)
+            .env("CB_MEMBER", &spec.name.0)
+            .env("CB_MODE", self.mode.to_string())
+            .env("CB_IOX_PREFIX", &self.prefix)
+            .stdin(Stdio::null());
+        if let Some(d) = self.duration_s {
+            cmd.env("CB_DURATION_S", d.to_string());
+        }
+        if let Some(p) = spec.rt_priority {
+            cmd.env("CB_RT_PRIORITY", p.0.to_string());
+        }
+        if let Some(c) = spec.cpu {
+            cmd.env("CB_CPU", c.to_string());
+        }
+        if let Some(o) = &self.opts.out {
+            cmd.env("CB_OUT", o);
+        }
+        cmd.envs(&spec.env);
+        let child = cmd.spawn().map_err(|source| SupervisorError::Spawn {
+            member: spec.name.0.clone(),
+            binary: self.members[i].binary.clone(),
+            source,
+        })?;
+        let m = &mut self.members[i];
+        m.pid = child.id() as i32;
+        m.child = Some(child);
+        m.exit = None;
+        m.first_beat = false;
+        let pid = m.pid;
+        self.event(&spec.name.0, "started", format!("pid {pid}"));
+        Ok(())
+    }
+
+    fn name(&self, i: usize) -> String {
+        self.launch.members[self.members[i].idx].name.0.clone()
+    }
+
+    fn drain_health(
+        &mut self,
+        health: &mut Subscriber<Heartbeat>,
+        stats: &mut Subscriber<LoopStats>,
+    ) {
+        while let Ok(Some(hb)) = health.receive() {
+            let name = decode_name(&hb.member);
+            for i in 0..self.members.len() {
+                if self.name(i) == name && hb.pid as i32 == self.members[i].pid {
+                    self.members[i].first_beat = true;
+                }
+            }
+        }
+        while let Ok(Some(s)) = stats.receive() {
+            let name = decode_name(&s.member);
+            for i in 0..self.members.len() {
+                if self.name(i) == name {
+                    self.members[i].last_stats = Some(s);
+                }
+            }
+        }
+    }
+
+    fn write_state(&self) {
+        let members: Vec<Value> = (0..self.members.len())
+            .map(|i| {
+                json!({
+                    "name": self.name(i),
+                    "pid": self.members[i].pid,
+                    "restarts": self.members[i].restarts,
+                    "running": self.members[i].child.is_some(),
+                })
+            })
+            .collect();
+        let v = json!({
+            "group": self.group,
+            "mode": self.mode.to_string(),
+            "prefix": self.prefix,
+            "supervisor_pid": std::process::id(),
+            "launch_file": self.launch.path.display().to_string(),
+            "members": members,
+        });
+        let dir = state_dir();
+        let _ = std::fs::create_dir_all(&dir);
+        let tmp = dir.join(format!(".{}.json.tmp", self.group));
+        if std::fs::write(&tmp, serde_json::to_vec_pretty(&v).unwrap_or_default()).is_ok() {
+            let _ = std::fs::rename(&tmp, state_file(&self.group));
+        }
+    }
+
+    /// Runs the group to its end: the clock master's clean exit, the duration (realtime, or no
+    /// clock master), SIGINT/SIGTERM, or a member failing beyond its restart policy. Always
+    /// stops every member and cleans up before it returns the summary.
+    pub fn run(mut self) -> Result<Value, SupervisorError> {
+        signals::install();
+        if let Ok(txt) = std::fs::read_to_string(state_file(&self.group)) {
+            if let Ok(v) = serde_json::from_str::<Value>(&txt) {
+                let pid = v["supervisor_pid"].as_i64().unwrap_or(0) as i32;
+                if pid != std::process::id() as i32 && pid_alive(pid) {
+                    return Err(SupervisorError::AlreadyRunning {
+                        group: self.group.clone(),
+                        pid,
+                    });
+                }
+            }
+        }
+        if let Some(out) = &self.opts.out {
+            std::fs::create_dir_all(out).map_err(|source| SupervisorError::Io {
+                path: out.clone(),
+                source,
+            })?;
+        }
+        let stale = remove_stale_resources(&self.prefix)?;
+        if stale > 0 {
+            println!(
+                "[cb] {}: removed the resources of {stale} dead node(s)",
+                self.group
+            );
+        }
+        self.start_ns = monotonic_ns();
+        let result = self.run_inner();
+        // Whatever happened, stop everyone, then clean.
+        self.stop_all();
+        let _ = std::fs::remove_file(state_file(&self.group));
+        let (result, monitor_json) = match result {
+            Ok(m) => (Ok(()), m),
+            Err(e) => (Err(e), Value::Null),
+        };
+        let _ = remove_stale_resources(&self.prefix);
+        remove_domain_if_unused(&self.prefix);
+        let summary = self.summary(monitor_json, result.as_ref().err().map(|e| e.to_string()));
+        if let Some(out) = &self.opts.out {
+            let p = out.join("summary.json");
+            std::fs::write(&p, serde_json::to_vec_pretty(&summary).unwrap_or_default()).map_err(
+                |source| SupervisorError::Io {
+                    path: p.clone(),
+                    source,
+                },
+            )?;
+        }
+        result.map(|_| summary)
+    }
+
+    fn run_inner(&mut self) -> Result<Value, SupervisorError> {
+        let ctx = GroupContext::new(&self.group, "supervisor", &self.prefix)?;
+        let mut health = ctx.subscriber::<Heartbeat>(256)?;
+        let mut stats = ctx.subscriber::<LoopStats>(256)?;
+        let mut monitor = RunMonitor::new(&ctx, self.opts.print_sections)?;
+        let order = self
+            .launch
+            .start_order()
+            .ok_or_else(|| SupervisorError::Startup {
+                member: "-".into(),
+                reason: "dependency cycle".into(),
+            })?;
+        let timeout_ns = (self.launch.startup_timeout_s * 1e9) as u64;
+        for &i in &order {
+            self.spawn(i)?;
+            self.write_state();
+            if !self.launch.members[i].heartbeat {
+                continue;
+            }
+            let t0 = monotonic_ns();
+            loop {
+                self.drain_health(&mut health, &mut stats);
+                monitor.poll();
+                if self.members[i].first_beat {
+                    break;
+                }
+                if let Some(child) = self.members[i].child.as_mut() {
+                    if let Ok(Some(st)) = child.try_wait() {
+                        return Err(SupervisorError::Startup {
+                            member: self.name(i),
+                            reason: format!(
+                                "exited before its first heartbeat: {}",
+                                describe_exit(&st)
+                            ),
+                        });
+                    }
+                }
+                if signals::terminate_requested() {
+                    return Ok(monitor.to_json());
+                }
+                if monotonic_ns() - t0 > timeout_ns {
+                    return Err(SupervisorError::Startup {
+                        member: self.name(i),
+                        reason: format!("no heartbeat within {} s", self.launch.startup_timeout_s),
+                    });
+                }
+                sleep_ns(1_000_000);
+            }
+        }
+        self.event(
+            "group",
+            "up",
+            format!("{} members, mode {}", self.members.len(), self.mode),
+        );
+        let has_master = self.launch.members.iter().any(|m| m.clock_master);
+        let wall_limit_ns = self.duration_s.and_then(|d| {
+            (self.mode == Mode::Realtime || !has_master).then_some((d * 1e9) as u64 + 2_000_000_000)
+        });
+        let run_t0 = monotonic_ns();
+        loop {
+            self.drain_health(&mut health, &mut stats);
+            monitor.poll();
+            if signals::terminate_requested() {
+                self.event(
+                    "group",
+                    "stopping",
+                    format!("signal {}", signals::last_signal()),
+                );
+                break;
+            }
+            if let Some(lim) = wall_limit_ns {
+                if monotonic_ns() - run_t0 > lim {
+                    self.event("group", "stopping", "duration reached".into());
+                    break;
+                }
+            }
+            let mut end = false;
+            for i in 0..self.members.len() {
+                let Some(child) = self.members[i].child.as_mut() else {
+                    continue;
+                };
+                let Ok(Some(st)) = child.try_wait() else {
+                    continue;
+                };
+                self.members[i].child = None;
+                self.members[i].exit = Some(st);
+                let spec = self.launch.members[self.members[i].idx].clone();
+                let failed = !st.success();
+                let name = spec.name.0.clone();
+                if !failed {
+                    self.event(&name, "exited", describe_exit(&st));
+                    if spec.clock_master {
+                        end = true;
+                    }
+                    continue;
+                }
+                self.event(&name, "died", describe_exit(&st));
+                if spec.restart == RestartPolicy::OnFailure
+                    && self.members[i].restarts < spec.restart_limit
+                {
+                    // The dead node's shared-memory resources go before the new one starts.
+                    let _ = remove_stale_resources(&self.prefix);
+                    self.members[i].restarts += 1;
+                    let n = self.members[i].restarts;
+                    self.spawn(i)?;
+                    self.event(&name, "restarted", format!("{n}/{}", spec.restart_limit));
+                } else {
+                    self.event("group", "stopping", format!("member `{name}` failed"));
+                    end = true;
+                }
+                self.write_state();
+            }
+            if end {
+                break;
+            }
+            sleep_ns(POLL_NS.min(2_000_000));
+        }
+        // Final drain: the last statistics the members published.
+        sleep_ns(20_000_000);
+        self.drain_health(&mut health, &mut stats);
+        monitor.poll();
+        Ok(monitor.to_json())
+    }
+
+    fn stop_all(&mut self) {
+        // Reverse start order: consumers first, the clock master last.
+        let order = self.launch.start_order().unwrap_or_default();
+        for &i in order.iter().rev() {
+            if let Some(child) = self.members[i].child.as_ref() {
+                // SAFETY: plain kill on our own child.
+                unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+            }
+        }
+        let t0 = monotonic_ns();
+        loop {
+            let mut running = 0;
+            for i in 0..self.members.len() {
+                if let Some(child) = self.members[i].child.as_mut() {
+                    match child.try_wait() {
+                        Ok(Some(st)) => {
+                            self.members[i].exit = Some(st);
+                            self.members[i].child = None;
+                        }
+                        _ => running += 1,
+                    }
+                }
+            }
+            if running == 0 {
+                break;
+            }
+            if monotonic_ns() - t0 > STOP_GRACE_NS {
+                for i in 0..self.members.len() {
+                    if let Some(mut child) = self.members[i].child.take() {
+                        let _ = child.kill();
+                        self.members[i].exit = child.wait().ok();
+                        let name = self.name(i);
+                        self.event(&name, "killed", "did not stop within 5 s of SIGTERM".into());
+                    }
+                }
+                break;
+            }
+            sleep_ns(2_000_000);
+        }
+    }
+
+    fn summary(&self, monitor: Value, error: Option<String>) -> Value {
+        let mut members = BTreeMap::new();
+        for i in 0..self.members.len() {
+            let m = &self.members[i];
+            let stats = m.last_stats.map(|s| {
+                json!({
+                    "cycles": s.cycles,
+                    "overruns": s.overruns,
+                    "period_ns": s.period_ns,
+                    "wakeup_ns_p50": s.wakeup_ns[0], "wakeup_ns_p99": s.wakeup_ns[1],
+                    "wakeup_ns_p999": s.wakeup_ns[2], "wakeup_ns_max": s.wakeup_ns[3],
+                    "compute_ns_p50": s.compute_ns[0], "compute_ns_p99": s.compute_ns[1],
+                    "compute_ns_p999": s.compute_ns[2], "compute_ns_max": s.compute_ns[3],
+                    "missed_samples": s.missed_samples,
+                    "realtime": s.realtime == 1,
+                    "memory_locked": s.memory_locked == 1,
+                })
+            });
+            members.insert(
+                self.name(i),
+                json!({
+                    "pid": m.pid,
+                    "exit": m.exit.as_ref().map(describe_exit),
+                    "exit_code": m.exit.as_ref().and_then(|s| s.code()),
+                    "restarts": m.restarts,
+                    "loop_stats": stats,
+                }),
+            );
+        }
+        let servo_overruns = self
+            .members
+            .iter()
+            .enumerate()
+            .find(|(i, _)| self.name(*i) == "servo")
+            .and_then(|(_, m)| m.last_stats.map(|s| s.overruns));
+        let mut v = json!({
+            "group": self.group,
+            "mode": self.mode.to_string(),
+            "launch_file": self.launch.path.display().to_string(),
+            "status": if error.is_none() { "ok" } else { "failed" },
+            "error": error,
+            "wall_s": (monotonic_ns() - self.start_ns) as f64 * 1e-9,
+            "members": members,
+            "events": self.events,
+            "servo_overruns": servo_overruns,
+            "shm_leftovers": shm_leftovers(&self.prefix).iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+        });
+        if let (Value::Object(dst), Value::Object(src)) = (&mut v, monitor) {
+            for (k, val) in src {
+                dst.insert(k, val);
+            }
+        }
+        v
+    }
+}
+
+/// Sends SIGTERM to the supervisor of `group` and waits up to `timeout_ns` for it to go.
+/// Returns its pid.
+pub fn stop_group(group: &str, timeout_ns: u64) -> Result<i32, String> {
+    let p = state_file(group);
+    let txt = std::fs::read_to_string(&p)
+        .map_err(|_| format!("group `{group}` is not running (no {})", p.display()))?;
+    let v: Value = serde_json::from_str(&txt).map_err(|e| format!("{}: {e}", p.display()))?;
+    let pid = v["supervisor_pid"].as_i64().unwrap_or(0) as i32;
+    if !pid_alive(pid) {
+        let _ = std::fs::remove_file(&p);
+        return Err(format!(
+            "group `{group}` is not running (supervisor {pid} is gone)"
+        ));
+    }
+    // SAFETY: plain kill.
+    unsafe { libc::kill(pid, libc::SIGTERM) };
+    let t0 = monotonic_ns();
+    while pid_alive(pid) && monotonic_ns() - t0 < timeout_ns {
+        sleep_ns(10_000_000);
+    }
+    if pid_alive(pid) {
+        Err(format!("supervisor {pid} still running after SIGTERM"))
+    } else {
+        Ok(pid)
+    }
+}
+
+/// Reads the state file of `group` (for `cb status`).
+pub fn read_state(group: &str) -> Option<Value> {
+    let txt = std::fs::read_to_string(state_file(group)).ok()?;
+    serde_json::from_str(&txt).ok()
+}
+
+/// Every group with a state file.
+pub fn running_groups() -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(state_dir())
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    n.strip_suffix(".json")
+                        .filter(|s| !s.starts_with('.'))
+                        .map(String::from)
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    v.sort();
+    v
+}
+
+/// Loads `path` and runs it with `opts` (the body of `cb launch`).
+pub fn launch(path: &Path, opts: RunOptions) -> Result<Value, SupervisorError> {
+    let lf = LaunchFile::load(path)?;
+    Supervisor::new(lf, opts)?.run()
+}
