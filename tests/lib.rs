@@ -1,1 +1,121 @@
-//! Integration tests live in tests/*.rs
+//! Helpers for the cross-process integration tests in this folder.
+//!
+//! The tests run the real binaries (`cb`, `cb-ticker`, `cb-echo`, `cb-sim`, `cb-servo`) from
+//! the same target folder as the test executable, so build them first:
+//! `cargo build --workspace && cargo test --workspace` (the README's test command).
+//! Every test uses its own group name, and so its own iceoryx2 prefix and state file: tests
+//! run in parallel without seeing each other.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The target folder holding the workspace's binaries (`target/debug`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("current exe");
+    // target/debug/deps/<test> -> target/debug
+    exe.parent().and_then(Path::parent).expect("target dir").to_path_buf()
+}
+
+/// Path of workspace binary `name`; panics with the build command when it is missing.
+pub fn bin(name: &str) -> PathBuf {
+    let p = bin_dir().join(name);
+    assert!(
+        p.is_file(),
+        "{} is not built: run `cargo build --workspace` before `cargo test --workspace`",
+        p.display()
+    );
+    p
+}
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().expect("root").to_path_buf()
+}
+
+/// A group name unique to this test process and `tag`.
+pub fn unique_group(tag: &str) -> String {
+    format!("t{}{}", std::process::id(), tag)
+}
+
+/// A fresh temporary folder for one test.
+pub fn temp_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("cbtest-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+/// `cb` with `args`, run from the repository root, with its own state folder.
+pub fn cb(args: &[&str]) -> Command {
+    let mut c = Command::new(bin("cb"));
+    c.args(args).current_dir(repo_root());
+    c
+}
+
+/// Runs a command and returns its output, printing it for the test log.
+pub fn run(c: impl std::borrow::BorrowMut<Command>) -> Output {
+    let mut c = c;
+    let c: &mut Command = c.borrow_mut();
+    let o = c.output().expect("spawn");
+    eprintln!("--- stdout\n{}", String::from_utf8_lossy(&o.stdout));
+    eprintln!("--- stderr\n{}", String::from_utf8_lossy(&o.stderr));
+    o
+}
+
+/// Reads a JSON file.
+pub fn read_json(p: &Path) -> serde_json::Value {
+    let txt = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    serde_json::from_str(&txt).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+}
+
+/// Writes a launch file for the ping pair into `dir` and returns its path.
+pub fn ping_launch(dir: &Path, group: &str, mode: &str, ticker_args: &[&str]) -> PathBuf {
+    let args = ticker_args
+        .iter()
+        .map(|a| format!("\"{a}\""))
+        .collect::<Vec<_>>()
+        .join(", ");
+    let txt = format!(
+        r#"group = "{group}"
+mode = "{mode}"
+
+[[member]]
+name = "echo"
+binary = "{echo}"
+restart = "on-failure"
+restart_limit = 2
+
+[[member]]
+name = "ticker"
+binary = "{ticker}"
+args = [{args}]
+after = ["echo"]
+clock_master = true
+"#,
+        echo = bin("cb-echo").display(),
+        ticker = bin("cb-ticker").display(),
+    );
+    let p = dir.join(format!("{group}.toml"));
+    std::fs::write(&p, txt).expect("write launch file");
+    p
+}
+
+/// Files of `prefix` in /dev/shm.
+pub fn shm_files(prefix: &str) -> Vec<String> {
+    std::fs::read_dir("/dev/shm")
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// `CLOCK_MONOTONIC` now, ns (the clock of the supervisor's event stamps).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec { tv_sec: 0, tv_nsec: 0 };
+    // SAFETY: valid out-pointer.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}

@@ -122,10 +122,20 @@ pub fn state_file(group: &str) -> PathBuf {
     state_dir().join(format!("{group}.json"))
 }
 
-/// Whether process `pid` exists.
+/// Whether process `pid` exists and is not a zombie (exited, not yet reaped by its parent).
 pub fn pid_alive(pid: i32) -> bool {
     // SAFETY: signal 0 only checks existence and permission.
-    pid > 0 && unsafe { libc::kill(pid, 0) } == 0
+    if pid <= 0 || unsafe { libc::kill(pid, 0) } != 0 {
+        return false;
+    }
+    // /proc/<pid>/stat: "pid (comm) S ..."; the state letter follows the last ')'.
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(st) => st
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.trim_start().chars().next())
+            .is_some_and(|c| c != 'Z' && c != 'X'),
+        Err(_) => true,
+    }
 }
 
 /// Describes an exit status: "exit code 0" or "signal 9 (SIGKILL)".

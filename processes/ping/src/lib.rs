@@ -21,19 +21,27 @@ pub struct TickerReport {
     pub last_echo_tick: u64,
     /// Echoes received in the last 20% of the run (the group still works at its end).
     pub received_late: u64,
+    /// Echoes whose tick lies outside this ticker's window (another group's samples).
+    pub foreign: u64,
+    /// The ticks this ticker publishes, `[first, end)`.
+    pub window: (u64, u64),
 }
 
 impl TickerReport {
     /// The report as a JSON object.
     pub fn to_json(&self) -> String {
         format!(
-            "{{\"sent\":{},\"received\":{},\"out_of_order\":{},\"missed\":{},\"resends\":{},\"last_echo_tick\":{},\"received_late\":{}}}",
-            self.sent, self.received, self.out_of_order, self.missed, self.resends, self.last_echo_tick, self.received_late
+            "{{\"sent\":{},\"received\":{},\"out_of_order\":{},\"missed\":{},\"resends\":{},\"last_echo_tick\":{},\"received_late\":{},\"foreign\":{}}}",
+            self.sent, self.received, self.out_of_order, self.missed, self.resends, self.last_echo_tick, self.received_late, self.foreign
         )
     }
 
     /// Accounts for one echo of `tick`, given the highest echoed tick so far (0 = none).
     pub fn on_echo(&mut self, tick: u64, late_from: u64) {
+        if self.window.1 > 0 && (tick < self.window.0 || tick >= self.window.1) {
+            self.foreign += 1;
+            return;
+        }
         self.received += 1;
         if self.received > 1 && tick <= self.last_echo_tick {
             self.out_of_order += 1;

@@ -78,11 +78,15 @@ fn loop_stats_of(group: &str, prefix: &str) -> Vec<LoopStats> {
     let Ok(mut sub) = ctx.subscriber::<LoopStats>(256) else {
         return Vec::new();
     };
-    // History delivers the latest samples on connect; give it a moment.
-    std::thread::sleep(std::time::Duration::from_millis(50));
+    // Members publish loop statistics about once a second; history hands over the latest
+    // ones when a publisher next sends, so listen for a little over a second.
     let mut v = Vec::new();
-    while let Ok(Some(s)) = sub.receive() {
-        v.push(s);
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < std::time::Duration::from_millis(1200) {
+        while let Ok(Some(s)) = sub.receive() {
+            v.push(s);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
     }
     v
 }
@@ -135,15 +139,16 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
                 "wake p99 µs",
                 "comp p99 µs"
             );
+            let num = |v: &Value| v.as_u64().map_or("-".to_string(), |x| x.to_string());
             for m in &members {
                 println!(
                     "  {:<10} {:>8} {:>6} {:>8} {:>10} {:>9} {:>12} {:>12}",
                     m["name"].as_str().unwrap_or(""),
-                    m["pid"],
-                    m["alive"],
-                    m["restarts"],
-                    m["cycles"],
-                    m["overruns"],
+                    num(&m["pid"]),
+                    if m["alive"] == true { "yes" } else { "NO" },
+                    num(&m["restarts"]),
+                    num(&m["cycles"]),
+                    num(&m["overruns"]),
                     m["wakeup_us_p99"]
                         .as_f64()
                         .map_or("-".into(), |x| format!("{x:.1}")),

@@ -18,6 +18,9 @@ struct Args {
     /// Tick period in realtime mode, µs.
     #[arg(long, default_value_t = 1000)]
     period_us: u64,
+    /// First tick number (two groups with different offsets prove they never cross).
+    #[arg(long, default_value_t = 1)]
+    first_tick: u64,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -39,16 +42,18 @@ fn main() -> anyhow::Result<()> {
             .duration_s
             .map(|d| (d * 1e6 / args.period_us as f64).round() as u64))
         .unwrap_or(u64::MAX);
-    let late_from = total - total / 5;
+    let first = args.first_tick.max(1);
+    let late_from = first.saturating_add(total - total / 5);
     let mut report = TickerReport::default();
+    report.window = (first, first.saturating_add(total));
     let mut sample = SensorState::default();
     hb.beat(member_state::RUNNING, 0, true)?;
     match env.mode {
         Mode::Lockstep => {
             let policy = WaitPolicy::default();
             let mut meter = cb_runtime::periodic::CycleMeter::new();
-            let mut tick = 1;
-            while tick <= total && !signals::terminate_requested() {
+            let mut tick = first;
+            while tick - first < total && !signals::terminate_requested() {
                 meter.start();
                 sample.time_s = tick as f64 * 1e-3;
                 sensor.publish(sample, tick)?;
@@ -91,10 +96,13 @@ fn main() -> anyhow::Result<()> {
         }
         Mode::Realtime => {
             let mut lp = PeriodicLoop::new(args.period_us * 1000);
-            let mut tick = 0;
-            while tick < total && !signals::terminate_requested() {
+            let mut tick = first;
+            while tick - first < total && !signals::terminate_requested() {
                 let w = lp.wait();
-                tick = w.cycle + 1;
+                tick = first + w.cycle;
+                if tick - first >= total {
+                    break;
+                }
                 sample.time_s = tick as f64 * args.period_us as f64 * 1e-6;
                 sensor.publish(sample, tick)?;
                 report.sent += 1;

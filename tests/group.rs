@@ -1,0 +1,158 @@
+//! The process group end to end: real processes, real shared memory.
+
+use cb_integration_tests::*;
+use std::time::Duration;
+
+#[test]
+fn a_lockstep_pair_exchanges_10000_samples_in_order_without_loss() {
+    let dir = temp_dir("lockstep10k");
+    let group = unique_group("ls");
+    let lf = ping_launch(&dir, &group, "lockstep", &["--ticks", "10000"]);
+    let out = dir.join("run");
+    let o = run(cb(&["launch", lf.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]));
+    assert!(o.status.success(), "cb launch failed");
+    let r = read_json(&out.join("ticker.json"));
+    assert_eq!(r["sent"], 10000);
+    assert_eq!(r["received"], 10000);
+    assert_eq!(r["out_of_order"], 0);
+    assert_eq!(r["missed"], 0);
+    assert_eq!(r["foreign"], 0);
+    assert_eq!(r["last_echo_tick"], 10000);
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["status"], "ok");
+    assert_eq!(s["members"]["ticker"]["exit_code"], 0);
+    assert_eq!(s["members"]["echo"]["restarts"], 0);
+    // A clean stop leaves nothing of the group in /dev/shm.
+    let prefix = format!("cb_{group}_");
+    assert!(shm_files(&prefix).is_empty(), "left in /dev/shm: {:?}", shm_files(&prefix));
+    assert_eq!(s["shm_leftovers"].as_array().map(Vec::len), Some(0));
+}
+
+#[test]
+fn two_groups_on_one_machine_never_see_each_others_samples() {
+    let dir = temp_dir("twogroups");
+    let ga = unique_group("ga");
+    let gb = unique_group("gb");
+    let la = ping_launch(&dir, &ga, "realtime", &["--ticks", "1500", "--first-tick", "1"]);
+    let lb = ping_launch(&dir, &gb, "realtime", &["--ticks", "1500", "--first-tick", "1000000"]);
+    let (oa, ob) = (dir.join("a"), dir.join("b"));
+    let mut a = cb(&["launch", la.to_str().unwrap(), "--out", oa.to_str().unwrap(), "--quiet"]).spawn().unwrap();
+    let mut b = cb(&["launch", lb.to_str().unwrap(), "--out", ob.to_str().unwrap(), "--quiet"]).spawn().unwrap();
+    assert!(a.wait().unwrap().success());
+    assert!(b.wait().unwrap().success());
+    for out in [oa, ob] {
+        let r = read_json(&out.join("ticker.json"));
+        assert_eq!(r["foreign"], 0, "{}: saw the other group's samples", out.display());
+        assert!(r["received"].as_u64().unwrap() > 1000, "{r}");
+        assert_eq!(r["out_of_order"], 0);
+    }
+}
+
+#[test]
+fn a_killed_member_is_reported_dead_restarted_and_the_group_keeps_working() {
+    let dir = temp_dir("kill");
+    let group = unique_group("kill");
+    let lf = ping_launch(&dir, &group, "realtime", &["--ticks", "4000"]);
+    let out = dir.join("run");
+    let state_dir = dir.join("state");
+    let mut sup = cb(&["launch", lf.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .env("CB_STATE_DIR", &state_dir)
+        .spawn()
+        .unwrap();
+    // Wait until the group is up, then SIGKILL the echo.
+    let state = state_dir.join(format!("{group}.json"));
+    let mut echo_pid = 0;
+    for _ in 0..200 {
+        std::thread::sleep(Duration::from_millis(20));
+        if let Ok(txt) = std::fs::read_to_string(&state) {
+            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&txt) {
+                let ms = v["members"].as_array().cloned().unwrap_or_default();
+                if ms.iter().all(|m| m["pid"].as_i64().unwrap_or(0) > 0) && ms.len() == 2 {
+                    echo_pid = ms.iter().find(|m| m["name"] == "echo").unwrap()["pid"].as_i64().unwrap();
+                    break;
+                }
+            }
+        }
+    }
+    assert!(echo_pid > 0, "the group never came up");
+    std::thread::sleep(Duration::from_millis(800));
+    let kill_ns = monotonic_ns();
+    // SAFETY: plain kill of the echo child.
+    assert_eq!(unsafe { libc::kill(echo_pid as i32, libc::SIGKILL) }, 0);
+    assert!(sup.wait().unwrap().success(), "the run failed after a restart");
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["members"]["echo"]["restarts"], 1, "{s}");
+    let died = s["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["member"] == "echo" && e["what"] == "died")
+        .expect("a death event")
+        .clone();
+    assert!(died["detail"].as_str().unwrap().contains("signal 9"), "{died}");
+    let detect_ms = (died["stamp_ns"].as_u64().unwrap() - kill_ns) as f64 / 1e6;
+    eprintln!("dead member reported {detect_ms:.1} ms after SIGKILL");
+    assert!(detect_ms < 1000.0, "reported after {detect_ms} ms");
+    let r = read_json(&out.join("ticker.json"));
+    assert!(r["received_late"].as_u64().unwrap() > 100, "no echoes after the restart: {r}");
+}
+
+#[test]
+fn a_malformed_launch_file_names_the_field_and_a_missing_binary_names_the_binary() {
+    let dir = temp_dir("malformed");
+    let bad = dir.join("bad.toml");
+    std::fs::write(
+        &bad,
+        "group = \"g\"\nmode = \"lockstep\"\n\n[[member]]\nname = \"a\"\nbinary = \"cb-echo\"\nrt_priority = 300\n",
+    )
+    .unwrap();
+    let o = run(cb(&["launch", bad.to_str().unwrap()]));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("bad.toml:7") && err.contains("rt_priority"), "{err}");
+
+    let missing = dir.join("missing.toml");
+    std::fs::write(
+        &missing,
+        "group = \"g\"\nmode = \"lockstep\"\n\n[[member]]\nname = \"a\"\nbinary = \"cb-no-such-member\"\n",
+    )
+    .unwrap();
+    let o = run(cb(&["launch", missing.to_str().unwrap()]));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("cb-no-such-member"), "{err}");
+}
+
+#[test]
+fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
+    let dir = temp_dir("status");
+    let group = unique_group("st");
+    let lf = ping_launch(&dir, &group, "realtime", &[]);
+    let state_dir = dir.join("state");
+    let out = dir.join("run");
+    let mut sup = cb(&["launch", lf.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
+        .env("CB_STATE_DIR", &state_dir)
+        .spawn()
+        .unwrap();
+    let mut up = false;
+    for _ in 0..100 {
+        std::thread::sleep(Duration::from_millis(50));
+        let o = cb(&["status", "--group", &group, "--json"]).env("CB_STATE_DIR", &state_dir).output().unwrap();
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_default();
+        let ms = v[0]["members"].as_array().cloned().unwrap_or_default();
+        if ms.len() == 2 && ms.iter().all(|m| m["alive"] == true) {
+            up = true;
+            break;
+        }
+    }
+    assert!(up, "cb status never showed both members alive");
+    let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state_dir));
+    assert!(o.status.success());
+    assert!(sup.wait().unwrap().success());
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["status"], "ok");
+    let o = cb(&["status", "--group", &group, "--json"]).env("CB_STATE_DIR", &state_dir).output().unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v[0]["running"], false);
+    assert!(shm_files(&format!("cb_{group}_")).is_empty());
+}
