@@ -1,1 +1,14 @@
+//! The simplified CB biped in rapier3d, and the 1 kHz physics process around it.
+//!
+//! * [`model`]: the URDF (`assets/cb_biped.urdf`), checked for the ten joints the servo drives.
+//! * [`world`]: [`Sim`], the physics core: `step(torques) -> SensorState`, `reset`, falls.
+//!
+//! The core knows nothing of IPC; `main.rs` wires it to the group's topics.
 
+#![deny(missing_docs)]
+
+pub mod model;
+pub mod world;
+
+pub use model::{Model, ModelError, DEFAULT_URDF};
+pub use world::{Sim, SimConfig, SimError, REST_POSTURE};

@@ -1,0 +1,191 @@
+//! Controller parameters: Table I of the paper, the rest posture, the servo gains, and the
+//! choices the paper leaves open. Loaded from TOML (`assets/params/*.toml`), with every
+//! default embedded so a bare `cb-servo` runs.
+
+use cb_shm_types::N_JOINTS;
+use serde::{Deserialize, Serialize};
+use std::f64::consts::PI;
+use std::path::Path;
+
+/// Which task the patterns serve.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Task {
+    /// Stepping in place: eqs. 14–16; the policy modulates A_step.
+    Stepping,
+    /// Walking: eqs. 14–15 and 17; the policy modulates A_walk.
+    Walking,
+}
+
+/// Every number of the controller. Angles in rad unless the name says `_deg`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ServoParams {
+    /// Task.
+    pub task: Task,
+    /// Natural frequency of the oscillators ω_c, rad/s (Table I: 3.5).
+    pub omega_c: f64,
+    /// Coupling constant K_c, 1/s (Table I: 10).
+    pub k_c: f64,
+    /// Desired phase differences α^1..4, rad (Appendix B: −π/2, 0, π/2, π).
+    pub alpha: [f64; 4],
+    /// Hip roll amplitude A_h_roll, degrees (Table I: 4.0 stepping, 3.5 walking).
+    pub a_hip_roll_deg: f64,
+    /// Ankle roll amplitude A_a_roll, degrees (Table I: 4.0 stepping, 3.5 walking).
+    pub a_ankle_roll_deg: f64,
+    /// Foot-clearance amplitude A_pitch, degrees (Table I: 6.0 stepping, 7.0 walking).
+    pub a_pitch_deg: f64,
+    /// Nominal A_step (no policy command), degrees (chosen here: 0, the paper's initial policy).
+    pub a_step_nominal_deg: f64,
+    /// Nominal A_walk (no policy command), degrees (chosen here).
+    pub a_walk_nominal_deg: f64,
+    /// Range a policy command's A_step is clamped to, degrees.
+    pub a_step_range_deg: [f64; 2],
+    /// Range a policy command's A_walk is clamped to, degrees.
+    pub a_walk_range_deg: [f64; 2],
+    /// Phase lead δ of the walking term, degrees: w = A_walk·sin(φ_c^2 + δ) (chosen here; the
+    /// paper's eq. 17 has δ = 0 in its own joint conventions, see docs/CONTROLLER.md).
+    pub walk_phase_deg: f64,
+    /// Rest posture θ^res, rad, per joint in [`cb_shm_types::JOINT_NAMES`] order.
+    pub rest: [f64; N_JOINTS],
+    /// Extra ankle-pitch rest offset while walking, degrees (negative tilts the body back).
+    pub walk_ankle_offset_deg: f64,
+    /// Sign of the roll pattern (+1: eq. 14–15 as written in our axes).
+    pub roll_sign: f64,
+    /// Sign of the clearance pattern: +1 shortens the right leg when sin φ_c^1 > 0.
+    pub lift_sign: f64,
+    /// Proportional gains, N·m/rad.
+    pub kp: [f64; N_JOINTS],
+    /// Derivative gains, N·m·s/rad.
+    pub kd: [f64; N_JOINTS],
+    /// Torque limits, N·m (the URDF's effort limits).
+    pub effort_limit: [f64; N_JOINTS],
+    /// Damping of safe mode, N·m·s/rad (torque = −kd_safe·θ̇).
+    pub kd_safe: f64,
+    /// The amplitudes ramp in linearly over this time after a start or reset, s.
+    pub ramp_s: f64,
+    /// Walking: A_walk starts ramping in at this time, s.
+    pub walk_start_s: f64,
+    /// Walking: A_walk ramps in over this time, s.
+    pub walk_ramp_s: f64,
+    /// Cut-off of the low-pass filter on the COP and ψ rates, Hz.
+    pub rate_filter_hz: f64,
+    /// Minimum time between two Poincaré sections, s (rejects noise double-crossings).
+    pub section_refractory_s: f64,
+    /// A policy command older than this is ignored (nominal amplitudes apply), ticks.
+    pub policy_max_age_ticks: u64,
+    /// Safe mode after this many ticks without a fresh sensor sample.
+    pub stale_limit_ticks: u64,
+    /// Control period, s.
+    pub dt: f64,
+}
+
+impl Default for ServoParams {
+    fn default() -> Self {
+        Self::stepping()
+    }
+}
+
+impl ServoParams {
+    /// Stepping-in-place defaults (Table I, stepping column).
+    pub fn stepping() -> Self {
+        Self {
+            task: Task::Stepping,
+            omega_c: 3.5,
+            k_c: 10.0,
+            alpha: [-PI / 2.0, 0.0, PI / 2.0, PI],
+            a_hip_roll_deg: 4.0,
+            a_ankle_roll_deg: 4.0,
+            a_pitch_deg: 6.0,
+            a_step_nominal_deg: 0.0,
+            a_walk_nominal_deg: 0.0,
+            a_step_range_deg: [-3.0, 3.0],
+            a_walk_range_deg: [0.0, 8.0],
+            walk_phase_deg: 240.0,
+            rest: [0.0, -0.2, 0.4, -0.2, 0.0, 0.0, -0.2, 0.4, -0.2, 0.0],
+            walk_ankle_offset_deg: 0.0,
+            roll_sign: 1.0,
+            lift_sign: 1.0,
+            kp: [2000.0; N_JOINTS],
+            kd: [50.0; N_JOINTS],
+            effort_limit: [300.0, 300.0, 300.0, 200.0, 200.0, 300.0, 300.0, 300.0, 200.0, 200.0],
+            kd_safe: 20.0,
+            ramp_s: 2.0,
+            walk_start_s: 6.0,
+            walk_ramp_s: 8.0,
+            rate_filter_hz: 10.0,
+            section_refractory_s: 0.5,
+            policy_max_age_ticks: 5000,
+            stale_limit_ticks: 5,
+            dt: 1e-3,
+        }
+    }
+
+    /// Walking defaults (Table I, walking column, and the walking term).
+    pub fn walking() -> Self {
+        Self {
+            task: Task::Walking,
+            a_hip_roll_deg: 3.5,
+            a_ankle_roll_deg: 3.5,
+            a_pitch_deg: 7.0,
+            a_walk_nominal_deg: 4.0,
+            walk_ankle_offset_deg: -2.0,
+            ..Self::stepping()
+        }
+    }
+
+    /// Reads a TOML file; keys left out keep the defaults of the file's `task`.
+    pub fn load(path: &Path) -> Result<Self, ParamsError> {
+        let src = std::fs::read_to_string(path).map_err(|e| ParamsError(format!("{}: {e}", path.display())))?;
+        Self::parse(&src, &path.display().to_string())
+    }
+
+    /// Parses TOML text (`source` names it in errors) and validates it.
+    pub fn parse(src: &str, source: &str) -> Result<Self, ParamsError> {
+        // The task decides the defaults the other keys override.
+        #[derive(Deserialize)]
+        struct TaskOnly {
+            task: Option<Task>,
+        }
+        let task = toml::from_str::<toml::Table>(src)
+            .ok()
+            .and_then(|t| t.get("task").cloned())
+            .and_then(|v| TaskOnly::deserialize(toml::Value::Table(toml::Table::from_iter([("task".to_string(), v)]))).ok())
+            .and_then(|t| t.task)
+            .unwrap_or(Task::Stepping);
+        let base = match task {
+            Task::Stepping => Self::stepping(),
+            Task::Walking => Self::walking(),
+        };
+        let mut merged = toml::Value::try_from(&base).map_err(|e| ParamsError(e.to_string()))?;
+        let over: toml::Table = toml::from_str(src).map_err(|e| ParamsError(format!("{source}: {e}")))?;
+        if let toml::Value::Table(t) = &mut merged {
+            for (k, v) in over {
+                t.insert(k, v);
+            }
+        }
+        let p: ServoParams = merged.try_into().map_err(|e: toml::de::Error| ParamsError(format!("{source}: {}", e.message())))?;
+        p.validate().map_err(|e| ParamsError(format!("{source}: {e}")))?;
+        Ok(p)
+    }
+
+    /// Checks ranges.
+    pub fn validate(&self) -> Result<(), String> {
+        let all = [self.omega_c, self.k_c, self.dt, self.ramp_s, self.rate_filter_hz];
+        if all.iter().any(|v| !v.is_finite() || *v <= 0.0) {
+            return Err("omega_c, k_c, dt, ramp_s and rate_filter_hz must be positive".into());
+        }
+        if self.kp.iter().chain(&self.kd).chain(&self.effort_limit).any(|v| !v.is_finite() || *v < 0.0) {
+            return Err("gains and effort limits must be finite and non-negative".into());
+        }
+        if self.a_step_range_deg[0] > self.a_step_range_deg[1] || self.a_walk_range_deg[0] > self.a_walk_range_deg[1] {
+            return Err("amplitude ranges must be [min, max]".into());
+        }
+        Ok(())
+    }
+}
+
+/// A parameter file is unreadable or invalid.
+#[derive(Debug, thiserror::Error)]
+#[error("servo parameters: {0}")]
+pub struct ParamsError(pub String);

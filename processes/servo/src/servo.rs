@@ -1,0 +1,287 @@
+//! The servo core: one call per 1 ms tick turns the newest sensor state (and policy command)
+//! into joint torques, the oscillator state, and — at each Poincaré section — a section sample.
+//!
+//! Poincaré section (chosen here, documented in docs/CONTROLLER.md): the captions of Figs. 5
+//! and 8 define it as dψ_roll/dt = 0; we take the crossing from positive to negative, i.e.
+//! the leftmost point of each sway, one per step cycle. (Sec. II's ψ_roll = 0 would make the
+//! stepping reward of eq. 10 a constant at the section.)
+
+use crate::oscillator::{robot_phase, simplified_cop, Oscillators, RateFilter};
+use crate::params::{ServoParams, Task};
+use crate::pattern::{desired_angles, pd_torque, Amplitudes};
+use cb_shm_types::{command_mode, sensor_flags, JointCommand, OscillatorState, PolicyCommand, SectionSample, SensorState, N_JOINTS, STATE_DIM};
+
+/// What one tick produces.
+#[derive(Debug, Clone, Copy)]
+pub struct ServoOutput {
+    /// Torques for the robot.
+    pub command: JointCommand,
+    /// Internal state, for logs and plots.
+    pub oscillator: OscillatorState,
+    /// A section sample when this tick crossed the Poincaré section (or the robot fell).
+    pub section: Option<SectionSample>,
+}
+
+/// ψ_roll and ψ_pitch: the angles of the COP→COM pendulum (Fig. 2), rad.
+/// ψ_roll > 0 when the COM is left (+y) of the COP; ψ_pitch > 0 when it is ahead (+x).
+#[inline]
+pub fn pendulum_angles(s: &SensorState) -> (f64, f64) {
+    let dz = s.com[2].max(1e-3);
+    ((s.com[1] - s.cop[1]).atan2(dz), (s.com[0] - s.cop[0]).atan2(dz))
+}
+
+/// The full state x^f of a sensor sample: base roll, pitch, yaw, 10 joint angles, then the 13
+/// velocities (paper Sec. IV-A).
+#[inline]
+pub fn full_state(s: &SensorState) -> [f64; STATE_DIM] {
+    let mut x = [0.0; STATE_DIM];
+    x[..3].copy_from_slice(&s.base_rpy);
+    x[3..13].copy_from_slice(&s.joint_pos);
+    x[13..16].copy_from_slice(&s.base_rpy_rate);
+    x[16..26].copy_from_slice(&s.joint_vel);
+    x
+}
+
+fn finite(s: &SensorState) -> bool {
+    s.joint_pos.iter().chain(&s.joint_vel).chain(&s.base_rpy).chain(&s.base_rpy_rate).chain(&s.foot_force).chain(&s.cop).chain(&s.com).all(|v| v.is_finite())
+}
+
+/// The hard-real-time servo core. Allocation-free after construction.
+#[derive(Debug, Clone)]
+pub struct Servo {
+    p: ServoParams,
+    osc: Oscillators,
+    cop_rate: RateFilter,
+    roll_rate: RateFilter,
+    pitch_rate: RateFilter,
+    /// Time since start or the last reset, s.
+    t: f64,
+    tick: u64,
+    last_sensor: Option<SensorState>,
+    stale_ticks: u64,
+    policy: Option<(PolicyCommand, u64)>,
+    policy_clamped: u64,
+    section_index: u64,
+    last_section_t: f64,
+    prev_roll_rate: f64,
+    reset_count: u32,
+    fall_reported: bool,
+    safe: bool,
+    safe_entries: u64,
+}
+
+impl Servo {
+    /// A servo with parameters `p`.
+    pub fn new(p: ServoParams) -> Self {
+        Self {
+            osc: Oscillators::new(p.omega_c, p.k_c, p.alpha),
+            cop_rate: RateFilter::new(p.rate_filter_hz, p.dt),
+            roll_rate: RateFilter::new(p.rate_filter_hz, p.dt),
+            pitch_rate: RateFilter::new(p.rate_filter_hz, p.dt),
+            t: 0.0,
+            tick: 0,
+            last_sensor: None,
+            stale_ticks: 0,
+            policy: None,
+            policy_clamped: 0,
+            section_index: 0,
+            last_section_t: f64::NEG_INFINITY,
+            prev_roll_rate: 0.0,
+            reset_count: 0,
+            fall_reported: false,
+            safe: false,
+            safe_entries: 0,
+            p,
+        }
+    }
+
+    /// The parameters.
+    pub fn params(&self) -> &ServoParams {
+        &self.p
+    }
+
+    /// Whether the servo is in safe mode (damping only).
+    pub fn safe_mode(&self) -> bool {
+        self.safe
+    }
+
+    /// Times safe mode was entered.
+    pub fn safe_entries(&self) -> u64 {
+        self.safe_entries
+    }
+
+    /// Policy commands whose amplitude was outside the allowed range (clamped) or not finite
+    /// (dropped).
+    pub fn policy_rejected(&self) -> u64 {
+        self.policy_clamped
+    }
+
+    /// Takes a policy command (applied from the next tick until it is older than
+    /// `policy_max_age_ticks`). A non-finite amplitude is dropped; an out-of-range one clamped.
+    pub fn set_policy(&mut self, mut cmd: PolicyCommand) {
+        if !cmd.a_step.is_finite() || !cmd.a_walk.is_finite() {
+            self.policy_clamped += 1;
+            return;
+        }
+        let (s0, s1) = (self.p.a_step_range_deg[0].to_radians(), self.p.a_step_range_deg[1].to_radians());
+        let (w0, w1) = (self.p.a_walk_range_deg[0].to_radians(), self.p.a_walk_range_deg[1].to_radians());
+        let (a, w) = (cmd.a_step.clamp(s0, s1), cmd.a_walk.clamp(w0, w1));
+        if a != cmd.a_step || w != cmd.a_walk {
+            self.policy_clamped += 1;
+        }
+        cmd.a_step = a;
+        cmd.a_walk = w;
+        self.policy = Some((cmd, self.tick));
+    }
+
+    /// The amplitudes in force now, rad, and whether a policy command supplies them.
+    pub fn amplitudes(&self) -> (Amplitudes, bool) {
+        let p = &self.p;
+        let ramp = (self.t / p.ramp_s).clamp(0.0, 1.0);
+        let fresh = self.policy.filter(|(_, at)| self.tick.saturating_sub(*at) <= p.policy_max_age_ticks);
+        let (step, walk) = match fresh {
+            Some((c, _)) => (c.a_step, c.a_walk),
+            None => (p.a_step_nominal_deg.to_radians(), p.a_walk_nominal_deg.to_radians()),
+        };
+        let walk_ramp = if p.task == Task::Walking {
+            ((self.t - p.walk_start_s) / p.walk_ramp_s.max(1e-9)).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        (
+            Amplitudes {
+                hip_roll: ramp * p.a_hip_roll_deg.to_radians(),
+                ankle_roll: ramp * p.a_ankle_roll_deg.to_radians(),
+                pitch: ramp * p.a_pitch_deg.to_radians(),
+                step: ramp * step,
+                walk: walk_ramp * walk,
+            },
+            fresh.is_some(),
+        )
+    }
+
+    fn restart(&mut self) {
+        self.osc.reset();
+        self.cop_rate.reset();
+        self.roll_rate.reset();
+        self.pitch_rate.reset();
+        self.t = 0.0;
+        self.section_index = 0;
+        self.last_section_t = f64::NEG_INFINITY;
+        self.prev_roll_rate = 0.0;
+        self.fall_reported = false;
+        self.policy = None;
+    }
+
+    /// One 1 ms tick. `sensor` is the sample that arrived since the last tick, if any.
+    pub fn step(&mut self, sensor: Option<&SensorState>) -> ServoOutput {
+        self.tick += 1;
+        let dt = self.p.dt;
+        let mut out = ServoOutput {
+            command: JointCommand::default(),
+            oscillator: OscillatorState::default(),
+            section: None,
+        };
+        match sensor {
+            Some(s) if finite(s) => {
+                if self.last_sensor.is_some_and(|l| l.reset_count != s.reset_count) {
+                    self.restart();
+                }
+                self.last_sensor = Some(*s);
+                self.stale_ticks = 0;
+            }
+            Some(_) => {
+                // Non-finite data: treat as no data.
+                self.stale_ticks = self.stale_ticks.max(self.p.stale_limit_ticks + 1);
+            }
+            None => self.stale_ticks += 1,
+        }
+        let stale = self.stale_ticks > self.p.stale_limit_ticks || self.last_sensor.is_none();
+        if stale && !self.safe {
+            self.safe_entries += 1;
+        }
+        self.safe = stale;
+        let Some(s) = self.last_sensor else {
+            out.command.mode = command_mode::SAFE_DAMPING;
+            out.oscillator.safe_mode = 1;
+            return out;
+        };
+        out.command.header.tick = s.header.tick;
+        out.command.sensor_stamp_ns = s.header.stamp_ns;
+        if self.safe {
+            for i in 0..N_JOINTS {
+                let v = if s.joint_vel[i].is_finite() { s.joint_vel[i] } else { 0.0 };
+                let lim = self.p.effort_limit[i];
+                out.command.torque[i] = (-self.p.kd_safe * v).clamp(-lim, lim);
+            }
+            out.command.mode = command_mode::SAFE_DAMPING;
+            out.oscillator.safe_mode = 1;
+            out.oscillator.phase = self.osc.phase;
+            return out;
+        }
+
+        // Phase detection (eq. 12) and oscillators (eq. 13).
+        let y = simplified_cop(s.foot_force[0], s.foot_force[1]);
+        let y_rate = self.cop_rate.update(y);
+        let phi = robot_phase(y, y_rate, self.p.omega_c);
+        self.osc.step(phi, dt);
+
+        // Pendulum state.
+        let (psi_roll, psi_pitch) = pendulum_angles(&s);
+        let roll_rate = self.roll_rate.update(psi_roll);
+        let pitch_rate = self.pitch_rate.update(psi_pitch);
+
+        let (amp, policy_active) = self.amplitudes();
+        let desired = desired_angles(&self.p, &amp, &self.osc.phase);
+        out.command.torque = pd_torque(&self.p, &desired, &s.joint_pos, &s.joint_vel);
+        out.command.mode = command_mode::NORMAL;
+
+        let o = &mut out.oscillator;
+        o.header.tick = s.header.tick;
+        o.phase = self.osc.phase;
+        o.robot_phase = phi;
+        o.cop_y = y;
+        o.cop_y_rate = y_rate;
+        o.psi_roll = psi_roll;
+        o.psi_pitch = psi_pitch;
+        o.psi_roll_rate = roll_rate;
+        o.psi_pitch_rate = pitch_rate;
+        o.desired_pos = desired;
+        o.a_step = amp.step;
+        o.a_walk = amp.walk;
+        o.policy_active = u32::from(policy_active);
+
+        // Poincaré section: dψ_roll/dt crossing from + to −, after the ramp-in.
+        let fallen = s.flags & sensor_flags::FALLEN != 0;
+        let crossed = self.prev_roll_rate > 0.0
+            && roll_rate <= 0.0
+            && self.t >= self.p.ramp_s
+            && self.t - self.last_section_t >= self.p.section_refractory_s;
+        self.prev_roll_rate = roll_rate;
+        if (crossed && !fallen) || (fallen && !self.fall_reported) {
+            self.fall_reported |= fallen;
+            self.last_section_t = self.t;
+            let mut sec = SectionSample::default();
+            sec.header.tick = s.header.tick;
+            sec.section_index = self.section_index;
+            sec.time_s = s.time_s;
+            sec.xf = full_state(&s);
+            sec.u = match self.p.task {
+                Task::Stepping => amp.step,
+                Task::Walking => amp.walk,
+            };
+            sec.psi_roll = psi_roll;
+            sec.psi_pitch = psi_pitch;
+            sec.psi_roll_rate = roll_rate;
+            sec.psi_pitch_rate = pitch_rate;
+            sec.base_pos = s.base_pos;
+            sec.base_lin_vel = s.base_lin_vel;
+            sec.fallen = u32::from(fallen);
+            sec.reset_count = s.reset_count;
+            self.section_index += 1;
+            out.section = Some(sec);
+        }
+        self.t += dt;
+        out
+    }
+}
