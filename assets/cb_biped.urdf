@@ -30,7 +30,7 @@
   </link>
   <joint name="r_hip_roll" type="revolute">
     <parent link="torso"/><child link="r_hip_roll_link"/>
-    <origin xyz="0 -0.09 0" rpy="0 0 0"/><axis xyz="1 0 0"/>
+    <origin xyz="0 -0.13 0" rpy="0 0 0"/><axis xyz="1 0 0"/>
     <limit lower="-0.5" upper="0.5" effort="300" velocity="6"/>
   </joint>
   <link name="r_thigh">
@@ -106,7 +106,7 @@
   </link>
   <joint name="l_hip_roll" type="revolute">
     <parent link="torso"/><child link="l_hip_roll_link"/>
-    <origin xyz="0 0.09 0" rpy="0 0 0"/><axis xyz="1 0 0"/>
+    <origin xyz="0 0.13 0" rpy="0 0 0"/><axis xyz="1 0 0"/>
     <limit lower="-0.5" upper="0.5" effort="300" velocity="6"/>
   </joint>
   <link name="l_thigh">

@@ -9,7 +9,13 @@ fn a_lockstep_pair_exchanges_10000_samples_in_order_without_loss() {
     let group = unique_group("ls");
     let lf = ping_launch(&dir, &group, "lockstep", &["--ticks", "10000"]);
     let out = dir.join("run");
-    let o = run(cb(&["launch", lf.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"]));
+    let o = run(cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]));
     assert!(o.status.success(), "cb launch failed");
     let r = read_json(&out.join("ticker.json"));
     assert_eq!(r["sent"], 10000);
@@ -24,7 +30,11 @@ fn a_lockstep_pair_exchanges_10000_samples_in_order_without_loss() {
     assert_eq!(s["members"]["echo"]["restarts"], 0);
     // A clean stop leaves nothing of the group in /dev/shm.
     let prefix = format!("cb_{group}_");
-    assert!(shm_files(&prefix).is_empty(), "left in /dev/shm: {:?}", shm_files(&prefix));
+    assert!(
+        shm_files(&prefix).is_empty(),
+        "left in /dev/shm: {:?}",
+        shm_files(&prefix)
+    );
     assert_eq!(s["shm_leftovers"].as_array().map(Vec::len), Some(0));
 }
 
@@ -33,16 +43,47 @@ fn two_groups_on_one_machine_never_see_each_others_samples() {
     let dir = temp_dir("twogroups");
     let ga = unique_group("ga");
     let gb = unique_group("gb");
-    let la = ping_launch(&dir, &ga, "realtime", &["--ticks", "1500", "--first-tick", "1"]);
-    let lb = ping_launch(&dir, &gb, "realtime", &["--ticks", "1500", "--first-tick", "1000000"]);
+    let la = ping_launch(
+        &dir,
+        &ga,
+        "realtime",
+        &["--ticks", "1500", "--first-tick", "1"],
+    );
+    let lb = ping_launch(
+        &dir,
+        &gb,
+        "realtime",
+        &["--ticks", "1500", "--first-tick", "1000000"],
+    );
     let (oa, ob) = (dir.join("a"), dir.join("b"));
-    let mut a = cb(&["launch", la.to_str().unwrap(), "--out", oa.to_str().unwrap(), "--quiet"]).spawn().unwrap();
-    let mut b = cb(&["launch", lb.to_str().unwrap(), "--out", ob.to_str().unwrap(), "--quiet"]).spawn().unwrap();
+    let mut a = cb(&[
+        "launch",
+        la.to_str().unwrap(),
+        "--out",
+        oa.to_str().unwrap(),
+        "--quiet",
+    ])
+    .spawn()
+    .unwrap();
+    let mut b = cb(&[
+        "launch",
+        lb.to_str().unwrap(),
+        "--out",
+        ob.to_str().unwrap(),
+        "--quiet",
+    ])
+    .spawn()
+    .unwrap();
     assert!(a.wait().unwrap().success());
     assert!(b.wait().unwrap().success());
     for out in [oa, ob] {
         let r = read_json(&out.join("ticker.json"));
-        assert_eq!(r["foreign"], 0, "{}: saw the other group's samples", out.display());
+        assert_eq!(
+            r["foreign"],
+            0,
+            "{}: saw the other group's samples",
+            out.display()
+        );
         assert!(r["received"].as_u64().unwrap() > 1000, "{r}");
         assert_eq!(r["out_of_order"], 0);
     }
@@ -55,10 +96,16 @@ fn a_killed_member_is_reported_dead_restarted_and_the_group_keeps_working() {
     let lf = ping_launch(&dir, &group, "realtime", &["--ticks", "4000"]);
     let out = dir.join("run");
     let state_dir = dir.join("state");
-    let mut sup = cb(&["launch", lf.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
-        .env("CB_STATE_DIR", &state_dir)
-        .spawn()
-        .unwrap();
+    let mut sup = cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .spawn()
+    .unwrap();
     // Wait until the group is up, then SIGKILL the echo.
     let state = state_dir.join(format!("{group}.json"));
     let mut echo_pid = 0;
@@ -68,7 +115,9 @@ fn a_killed_member_is_reported_dead_restarted_and_the_group_keeps_working() {
             if let Ok(v) = serde_json::from_str::<serde_json::Value>(&txt) {
                 let ms = v["members"].as_array().cloned().unwrap_or_default();
                 if ms.iter().all(|m| m["pid"].as_i64().unwrap_or(0) > 0) && ms.len() == 2 {
-                    echo_pid = ms.iter().find(|m| m["name"] == "echo").unwrap()["pid"].as_i64().unwrap();
+                    echo_pid = ms.iter().find(|m| m["name"] == "echo").unwrap()["pid"]
+                        .as_i64()
+                        .unwrap();
                     break;
                 }
             }
@@ -79,7 +128,10 @@ fn a_killed_member_is_reported_dead_restarted_and_the_group_keeps_working() {
     let kill_ns = monotonic_ns();
     // SAFETY: plain kill of the echo child.
     assert_eq!(unsafe { libc::kill(echo_pid as i32, libc::SIGKILL) }, 0);
-    assert!(sup.wait().unwrap().success(), "the run failed after a restart");
+    assert!(
+        sup.wait().unwrap().success(),
+        "the run failed after a restart"
+    );
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["members"]["echo"]["restarts"], 1, "{s}");
     let died = s["events"]
@@ -89,12 +141,18 @@ fn a_killed_member_is_reported_dead_restarted_and_the_group_keeps_working() {
         .find(|e| e["member"] == "echo" && e["what"] == "died")
         .expect("a death event")
         .clone();
-    assert!(died["detail"].as_str().unwrap().contains("signal 9"), "{died}");
+    assert!(
+        died["detail"].as_str().unwrap().contains("signal 9"),
+        "{died}"
+    );
     let detect_ms = (died["stamp_ns"].as_u64().unwrap() - kill_ns) as f64 / 1e6;
     eprintln!("dead member reported {detect_ms:.1} ms after SIGKILL");
     assert!(detect_ms < 1000.0, "reported after {detect_ms} ms");
     let r = read_json(&out.join("ticker.json"));
-    assert!(r["received_late"].as_u64().unwrap() > 100, "no echoes after the restart: {r}");
+    assert!(
+        r["received_late"].as_u64().unwrap() > 100,
+        "no echoes after the restart: {r}"
+    );
 }
 
 #[test]
@@ -109,7 +167,10 @@ fn a_malformed_launch_file_names_the_field_and_a_missing_binary_names_the_binary
     let o = run(cb(&["launch", bad.to_str().unwrap()]));
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("bad.toml:7") && err.contains("rt_priority"), "{err}");
+    assert!(
+        err.contains("bad.toml:7") && err.contains("rt_priority"),
+        "{err}"
+    );
 
     let missing = dir.join("missing.toml");
     std::fs::write(
@@ -130,14 +191,23 @@ fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
     let lf = ping_launch(&dir, &group, "realtime", &[]);
     let state_dir = dir.join("state");
     let out = dir.join("run");
-    let mut sup = cb(&["launch", lf.to_str().unwrap(), "--out", out.to_str().unwrap(), "--quiet"])
-        .env("CB_STATE_DIR", &state_dir)
-        .spawn()
-        .unwrap();
+    let mut sup = cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .spawn()
+    .unwrap();
     let mut up = false;
     for _ in 0..100 {
         std::thread::sleep(Duration::from_millis(50));
-        let o = cb(&["status", "--group", &group, "--json"]).env("CB_STATE_DIR", &state_dir).output().unwrap();
+        let o = cb(&["status", "--group", &group, "--json"])
+            .env("CB_STATE_DIR", &state_dir)
+            .output()
+            .unwrap();
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_default();
         let ms = v[0]["members"].as_array().cloned().unwrap_or_default();
         if ms.len() == 2 && ms.iter().all(|m| m["alive"] == true) {
@@ -151,7 +221,10 @@ fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
     assert!(sup.wait().unwrap().success());
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["status"], "ok");
-    let o = cb(&["status", "--group", &group, "--json"]).env("CB_STATE_DIR", &state_dir).output().unwrap();
+    let o = cb(&["status", "--group", &group, "--json"])
+        .env("CB_STATE_DIR", &state_dir)
+        .output()
+        .unwrap();
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v[0]["running"], false);
     assert!(shm_files(&format!("cb_{group}_")).is_empty());

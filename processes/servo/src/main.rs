@@ -1,1 +1,179 @@
-fn main() {}
+//! `cb-servo`: the 1 kHz servo process.
+//!
+//! * lockstep: driven by each sensor sample; answers every one with a joint command.
+//! * realtime: its own absolute-deadline 1 kHz loop, in phase with the sim: it wakes
+//!   `--phase-offset-us` after the sim publishes, reads the newest sensor state (none for more
+//!   than 5 ticks, or non-finite data: safe mode) and publishes the command.
+//!
+//! Every tick it also publishes the oscillator state, and at each Poincaré section a section
+//! sample. It applies the newest policy command it holds and never waits for the learner.
+
+use anyhow::{Context, Result};
+use cb_runtime::lockstep::{wait_for, WaitPolicy};
+use cb_runtime::member::Heartbeater;
+use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
+use cb_runtime::{rt, signals, MemberEnv, Mode};
+use cb_servo::{Servo, ServoOutput, ServoParams};
+use cb_shm_types::{
+    member_state, JointCommand, LoopStats, OscillatorState, PolicyCommand, SectionSample,
+    SensorState,
+};
+use clap::Parser;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(about = "The hard-real-time servo: oscillators, patterns, PD, Poincaré sections")]
+struct Args {
+    /// Parameter file (TOML, see assets/params/).
+    #[arg(long)]
+    params: Option<PathBuf>,
+    /// Built-in defaults when no file is given: `stepping` or `walking`.
+    #[arg(long, default_value = "stepping")]
+    task: String,
+    /// Realtime: wake this long after the sim's publication, µs.
+    #[arg(long, default_value_t = 150)]
+    phase_offset_us: u64,
+}
+
+struct Ports {
+    command: cb_runtime::Publisher<JointCommand>,
+    oscillator: cb_runtime::Publisher<OscillatorState>,
+    section: cb_runtime::Publisher<SectionSample>,
+}
+
+impl Ports {
+    #[inline]
+    fn publish(&mut self, out: &ServoOutput, tick: u64) -> Result<()> {
+        self.command.publish(out.command, tick)?;
+        self.oscillator.publish(out.oscillator, tick)?;
+        if let Some(sec) = out.section {
+            self.section.publish(sec, tick)?;
+        }
+        Ok(())
+    }
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    signals::install();
+    let env = MemberEnv::from_env("servo").map_err(anyhow::Error::msg)?;
+    let params = match &args.params {
+        Some(p) => ServoParams::load(p)?,
+        None => match args.task.as_str() {
+            "stepping" => ServoParams::stepping(),
+            "walking" => ServoParams::walking(),
+            t => anyhow::bail!("--task {t}: expected `stepping` or `walking`"),
+        },
+    };
+    let mut servo = Servo::new(params);
+    let rt = rt::configure(env.rt);
+    if let Some(w) = rt.warning_line() {
+        eprintln!("[{}] {w}", env.member);
+    }
+    let ctx = env.connect().context("joining the group")?;
+    let mut sensor_sub = ctx.subscriber::<SensorState>(64)?;
+    let mut policy_sub = ctx.subscriber::<PolicyCommand>(16)?;
+    let mut ports = Ports {
+        command: ctx.publisher()?,
+        oscillator: ctx.publisher()?,
+        section: ctx.publisher()?,
+    };
+    let mut stats_pub = ctx.publisher::<LoopStats>()?;
+    let mut hb = Heartbeater::new(&ctx)?;
+    hb.beat(member_state::RUNNING, 0, true)?;
+    let mut ticks = 0u64;
+
+    match env.mode {
+        Mode::Lockstep => {
+            let policy = WaitPolicy::default();
+            let mut meter = CycleMeter::new();
+            let mut last: Option<(u64, ServoOutput)> = None;
+            while !signals::terminate_requested() {
+                let got = wait_for(
+                    &policy,
+                    || sensor_sub.receive().ok().flatten(),
+                    |waited| waited > 50_000_000 || signals::terminate_requested(),
+                );
+                if let Some(s) = got {
+                    // The sim re-sends a tick it got no answer for: answer it again, unchanged.
+                    if let Some((t, out)) = &last {
+                        if *t == s.header.tick {
+                            ports.command.publish(out.command, *t)?;
+                            continue;
+                        }
+                    }
+                    meter.start();
+                    if let Some(p) = policy_sub.latest()? {
+                        servo.set_policy(p);
+                    }
+                    let out = servo.step(Some(&s));
+                    ports.publish(&out, s.header.tick)?;
+                    last = Some((s.header.tick, out));
+                    meter.end();
+                    ticks += 1;
+                    if ticks % 1000 == 0 {
+                        stats_pub.publish(
+                            meter.stats(&env.member, sensor_sub.missed()),
+                            s.header.tick,
+                        )?;
+                    }
+                }
+                let state = if servo.safe_mode() {
+                    member_state::SAFE
+                } else {
+                    member_state::RUNNING
+                };
+                hb.beat(state, ticks, false)?;
+            }
+            stats_pub.publish(meter.stats(&env.member, sensor_sub.missed()), ticks)?;
+        }
+        Mode::Realtime => {
+            // Phase: wait for the first sample, then wake `phase_offset_us` after each of the
+            // sim's publications.
+            let first = loop {
+                if signals::terminate_requested() {
+                    return Ok(());
+                }
+                if let Some(s) = sensor_sub.latest()? {
+                    break s;
+                }
+                hb.beat(member_state::STARTING, 0, false)?;
+                cb_runtime::clock::sleep_ns(200_000);
+            };
+            let period = 1_000_000;
+            let mut lp = PeriodicLoop::starting_at(
+                period,
+                first.header.stamp_ns + period + args.phase_offset_us * 1000,
+            );
+            while !signals::terminate_requested() {
+                let w = lp.wait();
+                let s = sensor_sub.latest()?;
+                if let Some(p) = policy_sub.latest()? {
+                    servo.set_policy(p);
+                }
+                let out = servo.step(s.as_ref());
+                let tick = s.map_or(ticks, |s| s.header.tick);
+                ports.publish(&out, tick)?;
+                ticks += 1 + w.skipped;
+                lp.end_cycle();
+                let state = if servo.safe_mode() {
+                    member_state::SAFE
+                } else {
+                    member_state::RUNNING
+                };
+                hb.beat(state, ticks, false)?;
+                if ticks % 1000 == 0 {
+                    stats_pub.publish(
+                        lp.stats(&env.member, sensor_sub.missed(), rt.fifo, rt.memory_locked),
+                        tick,
+                    )?;
+                }
+            }
+            stats_pub.publish(
+                lp.stats(&env.member, sensor_sub.missed(), rt.fifo, rt.memory_locked),
+                ticks,
+            )?;
+        }
+    }
+    Ok(())
+}

@@ -166,7 +166,10 @@ mod tests {
         let offset = ((w_c - w_robot) / k_c).asin();
         for i in 0..4 {
             let e = wrap_pi(osc.phase[i] - phi - alpha[i]);
-            assert!((e - offset).abs() < 0.05, "oscillator {i}: phase error {e}, expected {offset}");
+            assert!(
+                (e - offset).abs() < 0.05,
+                "oscillator {i}: phase error {e}, expected {offset}"
+            );
         }
     }
 

@@ -94,25 +94,29 @@ impl ServoParams {
             omega_c: 3.5,
             k_c: 10.0,
             alpha: [-PI / 2.0, 0.0, PI / 2.0, PI],
-            a_hip_roll_deg: 4.0,
-            a_ankle_roll_deg: 4.0,
+            // Table I gives 4.0; on this model 4° rocks irregularly (period 1.0 s, ψ_roll
+            // alternating 6–7°) and 5° steps cleanly (period 1.47 s), see docs/CONTROLLER.md.
+            a_hip_roll_deg: 5.0,
+            a_ankle_roll_deg: 5.0,
             a_pitch_deg: 6.0,
             a_step_nominal_deg: 0.0,
             a_walk_nominal_deg: 0.0,
             a_step_range_deg: [-3.0, 3.0],
             a_walk_range_deg: [0.0, 8.0],
-            walk_phase_deg: 240.0,
+            walk_phase_deg: 180.0,
             rest: [0.0, -0.2, 0.4, -0.2, 0.0, 0.0, -0.2, 0.4, -0.2, 0.0],
             walk_ankle_offset_deg: 0.0,
             roll_sign: 1.0,
-            lift_sign: 1.0,
+            lift_sign: -1.0,
             kp: [2000.0; N_JOINTS],
             kd: [50.0; N_JOINTS],
-            effort_limit: [300.0, 300.0, 300.0, 200.0, 200.0, 300.0, 300.0, 300.0, 200.0, 200.0],
+            effort_limit: [
+                300.0, 300.0, 300.0, 200.0, 200.0, 300.0, 300.0, 300.0, 200.0, 200.0,
+            ],
             kd_safe: 20.0,
             ramp_s: 2.0,
-            walk_start_s: 6.0,
-            walk_ramp_s: 8.0,
+            walk_start_s: 4.0,
+            walk_ramp_s: 6.0,
             rate_filter_hz: 10.0,
             section_refractory_s: 0.5,
             policy_max_age_ticks: 5000,
@@ -125,10 +129,14 @@ impl ServoParams {
     pub fn walking() -> Self {
         Self {
             task: Task::Walking,
-            a_hip_roll_deg: 3.5,
-            a_ankle_roll_deg: 3.5,
-            a_pitch_deg: 7.0,
-            a_walk_nominal_deg: 4.0,
+            // Table I gives 3.5° and 7.0°; on this model those fall sideways within 6 s, and
+            // the stepping amplitudes walk (docs/CONTROLLER.md has the sweep).
+            a_hip_roll_deg: 5.0,
+            a_ankle_roll_deg: 5.0,
+            a_pitch_deg: 6.0,
+            // 6°: 0.13 m/s over the first 20 s, 0.18 m/s over 60 s; 7–8° walk faster but fall
+            // with an earlier ramp, so the margin is left to the learner.
+            a_walk_nominal_deg: 6.0,
             walk_ankle_offset_deg: -2.0,
             ..Self::stepping()
         }
@@ -136,7 +144,8 @@ impl ServoParams {
 
     /// Reads a TOML file; keys left out keep the defaults of the file's `task`.
     pub fn load(path: &Path) -> Result<Self, ParamsError> {
-        let src = std::fs::read_to_string(path).map_err(|e| ParamsError(format!("{}: {e}", path.display())))?;
+        let src = std::fs::read_to_string(path)
+            .map_err(|e| ParamsError(format!("{}: {e}", path.display())))?;
         Self::parse(&src, &path.display().to_string())
     }
 
@@ -150,7 +159,13 @@ impl ServoParams {
         let task = toml::from_str::<toml::Table>(src)
             .ok()
             .and_then(|t| t.get("task").cloned())
-            .and_then(|v| TaskOnly::deserialize(toml::Value::Table(toml::Table::from_iter([("task".to_string(), v)]))).ok())
+            .and_then(|v| {
+                TaskOnly::deserialize(toml::Value::Table(toml::Table::from_iter([(
+                    "task".to_string(),
+                    v,
+                )])))
+                .ok()
+            })
             .and_then(|t| t.task)
             .unwrap_or(Task::Stepping);
         let base = match task {
@@ -158,27 +173,45 @@ impl ServoParams {
             Task::Walking => Self::walking(),
         };
         let mut merged = toml::Value::try_from(&base).map_err(|e| ParamsError(e.to_string()))?;
-        let over: toml::Table = toml::from_str(src).map_err(|e| ParamsError(format!("{source}: {e}")))?;
+        let over: toml::Table =
+            toml::from_str(src).map_err(|e| ParamsError(format!("{source}: {e}")))?;
         if let toml::Value::Table(t) = &mut merged {
             for (k, v) in over {
                 t.insert(k, v);
             }
         }
-        let p: ServoParams = merged.try_into().map_err(|e: toml::de::Error| ParamsError(format!("{source}: {}", e.message())))?;
-        p.validate().map_err(|e| ParamsError(format!("{source}: {e}")))?;
+        let p: ServoParams = merged
+            .try_into()
+            .map_err(|e: toml::de::Error| ParamsError(format!("{source}: {}", e.message())))?;
+        p.validate()
+            .map_err(|e| ParamsError(format!("{source}: {e}")))?;
         Ok(p)
     }
 
     /// Checks ranges.
     pub fn validate(&self) -> Result<(), String> {
-        let all = [self.omega_c, self.k_c, self.dt, self.ramp_s, self.rate_filter_hz];
+        let all = [
+            self.omega_c,
+            self.k_c,
+            self.dt,
+            self.ramp_s,
+            self.rate_filter_hz,
+        ];
         if all.iter().any(|v| !v.is_finite() || *v <= 0.0) {
             return Err("omega_c, k_c, dt, ramp_s and rate_filter_hz must be positive".into());
         }
-        if self.kp.iter().chain(&self.kd).chain(&self.effort_limit).any(|v| !v.is_finite() || *v < 0.0) {
+        if self
+            .kp
+            .iter()
+            .chain(&self.kd)
+            .chain(&self.effort_limit)
+            .any(|v| !v.is_finite() || *v < 0.0)
+        {
             return Err("gains and effort limits must be finite and non-negative".into());
         }
-        if self.a_step_range_deg[0] > self.a_step_range_deg[1] || self.a_walk_range_deg[0] > self.a_walk_range_deg[1] {
+        if self.a_step_range_deg[0] > self.a_step_range_deg[1]
+            || self.a_walk_range_deg[0] > self.a_walk_range_deg[1]
+        {
             return Err("amplitude ranges must be [min, max]".into());
         }
         Ok(())

@@ -46,7 +46,10 @@ pub fn desired_angles(p: &ServoParams, a: &Amplitudes, phase: &[f64; 4]) -> [f64
     } else {
         0.0
     };
-    for (leg, clear_phase, walk_phase) in [(0usize, phase[0], phase[1]), (LEFT_OFFSET, phase[2], phase[3])] {
+    for (leg, clear_phase, walk_phase) in [
+        (0usize, phase[0], phase[1]),
+        (LEFT_OFFSET, phase[2], phase[3]),
+    ] {
         q[leg + HIP_ROLL] += roll_h;
         q[leg + ANKLE_ROLL] += roll_a;
         let f = p.lift_sign * (a.pitch + a.step) * clear_phase.sin();
@@ -65,7 +68,12 @@ pub fn desired_angles(p: &ServoParams, a: &Amplitudes, phase: &[f64; 4]) -> [f64
 
 /// PD joint servo: τ = kp·(θ_d − θ) − kd·θ̇, clamped to the effort limits, N·m.
 #[inline]
-pub fn pd_torque(p: &ServoParams, desired: &[f64; N_JOINTS], pos: &[f64; N_JOINTS], vel: &[f64; N_JOINTS]) -> [f64; N_JOINTS] {
+pub fn pd_torque(
+    p: &ServoParams,
+    desired: &[f64; N_JOINTS],
+    pos: &[f64; N_JOINTS],
+    vel: &[f64; N_JOINTS],
+) -> [f64; N_JOINTS] {
     let mut t = [0.0; N_JOINTS];
     for i in 0..N_JOINTS {
         let lim = p.effort_limit[i];
@@ -107,7 +115,12 @@ mod tests {
             -d(4.0),
         ];
         for i in 0..N_JOINTS {
-            assert!((q[i] - expect[i]).abs() < 1e-12, "joint {i}: {} vs {}", q[i], expect[i]);
+            assert!(
+                (q[i] - expect[i]).abs() < 1e-12,
+                "joint {i}: {} vs {}",
+                q[i],
+                expect[i]
+            );
         }
         // Flat feet: hip + knee + ankle pitch is the rest sum on both legs.
         assert!((q[1] + q[2] + q[3]).abs() < 1e-12);

@@ -3,13 +3,16 @@
 //!
 //! Poincaré section (chosen here, documented in docs/CONTROLLER.md): the captions of Figs. 5
 //! and 8 define it as dψ_roll/dt = 0; we take the crossing from positive to negative, i.e.
-//! the leftmost point of each sway, one per step cycle. (Sec. II's ψ_roll = 0 would make the
+//! the leftmost point of each sway (ψ_roll > 0 there), one per step cycle. (Sec. II's ψ_roll = 0 would make the
 //! stepping reward of eq. 10 a constant at the section.)
 
 use crate::oscillator::{robot_phase, simplified_cop, Oscillators, RateFilter};
 use crate::params::{ServoParams, Task};
 use crate::pattern::{desired_angles, pd_torque, Amplitudes};
-use cb_shm_types::{command_mode, sensor_flags, JointCommand, OscillatorState, PolicyCommand, SectionSample, SensorState, N_JOINTS, STATE_DIM};
+use cb_shm_types::{
+    command_mode, sensor_flags, JointCommand, OscillatorState, PolicyCommand, SectionSample,
+    SensorState, N_JOINTS, STATE_DIM,
+};
 
 /// What one tick produces.
 #[derive(Debug, Clone, Copy)]
@@ -27,7 +30,10 @@ pub struct ServoOutput {
 #[inline]
 pub fn pendulum_angles(s: &SensorState) -> (f64, f64) {
     let dz = s.com[2].max(1e-3);
-    ((s.com[1] - s.cop[1]).atan2(dz), (s.com[0] - s.cop[0]).atan2(dz))
+    (
+        (s.com[1] - s.cop[1]).atan2(dz),
+        (s.com[0] - s.cop[0]).atan2(dz),
+    )
 }
 
 /// The full state x^f of a sensor sample: base roll, pitch, yaw, 10 joint angles, then the 13
@@ -43,7 +49,15 @@ pub fn full_state(s: &SensorState) -> [f64; STATE_DIM] {
 }
 
 fn finite(s: &SensorState) -> bool {
-    s.joint_pos.iter().chain(&s.joint_vel).chain(&s.base_rpy).chain(&s.base_rpy_rate).chain(&s.foot_force).chain(&s.cop).chain(&s.com).all(|v| v.is_finite())
+    s.joint_pos
+        .iter()
+        .chain(&s.joint_vel)
+        .chain(&s.base_rpy)
+        .chain(&s.base_rpy_rate)
+        .chain(&s.foot_force)
+        .chain(&s.cop)
+        .chain(&s.com)
+        .all(|v| v.is_finite())
 }
 
 /// The hard-real-time servo core. Allocation-free after construction.
@@ -64,7 +78,6 @@ pub struct Servo {
     section_index: u64,
     last_section_t: f64,
     prev_roll_rate: f64,
-    reset_count: u32,
     fall_reported: bool,
     safe: bool,
     safe_entries: u64,
@@ -87,7 +100,6 @@ impl Servo {
             section_index: 0,
             last_section_t: f64::NEG_INFINITY,
             prev_roll_rate: 0.0,
-            reset_count: 0,
             fall_reported: false,
             safe: false,
             safe_entries: 0,
@@ -123,8 +135,14 @@ impl Servo {
             self.policy_clamped += 1;
             return;
         }
-        let (s0, s1) = (self.p.a_step_range_deg[0].to_radians(), self.p.a_step_range_deg[1].to_radians());
-        let (w0, w1) = (self.p.a_walk_range_deg[0].to_radians(), self.p.a_walk_range_deg[1].to_radians());
+        let (s0, s1) = (
+            self.p.a_step_range_deg[0].to_radians(),
+            self.p.a_step_range_deg[1].to_radians(),
+        );
+        let (w0, w1) = (
+            self.p.a_walk_range_deg[0].to_radians(),
+            self.p.a_walk_range_deg[1].to_radians(),
+        );
         let (a, w) = (cmd.a_step.clamp(s0, s1), cmd.a_walk.clamp(w0, w1));
         if a != cmd.a_step || w != cmd.a_walk {
             self.policy_clamped += 1;
@@ -138,10 +156,15 @@ impl Servo {
     pub fn amplitudes(&self) -> (Amplitudes, bool) {
         let p = &self.p;
         let ramp = (self.t / p.ramp_s).clamp(0.0, 1.0);
-        let fresh = self.policy.filter(|(_, at)| self.tick.saturating_sub(*at) <= p.policy_max_age_ticks);
+        let fresh = self
+            .policy
+            .filter(|(_, at)| self.tick.saturating_sub(*at) <= p.policy_max_age_ticks);
         let (step, walk) = match fresh {
             Some((c, _)) => (c.a_step, c.a_walk),
-            None => (p.a_step_nominal_deg.to_radians(), p.a_walk_nominal_deg.to_radians()),
+            None => (
+                p.a_step_nominal_deg.to_radians(),
+                p.a_walk_nominal_deg.to_radians(),
+            ),
         };
         let walk_ramp = if p.task == Task::Walking {
             ((self.t - p.walk_start_s) / p.walk_ramp_s.max(1e-9)).clamp(0.0, 1.0)
@@ -184,7 +207,10 @@ impl Servo {
         };
         match sensor {
             Some(s) if finite(s) => {
-                if self.last_sensor.is_some_and(|l| l.reset_count != s.reset_count) {
+                if self
+                    .last_sensor
+                    .is_some_and(|l| l.reset_count != s.reset_count)
+                {
                     self.restart();
                 }
                 self.last_sensor = Some(*s);
@@ -210,7 +236,11 @@ impl Servo {
         out.command.sensor_stamp_ns = s.header.stamp_ns;
         if self.safe {
             for i in 0..N_JOINTS {
-                let v = if s.joint_vel[i].is_finite() { s.joint_vel[i] } else { 0.0 };
+                let v = if s.joint_vel[i].is_finite() {
+                    s.joint_vel[i]
+                } else {
+                    0.0
+                };
                 let lim = self.p.effort_limit[i];
                 out.command.torque[i] = (-self.p.kd_safe * v).clamp(-lim, lim);
             }
@@ -255,6 +285,7 @@ impl Servo {
         let fallen = s.flags & sensor_flags::FALLEN != 0;
         let crossed = self.prev_roll_rate > 0.0
             && roll_rate <= 0.0
+            && psi_roll > 0.0
             && self.t >= self.p.ramp_s
             && self.t - self.last_section_t >= self.p.section_refractory_s;
         self.prev_roll_rate = roll_rate;

@@ -1,1 +1,196 @@
-fn main() {}
+//! `cb-sim`: the physics process and clock master of the group.
+//!
+//! * lockstep: publishes the state of tick k, waits for the joint command of tick k (spin,
+//!   then yield, then nap; see `cb_runtime::lockstep`), steps, publishes tick k+1. Without a
+//!   servo it keeps re-publishing the current state every 100 ms: time stands still.
+//! * realtime: a 1 kHz absolute-deadline loop; each cycle applies the newest command. When no
+//!   command came for [`HOLD_AFTER_TICKS`], the sim holds the robot passively (a stiff PD to the
+//!   initial posture, like a parked hydraulic robot's locked valves) and keeps publishing.
+
+use anyhow::{Context, Result};
+use cb_runtime::lockstep::{wait_for, WaitPolicy};
+use cb_runtime::member::Heartbeater;
+use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
+use cb_runtime::{rt, signals, MemberEnv, Mode};
+use cb_shm_types::{
+    member_state, sim_command, JointCommand, LoopStats, SensorState, SimControl, N_JOINTS,
+};
+use cb_sim::{Model, Sim, SimConfig};
+use clap::Parser;
+use std::path::PathBuf;
+
+/// Realtime: ticks without a command before the passive hold takes over (20 ms, chosen here).
+const HOLD_AFTER_TICKS: u64 = 20;
+/// Gains of the passive hold, N·m/rad and N·m·s/rad (chosen here).
+const HOLD_KP: f64 = 2000.0;
+const HOLD_KD: f64 = 50.0;
+
+#[derive(Parser)]
+#[command(about = "The simulated CB biped (rapier3d), 1 kHz clock master")]
+struct Args {
+    /// URDF of the robot (default: the embedded assets/cb_biped.urdf).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// rapier solver iterations.
+    #[arg(long)]
+    iterations: Option<usize>,
+    /// Initial joint perturbation, rad (standard deviation).
+    #[arg(long, default_value_t = 0.0)]
+    perturbation: f64,
+    /// Seed of the initial perturbation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+}
+
+fn hold_torque(sim: &Sim, s: &SensorState) -> [f64; N_JOINTS] {
+    let q0 = sim.config().initial_posture;
+    let mut t = [0.0; N_JOINTS];
+    for i in 0..N_JOINTS {
+        t[i] = HOLD_KP * (q0[i] - s.joint_pos[i]) - HOLD_KD * s.joint_vel[i];
+    }
+    t
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    signals::install();
+    let env = MemberEnv::from_env("sim").map_err(anyhow::Error::msg)?;
+    let model = match &args.model {
+        Some(p) => Model::load(p)?,
+        None => Model::parse(cb_sim::DEFAULT_URDF, "assets/cb_biped.urdf (embedded)")?,
+    };
+    let mut cfg = SimConfig::default();
+    if let Some(n) = args.iterations {
+        cfg = cfg.with_solver_iterations(n);
+    }
+    let mut sim = Sim::new(model, cfg).context("building the simulation")?;
+    if args.perturbation > 0.0 {
+        sim.reset(args.perturbation, args.seed)?;
+    }
+    let rt = rt::configure(env.rt);
+    if let Some(w) = rt.warning_line() {
+        eprintln!("[{}] {w}", env.member);
+    }
+    let ctx = env.connect().context("joining the group")?;
+    let mut sensor_pub = ctx.publisher::<SensorState>()?;
+    let mut stats_pub = ctx.publisher::<LoopStats>()?;
+    let mut command_sub = ctx.subscriber::<JointCommand>(64)?;
+    let mut control_sub = ctx.subscriber::<SimControl>(64)?;
+    let mut hb = Heartbeater::new(&ctx)?;
+    let total_ticks = env
+        .duration_s
+        .map_or(u64::MAX, |d| (d / sim.config().dt).round() as u64);
+    let mut ticks: u64 = 0; // ticks stepped in this run (across resets)
+    let mut state = sim.state();
+    hb.beat(member_state::RUNNING, 0, true)?;
+
+    let handle_control = |sim: &mut Sim,
+                          control_sub: &mut cb_runtime::Subscriber<SimControl>|
+     -> Result<Option<SensorState>> {
+        let mut out = None;
+        while let Some(c) = control_sub.receive()? {
+            if c.command == sim_command::RESET {
+                let p = if c.perturbation.is_finite() {
+                    c.perturbation.clamp(0.0, 0.2)
+                } else {
+                    0.0
+                };
+                out = Some(sim.reset(p, u64::from(c.seed))?);
+            }
+        }
+        Ok(out)
+    };
+
+    match env.mode {
+        Mode::Lockstep => {
+            let policy = WaitPolicy::default();
+            let mut meter = CycleMeter::new();
+            // Ticks are numbered across resets so every stream stays monotonic.
+            sensor_pub.publish(state, ticks)?;
+            while ticks < total_ticks && !signals::terminate_requested() {
+                let want = ticks;
+                let cmd = wait_for(
+                    &policy,
+                    || match command_sub.receive() {
+                        Ok(Some(c)) if c.header.tick == want => Some(Ok(c)),
+                        Ok(_) => None,
+                        Err(e) => Some(Err(e)),
+                    },
+                    |waited| waited > 100_000_000 || signals::terminate_requested(),
+                );
+                match cmd {
+                    Some(c) => {
+                        let c = c?;
+                        meter.start();
+                        if let Some(s) = handle_control(&mut sim, &mut control_sub)? {
+                            state = s;
+                        } else {
+                            state = sim.step(&c.torque);
+                        }
+                        ticks += 1;
+                        sensor_pub.publish(state, ticks)?;
+                        meter.end();
+                        if ticks % 1000 == 0 {
+                            stats_pub
+                                .publish(meter.stats(&env.member, command_sub.missed()), ticks)?;
+                        }
+                    }
+                    None => {
+                        // No servo: time stands still; keep the state visible.
+                        if let Some(s) = handle_control(&mut sim, &mut control_sub)? {
+                            state = s;
+                        }
+                        sensor_pub.publish(state, ticks)?;
+                    }
+                }
+                hb.beat(member_state::RUNNING, ticks, false)?;
+            }
+            stats_pub.publish(meter.stats(&env.member, command_sub.missed()), ticks)?;
+        }
+        Mode::Realtime => {
+            let mut lp = PeriodicLoop::new(1_000_000);
+            let mut last_cmd_tick = 0u64;
+            let mut torque = [0.0; N_JOINTS];
+            let mut have_cmd = false;
+            while ticks < total_ticks && !signals::terminate_requested() {
+                let w = lp.wait();
+                if let Some(c) = command_sub.latest()? {
+                    torque = c.torque;
+                    last_cmd_tick = ticks;
+                    have_cmd = true;
+                }
+                if let Some(s) = handle_control(&mut sim, &mut control_sub)? {
+                    state = s;
+                }
+                let t = if have_cmd && ticks - last_cmd_tick <= HOLD_AFTER_TICKS {
+                    torque
+                } else {
+                    hold_torque(&sim, &state)
+                };
+                state = sim.step(&t);
+                ticks += 1 + w.skipped;
+                sensor_pub.publish(state, ticks)?;
+                lp.end_cycle();
+                hb.beat(member_state::RUNNING, ticks, false)?;
+                if ticks % 1000 == 0 {
+                    stats_pub.publish(
+                        lp.stats(&env.member, command_sub.missed(), rt.fifo, rt.memory_locked),
+                        ticks,
+                    )?;
+                }
+            }
+            stats_pub.publish(
+                lp.stats(&env.member, command_sub.missed(), rt.fifo, rt.memory_locked),
+                ticks,
+            )?;
+        }
+    }
+    eprintln!(
+        "[{}] {} ticks, robot time {:.3} s, {} commands rejected",
+        env.member,
+        ticks,
+        state.time_s,
+        sim.rejected_commands()
+    );
+    Ok(())
+}

@@ -95,10 +95,11 @@ impl Model {
 
     /// Parses and checks URDF text; `source` names it in errors.
     pub fn parse(urdf: &str, source: &str) -> Result<Self, ModelError> {
-        let robot = rapier3d_urdf::urdf_rs::read_from_string(urdf).map_err(|e| ModelError::Malformed {
-            file: source.into(),
-            detail: e.to_string(),
-        })?;
+        let robot =
+            rapier3d_urdf::urdf_rs::read_from_string(urdf).map_err(|e| ModelError::Malformed {
+                file: source.into(),
+                detail: e.to_string(),
+            })?;
         let mut limits = [JointLimits {
             lower: 0.0,
             upper: 0.0,
@@ -106,11 +107,15 @@ impl Model {
             velocity: 0.0,
         }; N_JOINTS];
         for (i, name) in JOINT_NAMES.iter().enumerate() {
-            let j = robot.joints.iter().find(|j| j.name == *name).ok_or_else(|| ModelError::MissingJoint {
-                file: source.into(),
-                joint: (*name).into(),
-                expected: JOINT_NAMES.join(", "),
-            })?;
+            let j = robot
+                .joints
+                .iter()
+                .find(|j| j.name == *name)
+                .ok_or_else(|| ModelError::MissingJoint {
+                    file: source.into(),
+                    joint: (*name).into(),
+                    expected: JOINT_NAMES.join(", "),
+                })?;
             if !matches!(j.joint_type, rapier3d_urdf::urdf_rs::JointType::Revolute) {
                 return Err(ModelError::BadJoint {
                     file: source.into(),
@@ -168,13 +173,19 @@ mod tests {
     #[test]
     fn the_shipped_model_loads_with_the_cb_mass() {
         let m = Model::parse(DEFAULT_URDF, "cb_biped.urdf").unwrap();
-        assert!((m.total_mass() - 95.0).abs() < 0.5, "mass {}", m.total_mass());
+        assert!(
+            (m.total_mass() - 95.0).abs() < 0.5,
+            "mass {}",
+            m.total_mass()
+        );
         assert!(m.limits.iter().all(|l| l.effort > 0.0));
     }
 
     #[test]
     fn a_malformed_urdf_and_a_missing_joint_are_named() {
-        let e = Model::parse("<robot name='x'><link", "bad.urdf").unwrap_err().to_string();
+        let e = Model::parse("<robot name='x'><link", "bad.urdf")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("bad.urdf") && e.contains("malformed"), "{e}");
         let no_knee = DEFAULT_URDF.replace("name=\"l_knee_pitch\"", "name=\"l_knee\"");
         let e = Model::parse(&no_knee, "cb.urdf").unwrap_err().to_string();

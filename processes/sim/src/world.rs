@@ -144,7 +144,11 @@ fn rpy_rates(rpy: [f64; 3], w: [f64; 3]) -> [f64; 3] {
         r02 * w[0] + r12 * w[1] + r22 * w[2],
     ];
     // Euler-rate kinematics for ZYX.
-    let cp_safe = if cp.abs() < 1e-6 { 1e-6f64.copysign(cp) } else { cp };
+    let cp_safe = if cp.abs() < 1e-6 {
+        1e-6f64.copysign(cp)
+    } else {
+        cp
+    };
     let rdot = wb[0] + (sr * wb[1] + cr * wb[2]) * sp / cp_safe;
     let pdot = cr * wb[1] - sr * wb[2];
     let ydot = (sr * wb[1] + cr * wb[2]) / cp_safe;
@@ -166,7 +170,10 @@ impl Sim {
 
     /// The default model with the default configuration.
     pub fn default_robot() -> Result<Self, SimError> {
-        Self::new(Model::parse(crate::model::DEFAULT_URDF, "cb_biped.urdf")?, SimConfig::default())
+        Self::new(
+            Model::parse(crate::model::DEFAULT_URDF, "cb_biped.urdf")?,
+            SimConfig::default(),
+        )
     }
 
     fn build(model: Model, cfg: SimConfig, offsets: [f64; N_JOINTS]) -> Result<Self, SimError> {
@@ -188,7 +195,9 @@ impl Sim {
             apply_imported_mass_props: true,
             enable_joint_collisions: false,
             make_roots_fixed: false,
-            collider_blueprint: ColliderBuilder::default().density(0.0).friction(cfg.friction as Real),
+            collider_blueprint: ColliderBuilder::default()
+                .density(0.0)
+                .friction(cfg.friction as Real),
             rigid_body_blueprint: RigidBodyBuilder::dynamic().can_sleep(false),
             ..Default::default()
         };
@@ -205,7 +214,10 @@ impl Sim {
             .map(|j| {
                 let uj = &model.robot.joints[j.urdf_joint_index];
                 let a = uj.axis.xyz.0;
-                (uj.name.clone(), Vector::new(a[0] as Real, a[1] as Real, a[2] as Real))
+                (
+                    uj.name.clone(),
+                    Vector::new(a[0] as Real, a[1] as Real, a[2] as Real),
+                )
             })
             .collect();
         let handles = urdf_robot.insert_using_multibody_joints(
@@ -253,9 +265,13 @@ impl Sim {
                 .multibody_joints
                 .rigid_body_link(hj.link2)
                 .copied()
-                .ok_or_else(|| SimError::Build(format!("joint `{name}` is not a multibody joint")))?;
+                .ok_or_else(|| {
+                    SimError::Build(format!("joint `{name}` is not a multibody joint"))
+                })?;
             if child_link.multibody != mb_index {
-                return Err(SimError::Build(format!("joint `{name}` is in another multibody")));
+                return Err(SimError::Build(format!(
+                    "joint `{name}` is in another multibody"
+                )));
             }
             let mb = world
                 .multibody_joints
@@ -296,8 +312,11 @@ impl Sim {
         let mut min_z = f32::INFINITY;
         for &f in &feet {
             let co = &world.colliders[f];
-            let parent = co.parent().ok_or_else(|| SimError::Build("foot collider has no body".into()))?;
-            let pose = *world.bodies[parent].position() * *co.position_wrt_parent().unwrap_or(&Pose::IDENTITY);
+            let parent = co
+                .parent()
+                .ok_or_else(|| SimError::Build("foot collider has no body".into()))?;
+            let pose = *world.bodies[parent].position()
+                * *co.position_wrt_parent().unwrap_or(&Pose::IDENTITY);
             let he = co
                 .shape()
                 .as_cuboid()
@@ -359,7 +378,9 @@ impl Sim {
                 // Box-Muller from two uniforms: deterministic across platforms.
                 let u1: f64 = rng.gen_range(1e-12..1.0);
                 let u2: f64 = rng.gen_range(0.0..1.0);
-                *o = perturbation * (-2.0 * u1.ln()).sqrt() * (2.0 * std::f64::consts::PI * u2).cos();
+                *o = perturbation
+                    * (-2.0 * u1.ln()).sqrt()
+                    * (2.0 * std::f64::consts::PI * u2).cos();
             }
         }
         let rejected = self.rejected;
