@@ -89,7 +89,9 @@ mod tests {
 
     #[test]
     fn stepping_pattern_matches_hand_computed_values() {
-        let p = ServoParams::stepping();
+        let mut p = ServoParams::stepping();
+        p.lift_sign = 1.0;
+        p.roll_sign = 1.0;
         let a = Amplitudes {
             hip_roll: 4f64.to_radians(),
             ankle_roll: 4f64.to_radians(),
@@ -125,6 +127,16 @@ mod tests {
         // Flat feet: hip + knee + ankle pitch is the rest sum on both legs.
         assert!((q[1] + q[2] + q[3]).abs() < 1e-12);
         assert!((q[6] + q[7] + q[8]).abs() < 1e-12);
+        // The signs flip the patterns and nothing else.
+        p.lift_sign = -1.0;
+        p.roll_sign = -1.0;
+        let q2 = desired_angles(&p, &a, &phase);
+        for i in 0..N_JOINTS {
+            assert!(
+                (q2[i] - p.rest[i] + (q[i] - p.rest[i])).abs() < 1e-12,
+                "joint {i}"
+            );
+        }
     }
 
     #[test]
