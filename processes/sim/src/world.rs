@@ -35,6 +35,8 @@ pub struct SimConfig {
     pub initial_posture: [f64; N_JOINTS],
     /// Gravity, m/s² (downwards).
     pub gravity: f64,
+    /// Continuous collision detection. Off: nothing on the robot moves its own size in 1 ms.
+    pub ccd: bool,
 }
 
 impl Default for SimConfig {
@@ -49,6 +51,7 @@ impl Default for SimConfig {
             fall_tilt: 0.7,
             initial_posture: REST_POSTURE,
             gravity: 9.81,
+            ccd: false,
         }
     }
 }
@@ -181,6 +184,9 @@ impl Sim {
         world.gravity = Vector::new(0.0, 0.0, -cfg.gravity as Real);
         world.integration_parameters.dt = cfg.dt as Real;
         world.integration_parameters.num_solver_iterations = cfg.solver_iterations.max(1);
+        if !cfg.ccd {
+            world.integration_parameters.max_ccd_substeps = 0;
+        }
 
         let ground = world.colliders.insert(
             ColliderBuilder::cuboid(50.0, 50.0, 0.5)
@@ -532,7 +538,7 @@ impl Sim {
                 if let PairContacts::Rigid(rc) = &pair.contacts {
                     let ground_is_1 = pair.collider1 == self.ground;
                     let c1 = &self.world.colliders[pair.collider1];
-                    for man in &rc.manifolds {
+                    for man in rc.solver_manifolds() {
                         for pt in &man.points {
                             let f = pt.data.impulse as f64 * inv_dt;
                             if f <= 0.0 {

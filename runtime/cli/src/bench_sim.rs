@@ -1,7 +1,153 @@
-//! `cb bench sim` (filled in with the sim issue).
+//! `cb bench sim`: the cost of one 1 ms physics step of the biped standing in contact, the
+//! real-time factor on one core, the lockstep throughput of sim + servo as separate processes,
+//! and, where the Python package `mujoco` is installed, the same robot in MuJoCo in the same
+//! run (`runtime/cli/bench/mujoco_biped.py`, same dt, same gains).
 
-use anyhow::Result;
+use crate::stats;
+use anyhow::{Context, Result};
+use cb_runtime::clock::monotonic_ns;
+use cb_runtime::launch::LaunchFile;
+use cb_runtime::supervisor::{RunOptions, Supervisor};
+use cb_runtime::Histogram;
+use cb_servo::{Servo, ServoParams};
+use cb_shm_types::N_JOINTS;
+use cb_sim::{Model, Sim, SimConfig, DEFAULT_URDF, REST_POSTURE};
+use serde_json::{json, Value};
+use std::path::Path;
 
-pub fn run(_steps: usize, _iterations: Option<usize>, _json: bool) -> Result<()> {
-    anyhow::bail!("cb bench sim: not built yet")
+/// Times `steps` steps of the standing biped (PD hold of the rest posture, kp 2000, kd 50).
+fn step_cost(steps: usize, iterations: Option<usize>) -> Result<(Histogram, usize)> {
+    let mut cfg = SimConfig::default();
+    if let Some(n) = iterations {
+        cfg = cfg.with_solver_iterations(n);
+    }
+    let iters = cfg.solver_iterations;
+    let mut sim = Sim::new(Model::parse(DEFAULT_URDF, "cb_biped.urdf")?, cfg)?;
+    let mut s = sim.state();
+    let mut h = Histogram::new();
+    for k in 0..steps + 500 {
+        let mut tau = [0.0; N_JOINTS];
+        for i in 0..N_JOINTS {
+            tau[i] = 2000.0 * (REST_POSTURE[i] - s.joint_pos[i]) - 50.0 * s.joint_vel[i];
+        }
+        let t0 = monotonic_ns();
+        s = sim.step(&tau);
+        let dt = monotonic_ns() - t0;
+        if k >= 500 {
+            h.record(dt);
+        }
+    }
+    anyhow::ensure!(s.foot_force[0] + s.foot_force[1] > 0.9 * sim.total_mass() * 9.81, "the robot is not standing in contact");
+    Ok((h, iters))
+}
+
+/// The servo core's cost per tick while stepping, ns.
+fn servo_cost(steps: usize) -> Result<Histogram> {
+    let mut sim = Sim::default_robot()?;
+    let mut servo = Servo::new(ServoParams::stepping());
+    let mut s = sim.state();
+    let mut h = Histogram::new();
+    for _ in 0..steps {
+        let t0 = monotonic_ns();
+        let out = servo.step(Some(&s));
+        h.record(monotonic_ns() - t0);
+        s = sim.step(&out.command.torque);
+    }
+    Ok(h)
+}
+
+/// Lockstep throughput of `cb-sim` and `servo_binary` as separate processes, ticks/s.
+fn lockstep_throughput(servo_member: &str, seconds: f64) -> Result<f64> {
+    let group = format!("bsim{}{}", std::process::id(), servo_member.len());
+    let src = format!(
+        r#"group = "{group}"
+mode = "lockstep"
+[[member]]
+name = "sim"
+binary = "cb-sim"
+clock_master = true
+[[member]]
+name = "servo"
+binary = "{servo_member}"
+after = ["sim"]
+"#
+    );
+    let lf = LaunchFile::parse(&src, Path::new("<bench>"))?;
+    let sup = Supervisor::new(lf, RunOptions { duration_s: Some(seconds), ..Default::default() })?;
+    // Measure from the group being up to the clock master's exit: the summary's robot ticks
+    // over the wall time of the run minus start-up.
+    let t0 = monotonic_ns();
+    let summary = sup.run().context("lockstep run")?;
+    let wall = (monotonic_ns() - t0) as f64 * 1e-9;
+    let up = summary["events"]
+        .as_array()
+        .and_then(|ev| ev.iter().find(|e| e["what"] == "up"))
+        .and_then(|e| e["stamp_ns"].as_u64())
+        .map_or(0.0, |s| (s.saturating_sub(t0)) as f64 * 1e-9);
+    let exit = summary["events"]
+        .as_array()
+        .and_then(|ev| ev.iter().find(|e| e["member"] == "sim" && e["what"] == "exited"))
+        .and_then(|e| e["stamp_ns"].as_u64())
+        .map_or(wall, |s| (s.saturating_sub(t0)) as f64 * 1e-9);
+    let ticks = summary["ticks"].as_f64().unwrap_or(seconds * 1000.0);
+    Ok(ticks / (exit - up).max(1e-6))
+}
+
+/// Runs the MuJoCo twin if Python and the `mujoco` package are there: its p50/p99 step µs.
+fn mujoco(steps: usize) -> Option<(f64, f64)> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/mujoco_biped.py");
+    if !script.is_file() {
+        return None;
+    }
+    let o = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(steps.to_string())
+        .output()
+        .ok()?;
+    if !o.status.success() {
+        return None;
+    }
+    let v: Value = serde_json::from_slice(&o.stdout).ok()?;
+    Some((v["step_us_p50"].as_f64()?, v["step_us_p99"].as_f64()?))
+}
+
+pub fn run(steps: usize, iterations: Option<usize>, as_json: bool) -> Result<()> {
+    let (h, iters) = step_cost(steps.max(100), iterations)?;
+    let servo = servo_cost(steps.max(100))?;
+    let rtf = 1e6 / (h.mean() / 1e3) / 1e3; // 1 ms of robot time per mean step
+    let trivial = lockstep_throughput("cb-echo", 5.0)?;
+    let full = lockstep_throughput("cb-servo", 5.0)?;
+    let mj = mujoco(steps.max(100));
+    let p50 = h.percentile(50.0) as f64 / 1e3;
+    let v = stats::merge(&[
+        stats::keys("step", &h),
+        json!({
+            "solver_iterations": iters,
+            "steps": steps,
+            "realtime_factor": rtf,
+            "servo_step_ns_p50": servo.percentile(50.0),
+            "servo_step_ns_p99": servo.percentile(99.0),
+            "lockstep_ticks_per_s": trivial,
+            "lockstep_ticks_per_s_with_servo": full,
+            "lockstep_realtime_factor": trivial / 1000.0,
+            "mujoco_step_us_p50": mj.map(|m| m.0),
+            "mujoco_ratio": mj.map(|m| p50 / m.0),
+        }),
+    ]);
+    if as_json {
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        println!("rapier step of the standing biped, {iters} solver iteration(s), {steps} steps");
+        println!("{}", stats::header());
+        println!("{}", stats::row("physics step (1 ms)", &h));
+        println!("{}", stats::row("servo core step", &servo));
+        println!("real-time factor (one core): {rtf:.1}x");
+        println!("lockstep sim + trivial servo (2 processes): {trivial:.0} ticks/s ({:.1}x real time)", trivial / 1000.0);
+        println!("lockstep sim + cb-servo (2 processes):      {full:.0} ticks/s ({:.1}x real time)", full / 1000.0);
+        match mj {
+            Some((m50, _)) => println!("MuJoCo twin: {m50:.2} µs p50; rapier/MuJoCo = {:.2}x", p50 / m50),
+            None => println!("MuJoCo twin: not run (python3 with the `mujoco` package not found); mujoco_ratio = null"),
+        }
+    }
+    Ok(())
 }
