@@ -1,1 +1,763 @@
+//! Kernel dimension reduction (Fukumizu, Bach & Jordan, JMLR 2004 / Ann. Stat. 2009), as used
+//! by Morimoto et al. (ICRA 2008, Sec. III-A), with gradient-based KDR (Fukumizu & Leng, JASA
+//! 2014), a seeded random-projection baseline and a cross-validated choice of the dimension.
+//!
+//! # The problem
+//! Given samples x_i ∈ R^M (optionally with pass-through inputs u_i ∈ R^p that are kept as they
+//! are, like the policy output u of the paper's eq. 1) and responses y_i ∈ R^q, find B ∈ R^{M×d},
+//! BᵀB = I, such that y is explained by z = [Bᵀx, u] as well as by [x, u]. KDR minimises
+//!
+//! J(B) = Tr[ K_Y^c (K_Z^c + N·ε·I)^{-1} ]       (paper eq. 6)
+//!
+//! with centred Gram matrices K^c = H K H, H = I − 11ᵀ/N (eq. 7).
+//!
+//! # Kernel convention
+//! Gaussian kernels k(a, b) = exp(−‖a − b‖² / (2 s²)) — the paper's eq. 8 — for Z and for Y. A
+//! width `s` given by the user always means this `s`.
+//!
+//! # Defaults
+//! * Inputs standardised (each column of X, U and Y to zero mean and unit variance) unless
+//!   [`KdrOptions::standardize`] is false. B is then a basis in the standardised coordinates;
+//!   [`Standardizer`] maps raw data there.
+//! * Widths by the median heuristic: s_x = 0.5 × the median pairwise distance of the
+//!   standardised X × √(d/M) (√(d/M): the typical distance after projecting to d of M
+//!   dimensions; 0.5: [`SIGMA_X_FACTOR`]), s_y = median pairwise distance of Y.
+//! * ε = 1e-3 (chosen here; N·ε = 0.2 at N = 200).
+//!
+//! # Optimisation
+//! Steepest descent on the Stiefel manifold: the Euclidean gradient (analytic, [`gradient`]) is
+//! projected to the tangent space at B, a backtracking (Armijo) line search picks the step, and
+//! the QR retraction returns to the manifold. The kernel width is annealed from
+//! [`KdrOptions::anneal_start`]·s_x down to s_x; the objective never increases across accepted
+//! steps at a fixed width. Several restarts (random orthonormal, and gKDR) keep the best.
 
+#![deny(missing_docs)]
+
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+pub mod dimension;
+pub mod lowrank;
+
+/// Errors: bad input never produces a B.
+#[derive(Debug, thiserror::Error, PartialEq)]
+pub enum KdrError {
+    /// A value is NaN or infinite.
+    #[error("{what} has a non-finite value at row {row}, column {col}")]
+    NonFinite {
+        /// Which matrix.
+        what: &'static str,
+        /// Row (0-based).
+        row: usize,
+        /// Column (0-based).
+        col: usize,
+    },
+    /// Too few samples for the dimension.
+    #[error("{n} samples are too few for d = {d} (need at least 2·d and 4)")]
+    TooFewSamples {
+        /// Samples.
+        n: usize,
+        /// Dimension.
+        d: usize,
+    },
+    /// X and Y (or U) have different numbers of rows.
+    #[error("row counts differ: X has {x}, {other_name} has {other}")]
+    RowMismatch {
+        /// X rows.
+        x: usize,
+        /// The other matrix.
+        other_name: &'static str,
+        /// Its rows.
+        other: usize,
+    },
+    /// A column does not vary (standardising would divide by zero).
+    #[error("{what} column {col} is constant")]
+    ConstantColumn {
+        /// Which matrix.
+        what: &'static str,
+        /// Column.
+        col: usize,
+    },
+    /// d is zero or larger than the input dimension.
+    #[error("d = {d} must be between 1 and the input dimension M = {m}")]
+    BadDimension {
+        /// Requested d.
+        d: usize,
+        /// Input dimension.
+        m: usize,
+    },
+    /// The data set is empty.
+    #[error("{0} is empty")]
+    Empty(&'static str),
+    /// An option is out of range.
+    #[error("invalid option: {0}")]
+    BadOption(String),
+}
+
+/// Which estimator to use.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Method {
+    /// The iterative KDR of eq. 6 on the Stiefel manifold.
+    Kdr,
+    /// Gradient-based KDR (closed form, eigenvectors).
+    Gkdr,
+}
+
+/// Options of a fit. Defaults: see the crate docs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct KdrOptions {
+    /// Feature dimension d.
+    pub dim: usize,
+    /// Estimator.
+    pub method: Method,
+    /// Kernel width on Z (eq. 8's s); `None`: median heuristic.
+    pub sigma_x: Option<f64>,
+    /// Kernel width on Y; `None`: median heuristic.
+    pub sigma_y: Option<f64>,
+    /// Regularisation ε (eq. 6).
+    pub eps: f64,
+    /// Random restarts (besides the gKDR start).
+    pub restarts: usize,
+    /// Seed of the random starts.
+    pub seed: u64,
+    /// Standardise inputs.
+    pub standardize: bool,
+    /// Iterations per annealing stage, at most.
+    pub max_iter: usize,
+    /// Annealing: the first stage's width is this many times the final one (1: no annealing).
+    pub anneal_start: f64,
+    /// Number of annealing stages.
+    pub anneal_stages: usize,
+    /// Convergence: stop a stage when the relative decrease of J is below this.
+    pub tol: f64,
+    /// Use the low-rank (incomplete Cholesky) route for N at or above this (0: never).
+    pub lowrank_from: usize,
+}
+
+impl Default for KdrOptions {
+    fn default() -> Self {
+        Self {
+            dim: 1,
+            method: Method::Kdr,
+            sigma_x: None,
+            sigma_y: None,
+            eps: 1e-3,
+            restarts: 2,
+            seed: 0,
+            standardize: true,
+            max_iter: 60,
+            anneal_start: 3.0,
+            anneal_stages: 3,
+            tol: 1e-6,
+            lowrank_from: 1000,
+        }
+    }
+}
+
+/// Column means and scales; maps raw data to the standardised coordinates B lives in.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Standardizer {
+    /// Column means.
+    pub mean: Vec<f64>,
+    /// Column standard deviations (1 where standardising is off).
+    pub scale: Vec<f64>,
+}
+
+impl Standardizer {
+    /// Fits to the columns of `m` (`what` names it in errors). `standardize = false` gives the
+    /// identity map.
+    pub fn fit(m: &DMatrix<f64>, what: &'static str, standardize: bool) -> Result<Self, KdrError> {
+        let n = m.nrows() as f64;
+        let mut mean = vec![0.0; m.ncols()];
+        let mut scale = vec![1.0; m.ncols()];
+        for c in 0..m.ncols() {
+            let col = m.column(c);
+            let mu = col.sum() / n;
+            let var = col.iter().map(|v| (v - mu).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+            if var.sqrt() <= 1e-12 * (1.0 + mu.abs()) {
+                return Err(KdrError::ConstantColumn { what, col: c });
+            }
+            if standardize {
+                mean[c] = mu;
+                scale[c] = var.sqrt();
+            }
+        }
+        Ok(Self { mean, scale })
+    }
+
+    /// Applies the map to `m`.
+    pub fn apply(&self, m: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut out = m.clone();
+        for c in 0..m.ncols() {
+            for r in 0..m.nrows() {
+                out[(r, c)] = (m[(r, c)] - self.mean[c]) / self.scale[c];
+            }
+        }
+        out
+    }
+
+    /// Applies the map to one row.
+    pub fn apply_row(&self, x: &[f64]) -> Vec<f64> {
+        x.iter()
+            .enumerate()
+            .map(|(c, v)| (v - self.mean[c]) / self.scale[c])
+            .collect()
+    }
+}
+
+/// The result of a fit.
+#[derive(Debug, Clone)]
+pub struct KdrFit {
+    /// The projection, M×d, BᵀB = I, in standardised coordinates.
+    pub b: DMatrix<f64>,
+    /// J(B) at the final width.
+    pub objective: f64,
+    /// Kernel width on Z used at the end.
+    pub sigma_x: f64,
+    /// Kernel width on Y.
+    pub sigma_y: f64,
+    /// The input map (apply it to raw x before projecting).
+    pub x_map: Standardizer,
+    /// Objective after every accepted step of the best run, at the final width's stage only.
+    pub trace: Vec<f64>,
+    /// Iterations run in total (all stages and restarts).
+    pub iterations: usize,
+}
+
+impl KdrFit {
+    /// Features z = Bᵀ·standardise(x) of raw rows `x` (N×M).
+    pub fn transform(&self, x: &DMatrix<f64>) -> DMatrix<f64> {
+        self.x_map.apply(x) * &self.b
+    }
+}
+
+fn check_finite(m: &DMatrix<f64>, what: &'static str) -> Result<(), KdrError> {
+    for c in 0..m.ncols() {
+        for r in 0..m.nrows() {
+            if !m[(r, c)].is_finite() {
+                return Err(KdrError::NonFinite {
+                    what,
+                    row: r,
+                    col: c,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Validates a data set for a d-dimensional fit.
+pub fn validate(
+    x: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    u: Option<&DMatrix<f64>>,
+    d: usize,
+) -> Result<(), KdrError> {
+    if x.nrows() == 0 || x.ncols() == 0 {
+        return Err(KdrError::Empty("X"));
+    }
+    if y.nrows() == 0 || y.ncols() == 0 {
+        return Err(KdrError::Empty("Y"));
+    }
+    if y.nrows() != x.nrows() {
+        return Err(KdrError::RowMismatch {
+            x: x.nrows(),
+            other_name: "Y",
+            other: y.nrows(),
+        });
+    }
+    if let Some(u) = u {
+        if u.nrows() != x.nrows() {
+            return Err(KdrError::RowMismatch {
+                x: x.nrows(),
+                other_name: "U",
+                other: u.nrows(),
+            });
+        }
+        check_finite(u, "U")?;
+    }
+    check_finite(x, "X")?;
+    check_finite(y, "Y")?;
+    if d == 0 || d > x.ncols() {
+        return Err(KdrError::BadDimension { d, m: x.ncols() });
+    }
+    if x.nrows() < (2 * d).max(4) {
+        return Err(KdrError::TooFewSamples { n: x.nrows(), d });
+    }
+    Ok(())
+}
+
+/// Squared pairwise distances of the rows of `z`.
+pub(crate) fn sq_dists(z: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = z.nrows();
+    let mut d = DMatrix::zeros(n, n);
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let mut s = 0.0;
+            for c in 0..z.ncols() {
+                let t = z[(i, c)] - z[(j, c)];
+                s += t * t;
+            }
+            d[(i, j)] = s;
+            d[(j, i)] = s;
+        }
+    }
+    d
+}
+
+/// Median of the pairwise distances of the rows of `z` (the median heuristic).
+pub fn median_distance(z: &DMatrix<f64>) -> f64 {
+    let d = sq_dists(z);
+    let n = z.nrows();
+    let mut v: Vec<f64> = Vec::with_capacity(n * (n - 1) / 2);
+    for i in 0..n {
+        for j in (i + 1)..n {
+            v.push(d[(i, j)].sqrt());
+        }
+    }
+    if v.is_empty() {
+        return 1.0;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let m = v[v.len() / 2];
+    if m > 0.0 {
+        m
+    } else {
+        1.0
+    }
+}
+
+/// The median-heuristic width on Z is this fraction of the projected median distance: on
+/// synthetic central-subspace problems (N = 200, M = 10, d = 2) 0.5 halves the subspace error
+/// of 1.0 (examples/sweep.rs; chosen here).
+pub const SIGMA_X_FACTOR: f64 = 0.5;
+
+/// gKDR's width per round as a fraction of the round's median distance (chosen here, see
+/// examples/gsweep.rs).
+pub const GKDR_SIGMA_FACTOR: f64 = 1.0;
+
+/// gKDR's regularisation ε (chosen here: examples/gsweep.rs, best of 1e-6..1e-3 on N = 200,
+/// M = 10 synthetic problems).
+pub const GKDR_EPS: f64 = 1e-4;
+
+/// Gaussian Gram matrix exp(−D/(2s²)) of squared distances `d2`.
+pub(crate) fn gram(d2: &DMatrix<f64>, s: f64) -> DMatrix<f64> {
+    let c = -0.5 / (s * s);
+    d2.map(|v| (c * v).exp())
+}
+
+/// H K H.
+pub(crate) fn center(k: &DMatrix<f64>) -> DMatrix<f64> {
+    let n = k.nrows();
+    let nf = n as f64;
+    let row_means: Vec<f64> = (0..n).map(|i| k.row(i).sum() / nf).collect();
+    let col_means: Vec<f64> = (0..n).map(|j| k.column(j).sum() / nf).collect();
+    let all = row_means.iter().sum::<f64>() / nf;
+    DMatrix::from_fn(n, n, |i, j| k[(i, j)] - row_means[i] - col_means[j] + all)
+}
+
+/// The fixed parts of an objective: the data, the centred K_Y and the width on Z.
+///
+/// K_Y^c enters only through a factor F (N×r, K_Y^c = F Fᵀ to a relative 1e-8, from the
+/// incomplete Cholesky of K_Y with centred columns), so every solve has r right-hand sides
+/// instead of N: J = Tr[Fᵀ R F] and R K_Y^c R = (RF)(RF)ᵀ.
+pub struct Objective {
+    x: DMatrix<f64>,
+    u_d2: Option<DMatrix<f64>>,
+    f: DMatrix<f64>,
+    sigma_x: f64,
+    eps: f64,
+}
+
+/// An objective on the Stiefel manifold: J(B) and its Euclidean gradient.
+pub trait ObjectiveFn {
+    /// J(B).
+    fn value(&self, b: &DMatrix<f64>) -> f64;
+    /// J(B) and ∂J/∂B.
+    fn value_and_gradient(&self, b: &DMatrix<f64>) -> (f64, DMatrix<f64>);
+}
+
+impl ObjectiveFn for Objective {
+    fn value(&self, b: &DMatrix<f64>) -> f64 {
+        Objective::value(self, b)
+    }
+    fn value_and_gradient(&self, b: &DMatrix<f64>) -> (f64, DMatrix<f64>) {
+        Objective::value_and_gradient(self, b)
+    }
+}
+
+impl Objective {
+    /// Objective for standardised `x` (N×M), pass-through `u`, response `y`, widths, ε.
+    pub fn new(
+        x: DMatrix<f64>,
+        u: Option<&DMatrix<f64>>,
+        y: &DMatrix<f64>,
+        sigma_x: f64,
+        sigma_y: f64,
+        eps: f64,
+    ) -> Self {
+        let f = lowrank::center_columns(&lowrank::incomplete_cholesky_tol(
+            y,
+            None,
+            sigma_y,
+            1e-8,
+            y.nrows(),
+        ));
+        Self {
+            x,
+            u_d2: u.map(sq_dists),
+            f,
+            sigma_x,
+            eps,
+        }
+    }
+
+    fn kz(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
+        let z = &self.x * b;
+        let mut d2 = sq_dists(&z);
+        if let Some(u) = &self.u_d2 {
+            d2 += u;
+        }
+        gram(&d2, self.sigma_x)
+    }
+
+    /// J(B) (eq. 6).
+    pub fn value(&self, b: &DMatrix<f64>) -> f64 {
+        let n = self.x.nrows();
+        let mut a = center(&self.kz(b));
+        for i in 0..n {
+            a[(i, i)] += n as f64 * self.eps;
+        }
+        match a.cholesky() {
+            Some(ch) => (self.f.transpose() * ch.solve(&self.f)).trace(),
+            None => f64::INFINITY,
+        }
+    }
+
+    /// J(B) and its Euclidean gradient ∂J/∂B (M×d).
+    pub fn value_and_gradient(&self, b: &DMatrix<f64>) -> (f64, DMatrix<f64>) {
+        let n = self.x.nrows();
+        let k = self.kz(b);
+        let mut a = center(&k);
+        for i in 0..n {
+            a[(i, i)] += n as f64 * self.eps;
+        }
+        let Some(ch) = a.cholesky() else {
+            return (f64::INFINITY, DMatrix::zeros(b.nrows(), b.ncols()));
+        };
+        // R F, then G = R K_Yc R = (RF)(RF)ᵀ.
+        let rf = ch.solve(&self.f);
+        let j = (self.f.transpose() * &rf).trace();
+        let g = &rf * rf.transpose();
+        // dJ = −Tr[H G H dK]; dK_ij = −K_ij/σ² · d_ij d_ijᵀ B dB ⇒
+        // ∂J/∂B = (1/σ²) Σ_ij W_ij d_ij d_ijᵀ B with W = (H G H) ∘ K, = (2/σ²) Xᵀ L X B.
+        let w = center(&g).component_mul(&k);
+        let mut lap = -w.clone();
+        for i in 0..n {
+            lap[(i, i)] += w.row(i).sum();
+        }
+        let grad =
+            (self.x.transpose() * (lap * (&self.x * b))) * (2.0 / (self.sigma_x * self.sigma_x));
+        (j, grad)
+    }
+}
+
+/// The Euclidean gradient of J at `b` (exposed for the finite-difference test).
+pub fn gradient(obj: &Objective, b: &DMatrix<f64>) -> DMatrix<f64> {
+    obj.value_and_gradient(b).1
+}
+
+/// QR retraction: the Q factor of `a` with a positive-diagonal R (so it is unique).
+pub fn orthonormalize(a: &DMatrix<f64>) -> DMatrix<f64> {
+    let qr = a.clone().qr();
+    let mut q = qr.q();
+    let r = qr.r();
+    for c in 0..q.ncols() {
+        if r[(c, c)] < 0.0 {
+            let mut col = q.column_mut(c);
+            col *= -1.0;
+        }
+    }
+    q
+}
+
+/// A random M×d matrix with orthonormal columns (Gaussian, then QR), seeded.
+pub fn random_projection(m: usize, d: usize, seed: u64) -> DMatrix<f64> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let a = DMatrix::from_fn(m, d, |_, _| StandardNormal.sample(&mut rng));
+    orthonormalize(&a)
+}
+
+/// Tangent-space projection of a Euclidean gradient at `b` on the Stiefel manifold.
+fn tangent(b: &DMatrix<f64>, g: &DMatrix<f64>) -> DMatrix<f64> {
+    let btg = b.transpose() * g;
+    let sym = (&btg + btg.transpose()) * 0.5;
+    g - b * sym
+}
+
+/// Minimises `obj` from `b0` on the Stiefel manifold (projected gradient, Armijo
+/// backtracking, QR retraction); returns (B, J, accepted-step trace, iterations). J never
+/// increases across accepted steps.
+pub fn descend(
+    obj: &impl ObjectiveFn,
+    b0: DMatrix<f64>,
+    max_iter: usize,
+    tol: f64,
+) -> (DMatrix<f64>, f64, Vec<f64>, usize) {
+    let mut b = b0;
+    let (mut j, mut g) = obj.value_and_gradient(&b);
+    let mut trace = vec![j];
+    let mut step = 0.5;
+    let mut iters = 0;
+    let mut small = 0;
+    for _ in 0..max_iter {
+        iters += 1;
+        let xi = tangent(&b, &g);
+        let gn2 = xi.norm_squared();
+        if gn2.sqrt() < 1e-10 {
+            break;
+        }
+        // Backtracking: the step is relative to the gradient's size.
+        let scale = 1.0 / gn2.sqrt();
+        let mut t = step * 2.0;
+        let mut accepted = None;
+        for _ in 0..20 {
+            let cand = orthonormalize(&(&b - &xi * (t * scale)));
+            let jc = obj.value(&cand);
+            if jc <= j - 1e-4 * t * scale * gn2 {
+                accepted = Some((cand, jc));
+                break;
+            }
+            t *= 0.5;
+        }
+        let Some((bn, jn)) = accepted else {
+            break;
+        };
+        step = t;
+        let rel = (j - jn) / j.abs().max(1e-300);
+        b = bn;
+        let (jv, gv) = obj.value_and_gradient(&b);
+        j = jv;
+        g = gv;
+        trace.push(j);
+        if rel < tol {
+            small += 1;
+            if small >= 2 {
+                break;
+            }
+        } else {
+            small = 0;
+        }
+    }
+    (b, j, trace, iters)
+}
+
+/// gKDR-i (Fukumizu & Leng 2014, Sec. 3.3): gKDR repeated while the dimension shrinks
+/// geometrically from M to d, each round re-estimating the gradients on the data projected to
+/// the previous round's subspace (the kernel regression is far better conditioned in fewer
+/// dimensions). `sigma_mult` scales the median-heuristic width of each round.
+pub fn gkdr_iterative(
+    x: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    d: usize,
+    sigma_mult: f64,
+    sigma_y: f64,
+    eps: f64,
+) -> DMatrix<f64> {
+    let m = x.ncols();
+    let mut basis = DMatrix::<f64>::identity(m, m);
+    let mut cur = m;
+    while cur > d {
+        let next = ((cur as f64 * 0.6).floor() as usize).max(d);
+        let xp = x * &basis;
+        let s = median_distance(&xp) * sigma_mult;
+        let b = gkdr_standardized(&xp, y, next, s, sigma_y, eps);
+        basis = orthonormalize(&(&basis * b));
+        cur = next;
+    }
+    basis
+}
+
+/// Gradient-based KDR on standardised data: top-d eigenvectors of
+/// M = (1/N) Σ_i ∇k(x_i)ᵀ (G_X + NεI)⁻¹ G_Y (G_X + NεI)⁻¹ ∇k(x_i) (Fukumizu & Leng 2014),
+/// with a Gaussian kernel of width `sigma_x` on the full X.
+pub fn gkdr_standardized(
+    x: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    d: usize,
+    sigma_x: f64,
+    sigma_y: f64,
+    eps: f64,
+) -> DMatrix<f64> {
+    let n = x.nrows();
+    let m = x.ncols();
+    let gx = gram(&sq_dists(x), sigma_x);
+    let gy = gram(&sq_dists(y), sigma_y);
+    let mut a = gx.clone();
+    for i in 0..n {
+        a[(i, i)] += n as f64 * eps;
+    }
+    let f = match a.cholesky() {
+        Some(ch) => {
+            let t = ch.solve(&gy);
+            ch.solve(&t.transpose())
+        }
+        None => return random_projection(m, d, 0),
+    };
+    // ∇_x k(x_j, x)|x_i = k(x_j, x_i)(x_j − x_i)/σ²: for each i an M×N matrix Ξ_i.
+    // Σ_i Ξ_i F Ξ_iᵀ; Ξ_i = (Xᵀ − x_i 1ᵀ) diag(k_i)/σ².
+    let s2 = sigma_x * sigma_x;
+    let xt = x.transpose();
+    let mut acc = DMatrix::<f64>::zeros(m, m);
+    let mut xi = DMatrix::<f64>::zeros(m, n);
+    for i in 0..n {
+        for j in 0..n {
+            let kij = gx[(i, j)] / s2;
+            for c in 0..m {
+                xi[(c, j)] = (xt[(c, j)] - xt[(c, i)]) * kij;
+            }
+        }
+        let xf = &xi * &f;
+        acc += &xf * xi.transpose();
+    }
+    acc /= n as f64;
+    let sym = (&acc + acc.transpose()) * 0.5;
+    let eig = nalgebra::SymmetricEigen::new(sym);
+    let mut idx: Vec<usize> = (0..m).collect();
+    idx.sort_by(|&p, &q| eig.eigenvalues[q].total_cmp(&eig.eigenvalues[p]));
+    let b = DMatrix::from_fn(m, d, |r, c| eig.eigenvectors[(r, idx[c])]);
+    orthonormalize(&b)
+}
+
+/// Fits B to raw `x` (N×M), optional pass-through `u` (N×p) and response `y` (N×q).
+pub fn fit(
+    x: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    u: Option<&DMatrix<f64>>,
+    opts: &KdrOptions,
+) -> Result<KdrFit, KdrError> {
+    validate(x, y, u, opts.dim)?;
+    if !(opts.eps.is_finite() && opts.eps > 0.0) {
+        return Err(KdrError::BadOption(format!(
+            "eps = {} must be positive",
+            opts.eps
+        )));
+    }
+    for (name, s) in [("sigma_x", opts.sigma_x), ("sigma_y", opts.sigma_y)] {
+        if let Some(s) = s {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(KdrError::BadOption(format!(
+                    "{name} = {s} must be positive"
+                )));
+            }
+        }
+    }
+    let d = opts.dim;
+    let m = x.ncols();
+    let x_map = Standardizer::fit(x, "X", opts.standardize)?;
+    let y_map = Standardizer::fit(y, "Y", opts.standardize)?;
+    let xs = x_map.apply(x);
+    let ys = y_map.apply(y);
+    let us = match u {
+        Some(u) => Some(Standardizer::fit(u, "U", opts.standardize)?.apply(u)),
+        None => None,
+    };
+    let med_x = median_distance(&xs);
+    let sigma_x = opts
+        .sigma_x
+        .unwrap_or(SIGMA_X_FACTOR * med_x * (d as f64 / m as f64).sqrt());
+    let sigma_y = opts.sigma_y.unwrap_or_else(|| median_distance(&ys));
+    let eps = opts.eps;
+    let g0 = match opts.sigma_x {
+        Some(s) => gkdr_standardized(&xs, &ys, d, s, sigma_y, eps),
+        None => gkdr_iterative(&xs, &ys, d, GKDR_SIGMA_FACTOR, sigma_y, GKDR_EPS),
+    };
+    if opts.method == Method::Gkdr || d == m {
+        let obj = Objective::new(xs, us.as_ref(), &ys, sigma_x, sigma_y, eps);
+        let j = obj.value(&g0);
+        return Ok(KdrFit {
+            b: g0,
+            objective: j,
+            sigma_x,
+            sigma_y,
+            x_map,
+            trace: vec![j],
+            iterations: 0,
+        });
+    }
+    let lowrank = opts.lowrank_from > 0 && x.nrows() >= opts.lowrank_from;
+    let mut starts = vec![g0];
+    for r in 0..opts.restarts {
+        starts.push(random_projection(
+            m,
+            d,
+            opts.seed.wrapping_mul(7919).wrapping_add(r as u64),
+        ));
+    }
+    let stages = opts.anneal_stages.max(1);
+    let mut best: Option<(DMatrix<f64>, f64, Vec<f64>)> = None;
+    let mut total_iters = 0;
+    for b0 in starts {
+        let mut b = b0;
+        let mut last = (0.0, Vec::new());
+        for st in 0..stages {
+            let frac = if stages == 1 {
+                1.0
+            } else {
+                st as f64 / (stages - 1) as f64
+            };
+            let factor = opts.anneal_start.max(1.0).powf(1.0 - frac);
+            let s = sigma_x * factor;
+            let (bn, j, trace, it) = if lowrank {
+                let obj =
+                    lowrank::LowRankObjective::new(xs.clone(), us.as_ref(), &ys, s, sigma_y, eps);
+                descend(&obj, b.clone(), opts.max_iter, opts.tol)
+            } else {
+                let obj = Objective::new(xs.clone(), us.as_ref(), &ys, s, sigma_y, eps);
+                descend(&obj, b.clone(), opts.max_iter, opts.tol)
+            };
+            total_iters += it;
+            b = bn;
+            last = (j, trace);
+        }
+        let better = best.as_ref().is_none_or(|(_, bj, _)| last.0 < *bj);
+        if better {
+            best = Some((b, last.0, last.1));
+        }
+    }
+    let (b, objective, trace) = best.ok_or_else(|| KdrError::BadOption("no start".into()))?;
+    Ok(KdrFit {
+        b,
+        objective,
+        sigma_x,
+        sigma_y,
+        x_map,
+        trace,
+        iterations: total_iters,
+    })
+}
+
+/// ‖P_A − P_B‖_F / √(2d): 0 for the same subspace, 1 for orthogonal ones.
+pub fn subspace_distance(a: &DMatrix<f64>, b: &DMatrix<f64>) -> f64 {
+    let qa = orthonormalize(a);
+    let qb = orthonormalize(b);
+    let pa = &qa * qa.transpose();
+    let pb = &qb * qb.transpose();
+    (pa - pb).norm() / (2.0 * a.ncols() as f64).sqrt()
+}
+
+/// Pearson correlation of two equally long vectors.
+pub fn correlation(a: &DVector<f64>, b: &DVector<f64>) -> f64 {
+    let n = a.len() as f64;
+    let (ma, mb) = (a.sum() / n, b.sum() / n);
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for i in 0..a.len() {
+        let (da, db) = (a[i] - ma, b[i] - mb);
+        sab += da * db;
+        saa += da * da;
+        sbb += db * db;
+    }
+    sab / (saa * sbb).sqrt().max(1e-300)
+}

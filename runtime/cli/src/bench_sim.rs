@@ -37,7 +37,10 @@ fn step_cost(steps: usize, iterations: Option<usize>) -> Result<(Histogram, usiz
             h.record(dt);
         }
     }
-    anyhow::ensure!(s.foot_force[0] + s.foot_force[1] > 0.9 * sim.total_mass() * 9.81, "the robot is not standing in contact");
+    anyhow::ensure!(
+        s.foot_force[0] + s.foot_force[1] > 0.9 * sim.total_mass() * 9.81,
+        "the robot is not standing in contact"
+    );
     Ok((h, iters))
 }
 
@@ -73,7 +76,13 @@ after = ["sim"]
 "#
     );
     let lf = LaunchFile::parse(&src, Path::new("<bench>"))?;
-    let sup = Supervisor::new(lf, RunOptions { duration_s: Some(seconds), ..Default::default() })?;
+    let sup = Supervisor::new(
+        lf,
+        RunOptions {
+            duration_s: Some(seconds),
+            ..Default::default()
+        },
+    )?;
     // Measure from the group being up to the clock master's exit: the summary's robot ticks
     // over the wall time of the run minus start-up.
     let t0 = monotonic_ns();
@@ -86,7 +95,10 @@ after = ["sim"]
         .map_or(0.0, |s| (s.saturating_sub(t0)) as f64 * 1e-9);
     let exit = summary["events"]
         .as_array()
-        .and_then(|ev| ev.iter().find(|e| e["member"] == "sim" && e["what"] == "exited"))
+        .and_then(|ev| {
+            ev.iter()
+                .find(|e| e["member"] == "sim" && e["what"] == "exited")
+        })
         .and_then(|e| e["stamp_ns"].as_u64())
         .map_or(wall, |s| (s.saturating_sub(t0)) as f64 * 1e-9);
     let ticks = summary["ticks"].as_f64().unwrap_or(seconds * 1000.0);
@@ -142,8 +154,14 @@ pub fn run(steps: usize, iterations: Option<usize>, as_json: bool) -> Result<()>
         println!("{}", stats::row("physics step (1 ms)", &h));
         println!("{}", stats::row("servo core step", &servo));
         println!("real-time factor (one core): {rtf:.1}x");
-        println!("lockstep sim + trivial servo (2 processes): {trivial:.0} ticks/s ({:.1}x real time)", trivial / 1000.0);
-        println!("lockstep sim + cb-servo (2 processes):      {full:.0} ticks/s ({:.1}x real time)", full / 1000.0);
+        println!(
+            "lockstep sim + trivial servo (2 processes): {trivial:.0} ticks/s ({:.1}x real time)",
+            trivial / 1000.0
+        );
+        println!(
+            "lockstep sim + cb-servo (2 processes):      {full:.0} ticks/s ({:.1}x real time)",
+            full / 1000.0
+        );
         match mj {
             Some((m50, _)) => println!("MuJoCo twin: {m50:.2} µs p50; rapier/MuJoCo = {:.2}x", p50 / m50),
             None => println!("MuJoCo twin: not run (python3 with the `mujoco` package not found); mujoco_ratio = null"),
