@@ -28,6 +28,7 @@ fn main() {
             "ankle" => p.walk_ankle_offset_deg = v,
             "kc" => p.k_c = v,
             "wstart" => p.walk_start_s = v,
+            "a_step" => p.a_step_nominal_deg = v,
             "wramp" => p.walk_ramp_s = v,
             _ => panic!("unknown {k}"),
         }

@@ -2,7 +2,10 @@
 
 mod bench_ipc;
 mod bench_sim;
+mod experiment;
 mod group;
+mod kdr_cmd;
+mod plots;
 mod stats;
 
 use anyhow::Result;
@@ -58,6 +61,69 @@ enum Cmd {
         #[command(subcommand)]
         which: BenchCmd,
     },
+    /// Kernel dimension reduction of CSV data: writes the M×d projection B.
+    Kdr {
+        /// Inputs, one row per sample (CSV, optional header).
+        #[arg(long)]
+        x: PathBuf,
+        /// Responses, one row per sample; several columns allowed.
+        #[arg(long)]
+        y: PathBuf,
+        /// Feature dimension, or `auto` (cross-validated).
+        #[arg(long, default_value = "1")]
+        dim: String,
+        /// `kdr` (iterative, eq. 6) or `gkdr` (gradient-based, closed form).
+        #[arg(long, default_value = "kdr")]
+        method: String,
+        /// Kernel width on Z: s in exp(−‖a−b‖²/(2s²)) (eq. 8). Default: median heuristic.
+        #[arg(long)]
+        sigma_x: Option<f64>,
+        /// Kernel width on Y, same convention.
+        #[arg(long)]
+        sigma_y: Option<f64>,
+        /// Regularisation ε of eq. 6 (default 1e-3).
+        #[arg(long)]
+        eps: Option<f64>,
+        /// Random restarts besides the gKDR start.
+        #[arg(long, default_value_t = 2)]
+        restarts: usize,
+        /// Seed of the random starts.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Take the inputs as given instead of standardising each column.
+        #[arg(long)]
+        no_standardize: bool,
+        /// Write the seeded random-projection baseline instead of fitting.
+        #[arg(long)]
+        random: bool,
+        /// Output CSV: M rows, d columns.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// The paper's learning experiment, in lockstep with the group's cores: CSVs, PNG plots
+    /// and summary.json in DIR.
+    Experiment {
+        /// `stepping` or `walking`.
+        task: String,
+        /// `kdr`, `random` or `both`.
+        #[arg(long, default_value = "both")]
+        features: String,
+        /// Runs per feature kind.
+        #[arg(long, default_value_t = 10)]
+        runs: usize,
+        /// Learning trials per run.
+        #[arg(long, default_value_t = 40)]
+        trials: usize,
+        /// Parallel runs.
+        #[arg(long, default_value_t = 2)]
+        jobs: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
     /// Internal: the far end of `cb bench ipc`.
     #[command(hide = true)]
     BenchPeer {
@@ -92,6 +158,12 @@ enum BenchCmd {
         #[arg(long)]
         json: bool,
     },
+    /// KDR fit time at the paper's sizes and larger, against a numpy reference.
+    Kdr {
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
 }
 
 fn main() -> Result<()> {
@@ -121,7 +193,44 @@ fn main() -> Result<()> {
                 iterations,
                 json,
             } => bench_sim::run(steps, iterations, json),
+            BenchCmd::Kdr { json } => kdr_cmd::bench(json),
         },
         Cmd::BenchPeer { kind, tag } => bench_ipc::peer(&kind, &tag),
+        Cmd::Experiment {
+            task,
+            features,
+            runs,
+            trials,
+            jobs,
+            seed,
+            out,
+        } => experiment::run(task, features, runs, trials, jobs, seed, out),
+        Cmd::Kdr {
+            x,
+            y,
+            dim,
+            method,
+            sigma_x,
+            sigma_y,
+            eps,
+            restarts,
+            seed,
+            no_standardize,
+            random,
+            out,
+        } => kdr_cmd::run(
+            x,
+            y,
+            dim,
+            method,
+            sigma_x,
+            sigma_y,
+            eps,
+            restarts,
+            seed,
+            no_standardize,
+            random,
+            out,
+        ),
     }
 }

@@ -1,0 +1,219 @@
+//! Actor-critic policy gradient with eligibility traces (Kimura & Kobayashi, ICML 1998; the
+//! paper's ref. [12]), one step per Poincaré section.
+//!
+//! * Critic: V(x) = NGnet_v(x), TD(λ): δ = r + γV(x') − V(x); e_v ← γλe_v + ∇V(x);
+//!   w_v ← w_v + α_v δ e_v.
+//! * Actor: Gaussian π(u|x) = N(μ(x), σ²), μ = NGnet_μ(x), σ = σ_min + (σ_max − σ_min)·sig(θ_σ);
+//!   e_a ← γλe_a + ∇ log π(u|x); θ ← θ + α_a δ e_a.
+//!
+//! Units: u in the caller's units (the learner uses degrees of amplitude).
+
+use crate::ngnet::NgNet;
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// Hyper-parameters (chosen here; the paper gives none).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AcConfig {
+    /// Discount γ (eq. 9).
+    pub gamma: f64,
+    /// Trace decay λ of critic and actor.
+    pub lambda: f64,
+    /// Critic learning rate α_v.
+    pub alpha_critic: f64,
+    /// Actor (mean) learning rate α_a.
+    pub alpha_actor: f64,
+    /// Learning rate of θ_σ.
+    pub alpha_sigma: f64,
+    /// Smallest and largest σ.
+    pub sigma_range: [f64; 2],
+    /// Initial σ.
+    pub sigma_init: f64,
+    /// Actions are clipped to this range.
+    pub u_range: [f64; 2],
+    /// Initial policy mean.
+    pub u_init: f64,
+    /// NGnet centres per feature dimension.
+    pub grid: usize,
+    /// NGnet grid span (standardised feature units).
+    pub grid_span: f64,
+}
+
+impl Default for AcConfig {
+    fn default() -> Self {
+        Self {
+            gamma: 0.9,
+            lambda: 0.5,
+            alpha_critic: 0.2,
+            alpha_actor: 0.1,
+            alpha_sigma: 0.02,
+            sigma_range: [0.1, 2.0],
+            sigma_init: 1.0,
+            u_range: [-3.0, 3.0],
+            u_init: 0.0,
+            grid: 7,
+            grid_span: 2.5,
+        }
+    }
+}
+
+/// The learner's networks and traces.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ActorCritic {
+    /// Configuration.
+    pub cfg: AcConfig,
+    /// Value function.
+    pub critic: NgNet,
+    /// Policy mean.
+    pub actor: NgNet,
+    /// σ parameter (logit).
+    pub theta_sigma: f64,
+    e_critic: Vec<f64>,
+    e_actor: Vec<f64>,
+    e_sigma: f64,
+    /// The last (basis, u, μ, σ) awaiting its reward.
+    pending: Option<(Vec<f64>, f64, f64, f64)>,
+}
+
+fn sigmoid(x: f64) -> f64 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+impl ActorCritic {
+    /// Fresh networks over a `dim`-dimensional feature.
+    pub fn new(dim: usize, cfg: AcConfig) -> Self {
+        let per = if dim <= 1 { cfg.grid } else { cfg.grid.min(4) };
+        let critic = NgNet::grid(dim, per, -cfg.grid_span, cfg.grid_span, 0.0);
+        let actor = NgNet::grid(dim, per, -cfg.grid_span, cfg.grid_span, cfg.u_init);
+        let [lo, hi] = cfg.sigma_range;
+        let p = ((cfg.sigma_init - lo) / (hi - lo)).clamp(1e-3, 1.0 - 1e-3);
+        let n = critic.units();
+        Self {
+            theta_sigma: (p / (1.0 - p)).ln(),
+            e_critic: vec![0.0; n],
+            e_actor: vec![0.0; n],
+            e_sigma: 0.0,
+            pending: None,
+            critic,
+            actor,
+            cfg,
+        }
+    }
+
+    /// σ now.
+    pub fn sigma(&self) -> f64 {
+        let [lo, hi] = self.cfg.sigma_range;
+        lo + (hi - lo) * sigmoid(self.theta_sigma)
+    }
+
+    /// V(x).
+    pub fn value(&self, x: &[f64]) -> f64 {
+        self.critic.eval(x)
+    }
+
+    /// μ(x), clipped to the action range.
+    pub fn mean(&self, x: &[f64]) -> f64 {
+        self.actor
+            .eval(x)
+            .clamp(self.cfg.u_range[0], self.cfg.u_range[1])
+    }
+
+    /// Learns from reward `r` received since the last action (if any), arriving in feature
+    /// state `x` (`terminal`: the trial ended there, V(x) counts as 0). Returns the TD error.
+    pub fn learn(&mut self, r: f64, x: &[f64], terminal: bool) -> f64 {
+        let Some((b, u, mu, sigma)) = self.pending.take() else {
+            return 0.0;
+        };
+        let c = &self.cfg;
+        let v_next = if terminal { 0.0 } else { self.critic.eval(x) };
+        let v = self.critic.eval_basis(&b);
+        let delta = r + c.gamma * v_next - v;
+        let gl = c.gamma * c.lambda;
+        let [lo, hi] = c.sigma_range;
+        let s = sigmoid(self.theta_sigma);
+        let dsigma = (hi - lo) * s * (1.0 - s);
+        let dlog_mu = (u - mu) / (sigma * sigma);
+        let dlog_sigma = ((u - mu).powi(2) / sigma.powi(3) - 1.0 / sigma) * dsigma;
+        for i in 0..b.len() {
+            self.e_critic[i] = gl * self.e_critic[i] + b[i];
+            self.e_actor[i] = gl * self.e_actor[i] + dlog_mu * b[i];
+        }
+        self.e_sigma = gl * self.e_sigma + dlog_sigma;
+        for i in 0..b.len() {
+            self.critic.weights[i] += c.alpha_critic * delta * self.e_critic[i];
+            // The actor step is scaled by σ² (the natural scale of a Gaussian mean's gradient).
+            self.actor.weights[i] += c.alpha_actor * sigma * sigma * delta * self.e_actor[i];
+        }
+        self.theta_sigma =
+            (self.theta_sigma + c.alpha_sigma * delta * self.e_sigma).clamp(-8.0, 8.0);
+        if terminal {
+            self.end_trial();
+        }
+        delta
+    }
+
+    /// Draws an action in state `x` and remembers it for the next [`learn`](Self::learn).
+    pub fn act(&mut self, x: &[f64], rng: &mut impl Rng) -> f64 {
+        let mut b = vec![0.0; self.critic.units()];
+        self.critic.basis(x, &mut b);
+        let mu = self
+            .actor
+            .eval_basis(&b)
+            .clamp(self.cfg.u_range[0], self.cfg.u_range[1]);
+        let sigma = self.sigma();
+        let e: f64 = StandardNormal.sample(rng);
+        let u = (mu + sigma * e).clamp(self.cfg.u_range[0], self.cfg.u_range[1]);
+        self.pending = Some((b, u, mu, sigma));
+        u
+    }
+
+    /// Clears the traces and the pending action (a trial ended).
+    pub fn end_trial(&mut self) {
+        self.e_critic.fill(0.0);
+        self.e_actor.fill(0.0);
+        self.e_sigma = 0.0;
+        self.pending = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn it_learns_a_1d_toy_problem_with_a_known_optimum() {
+        // State x ~ U(−2, 2); reward −(u − 0.8·x)², one-step episodes; optimum μ*(x) = 0.8x.
+        let cfg = AcConfig {
+            u_range: [-5.0, 5.0],
+            sigma_init: 1.0,
+            alpha_actor: 0.2,
+            ..Default::default()
+        };
+        let mut ac = ActorCritic::new(1, cfg);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let err = |ac: &ActorCritic| {
+            (0..21)
+                .map(|k| {
+                    let x = -2.0 + 0.2 * k as f64;
+                    (ac.mean(&[x]) - 0.8 * x).powi(2)
+                })
+                .sum::<f64>()
+                / 21.0
+        };
+        let before = err(&ac);
+        for _ in 0..20_000 {
+            let x: f64 = rng.gen_range(-2.0..2.0);
+            let u = ac.act(&[x], &mut rng);
+            let r = -(u - 0.8 * x).powi(2);
+            ac.learn(r, &[x], true);
+        }
+        let after = err(&ac);
+        assert!(
+            after < 0.05 * before && after < 0.03,
+            "mean squared policy error {before} -> {after}"
+        );
+        assert!(ac.sigma() < 1.0, "σ did not shrink: {}", ac.sigma());
+    }
+}

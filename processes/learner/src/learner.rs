@@ -1,0 +1,473 @@
+//! The learner core: one call per Poincaré section.
+//!
+//! 1. Exploration: the amplitude u is drawn uniformly from its range at every section, and the
+//!    transitions (x^f(k), u(k), y(k+1)) are kept until [`LearnerConfig::n_explore`] of them
+//!    are in (the paper uses 200).
+//! 2. Features: KDR fits B on X = x^f, pass-through u, Y = ψ_roll(k+1) (stepping, d = 1) or
+//!    dψ_pitch/dt(k+1) (walking, d = 3), s = 0.75 on standardised data (Sec. IV); or the
+//!    random-projection baseline. The feature is x = Bᵀ·standardise(x^f).
+//! 3. Learning: actor-critic on x (see [`crate::actor_critic`]); a trial ends at a fall or
+//!    after [`LearnerConfig::sections_per_trial`] sections, and the sim is reset.
+//!
+//! Rewards (eqs. 10, 11): stepping r = −0.1(ψ_d − ψ_roll)² with angles in rad, ψ_d = 2°;
+//! walking r = 0.1·dψ_pitch/dt in rad/s; a fall gives −1 and ends the trial. The TD updates
+//! see r·[`LearnerConfig::reward_scale`] (a learning-rate scale; returns are reported
+//! unscaled).
+
+use crate::actor_critic::{AcConfig, ActorCritic};
+use cb_kdr::{fit, random_projection, KdrOptions, Standardizer};
+use cb_shm_types::{SectionSample, STATE_DIM};
+use nalgebra::DMatrix;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+/// The task, deciding the reward, the KDR target and the modulated amplitude.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LearnTask {
+    /// Modulate A_step; reward eq. 10; Y = ψ_roll(k+1); d = 1.
+    Stepping,
+    /// Modulate A_walk; reward eq. 11; Y = dψ_pitch/dt(k+1); d = 3.
+    Walking,
+}
+
+/// Which features the policy sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FeatureKind {
+    /// B from KDR.
+    Kdr,
+    /// A random orthonormal B (the paper's baseline).
+    Random,
+}
+
+/// Learner settings. Defaults follow the paper where it speaks, else "chosen here".
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct LearnerConfig {
+    /// Task.
+    pub task: LearnTask,
+    /// Features.
+    pub features: FeatureKind,
+    /// Exploration transitions before fitting B (paper: 200).
+    pub n_explore: usize,
+    /// Sections per trial at most.
+    pub sections_per_trial: usize,
+    /// ψ_d of eq. 10, degrees (paper: 2.0).
+    pub psi_d_deg: f64,
+    /// Kernel width s of eq. 8 for KDR (paper: 0.75).
+    pub kdr_sigma: f64,
+    /// Scale of the rewards inside the TD updates.
+    pub reward_scale: f64,
+    /// Actor-critic settings (u in degrees).
+    pub ac: AcConfig,
+    /// Seed (exploration, policy noise, random projection).
+    pub seed: u64,
+}
+
+impl LearnerConfig {
+    /// Defaults for `task` with `features`.
+    pub fn new(task: LearnTask, features: FeatureKind, seed: u64) -> Self {
+        let ac = match task {
+            LearnTask::Stepping => AcConfig {
+                u_range: [-3.0, 3.0],
+                u_init: 0.0,
+                sigma_init: 1.0,
+                ..Default::default()
+            },
+            LearnTask::Walking => AcConfig {
+                u_range: [0.0, 8.0],
+                u_init: 6.0,
+                sigma_init: 0.7,
+                grid: 4,
+                ..Default::default()
+            },
+        };
+        Self {
+            task,
+            features,
+            n_explore: 200,
+            sections_per_trial: 20,
+            psi_d_deg: 2.0,
+            kdr_sigma: 0.75,
+            reward_scale: match task {
+                LearnTask::Stepping => 100.0,
+                LearnTask::Walking => 10.0,
+            },
+            ac,
+            seed,
+        }
+    }
+
+    /// The feature dimension (paper: 1 stepping, 3 walking).
+    pub fn dim(&self) -> usize {
+        match self.task {
+            LearnTask::Stepping => 1,
+            LearnTask::Walking => 3,
+        }
+    }
+}
+
+/// The projection to the feature space.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Projection {
+    /// Column means of x^f.
+    pub mean: Vec<f64>,
+    /// Column scales of x^f.
+    pub scale: Vec<f64>,
+    /// B, column-major STATE_DIM × d.
+    pub b: Vec<f64>,
+    /// d.
+    pub dim: usize,
+    /// Feature scale: the features are divided by their exploration std (so the NGnet grid fits).
+    pub feature_scale: Vec<f64>,
+}
+
+impl Projection {
+    /// x = Bᵀ·standardise(x^f), each component in units of its exploration spread.
+    pub fn feature(&self, xf: &[f64; STATE_DIM]) -> Vec<f64> {
+        (0..self.dim)
+            .map(|c| {
+                let mut z = 0.0;
+                for r in 0..STATE_DIM {
+                    z += self.b[c * STATE_DIM + r] * (xf[r] - self.mean[r]) / self.scale[r];
+                }
+                z / self.feature_scale[c]
+            })
+            .collect()
+    }
+}
+
+/// What the learner answers to a section.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// The amplitude to apply until the next section, degrees.
+    pub u_deg: f64,
+    /// The trial ended: reset the robot.
+    pub reset: bool,
+    /// Reward of this section (unscaled).
+    pub reward: f64,
+    /// TD error (scaled units; 0 while exploring).
+    pub td_error: f64,
+    /// Feature value (empty while exploring).
+    pub feature: Vec<f64>,
+    /// Value estimate.
+    pub value: f64,
+    /// σ of the policy, degrees.
+    pub sigma: f64,
+    /// Whether the learner is still exploring.
+    pub exploring: bool,
+    /// Return of the trial that just ended (with `reset`).
+    pub trial_return: Option<f64>,
+}
+
+/// Errors of the learner.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerError {
+    /// KDR refused the exploration data.
+    #[error("fitting the features: {0}")]
+    Kdr(#[from] cb_kdr::KdrError),
+    /// A checkpoint could not be read or written.
+    #[error("checkpoint {path}: {detail}")]
+    Checkpoint {
+        /// Path.
+        path: String,
+        /// What happened.
+        detail: String,
+    },
+}
+
+/// One exploration transition.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Transition {
+    /// x^f(k).
+    pub xf: Vec<f64>,
+    /// u(k), degrees.
+    pub u: f64,
+    /// y(k+1) (ψ_roll in rad, or dψ_pitch/dt in rad/s).
+    pub y: f64,
+    /// ψ_roll(k), rad (for the Fig. 4 plot).
+    pub psi_roll: f64,
+}
+
+/// The learner. Serialisable as a whole: a checkpoint is this struct as JSON.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Learner {
+    /// Settings.
+    pub cfg: LearnerConfig,
+    /// Exploration data (kept for plots and for refitting).
+    pub explored: Vec<Transition>,
+    /// The feature map, once fitted.
+    pub projection: Option<Projection>,
+    /// The actor-critic, once learning.
+    pub ac: Option<ActorCritic>,
+    /// Trial number (learning trials only).
+    pub trial: u64,
+    /// Sections in the current trial.
+    pub section_in_trial: usize,
+    /// Return of the current trial so far.
+    pub trial_return: f64,
+    /// Returns of every finished learning trial.
+    pub returns: Vec<f64>,
+    rng_state: u64,
+    draws: u64,
+    #[serde(skip)]
+    prev: Option<(Vec<f64>, f64, f64)>,
+}
+
+impl Learner {
+    /// A fresh learner.
+    pub fn new(cfg: LearnerConfig) -> Self {
+        Self {
+            rng_state: cfg.seed,
+            cfg,
+            explored: Vec::new(),
+            projection: None,
+            ac: None,
+            trial: 0,
+            section_in_trial: 0,
+            trial_return: 0.0,
+            returns: Vec::new(),
+            draws: 0,
+            prev: None,
+        }
+    }
+
+    fn rng(&mut self) -> ChaCha8Rng {
+        // A fresh generator per draw from (seed, count): the state is two integers, so a
+        // checkpoint continues the exact same random sequence.
+        self.draws += 1;
+        ChaCha8Rng::seed_from_u64(
+            self.rng_state
+                .wrapping_mul(0x9E37_79B9_7F4A_7C15)
+                .wrapping_add(self.draws),
+        )
+    }
+
+    /// The reward of a section (eqs. 10, 11; −1 at a fall), unscaled.
+    pub fn reward(&self, s: &SectionSample) -> f64 {
+        if s.fallen != 0 {
+            return -1.0;
+        }
+        match self.cfg.task {
+            LearnTask::Stepping => -0.1 * (self.cfg.psi_d_deg.to_radians() - s.psi_roll).powi(2),
+            LearnTask::Walking => 0.1 * s.psi_pitch_rate,
+        }
+    }
+
+    fn target(&self, s: &SectionSample) -> f64 {
+        match self.cfg.task {
+            LearnTask::Stepping => s.psi_roll,
+            LearnTask::Walking => s.psi_pitch_rate,
+        }
+    }
+
+    /// Fits the projection from the exploration data.
+    pub fn fit_features(&mut self) -> Result<(), LearnerError> {
+        let n = self.explored.len();
+        let d = self.cfg.dim();
+        let x = DMatrix::from_fn(n, STATE_DIM, |r, c| self.explored[r].xf[c]);
+        // Drop the columns that never moved (e.g. a joint the pattern does not drive): KDR
+        // cannot standardise them; they get zero weight in B.
+        let live: Vec<usize> = (0..STATE_DIM)
+            .filter(|&c| {
+                let col = x.column(c);
+                let m = col.mean();
+                col.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64 > 1e-16
+            })
+            .collect();
+        let xl = DMatrix::from_fn(n, live.len(), |r, c| x[(r, live[c])]);
+        let map = Standardizer::fit(&xl, "x^f", true)?;
+        let bl = match self.cfg.features {
+            FeatureKind::Kdr => {
+                let u = DMatrix::from_fn(n, 1, |r, _| self.explored[r].u);
+                let y = DMatrix::from_fn(n, 1, |r, _| self.explored[r].y);
+                let opts = KdrOptions {
+                    dim: d,
+                    sigma_x: Some(self.cfg.kdr_sigma),
+                    sigma_y: Some(self.cfg.kdr_sigma),
+                    seed: self.cfg.seed,
+                    ..Default::default()
+                };
+                fit(&xl, &y, Some(&u), &opts)?.b
+            }
+            FeatureKind::Random => {
+                random_projection(live.len(), d, self.cfg.seed.wrapping_add(1000))
+            }
+        };
+        let mut mean = vec![0.0; STATE_DIM];
+        let mut scale = vec![1.0; STATE_DIM];
+        let mut b = vec![0.0; STATE_DIM * d];
+        for (k, &c) in live.iter().enumerate() {
+            mean[c] = map.mean[k];
+            scale[c] = map.scale[k];
+            for j in 0..d {
+                b[j * STATE_DIM + c] = bl[(k, j)];
+            }
+        }
+        let mut p = Projection {
+            mean,
+            scale,
+            b,
+            dim: d,
+            feature_scale: vec![1.0; d],
+        };
+        // Feature spread over the exploration data.
+        for j in 0..d {
+            let f: Vec<f64> = self
+                .explored
+                .iter()
+                .map(|t| {
+                    let mut xf = [0.0; STATE_DIM];
+                    xf.copy_from_slice(&t.xf);
+                    p.feature(&xf)[j]
+                })
+                .collect();
+            let m = f.iter().sum::<f64>() / n as f64;
+            let sd = (f.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64).sqrt();
+            p.feature_scale[j] = sd.max(1e-9);
+        }
+        self.projection = Some(p);
+        Ok(())
+    }
+
+    /// The feature of a section (after the fit).
+    pub fn feature(&self, s: &SectionSample) -> Option<Vec<f64>> {
+        self.projection.as_ref().map(|p| p.feature(&s.xf))
+    }
+
+    /// Handles one section sample; returns the amplitude for the next step cycle and whether
+    /// to reset.
+    pub fn on_section(&mut self, s: &SectionSample) -> Result<Decision, LearnerError> {
+        let r = self.reward(s);
+        let fallen = s.fallen != 0;
+        self.section_in_trial += 1;
+        let end = fallen || self.section_in_trial >= self.cfg.sections_per_trial;
+        if self.ac.is_none() {
+            // Exploration.
+            if let Some((xf, u, psi)) = self.prev.take() {
+                if !fallen {
+                    self.explored.push(Transition {
+                        xf,
+                        u,
+                        y: self.target(s),
+                        psi_roll: psi,
+                    });
+                }
+            }
+            if self.explored.len() >= self.cfg.n_explore {
+                self.fit_features()?;
+                self.ac = Some(ActorCritic::new(self.cfg.dim(), self.cfg.ac.clone()));
+                self.section_in_trial = 0;
+                self.trial_return = 0.0;
+                return Ok(Decision {
+                    u_deg: self.cfg.ac.u_init,
+                    reset: true,
+                    reward: r,
+                    td_error: 0.0,
+                    feature: Vec::new(),
+                    value: 0.0,
+                    sigma: self.cfg.ac.sigma_init,
+                    exploring: false,
+                    trial_return: None,
+                });
+            }
+            let [lo, hi] = self.cfg.ac.u_range;
+            let u = if end {
+                self.cfg.ac.u_init
+            } else {
+                self.rng().gen_range(lo..hi)
+            };
+            if end {
+                self.section_in_trial = 0;
+            } else {
+                self.prev = Some((s.xf.to_vec(), u, s.psi_roll));
+            }
+            return Ok(Decision {
+                u_deg: u,
+                reset: end,
+                reward: r,
+                td_error: 0.0,
+                feature: Vec::new(),
+                value: 0.0,
+                sigma: 0.0,
+                exploring: true,
+                trial_return: None,
+            });
+        }
+        let x = self.feature(s).unwrap_or_default();
+        let scale = self.cfg.reward_scale;
+        let mut rng = self.rng();
+        let ac = self
+            .ac
+            .as_mut()
+            .expect("learning phase has an actor-critic");
+        // The first section of a trial has no predecessor: its reward belongs to no action.
+        let td = if self.section_in_trial > 1 || fallen {
+            self.trial_return += r;
+            ac.learn(r * scale, &x, fallen)
+        } else {
+            0.0
+        };
+        let value = ac.value(&x);
+        let sigma = ac.sigma();
+        if end {
+            ac.end_trial();
+            let ret = self.trial_return;
+            self.returns.push(ret);
+            self.trial += 1;
+            self.section_in_trial = 0;
+            self.trial_return = 0.0;
+            return Ok(Decision {
+                u_deg: ac.mean(&x),
+                reset: true,
+                reward: r,
+                td_error: td,
+                feature: x,
+                value,
+                sigma,
+                exploring: false,
+                trial_return: Some(ret),
+            });
+        }
+        let u = ac.act(&x, &mut rng);
+        Ok(Decision {
+            u_deg: u,
+            reset: false,
+            reward: r,
+            td_error: td,
+            feature: x,
+            value,
+            sigma,
+            exploring: false,
+            trial_return: None,
+        })
+    }
+
+    /// The greedy amplitude (policy mean) for a section, degrees.
+    pub fn greedy(&self, s: &SectionSample) -> Option<f64> {
+        Some(self.ac.as_ref()?.mean(&self.feature(s)?))
+    }
+
+    /// Writes a checkpoint (JSON) atomically.
+    pub fn save(&self, path: &std::path::Path) -> Result<(), LearnerError> {
+        let err = |d: String| LearnerError::Checkpoint {
+            path: path.display().to_string(),
+            detail: d,
+        };
+        let txt = serde_json::to_vec(self).map_err(|e| err(e.to_string()))?;
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, txt).map_err(|e| err(e.to_string()))?;
+        std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+    }
+
+    /// Reads a checkpoint.
+    pub fn load(path: &std::path::Path) -> Result<Self, LearnerError> {
+        let err = |d: String| LearnerError::Checkpoint {
+            path: path.display().to_string(),
+            detail: d,
+        };
+        let txt = std::fs::read(path).map_err(|e| err(e.to_string()))?;
+        serde_json::from_slice(&txt).map_err(|e| err(e.to_string()))
+    }
+}

@@ -1,0 +1,15 @@
+//! The soft-real-time learner of Morimoto et al. (ICRA 2008, Sec. III-B and IV): KDR features
+//! from 200 Poincaré-section samples, and an actor-critic on them that modulates the pattern
+//! amplitude once per section.
+//!
+//! * [`ngnet`]: normalized Gaussian networks for the value function and the policy mean.
+//! * [`actor_critic`]: TD(λ) critic, Gaussian actor with eligibility traces.
+//! * [`learner`]: exploration, the feature fit (KDR or random), trials, rewards, checkpoints.
+
+#![deny(missing_docs)]
+
+pub mod actor_critic;
+pub mod learner;
+pub mod ngnet;
+
+pub use learner::{Decision, FeatureKind, LearnTask, Learner, LearnerConfig};

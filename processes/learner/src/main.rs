@@ -1,0 +1,139 @@
+//! `cb-learner`: the learner process. Subscribes to section samples, answers each with a policy
+//! command (and, at a trial's end, a reset request), publishes learner statistics, and
+//! checkpoints every trial; restarted, it resumes from the checkpoint.
+
+use anyhow::{Context, Result};
+use cb_learner::{FeatureKind, LearnTask, Learner, LearnerConfig};
+use cb_runtime::member::Heartbeater;
+use cb_runtime::{signals, MemberEnv};
+use cb_shm_types::{
+    member_state, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl,
+    MAX_FEATURE_DIM, STATE_DIM,
+};
+use clap::Parser;
+use std::path::PathBuf;
+
+#[derive(Parser)]
+#[command(about = "Actor-critic on KDR features, once per Poincaré section")]
+struct Args {
+    /// `stepping` or `walking`.
+    #[arg(long, default_value = "stepping")]
+    task: String,
+    /// `kdr` or `random`.
+    #[arg(long, default_value = "kdr")]
+    features: String,
+    /// Seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Checkpoint file (default: $CB_OUT/learner.ckpt.json, or none).
+    #[arg(long)]
+    checkpoint: Option<PathBuf>,
+    /// Stop after this many learning trials (0: run until stopped).
+    #[arg(long, default_value_t = 0)]
+    trials: u64,
+    /// Reset perturbation, rad (standard deviation of the joint offsets).
+    #[arg(long, default_value_t = 0.01)]
+    perturbation: f64,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    signals::install();
+    let env = MemberEnv::from_env("learner").map_err(anyhow::Error::msg)?;
+    let task = match args.task.as_str() {
+        "stepping" => LearnTask::Stepping,
+        "walking" => LearnTask::Walking,
+        t => anyhow::bail!("--task {t}: `stepping` or `walking`"),
+    };
+    let features = match args.features.as_str() {
+        "kdr" => FeatureKind::Kdr,
+        "random" => FeatureKind::Random,
+        f => anyhow::bail!("--features {f}: `kdr` or `random`"),
+    };
+    let ckpt = args
+        .checkpoint
+        .clone()
+        .or_else(|| env.out.as_ref().map(|o| o.join("learner.ckpt.json")));
+    let mut learner = match &ckpt {
+        Some(p) if p.is_file() => {
+            let l = Learner::load(p)?;
+            eprintln!(
+                "[{}] resumed from {} at trial {}",
+                env.member,
+                p.display(),
+                l.trial
+            );
+            l
+        }
+        _ => Learner::new(LearnerConfig::new(task, features, args.seed)),
+    };
+    let ctx = env.connect().context("joining the group")?;
+    let mut sections = ctx.subscriber::<SectionSample>(256)?;
+    let mut policy = ctx.publisher::<PolicyCommand>()?;
+    let mut stats = ctx.publisher::<LearnerStats>()?;
+    let mut control = ctx.publisher::<SimControl>()?;
+    let mut hb = Heartbeater::new(&ctx)?;
+    hb.beat(member_state::RUNNING, learner.trial, true)?;
+    // After a reset request, sections of the old trial still in flight are skipped.
+    let mut stale_reset: Option<u32> = None;
+    while !signals::terminate_requested() {
+        let Some(s) = sections.receive()? else {
+            hb.beat(member_state::RUNNING, learner.trial, false)?;
+            cb_runtime::clock::sleep_ns(100_000);
+            continue;
+        };
+        if stale_reset == Some(s.reset_count) {
+            continue;
+        }
+        stale_reset = None;
+        let d = learner.on_section(&s)?;
+        if d.reset {
+            let mut c = SimControl::default();
+            c.command = sim_command::RESET;
+            c.seed = (learner.trial as u32).wrapping_add(args.seed as u32 * 7919);
+            c.perturbation = args.perturbation;
+            control.publish(c, s.header.tick)?;
+            stale_reset = Some(s.reset_count);
+        }
+        let mut cmd = PolicyCommand::default();
+        cmd.section_index = s.section_index;
+        match task {
+            LearnTask::Stepping => cmd.a_step = d.u_deg.to_radians(),
+            LearnTask::Walking => cmd.a_walk = d.u_deg.to_radians(),
+        }
+        cmd.request_reset = u32::from(d.reset);
+        policy.publish(cmd, s.header.tick)?;
+        let mut st = LearnerStats::default();
+        st.trial = learner.trial;
+        st.section_in_trial = learner.section_in_trial as u64;
+        st.reward = d.reward;
+        st.trial_return = learner.trial_return;
+        st.td_error = d.td_error;
+        st.value = d.value;
+        for (k, f) in d.feature.iter().take(MAX_FEATURE_DIM).enumerate() {
+            st.feature[k] = *f;
+        }
+        st.sigma = d.sigma.to_radians();
+        st.feature_dim = learner.cfg.dim() as u32;
+        st.phase = u32::from(!d.exploring);
+        if let Some(p) = &learner.projection {
+            let n = (p.dim * STATE_DIM).min(st.projection.len());
+            st.projection[..n].copy_from_slice(&p.b[..n]);
+        }
+        stats.publish(st, s.header.tick)?;
+        if let Some(ret) = d.trial_return {
+            println!(
+                "[{}] trial {:4}  return {:+.5}  sigma {:.2} deg",
+                env.member, learner.trial, ret, d.sigma
+            );
+            if let Some(p) = &ckpt {
+                learner.save(p)?;
+            }
+            if args.trials > 0 && learner.trial >= args.trials {
+                break;
+            }
+        }
+        hb.beat(member_state::RUNNING, learner.trial, false)?;
+    }
+    Ok(())
+}

@@ -1,0 +1,526 @@
+//! `cb experiment stepping|walking`: the paper's learning experiments (Figs. 3–9), run with the
+//! very cores of the process group (cb-sim's `Sim`, cb-servo's `Servo`, cb-learner's `Learner`)
+//! composed in one process per run, in lockstep: numerics identical to the group's, and runs in
+//! parallel on `--jobs` threads.
+
+use crate::plots::{line_plot, Series};
+use anyhow::{bail, Context, Result};
+use cb_learner::{FeatureKind, LearnTask, Learner, LearnerConfig};
+use cb_servo::{Servo, ServoParams};
+use cb_shm_types::{PolicyCommand, SectionSample};
+use cb_sim::Sim;
+use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use plotters::style::RGBColor;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Robot time without a section after which a trial is abandoned and the robot reset, s.
+const NO_SECTION_TIMEOUT_S: f64 = 10.0;
+/// Sections of the before/after evaluations (Figs. 5, 8).
+const EVAL_SECTIONS: usize = 20;
+/// Reset perturbation, rad.
+const PERTURBATION: f64 = 0.01;
+
+const BLUE: RGBColor = RGBColor(31, 119, 180);
+const RED: RGBColor = RGBColor(214, 39, 40);
+
+/// What one learning run produced.
+#[derive(Debug, Clone)]
+pub struct RunResult {
+    /// Features used.
+    pub features: FeatureKind,
+    /// Run index.
+    pub run: usize,
+    /// Return of each learning trial.
+    pub returns: Vec<f64>,
+    /// (feature, ψ_roll) of the exploration data (1-D features only).
+    pub feature_vs_roll: Vec<(f64, f64)>,
+    /// Evaluation sections with the initial (nominal) policy.
+    pub before: Vec<SectionSample>,
+    /// Evaluation sections with the learned (greedy) policy.
+    pub after: Vec<SectionSample>,
+    /// (t, x) over the first 20 s of the learned policy (walking).
+    pub walk_trace: Vec<(f64, f64)>,
+    /// Abandoned trials (no section for 10 s).
+    pub timeouts: u64,
+}
+
+fn params(task: LearnTask) -> ServoParams {
+    match task {
+        LearnTask::Stepping => ServoParams::stepping(),
+        LearnTask::Walking => ServoParams::walking(),
+    }
+}
+
+fn policy_cmd(task: LearnTask, u_deg: f64, section: u64) -> PolicyCommand {
+    let mut c = PolicyCommand::default();
+    c.section_index = section;
+    match task {
+        LearnTask::Stepping => c.a_step = u_deg.to_radians(),
+        LearnTask::Walking => c.a_walk = u_deg.to_radians(),
+    }
+    c
+}
+
+/// Runs `sections` sections (or `seconds` of robot time) from a reset, with `policy` choosing
+/// the amplitude at each section (None: nominal). Returns the sections and the (t, x) trace.
+fn evaluate(
+    task: LearnTask,
+    seed: u64,
+    sections: usize,
+    seconds: f64,
+    policy: &dyn Fn(&SectionSample) -> Option<f64>,
+) -> Result<(Vec<SectionSample>, Vec<(f64, f64)>)> {
+    let mut sim = Sim::default_robot()?;
+    let mut s = sim.reset(PERTURBATION, seed)?;
+    let mut servo = Servo::new(params(task));
+    let (mut out_secs, mut trace) = (Vec::new(), Vec::new());
+    let ticks = (seconds * 1000.0) as u64;
+    for k in 0..ticks {
+        let out = servo.step(Some(&s));
+        if let Some(sec) = out.section {
+            out_secs.push(sec);
+            if sec.fallen != 0 || out_secs.len() >= sections {
+                break;
+            }
+            if let Some(u) = policy(&sec) {
+                servo.set_policy(policy_cmd(task, u, sec.section_index));
+            }
+        }
+        s = sim.step(&out.command.torque);
+        if k % 100 == 0 {
+            trace.push((s.time_s, s.base_pos[0]));
+        }
+        if s.flags & cb_shm_types::sensor_flags::FALLEN != 0 && sections == usize::MAX {
+            break;
+        }
+    }
+    Ok((out_secs, trace))
+}
+
+/// One learning run: exploration, feature fit, `trials` learning trials, evaluations.
+pub fn one_run(
+    task: LearnTask,
+    features: FeatureKind,
+    run: usize,
+    seed: u64,
+    trials: usize,
+    bar: &ProgressBar,
+) -> Result<RunResult> {
+    let cfg = LearnerConfig::new(task, features, seed);
+    let mut learner = Learner::new(cfg);
+    let mut sim = Sim::default_robot()?;
+    let mut servo = Servo::new(params(task));
+    let mut s = sim.reset(PERTURBATION, seed.wrapping_mul(1_000_003))?;
+    let mut resets = 0u64;
+    let mut last_section_t = 0.0;
+    let mut timeouts = 0;
+    bar.set_length((learner.cfg.n_explore + trials) as u64);
+    while learner.returns.len() < trials {
+        let out = servo.step(Some(&s));
+        let mut reset = false;
+        if let Some(sec) = out.section {
+            last_section_t = s.time_s;
+            let d = learner.on_section(&sec)?;
+            if d.exploring {
+                bar.set_position(learner.explored.len() as u64);
+            } else if let Some(ret) = d.trial_return {
+                bar.set_position((learner.cfg.n_explore + learner.returns.len()) as u64);
+                bar.set_message(format!("return {ret:+.4}"));
+            }
+            reset = d.reset;
+            if !reset {
+                servo.set_policy(policy_cmd(task, d.u_deg, sec.section_index));
+            }
+        } else if s.time_s - last_section_t > NO_SECTION_TIMEOUT_S {
+            timeouts += 1;
+            reset = true;
+        }
+        if reset {
+            resets += 1;
+            s = sim.reset(
+                PERTURBATION,
+                seed.wrapping_mul(1_000_003).wrapping_add(resets),
+            )?;
+            last_section_t = 0.0;
+            continue;
+        }
+        s = sim.step(&out.command.torque);
+    }
+    let feature_vs_roll = if learner.cfg.dim() == 1 {
+        learner
+            .explored
+            .iter()
+            .filter_map(|t| {
+                let mut xf = [0.0; cb_shm_types::STATE_DIM];
+                xf.copy_from_slice(&t.xf);
+                learner
+                    .projection
+                    .as_ref()
+                    .map(|p| (p.feature(&xf)[0], t.psi_roll))
+            })
+            .collect()
+    } else {
+        Vec::new()
+    };
+    let eval_seed = seed.wrapping_add(77);
+    let (before, _) = evaluate(task, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
+    let (after, _) = evaluate(task, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
+        learner.greedy(sec)
+    })?;
+    let walk_trace = if task == LearnTask::Walking {
+        evaluate(task, eval_seed, usize::MAX, 20.0, &|sec| {
+            learner.greedy(sec)
+        })?
+        .1
+    } else {
+        Vec::new()
+    };
+    bar.finish_with_message(format!(
+        "done, final return {:+.4}",
+        learner.returns.last().copied().unwrap_or(0.0)
+    ));
+    Ok(RunResult {
+        features,
+        run,
+        returns: learner.returns,
+        feature_vs_roll,
+        before,
+        after,
+        walk_trace,
+        timeouts,
+    })
+}
+
+fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    if n == 0.0 {
+        return (0.0, 0.0);
+    }
+    let m = v.iter().sum::<f64>() / n;
+    let s = if n > 1.0 {
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    (m, s)
+}
+
+fn corr(v: &[(f64, f64)]) -> f64 {
+    let a = nalgebra::DVector::from_iterator(v.len(), v.iter().map(|p| p.0));
+    let b = nalgebra::DVector::from_iterator(v.len(), v.iter().map(|p| p.1));
+    cb_kdr::correlation(&a, &b)
+}
+
+/// Curves of mean ± std over runs for one feature kind.
+fn curve(results: &[RunResult], kind: FeatureKind, trials: usize) -> (Vec<(f64, f64)>, Vec<f64>) {
+    let runs: Vec<&RunResult> = results.iter().filter(|r| r.features == kind).collect();
+    let mut pts = Vec::new();
+    let mut band = Vec::new();
+    for t in 0..trials {
+        let v: Vec<f64> = runs
+            .iter()
+            .filter_map(|r| r.returns.get(t).copied())
+            .collect();
+        let (m, s) = mean_std(&v);
+        pts.push(((t + 1) as f64, m));
+        band.push(s);
+    }
+    (pts, band)
+}
+
+/// Final return of a run: the mean over its last 10% of trials (at least 3).
+fn final_return(r: &RunResult) -> f64 {
+    let k = (r.returns.len() / 10).max(3).min(r.returns.len().max(1));
+    let tail = &r.returns[r.returns.len().saturating_sub(k)..];
+    tail.iter().sum::<f64>() / tail.len().max(1) as f64
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    task: String,
+    features: String,
+    runs: usize,
+    trials: usize,
+    jobs: usize,
+    seed: u64,
+    out: PathBuf,
+) -> Result<()> {
+    let t0 = Instant::now();
+    let task = match task.as_str() {
+        "stepping" => LearnTask::Stepping,
+        "walking" => LearnTask::Walking,
+        t => bail!("unknown experiment `{t}` (stepping or walking)"),
+    };
+    let kinds: Vec<FeatureKind> = match features.as_str() {
+        "kdr" => vec![FeatureKind::Kdr],
+        "random" => vec![FeatureKind::Random],
+        "both" => vec![FeatureKind::Kdr, FeatureKind::Random],
+        f => bail!("--features {f}: kdr, random or both"),
+    };
+    if runs == 0 || trials == 0 {
+        bail!("--runs and --trials must be at least 1");
+    }
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut jobs_list = Vec::new();
+    for &k in &kinds {
+        for r in 0..runs {
+            jobs_list.push((k, r));
+        }
+    }
+    let mp = MultiProgress::new();
+    let style = ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ");
+    let queue = std::sync::Mutex::new(jobs_list.into_iter());
+    let results = std::sync::Mutex::new(Vec::new());
+    let errors = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|sc| {
+        for _ in 0..jobs.max(1) {
+            sc.spawn(|| loop {
+                let next = queue.lock().ok().and_then(|mut q| q.next());
+                let Some((kind, r)) = next else { break };
+                let bar = mp.add(ProgressBar::new(1));
+                bar.set_style(style.clone());
+                bar.set_prefix(format!("{:?} run {r}", kind).to_lowercase());
+                let run_seed = seed.wrapping_mul(1000).wrapping_add(r as u64);
+                match one_run(task, kind, r, run_seed, trials, &bar) {
+                    Ok(res) => {
+                        if let Ok(mut v) = results.lock() {
+                            v.push(res);
+                        }
+                    }
+                    Err(e) => {
+                        if let Ok(mut v) = errors.lock() {
+                            v.push(format!("{kind:?} run {r}: {e:#}"));
+                        }
+                    }
+                }
+            });
+        }
+    });
+    let errors = errors.into_inner().unwrap_or_default();
+    if !errors.is_empty() {
+        bail!("{} run(s) failed:\n{}", errors.len(), errors.join("\n"));
+    }
+    let mut results = results.into_inner().unwrap_or_default();
+    results.sort_by_key(|r| (r.features as u8, r.run));
+    write_outputs(task, &results, trials, &out, t0.elapsed().as_secs_f64())
+}
+
+fn write_outputs(
+    task: LearnTask,
+    results: &[RunResult],
+    trials: usize,
+    out: &Path,
+    wall_s: f64,
+) -> Result<()> {
+    // Learning curves (Figs. 3, 7).
+    let mut csv = String::from("features,run,trial,return\n");
+    for r in results {
+        for (t, v) in r.returns.iter().enumerate() {
+            csv.push_str(&format!("{:?},{},{},{}\n", r.features, r.run, t + 1, v).to_lowercase());
+        }
+    }
+    std::fs::write(out.join("learning_curves.csv"), csv)?;
+    let mut series = Vec::new();
+    for (kind, name, color) in [
+        (FeatureKind::Kdr, "KDR feature", BLUE),
+        (FeatureKind::Random, "random feature", RED),
+    ] {
+        if results.iter().any(|r| r.features == kind) {
+            let (pts, band) = curve(results, kind, trials);
+            series.push(Series {
+                name,
+                points: pts,
+                band: Some(band),
+                color,
+                scatter: false,
+            });
+        }
+    }
+    let fig = if task == LearnTask::Stepping {
+        "Fig. 3"
+    } else {
+        "Fig. 7"
+    };
+    line_plot(
+        &out.join("learning_curves.png"),
+        &format!("{fig}: learning curves (mean ± std over runs)"),
+        "trial",
+        "return",
+        &series,
+        None,
+    )?;
+
+    let finals = |k| -> Vec<f64> {
+        results
+            .iter()
+            .filter(|r| r.features == k)
+            .map(final_return)
+            .collect()
+    };
+    let (km, ks) = mean_std(&finals(FeatureKind::Kdr));
+    let (rm, rs) = mean_std(&finals(FeatureKind::Random));
+    let mut summary = json!({
+        "task": format!("{task:?}").to_lowercase(),
+        "runs_kdr": results.iter().filter(|r| r.features == FeatureKind::Kdr).count(),
+        "runs_random": results.iter().filter(|r| r.features == FeatureKind::Random).count(),
+        "trials": trials,
+        "final_return_kdr_mean": km,
+        "final_return_kdr_std": ks,
+        "final_return_random_mean": rm,
+        "final_return_random_std": rs,
+        "abandoned_trials": results.iter().map(|r| r.timeouts).sum::<u64>(),
+        "wall_s": wall_s,
+    });
+
+    // The first KDR run (or the first run) illustrates the per-run figures.
+    let Some(show) = results
+        .iter()
+        .find(|r| r.features == FeatureKind::Kdr)
+        .or(results.first())
+    else {
+        bail!("no results");
+    };
+    if task == LearnTask::Stepping {
+        let corrs: Vec<f64> = results
+            .iter()
+            .filter(|r| r.features == FeatureKind::Kdr && !r.feature_vs_roll.is_empty())
+            .map(|r| corr(&r.feature_vs_roll).abs())
+            .collect();
+        let (cm, _) = mean_std(&corrs);
+        summary["kdr_feature_corr_roll"] = json!(if corrs.is_empty() { None } else { Some(cm) });
+        summary["kdr_feature_corr_roll_runs"] = json!(corrs);
+        if !show.feature_vs_roll.is_empty() {
+            let mut c = String::from("feature,psi_roll_deg\n");
+            for (f, p) in &show.feature_vs_roll {
+                c.push_str(&format!("{f},{}\n", p.to_degrees()));
+            }
+            std::fs::write(out.join("feature_vs_roll.csv"), c)?;
+            let pts: Vec<(f64, f64)> = show
+                .feature_vs_roll
+                .iter()
+                .map(|(f, p)| (*f, p.to_degrees()))
+                .collect();
+            line_plot(
+                &out.join("feature_vs_roll.png"),
+                &format!(
+                    "Fig. 4: KDR feature vs ψ_roll (r = {:.2})",
+                    corr(&show.feature_vs_roll)
+                ),
+                "feature x = Bᵀx^f",
+                "ψ_roll (deg)",
+                &[Series {
+                    name: "exploration samples",
+                    points: pts,
+                    band: None,
+                    color: BLUE,
+                    scatter: true,
+                }],
+                None,
+            )?;
+        }
+    }
+    let (what, f, unit, fig, name): (&str, fn(&SectionSample) -> f64, &str, &str, &str) = match task
+    {
+        LearnTask::Stepping => (
+            "psi_roll",
+            |s| s.psi_roll.to_degrees(),
+            "ψ_roll (deg)",
+            "Fig. 5",
+            "section_psi_roll",
+        ),
+        LearnTask::Walking => (
+            "dpsi_pitch",
+            |s| s.psi_pitch_rate,
+            "dψ_pitch/dt (rad/s)",
+            "Fig. 8",
+            "section_dpsi_pitch",
+        ),
+    };
+    let mut c = format!("policy,section,{what}\n");
+    for (p, secs) in [("initial", &show.before), ("learned", &show.after)] {
+        for s in secs.iter() {
+            c.push_str(&format!("{p},{},{}\n", s.section_index, f(s)));
+        }
+    }
+    std::fs::write(out.join(format!("{name}.csv")), c)?;
+    let to_pts = |v: &[SectionSample]| {
+        v.iter()
+            .enumerate()
+            .map(|(i, s)| (i as f64, f(s)))
+            .collect::<Vec<_>>()
+    };
+    line_plot(
+        &out.join(format!("{name}.png")),
+        &format!("{fig}: {unit} at the Poincaré section, before and after learning"),
+        "section",
+        unit,
+        &[
+            Series {
+                name: "initial policy",
+                points: to_pts(&show.before),
+                band: None,
+                color: RED,
+                scatter: false,
+            },
+            Series {
+                name: "learned policy",
+                points: to_pts(&show.after),
+                band: None,
+                color: BLUE,
+                scatter: false,
+            },
+        ],
+        if task == LearnTask::Stepping {
+            Some((2.0, "ψ_d"))
+        } else {
+            None
+        },
+    )?;
+    let (bm, _) = mean_std(&show.before.iter().map(f).collect::<Vec<_>>());
+    let (am, _) = mean_std(&show.after.iter().map(f).collect::<Vec<_>>());
+    summary[format!("section_{what}_before_mean")] = json!(bm);
+    summary[format!("section_{what}_after_mean")] = json!(am);
+    if task == LearnTask::Walking {
+        let speeds: Vec<f64> = results
+            .iter()
+            .filter(|r| r.features == FeatureKind::Kdr)
+            .filter_map(|r| r.walk_trace.last().map(|(t, x)| x / t.max(1e-9)))
+            .collect();
+        let (sm, _) = mean_std(&speeds);
+        summary["walk_speed_mps_first_20s"] = json!(sm);
+        summary["walk_speed_mps_first_20s_runs"] = json!(speeds);
+        let mut c = String::from("t,x\n");
+        for (t, x) in &show.walk_trace {
+            c.push_str(&format!("{t},{x}\n"));
+        }
+        std::fs::write(out.join("walk_first_20s.csv"), c)?;
+        line_plot(
+            &out.join("walk_first_20s.png"),
+            &format!(
+                "Fig. 9: learned walk, forward position over the first 20 s ({:.3} m/s)",
+                show.walk_trace.last().map_or(0.0, |(t, x)| x / t.max(1e-9))
+            ),
+            "t (s)",
+            "x (m)",
+            &[Series {
+                name: "base x",
+                points: show.walk_trace.clone(),
+                band: None,
+                color: BLUE,
+                scatter: false,
+            }],
+            None,
+        )?;
+    }
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_vec_pretty(&summary)?,
+    )?;
+    println!("{}", serde_json::to_string_pretty(&summary)?);
+    println!("wrote {}", out.display());
+    Ok(())
+}

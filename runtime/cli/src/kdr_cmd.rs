@@ -1,0 +1,289 @@
+//! `cb kdr`: kernel dimension reduction of CSV data, and `cb bench kdr`.
+
+use crate::stats;
+use anyhow::{bail, Context, Result};
+use cb_kdr::dimension::choose_dimension;
+use cb_kdr::{fit, random_projection, KdrOptions, Method};
+use nalgebra::DMatrix;
+use serde_json::json;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Reads a numeric CSV (comma-separated; a first row that does not parse as numbers is a
+/// header). Errors name the file, the line and the column.
+pub fn read_csv(path: &Path) -> Result<DMatrix<f64>> {
+    let txt =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    for (ln, line) in txt.lines().enumerate() {
+        let line = line.trim();
+        if line.is_empty() {
+            continue;
+        }
+        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+        let parsed: Result<Vec<f64>, _> = cells.iter().map(|c| c.parse::<f64>()).collect();
+        match parsed {
+            Ok(v) => {
+                if let Some(first) = rows.first() {
+                    if first.len() != v.len() {
+                        bail!(
+                            "{}:{}: {} columns, the first data row has {}",
+                            path.display(),
+                            ln + 1,
+                            v.len(),
+                            first.len()
+                        );
+                    }
+                }
+                rows.push(v);
+            }
+            Err(_) if rows.is_empty() && ln == 0 => {} // header
+            Err(_) => {
+                let col = cells
+                    .iter()
+                    .position(|c| c.parse::<f64>().is_err())
+                    .unwrap_or(0);
+                bail!(
+                    "{}:{}: column {} is not a number: `{}`",
+                    path.display(),
+                    ln + 1,
+                    col + 1,
+                    cells[col]
+                );
+            }
+        }
+    }
+    if rows.is_empty() {
+        bail!("{}: no data rows", path.display());
+    }
+    let (n, m) = (rows.len(), rows[0].len());
+    Ok(DMatrix::from_fn(n, m, |r, c| rows[r][c]))
+}
+
+/// Writes a matrix as CSV.
+pub fn write_csv(path: &Path, header: Option<&[String]>, m: &DMatrix<f64>) -> Result<()> {
+    let mut s = String::new();
+    if let Some(h) = header {
+        s.push_str(&h.join(","));
+        s.push('\n');
+    }
+    for r in 0..m.nrows() {
+        let row: Vec<String> = (0..m.ncols())
+            .map(|c| format!("{:.17e}", m[(r, c)]))
+            .collect();
+        s.push_str(&row.join(","));
+        s.push('\n');
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    x: PathBuf,
+    y: PathBuf,
+    dim: String,
+    method: String,
+    sigma_x: Option<f64>,
+    sigma_y: Option<f64>,
+    eps: Option<f64>,
+    restarts: usize,
+    seed: u64,
+    no_standardize: bool,
+    random: bool,
+    out: PathBuf,
+) -> Result<()> {
+    let t0 = Instant::now();
+    let xm = read_csv(&x)?;
+    let ym = read_csv(&y)?;
+    let method = match method.as_str() {
+        "kdr" => Method::Kdr,
+        "gkdr" => Method::Gkdr,
+        m => bail!("--method {m}: expected `kdr` or `gkdr`"),
+    };
+    let mut opts = KdrOptions {
+        method,
+        sigma_x,
+        sigma_y,
+        restarts,
+        seed,
+        standardize: !no_standardize,
+        ..Default::default()
+    };
+    if let Some(e) = eps {
+        opts.eps = e;
+    }
+    let d = if dim == "auto" {
+        let c = choose_dimension(
+            &xm,
+            &ym,
+            5.min(xm.ncols()),
+            &KdrOptions {
+                method: Method::Gkdr,
+                ..opts.clone()
+            },
+        )?;
+        for s in &c.scores {
+            println!("d = {}: CV error {:.4} (of Var Y = 1)", s.dim, s.cv_error);
+        }
+        println!("chosen d = {}", c.dim);
+        c.dim
+    } else {
+        dim.parse::<usize>()
+            .map_err(|_| anyhow::anyhow!("--dim {dim}: a number or `auto`"))?
+    };
+    opts.dim = d;
+    if random {
+        cb_kdr::validate(&xm, &ym, None, d)?;
+        let b = random_projection(xm.ncols(), d, seed);
+        write_csv(
+            &out,
+            Some(&(1..=d).map(|i| format!("b{i}")).collect::<Vec<_>>()),
+            &b,
+        )?;
+        println!(
+            "random projection: B is {}x{d}, seed {seed}; wrote {}",
+            xm.ncols(),
+            out.display()
+        );
+        return Ok(());
+    }
+    let f = fit(&xm, &ym, None, &opts)?;
+    write_csv(
+        &out,
+        Some(&(1..=d).map(|i| format!("b{i}")).collect::<Vec<_>>()),
+        &f.b,
+    )?;
+    println!(
+        "objective J(B) = {:.6}  d = {d}  sigma_x = {:.4}  sigma_y = {:.4}  ({} iterations, {:.3} s)",
+        f.objective,
+        f.sigma_x,
+        f.sigma_y,
+        f.iterations,
+        t0.elapsed().as_secs_f64()
+    );
+    println!(
+        "B is {}x{d} in {} coordinates; wrote {}",
+        xm.ncols(),
+        if no_standardize {
+            "the given"
+        } else {
+            "standardised (zero-mean, unit-variance)"
+        },
+        out.display()
+    );
+    Ok(())
+}
+
+/// Synthetic data of the paper's sizes: x ~ N(0, I_M), y = f(b₁ᵀx, …) + noise.
+fn synthetic(n: usize, m: usize, seed: u64) -> (DMatrix<f64>, DMatrix<f64>) {
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let x = DMatrix::from_fn(n, m, |_, _| StandardNormal.sample(&mut rng));
+    let b = random_projection(m, 2, seed + 1);
+    let z = &x * &b;
+    let y = DMatrix::from_fn(n, 1, |r, _| {
+        let e: f64 = StandardNormal.sample(&mut rng);
+        2.0 * z[(r, 0)].sin() + 0.5 * z[(r, 1)].powi(2) + 0.1 * e
+    });
+    (x, y)
+}
+
+fn time_fit(x: &DMatrix<f64>, y: &DMatrix<f64>, opts: &KdrOptions) -> Result<(f64, DMatrix<f64>)> {
+    let t0 = Instant::now();
+    let f = fit(x, y, None, opts)?;
+    Ok((t0.elapsed().as_secs_f64(), f.b))
+}
+
+/// Times the numpy reference (`runtime/cli/bench/kdr_numpy.py`) on the same data, if numpy is
+/// installed.
+fn numpy_time(x: &DMatrix<f64>, y: &DMatrix<f64>, d: usize, dir: &Path) -> Option<f64> {
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("bench/kdr_numpy.py");
+    let xp = dir.join("x.csv");
+    let yp = dir.join("y.csv");
+    write_csv(&xp, None, x).ok()?;
+    write_csv(&yp, None, y).ok()?;
+    let o = std::process::Command::new("python3")
+        .arg(&script)
+        .arg(&xp)
+        .arg(&yp)
+        .arg(d.to_string())
+        .output()
+        .ok()?;
+    if !o.status.success() {
+        return None;
+    }
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
+    v["fit_s"].as_f64()
+}
+
+pub fn bench(as_json: bool) -> Result<()> {
+    let dir = std::env::temp_dir().join(format!("cb-bench-kdr-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let (x200, y200) = synthetic(200, 26, 1);
+    let exact = |d| KdrOptions {
+        dim: d,
+        lowrank_from: 0,
+        ..Default::default()
+    };
+    let (t1, _) = time_fit(&x200, &y200, &exact(1))?;
+    let (t3, _) = time_fit(&x200, &y200, &exact(3))?;
+    let np3 = numpy_time(&x200, &y200, 3, &dir);
+    let mut big = Vec::new();
+    for n in [1000usize, 2000] {
+        let (x, y) = synthetic(n, 26, 2);
+        // Both routes get the same budget (one start, one width, 15 iterations): the exact
+        // route's O(N³) solve makes a full fit at N = 2000 take minutes.
+        let budget = KdrOptions {
+            dim: 3,
+            restarts: 0,
+            anneal_stages: 1,
+            max_iter: 15,
+            ..Default::default()
+        };
+        let lr = KdrOptions {
+            lowrank_from: 1,
+            ..budget.clone()
+        };
+        let (tl, bl) = time_fit(&x, &y, &lr)?;
+        let ex = KdrOptions {
+            lowrank_from: 0,
+            ..budget
+        };
+        let (te, be) = time_fit(&x, &y, &ex)?;
+        big.push((n, tl, te, cb_kdr::subspace_distance(&bl, &be)));
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let v = json!({
+        "fit_s_n200_d1": t1,
+        "fit_s_n200_d3": t3,
+        "numpy_fit_s_n200_d3": np3,
+        "numpy_ratio_n200_d3": np3.map(|n| n / t3),
+        "fit_s_n1000_d3": big[0].1,
+        "exact_fit_s_n1000_d3": big[0].2,
+        "lowrank_speedup_n1000": big[0].2 / big[0].1,
+        "lowrank_subspace_gap_n1000": big[0].3,
+        "fit_s_n2000_d3": big[1].1,
+        "exact_fit_s_n2000_d3": big[1].2,
+        "lowrank_speedup_n2000": big[1].2 / big[1].1,
+        "lowrank_subspace_gap_n2000": big[1].3,
+    });
+    if as_json {
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        println!("KDR fit time, M = 26, one core");
+        println!("  N = 200, d = 1: {t1:.3} s");
+        println!(
+            "  N = 200, d = 3: {t3:.3} s   numpy reference: {}",
+            np3.map_or("not run (numpy missing)".into(), |n| format!(
+                "{n:.3} s, ratio {:.1}x",
+                n / t3
+            ))
+        );
+        for (n, tl, te, gap) in &big {
+            println!("  N = {n}, d = 3: low-rank {tl:.3} s, exact {te:.3} s ({:.1}x), subspace gap {gap:.4}", te / tl);
+        }
+    }
+    let _ = stats::header;
+    Ok(())
+}

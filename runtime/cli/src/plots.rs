@@ -1,0 +1,154 @@
+//! PNG plots (plotters, bitmap backend) beside the CSVs of an experiment.
+//!
+//! Text uses DejaVu Sans from the system (Debian's fonts-dejavu-core); where it is missing
+//! the plots are drawn without labels rather than not at all.
+
+use anyhow::Result;
+use plotters::prelude::*;
+use std::path::Path;
+
+const FONT_PATHS: [&str; 2] = [
+    "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+    "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+];
+
+/// Registers the label font once; returns whether text can be drawn.
+pub fn init_font() -> bool {
+    static FONT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *FONT.get_or_init(|| {
+        for p in FONT_PATHS {
+            if let Ok(bytes) = std::fs::read(p) {
+                let leaked: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+                if plotters::style::register_font("sans-serif", FontStyle::Normal, leaked).is_ok() {
+                    return true;
+                }
+            }
+        }
+        false
+    })
+}
+
+/// One line with an optional ±band.
+pub struct Series<'a> {
+    /// Legend.
+    pub name: &'a str,
+    /// (x, y) points.
+    pub points: Vec<(f64, f64)>,
+    /// Half-width of the band at each point (same length), if any.
+    pub band: Option<Vec<f64>>,
+    /// Colour.
+    pub color: RGBColor,
+    /// Draw points instead of a line.
+    pub scatter: bool,
+}
+
+fn range(v: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    for x in v.filter(|x| x.is_finite()) {
+        lo = lo.min(x);
+        hi = hi.max(x);
+    }
+    if !lo.is_finite() {
+        return (0.0, 1.0);
+    }
+    if hi - lo < 1e-12 {
+        return (lo - 0.5, hi + 0.5);
+    }
+    let pad = 0.05 * (hi - lo);
+    (lo - pad, hi + pad)
+}
+
+/// Draws `series` into `path` (800×500 PNG), with an optional horizontal reference line.
+pub fn line_plot(
+    path: &Path,
+    title: &str,
+    xlabel: &str,
+    ylabel: &str,
+    series: &[Series],
+    hline: Option<(f64, &str)>,
+) -> Result<()> {
+    let text = init_font();
+    let root = BitMapBackend::new(path, (800, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (x0, x1) = range(series.iter().flat_map(|s| s.points.iter().map(|p| p.0)));
+    let ys = series.iter().flat_map(|s| {
+        s.points.iter().enumerate().flat_map(move |(i, p)| {
+            let b = s.band.as_ref().map_or(0.0, |b| b[i]);
+            [p.1 - b, p.1 + b]
+        })
+    });
+    let (mut y0, mut y1) = range(ys.chain(hline.map(|h| h.0)));
+    if y0 == y1 {
+        y0 -= 1.0;
+        y1 += 1.0;
+    }
+    let mut builder = ChartBuilder::on(&root);
+    builder
+        .margin(15)
+        .x_label_area_size(if text { 40 } else { 5 })
+        .y_label_area_size(if text { 70 } else { 5 });
+    if text {
+        builder.caption(title, ("sans-serif", 20));
+    }
+    let mut chart = builder.build_cartesian_2d(x0..x1, y0..y1)?;
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc(xlabel).y_desc(ylabel);
+    } else {
+        mesh.disable_x_mesh()
+            .disable_y_mesh()
+            .x_labels(0)
+            .y_labels(0);
+    }
+    mesh.draw()?;
+    for s in series {
+        if let Some(b) = &s.band {
+            let upper: Vec<(f64, f64)> = s
+                .points
+                .iter()
+                .zip(b)
+                .map(|(p, b)| (p.0, p.1 + b))
+                .collect();
+            let mut poly = upper.clone();
+            poly.extend(s.points.iter().zip(b).rev().map(|(p, b)| (p.0, p.1 - b)));
+            chart.draw_series(std::iter::once(Polygon::new(poly, s.color.mix(0.2))))?;
+        }
+        let color = s.color;
+        if s.scatter {
+            let a =
+                chart.draw_series(s.points.iter().map(|p| Circle::new(*p, 3, color.filled())))?;
+            if text {
+                a.label(s.name)
+                    .legend(move |(x, y)| Circle::new((x + 10, y), 3, color.filled()));
+            }
+        } else {
+            let a = chart.draw_series(LineSeries::new(s.points.clone(), color.stroke_width(2)))?;
+            if text {
+                a.label(s.name).legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
+            }
+        }
+    }
+    if let Some((h, name)) = hline {
+        let a = chart.draw_series(DashedLineSeries::new(
+            vec![(x0, h), (x1, h)],
+            6,
+            4,
+            BLACK.into(),
+        ))?;
+        if text {
+            a.label(name)
+                .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK));
+        }
+    }
+    if text {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()?;
+    }
+    root.present()?;
+    Ok(())
+}
