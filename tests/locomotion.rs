@@ -29,7 +29,7 @@ fn launch(file: &str, tag: &str, duration: &str) -> serde_json::Value {
 
 #[test]
 fn stepping_as_separate_processes_steps_without_falling_and_is_deterministic() {
-    let a = launch("assets/launch/stepping.toml", "step1", "12");
+    let a = launch("assets/launch/stepping-nominal.toml", "step1", "12");
     assert_eq!(a["status"], "ok");
     assert_eq!(a["falls"], 0);
     assert!((a["sim_seconds"].as_f64().unwrap() - 12.0).abs() < 1e-6);
@@ -37,7 +37,7 @@ fn stepping_as_separate_processes_steps_without_falling_and_is_deterministic() {
     assert_eq!(a["servo_overruns"], 0);
     assert_eq!(a["sensor_missed"], 0);
     // Lockstep is deterministic across process launches.
-    let b = launch("assets/launch/stepping.toml", "step2", "12");
+    let b = launch("assets/launch/stepping-nominal.toml", "step2", "12");
     assert_eq!(a["psi_roll_deg_mean"], b["psi_roll_deg_mean"]);
     assert_eq!(a["forward_distance_m"], b["forward_distance_m"]);
 }

@@ -188,7 +188,7 @@ mod tests {
         ] {
             let b = bucket_of(v);
             assert!(bucket_upper(b) >= v, "v={v}");
-            if b > 0 && b >= SUB {
+            if b >= SUB {
                 assert!(bucket_upper(b - 1) < v, "v={v} not in the tightest bucket");
             }
             if let Some(p) = prev {

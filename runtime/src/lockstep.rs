@@ -44,7 +44,7 @@ pub fn wait_for<T>(
         }
         iter = iter.wrapping_add(1);
         // Reading the clock costs ~20 ns; do it every 16 polls.
-        if iter % 16 != 0 {
+        if !iter.is_multiple_of(16) {
             core::hint::spin_loop();
             continue;
         }

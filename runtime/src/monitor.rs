@@ -94,7 +94,8 @@ impl RunMonitor {
     pub fn to_json(&mut self) -> Value {
         self.close_trial();
         self.trial_start = self.last;
-        let sim_seconds = self.last.map_or(0.0, |s| s.time_s);
+        // Ticks run on across resets (1 tick = 1 ms of robot time); time_s restarts at each.
+        let sim_seconds = self.last.map_or(0.0, |s| s.header.tick as f64 * 1e-3);
         let n = self.psi_roll.len() as f64;
         let mean = if n > 0.0 {
             self.psi_roll.iter().sum::<f64>() / n

@@ -24,7 +24,7 @@ fn main() {
             println!(
                 "eps {eps} mult {mult}: mean {:.3} max {:.3}",
                 errs.iter().sum::<f64>() / 6.0,
-                errs.iter().cloned().fold(0. / 0., f64::max)
+                errs.iter().cloned().fold(f64::NAN, f64::max)
             );
         }
     }

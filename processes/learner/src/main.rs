@@ -85,6 +85,14 @@ fn main() -> Result<()> {
         if stale_reset == Some(s.reset_count) {
             continue;
         }
+        if learner.explored.len() % 50 == 0 && learner.ac.is_none() && s.section_index == 0 {
+            println!(
+                "[{}] exploring: {}/{} samples",
+                env.member,
+                learner.explored.len(),
+                learner.cfg.n_explore
+            );
+        }
         stale_reset = None;
         let d = learner.on_section(&s)?;
         if d.reset {

@@ -111,7 +111,7 @@ fn main() -> Result<()> {
                     last = Some((s.header.tick, out));
                     meter.end();
                     ticks += 1;
-                    if ticks % 1000 == 0 {
+                    if ticks.is_multiple_of(1000) {
                         stats_pub.publish(
                             meter.stats(&env.member, sensor_sub.missed()),
                             s.header.tick,
@@ -162,7 +162,7 @@ fn main() -> Result<()> {
                     member_state::RUNNING
                 };
                 hb.beat(state, ticks, false)?;
-                if ticks % 1000 == 0 {
+                if ticks.is_multiple_of(1000) {
                     stats_pub.publish(
                         lp.stats(&env.member, sensor_sub.missed(), rt.fifo, rt.memory_locked),
                         tick,

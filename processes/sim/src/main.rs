@@ -130,7 +130,7 @@ fn main() -> Result<()> {
                         ticks += 1;
                         sensor_pub.publish(state, ticks)?;
                         meter.end();
-                        if ticks % 1000 == 0 {
+                        if ticks.is_multiple_of(1000) {
                             stats_pub
                                 .publish(meter.stats(&env.member, command_sub.missed()), ticks)?;
                         }
@@ -172,7 +172,7 @@ fn main() -> Result<()> {
                 sensor_pub.publish(state, ticks)?;
                 lp.end_cycle();
                 hb.beat(member_state::RUNNING, ticks, false)?;
-                if ticks % 1000 == 0 {
+                if ticks.is_multiple_of(1000) {
                     stats_pub.publish(
                         lp.stats(&env.member, command_sub.missed(), rt.fifo, rt.memory_locked),
                         ticks,

@@ -304,7 +304,7 @@ impl Sim {
                 .ok_or_else(|| SimError::Build("no multibody".into()))?;
             let ndofs = mb.ndofs();
             mb.damping_mut().fill(0.0);
-            let mut disp = vec![0.0 as Real; ndofs];
+            let mut disp: Vec<Real> = vec![0.0; ndofs];
             for (i, j) in joints.iter().enumerate() {
                 mb.damping_mut()[j.dof] = cfg.joint_damping as Real;
                 mb.armature_mut()[j.dof] = cfg.armature as Real;

@@ -63,6 +63,18 @@ fn policy_cmd(task: LearnTask, u_deg: f64, section: u64) -> PolicyCommand {
     c
 }
 
+/// Sections of an evaluation and its (t, x) trace.
+type Evaluation = (Vec<SectionSample>, Vec<(f64, f64)>);
+
+/// How a figure reads a section: (column name, value, axis label, figure, file stem).
+type SectionView = (
+    &'static str,
+    fn(&SectionSample) -> f64,
+    &'static str,
+    &'static str,
+    &'static str,
+);
+
 /// Runs `sections` sections (or `seconds` of robot time) from a reset, with `policy` choosing
 /// the amplitude at each section (None: nominal). Returns the sections and the (t, x) trace.
 fn evaluate(
@@ -71,7 +83,7 @@ fn evaluate(
     sections: usize,
     seconds: f64,
     policy: &dyn Fn(&SectionSample) -> Option<f64>,
-) -> Result<(Vec<SectionSample>, Vec<(f64, f64)>)> {
+) -> Result<Evaluation> {
     let mut sim = Sim::default_robot()?;
     let mut s = sim.reset(PERTURBATION, seed)?;
     let mut servo = Servo::new(params(task));
@@ -423,8 +435,7 @@ fn write_outputs(
             )?;
         }
     }
-    let (what, f, unit, fig, name): (&str, fn(&SectionSample) -> f64, &str, &str, &str) = match task
-    {
+    let (what, f, unit, fig, name): SectionView = match task {
         LearnTask::Stepping => (
             "psi_roll",
             |s| s.psi_roll.to_degrees(),

@@ -34,7 +34,7 @@ fn main() -> anyhow::Result<()> {
             command.publish(reply, s.header.tick)?;
             meter.end();
             n += 1;
-            if n % 1000 == 0 {
+            if n.is_multiple_of(1000) {
                 stats.publish(meter.stats(&env.member, sensor.missed()), s.header.tick)?;
             }
         }

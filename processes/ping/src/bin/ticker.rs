@@ -87,7 +87,7 @@ fn main() -> anyhow::Result<()> {
                 }
                 meter.end();
                 hb.beat(member_state::RUNNING, tick, false)?;
-                if tick % 1000 == 0 {
+                if tick.is_multiple_of(1000) {
                     stats.publish(meter.stats(&env.member, command.missed()), tick)?;
                 }
                 tick += 1;
@@ -111,7 +111,7 @@ fn main() -> anyhow::Result<()> {
                 }
                 hb.beat(member_state::RUNNING, tick, false)?;
                 lp.end_cycle();
-                if tick % 1000 == 0 {
+                if tick.is_multiple_of(1000) {
                     stats.publish(
                         lp.stats(&env.member, command.missed(), rt.fifo, rt.memory_locked),
                         tick,

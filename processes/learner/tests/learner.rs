@@ -1,0 +1,91 @@
+//! The learner on synthetic section samples: rewards, trials, checkpoint and resume.
+
+use cb_learner::{FeatureKind, LearnTask, Learner, LearnerConfig};
+use cb_shm_types::SectionSample;
+
+/// A synthetic stepping "plant": ψ_roll(k+1) = 7.4° + 1.8·u(k)° + small state noise; x^f has
+/// ψ_roll in component 0 and deterministic wiggles elsewhere.
+fn section(k: u64, psi_deg: f64, fallen: bool) -> SectionSample {
+    let mut s = SectionSample::default();
+    s.section_index = k;
+    s.psi_roll = psi_deg.to_radians();
+    for i in 0..26 {
+        s.xf[i] = ((k as f64) * 0.37 + i as f64).sin() * 0.01 * (i + 1) as f64;
+    }
+    s.xf[0] = s.psi_roll;
+    s.fallen = u32::from(fallen);
+    s
+}
+
+fn drive(l: &mut Learner, steps: usize, start: u64) -> Vec<(f64, bool)> {
+    let mut out = Vec::new();
+    let mut u = 0.0;
+    for k in start..start + steps as u64 {
+        let psi = 7.4 + 1.8 * u + ((k as f64) * 1.3).sin() * 0.2;
+        let fallen = u > 2.5;
+        let d = l.on_section(&section(k, psi, fallen)).unwrap();
+        u = if d.reset { 0.0 } else { d.u_deg };
+        out.push((d.u_deg, d.reset));
+    }
+    out
+}
+
+#[test]
+fn rewards_follow_eqs_10_and_11_and_a_fall_is_minus_one() {
+    let l = Learner::new(LearnerConfig::new(LearnTask::Stepping, FeatureKind::Kdr, 1));
+    let r = l.reward(&section(0, 2.0, false));
+    assert!(r.abs() < 1e-15, "ψ = ψ_d gives zero reward");
+    let r = l.reward(&section(0, 7.0, false));
+    assert!((r + 0.1 * 5f64.to_radians().powi(2)).abs() < 1e-15);
+    assert_eq!(l.reward(&section(0, 7.0, true)), -1.0);
+    let w = Learner::new(LearnerConfig::new(LearnTask::Walking, FeatureKind::Kdr, 1));
+    let mut s = section(0, 0.0, false);
+    s.psi_pitch_rate = 0.3;
+    assert!((w.reward(&s) - 0.03).abs() < 1e-15);
+}
+
+#[test]
+fn it_explores_fits_features_then_learns_in_trials() {
+    let mut cfg = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Kdr, 2);
+    cfg.n_explore = 60;
+    cfg.sections_per_trial = 10;
+    let mut l = Learner::new(cfg);
+    drive(&mut l, 400, 0);
+    assert!(l.projection.is_some(), "no features after exploration");
+    assert!(l.returns.len() >= 20, "{} trials", l.returns.len());
+    let p = l.projection.as_ref().unwrap();
+    let norm: f64 = p.b.iter().map(|v| v * v).sum();
+    assert!((norm - 1.0).abs() < 1e-9, "B is not unit length: {norm}");
+}
+
+#[test]
+fn a_checkpoint_restores_and_continues_identically() {
+    let mut cfg = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Random, 3);
+    cfg.n_explore = 40;
+    cfg.sections_per_trial = 8;
+    let mut a = Learner::new(cfg);
+    // Run to a trial boundary.
+    let mut k = 0;
+    loop {
+        let out = drive(&mut a, 1, k);
+        k += 1;
+        if out[0].1 && a.returns.len() >= 3 {
+            break;
+        }
+    }
+    let dir = std::env::temp_dir().join(format!("cb-learner-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("l.json");
+    a.save(&path).unwrap();
+    let mut b = Learner::load(&path).unwrap();
+    let ca = drive(&mut a, 60, k);
+    let cb = drive(&mut b, 60, k);
+    assert_eq!(ca, cb, "the restored learner diverged");
+    assert_eq!(a.returns, b.returns);
+    let _ = std::fs::remove_dir_all(&dir);
+    // A corrupt checkpoint is an error, not a panic.
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(&path, b"{not json").unwrap();
+    assert!(Learner::load(&path).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+}
