@@ -169,3 +169,106 @@ pub fn run(steps: usize, iterations: Option<usize>, as_json: bool) -> Result<()>
     }
     Ok(())
 }
+
+/// `cb bench servo`: the servo core's step cost, and in realtime mode the servo process's
+/// wake-up latency against a plain `clock_nanosleep` loop at the same priority run alongside in
+/// the same invocation (the cyclictest method).
+pub fn servo(seconds: f64, as_json: bool) -> Result<()> {
+    let cost = servo_cost(5000)?;
+    let group = format!("bsrv{}", std::process::id());
+    let src = format!(
+        r#"group = "{group}"
+mode = "realtime"
+[[member]]
+name = "sim"
+binary = "cb-sim"
+clock_master = true
+rt_priority = 80
+[[member]]
+name = "servo"
+binary = "cb-servo"
+after = ["sim"]
+rt_priority = 80
+"#
+    );
+    let lf = LaunchFile::parse(&src, Path::new("<bench>"))?;
+    let sup = Supervisor::new(
+        lf,
+        RunOptions {
+            duration_s: Some(seconds),
+            ..Default::default()
+        },
+    )?;
+    // Baseline: a plain 1 kHz absolute-deadline loop at the same priority, for the same time.
+    let baseline = std::thread::spawn(move || {
+        let st = cb_runtime::rt::configure(cb_runtime::rt::RtRequest {
+            priority: Some(80),
+            cpu: None,
+            lock_memory: false,
+        });
+        let mut lp = cb_runtime::PeriodicLoop::new(1_000_000);
+        let n = (seconds * 1000.0) as u64 + 1000;
+        for _ in 0..n {
+            lp.wait();
+            lp.end_cycle();
+        }
+        (lp.wakeup_histogram().clone(), lp.overruns(), st.fifo)
+    });
+    let summary = sup.run().context("realtime run")?;
+    let (base, base_over, fifo) = baseline
+        .join()
+        .map_err(|_| anyhow::anyhow!("baseline thread panicked"))?;
+    let ls = &summary["members"]["servo"]["loop_stats"];
+    let w = |k: &str| ls[k].as_f64().map(|v| v / 1e3);
+    let b = stats::us(&base);
+    let v = json!({
+        "servo_step_ns_p50": cost.percentile(50.0),
+        "servo_step_ns_p99": cost.percentile(99.0),
+        "servo_wakeup_us_p50": w("wakeup_ns_p50"),
+        "servo_wakeup_us_p99": w("wakeup_ns_p99"),
+        "servo_wakeup_us_p999": w("wakeup_ns_p999"),
+        "servo_wakeup_us_max": w("wakeup_ns_max"),
+        "servo_overruns": ls["overruns"],
+        "servo_realtime": ls["realtime"],
+        "baseline_wakeup_us_p50": b[0],
+        "baseline_wakeup_us_p99": b[1],
+        "baseline_wakeup_us_p999": b[2],
+        "baseline_wakeup_us_max": b[3],
+        "baseline_overruns": base_over,
+        "baseline_fifo": fifo,
+        "wakeup_ratio_p99": w("wakeup_ns_p99").map(|s| s / b[1].max(1e-9)),
+        "seconds": seconds,
+    });
+    if as_json {
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        println!(
+            "servo core step: {} ns p50, {} ns p99",
+            cost.percentile(50.0),
+            cost.percentile(99.0)
+        );
+        println!(
+            "realtime, {seconds} s, SCHED_FIFO 80 where permitted (servo: {}, baseline: {fifo})",
+            ls["realtime"]
+        );
+        println!(
+            "{:<34} {:>9} {:>9} {:>9} {:>10}",
+            "wake-up latency µs", "p50", "p99", "p99.9", "max"
+        );
+        println!(
+            "{:<34} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
+            "servo process",
+            w("wakeup_ns_p50").unwrap_or(f64::NAN),
+            w("wakeup_ns_p99").unwrap_or(f64::NAN),
+            w("wakeup_ns_p999").unwrap_or(f64::NAN),
+            w("wakeup_ns_max").unwrap_or(f64::NAN)
+        );
+        println!("{}", stats::row("plain clock_nanosleep loop", &base));
+        println!(
+            "servo/baseline at p99: {:.2}x; overruns: servo {}, baseline {base_over}",
+            v["wakeup_ratio_p99"].as_f64().unwrap_or(f64::NAN),
+            ls["overruns"]
+        );
+    }
+    Ok(())
+}

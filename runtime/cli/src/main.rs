@@ -158,6 +158,16 @@ enum BenchCmd {
         #[arg(long)]
         json: bool,
     },
+    /// The servo step's cost, and its realtime wake-up latency against a plain
+    /// clock_nanosleep loop at the same priority in the same run.
+    Servo {
+        /// Realtime run length, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// KDR fit time at the paper's sizes and larger, against a numpy reference.
     Kdr {
         /// One JSON object on stdout.
@@ -194,6 +204,7 @@ fn main() -> Result<()> {
                 json,
             } => bench_sim::run(steps, iterations, json),
             BenchCmd::Kdr { json } => kdr_cmd::bench(json),
+            BenchCmd::Servo { seconds, json } => bench_sim::servo(seconds, json),
         },
         Cmd::BenchPeer { kind, tag } => bench_ipc::peer(&kind, &tag),
         Cmd::Experiment {
