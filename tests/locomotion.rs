@@ -35,7 +35,10 @@ fn stepping_as_separate_processes_steps_without_falling_and_is_deterministic() {
     assert!((a["sim_seconds"].as_f64().unwrap() - 12.0).abs() < 1e-6);
     assert!(a["sections"].as_u64().unwrap() >= 5, "{}", a["sections"]);
     assert_eq!(a["servo_overruns"], 0);
-    assert_eq!(a["sensor_missed"], 0);
+    // The control path lost nothing (the supervisor's own monitor may drop samples when the
+    // machine is busy; it is not in the data path).
+    assert_eq!(a["members"]["servo"]["loop_stats"]["missed_samples"], 0);
+    assert_eq!(a["members"]["sim"]["loop_stats"]["missed_samples"], 0);
     // Lockstep is deterministic across process launches.
     let b = launch("assets/launch/stepping-nominal.toml", "step2", "12");
     assert_eq!(a["psi_roll_deg_mean"], b["psi_roll_deg_mean"]);

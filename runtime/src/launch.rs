@@ -464,7 +464,7 @@ rt_priority = 50
     fn an_unknown_key_names_file_line_and_field() {
         let src = GOOD.replace("restart_limit = 2", "restart_limt = 2");
         let e = err(&src);
-        assert!(e.starts_with("x.toml:17:"), "{e}");
+        assert!(e.starts_with("x.toml:15:"), "{e}");
         assert!(e.contains("restart_limt"), "{e}");
     }
 
@@ -472,7 +472,7 @@ rt_priority = 50
     fn a_bad_value_names_the_field() {
         let e = err(&GOOD.replace("rt_priority = 50", "rt_priority = 150"));
         assert!(
-            e.contains("x.toml:18:") && e.contains("field `rt_priority`"),
+            e.contains("x.toml:16:") && e.contains("field `rt_priority`"),
             "{e}"
         );
         let e = err(&GOOD.replace("\"lockstep\"", "\"fast\""));
@@ -484,7 +484,8 @@ rt_priority = 50
     #[test]
     fn semantic_errors_are_caught() {
         assert!(err(&GOOD.replace("after = [\"b\"]", "after = [\"zz\"]")).contains("`zz`"));
-        assert!(err(&GOOD.replace("name = \"b\"", "name = \"a\"")).contains("used twice"));
+        let dup = format!("{GOOD}\n[[member]]\nname = \"a\"\nbinary = \"x\"\n");
+        assert!(err(&dup).contains("used twice"), "{}", err(&dup));
         let cyc = GOOD.replace("rt_priority = 50", "rt_priority = 50\nafter = [\"a\"]");
         assert!(err(&cyc).contains("cycle"));
         assert!(err("group = \"g\"\nmode = \"realtime\"\nmember = []\n").contains("no [[member]]"));

@@ -193,16 +193,17 @@ mod tests {
         let mut l = PeriodicLoop::new(period);
         let w0 = l.wait();
         assert_eq!(w0.cycle, 0);
-        // stall for ~3.5 periods
+        // Stall for ~3.5 periods: the next deadline is served late, the two after it are
+        // skipped.
         crate::clock::sleep_ns(3 * period + period / 2);
         let w1 = l.wait();
-        assert!(w1.skipped >= 3, "skipped {}", w1.skipped);
-        assert_eq!(l.overruns(), w1.skipped);
-        // the next wake-up is at most one period away: no burst
-        let before = monotonic_ns();
+        assert!(w1.skipped >= 2, "skipped {}", w1.skipped);
+        assert!(w1.latency_ns >= 2 * period, "served {} ns late", w1.latency_ns);
+        assert_eq!(l.overruns(), w0.skipped + w1.skipped);
+        // No burst: the next deadline is the first one after the skipped ones, not the
+        // next in the old sequence. (Only deterministic properties: the machine may be busy.)
         let w2 = l.wait();
-        assert_eq!(w2.skipped, 0);
-        assert!(w2.deadline_ns > before || w2.latency_ns < period);
+        assert_eq!(w2.deadline_ns, w1.deadline_ns + (1 + w1.skipped) * period);
         assert_eq!(w2.cycle, w1.cycle + 1 + w1.skipped);
         assert_eq!(l.cycles_run(), 3);
     }
