@@ -120,6 +120,10 @@ fn mujoco(steps: usize) -> Option<(f64, f64)> {
         return None;
     }
     let v: Value = serde_json::from_slice(&o.stdout).ok()?;
+    // A twin that fell is not a comparison.
+    if v["standing"] != true {
+        return None;
+    }
     Some((v["step_us_p50"].as_f64()?, v["step_us_p99"].as_f64()?))
 }
 
@@ -164,7 +168,7 @@ pub fn run(steps: usize, iterations: Option<usize>, as_json: bool) -> Result<()>
         );
         match mj {
             Some((m50, _)) => println!("MuJoCo twin: {m50:.2} µs p50; rapier/MuJoCo = {:.2}x", p50 / m50),
-            None => println!("MuJoCo twin: not run (python3 with the `mujoco` package not found); mujoco_ratio = null"),
+            None => println!("MuJoCo twin: not run (needs python3 with `pip install mujoco numpy`); mujoco_ratio = null"),
         }
     }
     Ok(())
