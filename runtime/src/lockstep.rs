@@ -28,6 +28,31 @@ impl Default for WaitPolicy {
     }
 }
 
+impl WaitPolicy {
+    /// The default policy, with any of `CB_WAIT_SPIN_US`, `CB_WAIT_YIELD_US`, `CB_WAIT_NAP_US`
+    /// (µs) from the environment overriding its phases (a launch file's `env` table sets them
+    /// per member, to tune a machine without rebuilding).
+    pub fn from_env() -> Self {
+        let mut p = Self::default();
+        let get = |k: &str| {
+            std::env::var(k)
+                .ok()
+                .and_then(|v| v.parse::<u64>().ok())
+                .map(|us| us * 1000)
+        };
+        if let Some(v) = get("CB_WAIT_SPIN_US") {
+            p.spin_ns = v;
+        }
+        if let Some(v) = get("CB_WAIT_YIELD_US") {
+            p.yield_ns = v.max(p.spin_ns);
+        }
+        if let Some(v) = get("CB_WAIT_NAP_US") {
+            p.nap_ns = v.max(1000);
+        }
+        p
+    }
+}
+
 /// Calls `poll` until it returns `Some`, or `give_up` returns true (checked between phases and
 /// at each nap); then `None`.
 #[inline]

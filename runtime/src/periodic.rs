@@ -198,7 +198,11 @@ mod tests {
         crate::clock::sleep_ns(3 * period + period / 2);
         let w1 = l.wait();
         assert!(w1.skipped >= 2, "skipped {}", w1.skipped);
-        assert!(w1.latency_ns >= 2 * period, "served {} ns late", w1.latency_ns);
+        assert!(
+            w1.latency_ns >= 2 * period,
+            "served {} ns late",
+            w1.latency_ns
+        );
         assert_eq!(l.overruns(), w0.skipped + w1.skipped);
         // No burst: the next deadline is the first one after the skipped ones, not the
         // next in the old sequence. (Only deterministic properties: the machine may be busy.)

@@ -85,7 +85,7 @@ fn main() -> Result<()> {
 
     match env.mode {
         Mode::Lockstep => {
-            let policy = WaitPolicy::default();
+            let policy = WaitPolicy::from_env();
             let mut meter = CycleMeter::new();
             let mut last: Option<(u64, ServoOutput)> = None;
             while !signals::terminate_requested() {

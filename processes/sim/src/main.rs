@@ -103,7 +103,7 @@ fn main() -> Result<()> {
 
     match env.mode {
         Mode::Lockstep => {
-            let policy = WaitPolicy::default();
+            let policy = WaitPolicy::from_env();
             let mut meter = CycleMeter::new();
             // Ticks are numbered across resets so every stream stays monotonic.
             sensor_pub.publish(state, ticks)?;

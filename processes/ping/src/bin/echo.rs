@@ -17,7 +17,7 @@ fn main() -> anyhow::Result<()> {
     let mut command = ctx.publisher::<JointCommand>()?;
     let mut stats = ctx.publisher::<LoopStats>()?;
     let mut hb = Heartbeater::new(&ctx)?;
-    let policy = WaitPolicy::default();
+    let policy = WaitPolicy::from_env();
     let mut meter = CycleMeter::new();
     let mut reply = JointCommand::default();
     let mut n = 0u64;

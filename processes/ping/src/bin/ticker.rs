@@ -50,7 +50,7 @@ fn main() -> anyhow::Result<()> {
     hb.beat(member_state::RUNNING, 0, true)?;
     match env.mode {
         Mode::Lockstep => {
-            let policy = WaitPolicy::default();
+            let policy = WaitPolicy::from_env();
             let mut meter = cb_runtime::periodic::CycleMeter::new();
             let mut tick = first;
             while tick - first < total && !signals::terminate_requested() {
