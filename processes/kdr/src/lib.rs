@@ -453,15 +453,25 @@ impl Objective {
         let g = &rf * rf.transpose();
         // dJ = −Tr[H G H dK]; dK_ij = −K_ij/σ² · d_ij d_ijᵀ B dB ⇒
         // ∂J/∂B = (1/σ²) Σ_ij W_ij d_ij d_ijᵀ B with W = (H G H) ∘ K, = (2/σ²) Xᵀ L X B.
-        let w = center(&g).component_mul(&k);
-        let mut lap = -w.clone();
-        for i in 0..n {
-            lap[(i, i)] += w.row(i).sum();
-        }
-        let grad =
-            (self.x.transpose() * (lap * (&self.x * b))) * (2.0 / (self.sigma_x * self.sigma_x));
-        (j, grad)
+        (j, kernel_gradient(&self.x, &g, &k, b, self.sigma_x))
     }
+}
+
+/// ∂J/∂B from G = R K_Y^c R and the Gram matrix K of Z: with W = (H G H) ∘ K and L its
+/// Laplacian, ∂J/∂B = (2/s²) Xᵀ L X B (shared by the exact and the low-rank objectives).
+pub(crate) fn kernel_gradient(
+    x: &DMatrix<f64>,
+    g: &DMatrix<f64>,
+    k: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    sigma: f64,
+) -> DMatrix<f64> {
+    let w = center(g).component_mul(k);
+    let mut lap = -w.clone();
+    for i in 0..w.nrows() {
+        lap[(i, i)] += w.row(i).sum();
+    }
+    (x.transpose() * (lap * (x * b))) * (2.0 / (sigma * sigma))
 }
 
 /// The Euclidean gradient of J at `b` (exposed for the finite-difference test).

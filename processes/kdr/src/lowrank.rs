@@ -6,7 +6,7 @@
 //! (G̃G̃ᵀ + λI)⁻¹ = (I − G̃(λI + G̃ᵀG̃)⁻¹G̃ᵀ)/λ, so J = Tr[F̃ᵀ R F̃] costs O(N r²). The gradient
 //! uses the same R on the exact Gram matrix's elementwise product, O(N²(d + r)).
 
-use crate::{center, sq_dists, ObjectiveFn};
+use crate::{sq_dists, ObjectiveFn};
 use nalgebra::DMatrix;
 
 /// Relative trace residual at which the incomplete Cholesky stops (chosen here).
@@ -158,14 +158,6 @@ impl ObjectiveFn for LowRankObjective {
             d2 += u;
         }
         let k = crate::gram(&d2, self.sigma_x);
-        let w = center(&gm).component_mul(&k);
-        let n = w.nrows();
-        let mut lap = -w.clone();
-        for i in 0..n {
-            lap[(i, i)] += w.row(i).sum();
-        }
-        let grad =
-            (self.x.transpose() * (lap * (&self.x * b))) * (2.0 / (self.sigma_x * self.sigma_x));
-        (j, grad)
+        (j, crate::kernel_gradient(&self.x, &gm, &k, b, self.sigma_x))
     }
 }

@@ -167,6 +167,9 @@ pub enum LearnerError {
     /// KDR refused the exploration data.
     #[error("fitting the features: {0}")]
     Kdr(#[from] cb_kdr::KdrError),
+    /// The learner's state is inconsistent (e.g. a hand-edited checkpoint).
+    #[error("learner state: {0}")]
+    State(String),
     /// A checkpoint could not be read or written.
     #[error("checkpoint {path}: {detail}")]
     Checkpoint {
