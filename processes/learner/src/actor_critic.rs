@@ -154,18 +154,18 @@ impl ActorCritic {
     }
 
     /// Draws an action in state `x` and remembers it for the next [`learn`](Self::learn).
+    ///
+    /// The plant gets the sample clipped to the action range; the likelihood gradient uses the
+    /// unclipped sample and mean, so a mean at a bound is not pushed further out by the clip.
     pub fn act(&mut self, x: &[f64], rng: &mut impl Rng) -> f64 {
         let mut b = vec![0.0; self.critic.units()];
         self.critic.basis(x, &mut b);
-        let mu = self
-            .actor
-            .eval_basis(&b)
-            .clamp(self.cfg.u_range[0], self.cfg.u_range[1]);
+        let mu = self.actor.eval_basis(&b);
         let sigma = self.sigma();
         let e: f64 = StandardNormal.sample(rng);
-        let u = (mu + sigma * e).clamp(self.cfg.u_range[0], self.cfg.u_range[1]);
-        self.pending = Some((b, u, mu, sigma));
-        u
+        let u_raw = mu + sigma * e;
+        self.pending = Some((b, u_raw, mu, sigma));
+        u_raw.clamp(self.cfg.u_range[0], self.cfg.u_range[1])
     }
 
     /// Clears the traces and the pending action (a trial ended).

@@ -130,6 +130,14 @@ fn main() -> Result<()> {
         }
         stats.publish(st, s.header.tick)?;
         if let Some(ret) = d.trial_return {
+            if let Some(out) = &env.out {
+                let mut csv = String::from("trial,return\n");
+                for (k, r) in learner.returns.iter().enumerate() {
+                    csv.push_str(&format!("{},{r}\n", k + 1));
+                }
+                std::fs::write(out.join("learning_curve.csv"), csv)
+                    .context("writing learning_curve.csv")?;
+            }
             println!(
                 "[{}] trial {:4}  return {:+.5}  sigma {:.2} deg",
                 env.member, learner.trial, ret, d.sigma
