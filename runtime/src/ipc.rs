@@ -268,14 +268,7 @@ impl<T: Payload> Publisher<T> {
             h.seq = self.seq;
             h.stamp_ns = stamp;
         }
-        let sample = self
-            .inner
-            .loan_uninit()
-            .map_err(|e| IpcError::Send(format!("{e:?}")))?;
-        sample
-            .write_payload(value)
-            .send()
-            .map_err(|e| IpcError::Send(format!("{e:?}")))?;
+        self.publish_raw(value)?;
         Ok(stamp)
     }
 

@@ -59,6 +59,18 @@ fn servo_cost(steps: usize) -> Result<Histogram> {
     Ok(h)
 }
 
+/// A supervisor for a benchmark's launch-file text, run for `seconds` of robot time.
+fn bench_group(src: &str, seconds: f64) -> Result<Supervisor> {
+    let lf = LaunchFile::parse(src, Path::new("<bench>"))?;
+    Ok(Supervisor::new(
+        lf,
+        RunOptions {
+            duration_s: Some(seconds),
+            ..Default::default()
+        },
+    )?)
+}
+
 /// Lockstep throughput of `cb-sim` and `servo_binary` as separate processes, ticks/s.
 fn lockstep_throughput(servo_member: &str, seconds: f64) -> Result<f64> {
     let group = format!("bsim{}{}", std::process::id(), servo_member.len());
@@ -75,14 +87,7 @@ binary = "{servo_member}"
 after = ["sim"]
 "#
     );
-    let lf = LaunchFile::parse(&src, Path::new("<bench>"))?;
-    let sup = Supervisor::new(
-        lf,
-        RunOptions {
-            duration_s: Some(seconds),
-            ..Default::default()
-        },
-    )?;
+    let sup = bench_group(&src, seconds)?;
     // Measure from the group being up to the clock master's exit: the summary's robot ticks
     // over the wall time of the run minus start-up.
     let t0 = monotonic_ns();
@@ -195,14 +200,7 @@ after = ["sim"]
 rt_priority = 80
 "#
     );
-    let lf = LaunchFile::parse(&src, Path::new("<bench>"))?;
-    let sup = Supervisor::new(
-        lf,
-        RunOptions {
-            duration_s: Some(seconds),
-            ..Default::default()
-        },
-    )?;
+    let sup = bench_group(&src, seconds)?;
     // Baseline: a plain 1 kHz absolute-deadline loop at the same priority, for the same time.
     let baseline = std::thread::spawn(move || {
         let st = cb_runtime::rt::configure(cb_runtime::rt::RtRequest {
