@@ -62,6 +62,37 @@ pub enum IpcError {
     Receive(String),
 }
 
+/// A publish-subscribe service found in a group's iceoryx2 domain.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ServiceInfo {
+    /// Service name (`cb/<group>/<topic>`).
+    pub name: String,
+    /// Payload type name as the service records it (`cb.X.vN` for ours).
+    pub type_name: String,
+}
+
+/// Every publish-subscribe service of the iceoryx2 domain `prefix` whose name starts with
+/// `name_prefix` (a group's services: `cb/<group>/`).
+pub fn list_services(prefix: &str, name_prefix: &str) -> Result<Vec<ServiceInfo>, IpcError> {
+    let config = group_config(prefix)?;
+    let mut out = Vec::new();
+    ipc::Service::list(&config, |details| {
+        let name = details.static_details.name().as_str().to_string();
+        if name.starts_with(name_prefix) {
+            if let iceoryx2::service::static_config::messaging_pattern::MessagingPattern::PublishSubscribe(ps) =
+                details.static_details.messaging_pattern()
+            {
+                let type_name = ps.message_type_details().payload.type_name().to_string();
+                out.push(ServiceInfo { name, type_name });
+            }
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::Receive(format!("listing services: {e:?}")))?;
+    out.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok(out)
+}
+
 /// Default iceoryx2 file prefix of a group: `cb_<group>_`.
 pub fn default_prefix(group: &str) -> String {
     format!("cb_{group}_")
@@ -318,6 +349,22 @@ impl<T: Payload> Subscriber<T> {
                 self.last_seq = seq;
                 self.received += 1;
                 Ok(Some(v))
+            }
+            Ok(None) => Ok(None),
+            Err(e) => Err(IpcError::Receive(format!("{e:?}"))),
+        }
+    }
+
+    /// Like [`receive`](Self::receive), with the id of the publisher port that sent the
+    /// sample (unique per port, so per-publisher `seq` streams can be told apart on a topic
+    /// with several publishers, such as `health`).
+    #[inline]
+    pub fn receive_with_origin(&mut self) -> Result<Option<(T, u128)>, IpcError> {
+        match self.inner.receive() {
+            Ok(Some(sample)) => {
+                let v: T = *sample;
+                self.received += 1;
+                Ok(Some((v, sample.header().publisher_id().value())))
             }
             Ok(None) => Ok(None),
             Err(e) => Err(IpcError::Receive(format!("{e:?}"))),

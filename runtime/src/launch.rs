@@ -142,6 +142,10 @@ pub struct MemberSpec {
     /// Whether the member sends heartbeats (the supervisor waits for the first one).
     #[serde(default = "yes")]
     pub heartbeat: bool,
+    /// A failure of this member (past its restart policy) is reported but does not stop the
+    /// group: for observers such as the logger, whose loss must not stop the robot.
+    #[serde(default)]
+    pub optional: bool,
 }
 
 fn default_restart_limit() -> u32 {

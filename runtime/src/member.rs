@@ -10,9 +10,10 @@
 //! | `CB_MODE` | `realtime` or `lockstep` |
 //! | `CB_IOX_PREFIX` | iceoryx2 file prefix of the group |
 //! | `CB_DURATION_S` | run length, s of robot time (the clock master stops after it) |
-//! | `CB_RT_PRIORITY` | SCHED_FIFO priority for the member's hard loop |
+//! | `CB_RT_PRIORITY` | SCHED_FIFO priority for the member's hard loop (realtime mode only) |
 //! | `CB_CPU` | CPU to pin the hard loop to |
 //! | `CB_OUT` | the run folder, where members may write reports |
+//! | `CB_LAUNCH` | path of the launch file the group was started from |
 
 use crate::clock::monotonic_ns;
 use crate::ipc::{default_prefix, GroupContext, IpcError, Publisher};
@@ -86,7 +87,14 @@ impl MemberEnv {
             prefix,
             duration_s,
             rt: RtRequest {
-                priority,
+                // Lockstep is a simulation run as fast as the cores allow: its members spin and
+                // yield, and under SCHED_FIFO they would starve every normal process (the
+                // logger, the learner) on a small machine. Priorities apply in realtime only.
+                priority: if mode == Mode::Realtime {
+                    priority
+                } else {
+                    None
+                },
                 cpu,
                 lock_memory: priority.is_some(),
             },

@@ -284,6 +284,7 @@ impl Supervisor {
             .env("CB_MEMBER", &spec.name.0)
             .env("CB_MODE", self.mode.to_string())
             .env("CB_IOX_PREFIX", &self.prefix)
+            .env("CB_LAUNCH", &self.launch.path)
             .stdin(Stdio::null());
         if let Some(d) = self.duration_s {
             cmd.env("CB_DURATION_S", d.to_string());
@@ -448,6 +449,22 @@ impl Supervisor {
                 }
                 if let Some(child) = self.members[i].child.as_mut() {
                     if let Ok(Some(st)) = child.try_wait() {
+                        if self.launch.members[i].optional {
+                            // An optional member (a logger) that cannot start is reported;
+                            // the group starts without it.
+                            let name = self.name(i);
+                            self.members[i].child = None;
+                            self.members[i].exit = Some(st);
+                            self.event(&name, "died", describe_exit(&st));
+                            self.event(
+                                "group",
+                                "continuing",
+                                format!(
+                                    "optional member `{name}` failed to start; the group goes on"
+                                ),
+                            );
+                            break;
+                        }
                         return Err(SupervisorError::Startup {
                             member: self.name(i),
                             reason: format!(
@@ -526,6 +543,12 @@ impl Supervisor {
                     let n = self.members[i].restarts;
                     self.spawn(i)?;
                     self.event(&name, "restarted", format!("{n}/{}", spec.restart_limit));
+                } else if spec.optional {
+                    self.event(
+                        "group",
+                        "continuing",
+                        format!("optional member `{name}` failed; the group goes on"),
+                    );
                 } else {
                     self.event("group", "stopping", format!("member `{name}` failed"));
                     end = true;

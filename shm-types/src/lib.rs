@@ -15,6 +15,9 @@
 
 use iceoryx2::prelude::ZeroCopySend;
 
+pub mod describe;
+pub use describe::{Describe, Field, Scalar};
+
 /// Number of actuated joints of the simplified CB (paper, Sec. IV-A: "10 joints").
 pub const N_JOINTS: usize = 10;
 /// Number of base angles used as state (roll, pitch, yaw; no translation: CB has no sensor).

@@ -84,3 +84,33 @@ fn the_type_name_list_is_complete_and_unique() {
     sorted.dedup();
     assert_eq!(sorted.len(), cur.len(), "duplicate type names");
 }
+
+/// Each field table tiles its payload: header, then every field back to back to the last
+/// byte. A field added to a struct without a table entry (or with a wrong shape) fails here.
+#[test]
+fn field_tables_tile_every_payload() {
+    for name in ALL_TYPE_NAMES {
+        let (fields, size) = describe::fields_of(name).expect("every payload is described");
+        let mut at = size_of::<Header>();
+        for f in fields {
+            assert_eq!(
+                f.offset, at,
+                "{name}: field `{}` starts at {} not {at}",
+                f.name, f.offset
+            );
+            at += f.size();
+        }
+        assert_eq!(
+            at, size,
+            "{name}: fields end at {at}, the payload is {size} bytes"
+        );
+        assert_eq!(describe::topic_of(name).map(|t| t.is_empty()), Some(false));
+    }
+    assert!(describe::fields_of("cb.Unknown.v1").is_none());
+    let mut at = 0;
+    for f in describe::HEADER_FIELDS {
+        assert_eq!(f.offset, at);
+        at += f.size();
+    }
+    assert_eq!(at, size_of::<Header>());
+}

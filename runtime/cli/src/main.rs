@@ -5,6 +5,7 @@ mod bench_sim;
 mod experiment;
 mod group;
 mod kdr_cmd;
+mod log_cmd;
 mod plots;
 mod stats;
 
@@ -124,6 +125,25 @@ enum Cmd {
         #[arg(long)]
         out: PathBuf,
     },
+    /// Record a running group into an MCAP file (attach and detach at will), or inspect or
+    /// repair a log.
+    #[command(args_conflicts_with_subcommands = true)]
+    Log {
+        #[command(subcommand)]
+        cmd: Option<LogCmd>,
+        /// The group to record.
+        #[arg(long)]
+        group: Option<String>,
+        /// Output file (default `<group>-<unix time>.mcap`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Stop after this many seconds (default: at Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Leave out the Foxglove base-pose and joint-state channels.
+        #[arg(long)]
+        no_foxglove: bool,
+    },
     /// Internal: the far end of `cb bench ipc`.
     #[command(hide = true)]
     BenchPeer {
@@ -131,6 +151,25 @@ enum Cmd {
         kind: String,
         /// iceoryx2 prefix / group / UDP port.
         tag: String,
+    },
+}
+
+#[derive(Subcommand)]
+enum LogCmd {
+    /// Topics, message counts, time range and losses of a log.
+    Info {
+        /// The MCAP file.
+        file: PathBuf,
+        /// One JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Rewrite an unfinished log (a killed logger, a full disk) into a valid indexed file.
+    Recover {
+        /// The unfinished file.
+        input: PathBuf,
+        /// The new file.
+        output: PathBuf,
     },
 }
 
@@ -205,6 +244,23 @@ fn main() -> Result<()> {
             } => bench_sim::run(steps, iterations, json),
             BenchCmd::Kdr { json } => kdr_cmd::bench(json),
             BenchCmd::Servo { seconds, json } => bench_sim::servo(seconds, json),
+        },
+        Cmd::Log {
+            cmd,
+            group,
+            out,
+            duration,
+            no_foxglove,
+        } => match cmd {
+            Some(LogCmd::Info { file, json }) => log_cmd::info(&file, json),
+            Some(LogCmd::Recover { input, output }) => log_cmd::recover(&input, &output),
+            None => {
+                let Some(group) = group else {
+                    anyhow::bail!("cb log: give --group G (or a subcommand: info, recover)");
+                };
+                let out = out.unwrap_or_else(|| log_cmd::default_out(&group));
+                log_cmd::attach(&group, &out, duration, !no_foxglove)
+            }
         },
         Cmd::BenchPeer { kind, tag } => bench_ipc::peer(&kind, &tag),
         Cmd::Experiment {

@@ -1,0 +1,149 @@
+//! `cb-logger`: records every topic of a process group into an MCAP file.
+//!
+//! * [`json`]: payload → JSON and JSON Schema, from the field tables of `cb-shm-types`.
+//! * [`foxglove`]: base pose and joint states in shapes Foxglove's panels understand.
+//! * [`sink`]: the MCAP file (zstd chunks closed at least twice a second, loss counts).
+//! * [`recorder`]: discovery of a group's services and draining of their subscriptions.
+//! * [`inspect`]: `cb log info` and `cb log recover`.
+//!
+//! [`record`] ties them together; the `cb-logger` binary (a launch-file member) and `cb log`
+//! (attach to a running group) both call it.
+
+#![deny(missing_docs)]
+
+pub mod foxglove;
+pub mod inspect;
+pub mod json;
+pub mod recorder;
+pub mod sink;
+
+pub use inspect::{info, recover, FileInfo, RecoverReport};
+pub use recorder::{RecordError, Recorder};
+pub use sink::{McapSink, RunInfo, SinkOptions, TopicCount};
+
+use cb_runtime::clock::{monotonic_ns, sleep_ns};
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+/// The robot model attached to every log unless another is given.
+pub const DEFAULT_URDF: &str = include_str!("../../../assets/cb_biped.urdf");
+
+/// How often subscriptions are drained, ns (chosen here: 2 ms keeps a 4096-sample buffer of a
+/// 1 kHz topic far from full even at 20x lockstep speed).
+pub const POLL_NS: u64 = 1_000_000;
+/// How often the group is scanned for new services, ns (chosen here).
+pub const RESCAN_NS: u64 = 1_000_000_000;
+
+/// What [`record`] does.
+#[derive(Debug, Clone)]
+pub struct RecordOptions {
+    /// Group to record.
+    pub group: String,
+    /// iceoryx2 prefix of the group.
+    pub prefix: String,
+    /// iceoryx2 node name of the logger (unique in the group).
+    pub member: String,
+    /// Output file.
+    pub out: PathBuf,
+    /// Subscribe to every known topic at once instead of only to the services that exist
+    /// (a launch-file member started before the others).
+    pub subscribe_known: bool,
+    /// Stop after this long, s of wall time (`None`: until asked to stop).
+    pub duration_s: Option<f64>,
+    /// File options.
+    pub sink: SinkOptions,
+    /// Metadata and attachments.
+    pub run: RunInfo,
+}
+
+/// What a recording wrote.
+#[derive(Debug, Clone, Default, serde::Serialize)]
+pub struct RecordReport {
+    /// Output file.
+    pub path: String,
+    /// Samples written.
+    pub messages: u64,
+    /// Samples lost (seq gaps), all topics.
+    pub missed: u64,
+    /// Wall time recorded, s.
+    pub seconds: f64,
+    /// Per topic.
+    pub topics: BTreeMap<String, TopicCount>,
+    /// Services not logged (unknown payload types).
+    pub foreign: Vec<String>,
+    /// The error that ended the recording early, if any (data flushed before it is kept).
+    pub error: Option<String>,
+}
+
+/// Records until `stop()` returns true (it is first called once every subscription exists) or
+/// the duration passes; `progress` is called about once
+/// a second with the samples written so far. An error of the file (a full disk) ends the
+/// recording with [`RecordReport::error`] set; the chunks written before stay readable.
+pub fn record(
+    opts: &RecordOptions,
+    stop: &dyn Fn() -> bool,
+    progress: &mut dyn FnMut(u64, &BTreeMap<String, TopicCount>),
+) -> Result<RecordReport, RecordError> {
+    let mut sink = McapSink::create(&opts.out, opts.sink.clone(), &opts.run)?;
+    let mut rec = Recorder::attach(&opts.group, &opts.member, &opts.prefix)?;
+    if opts.subscribe_known {
+        rec.subscribe_known()?;
+    }
+    let t0 = monotonic_ns();
+    let until = opts
+        .duration_s
+        .map(|d| t0 + (d * 1e9) as u64)
+        .unwrap_or(u64::MAX);
+    let mut next_scan = t0 + RESCAN_NS;
+    let mut next_progress = t0 + 1_000_000_000;
+    let mut error = None;
+    loop {
+        let now = monotonic_ns();
+        let step = rec
+            .poll(&mut sink)
+            .and_then(|_| sink.maybe_flush(now).map_err(RecordError::from));
+        if let Err(e) = step {
+            error = Some(e);
+            break;
+        }
+        if now >= next_scan {
+            next_scan = now + RESCAN_NS;
+            rec.rescan()?;
+        }
+        if now >= next_progress {
+            next_progress = now + 1_000_000_000;
+            progress(sink.messages(), &sink.counts());
+        }
+        if stop() || now >= until {
+            // A last drain: what was published up to now is in the file.
+            if let Err(e) = rec.poll(&mut sink) {
+                error = Some(e);
+            }
+            break;
+        }
+        sleep_ns(POLL_NS);
+    }
+    let seconds = (monotonic_ns() - t0) as f64 * 1e-9;
+    let messages = sink.messages();
+    let path = sink.path().display().to_string();
+    let (topics, error) = match error {
+        None => match sink.finish() {
+            Ok(t) => (t, None),
+            Err(e) => (BTreeMap::new(), Some(e.to_string())),
+        },
+        Some(e) => {
+            let t = sink.counts();
+            drop(sink);
+            (t, Some(e.to_string()))
+        }
+    };
+    Ok(RecordReport {
+        path,
+        messages,
+        missed: topics.values().map(|t| t.missed).sum(),
+        seconds,
+        topics,
+        foreign: rec.foreign().iter().cloned().collect(),
+        error,
+    })
+}

@@ -1,0 +1,169 @@
+//! The IPC side of the logger: finds a group's services, subscribes to each with the largest
+//! buffer, and drains them into a [`McapSink`].
+//!
+//! Joining is passive: the logger only adds subscribers (iceoryx2 publishers never wait for a
+//! subscriber, and services use safe overflow), so attaching or detaching it changes nothing
+//! for the members' loops except the CPU it takes.
+
+use crate::sink::{McapSink, SinkError};
+use cb_runtime::ipc::{list_services, GroupContext, IpcError, ServiceInfo, Subscriber};
+use cb_shm_types::describe::as_bytes;
+use cb_shm_types::*;
+use std::collections::{BTreeSet, HashSet};
+
+/// Errors while recording.
+#[derive(Debug, thiserror::Error)]
+pub enum RecordError {
+    /// Shared memory.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The file.
+    #[error(transparent)]
+    Sink(#[from] SinkError),
+}
+
+trait Tap {
+    fn drain(&mut self, sink: &mut McapSink) -> Result<u64, RecordError>;
+}
+
+struct TypedTap<T: Describe> {
+    topic: String,
+    sub: Subscriber<T>,
+}
+
+impl<T: Describe> Tap for TypedTap<T> {
+    fn drain(&mut self, sink: &mut McapSink) -> Result<u64, RecordError> {
+        let mut n = 0;
+        while let Some((v, origin)) = self.sub.receive_with_origin()? {
+            sink.write(&self.topic, T::TYPE_NAME, as_bytes(&v), origin)?;
+            n += 1;
+        }
+        Ok(n)
+    }
+}
+
+fn tap<T: Describe>(ctx: &GroupContext) -> Result<Box<dyn Tap>, IpcError> {
+    Ok(Box::new(TypedTap::<T> {
+        topic: ctx.service_name::<T>(),
+        sub: ctx.subscriber::<T>(T::BUFFER)?,
+    }))
+}
+
+fn tap_for(ctx: &GroupContext, type_name: &str) -> Option<Result<Box<dyn Tap>, IpcError>> {
+    macro_rules! by_name {
+        ($($t:ty),*) => {
+            $(if type_name == <$t as Payload>::TYPE_NAME {
+                return Some(tap::<$t>(ctx));
+            })*
+        };
+    }
+    by_name!(
+        SensorState,
+        JointCommand,
+        OscillatorState,
+        SectionSample,
+        PolicyCommand,
+        LearnerStats,
+        LoopStats,
+        Heartbeat,
+        SimControl
+    );
+    None
+}
+
+/// Subscriptions to every known service of one group.
+pub struct Recorder {
+    ctx: GroupContext,
+    prefix: String,
+    taps: Vec<Box<dyn Tap>>,
+    subscribed: HashSet<String>,
+    foreign: BTreeSet<String>,
+}
+
+impl Recorder {
+    /// Joins `group` (iceoryx2 prefix `prefix`) as node `member` and subscribes to the
+    /// services that exist now.
+    pub fn attach(group: &str, member: &str, prefix: &str) -> Result<Self, RecordError> {
+        let ctx = GroupContext::new(group, member, prefix)?;
+        let mut r = Self {
+            ctx,
+            prefix: prefix.to_string(),
+            taps: Vec::new(),
+            subscribed: HashSet::new(),
+            foreign: BTreeSet::new(),
+        };
+        r.rescan()?;
+        Ok(r)
+    }
+
+    /// Subscribes now to every topic this build knows (creating the services if the group
+    /// has not yet), so a logger started before the other members misses nothing from their
+    /// first sample on.
+    pub fn subscribe_known(&mut self) -> Result<(), RecordError> {
+        for type_name in ALL_TYPE_NAMES {
+            let Some(topic) = describe::topic_of(type_name) else {
+                continue;
+            };
+            let name = service_name(self.ctx.group(), topic);
+            if self.subscribed.contains(&name) {
+                continue;
+            }
+            if let Some(t) = tap_for(&self.ctx, type_name) {
+                self.taps.push(t?);
+                self.subscribed.insert(name);
+            }
+        }
+        Ok(())
+    }
+
+    /// Subscribes to services that appeared since the last scan; returns how many.
+    ///
+    /// A service of the group whose payload type this build does not know (another version,
+    /// another program's) is not subscribed to and is listed in [`foreign`](Self::foreign).
+    pub fn rescan(&mut self) -> Result<usize, RecordError> {
+        let group_prefix = format!("cb/{}/", self.ctx.group());
+        let found: Vec<ServiceInfo> = list_services(&self.prefix, &group_prefix)?;
+        let mut added = 0;
+        for s in found {
+            if self.subscribed.contains(&s.name) || self.foreign.contains(&s.name) {
+                continue;
+            }
+            let expected = describe::topic_of(&s.type_name)
+                .map(|t| service_name(self.ctx.group(), t) == s.name)
+                .unwrap_or(false);
+            match (expected, tap_for(&self.ctx, &s.type_name)) {
+                (true, Some(t)) => {
+                    self.taps.push(t?);
+                    self.subscribed.insert(s.name);
+                    added += 1;
+                }
+                _ => {
+                    tracing::warn!(service = %s.name, type_name = %s.type_name, "not logged: unknown payload type");
+                    self.foreign.insert(format!("{} ({})", s.name, s.type_name));
+                }
+            }
+        }
+        Ok(added)
+    }
+
+    /// Drains every subscription into `sink`; returns the samples written.
+    pub fn poll(&mut self, sink: &mut McapSink) -> Result<u64, RecordError> {
+        let mut n = 0;
+        for t in &mut self.taps {
+            n += t.drain(sink)?;
+        }
+        Ok(n)
+    }
+
+    /// Services subscribed to.
+    pub fn topics(&self) -> Vec<String> {
+        let mut v: Vec<String> = self.subscribed.iter().cloned().collect();
+        v.sort();
+        v
+    }
+
+    /// Services of the group not logged (unknown payload types), with their type names.
+    pub fn foreign(&self) -> &BTreeSet<String> {
+        &self.foreign
+    }
+}

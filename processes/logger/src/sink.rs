@@ -1,0 +1,435 @@
+//! The MCAP side of the logger: channels, schemas, loss accounting, flushing. Knows nothing of
+//! IPC: it is handed payload bytes with their type name, topic and publisher.
+
+use crate::foxglove;
+use crate::json;
+use cb_shm_types::describe::{fields_of, Field};
+use cb_shm_types::{Payload, SensorState};
+use mcap::records::{MessageHeader, Metadata};
+use mcap::{Attachment, Compression, WriteOptions, Writer};
+use std::borrow::Cow;
+use std::collections::{BTreeMap, HashMap};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// Chunks are closed (and so readable after a crash) at least this often, ns (the issue: at
+/// least once a second).
+pub const DEFAULT_FLUSH_NS: u64 = 500_000_000;
+/// Target uncompressed chunk size, bytes (chosen here: ~0.3 s of a stepping group).
+pub const DEFAULT_CHUNK_BYTES: u64 = 4 << 20;
+/// zstd level (chosen here: level 3 keeps ~60 k messages/s on one core, see PERFORMANCE.md).
+pub const DEFAULT_ZSTD_LEVEL: u32 = 3;
+/// Name of the metadata record carrying per-topic message and loss counts (written at every
+/// flush; the last one is the final count).
+pub const LOSS_METADATA: &str = "cb.loss";
+/// Name of the metadata record describing the run.
+pub const RUN_METADATA: &str = "cb.run";
+
+/// Errors of the MCAP sink.
+#[derive(Debug, thiserror::Error)]
+pub enum SinkError {
+    /// The output file cannot be created.
+    #[error("cannot create {path}: {source}")]
+    Create {
+        /// Output path.
+        path: PathBuf,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// Writing failed (a full disk, an I/O error): chunks flushed before stay readable.
+    #[error("writing {path}: {source}")]
+    Write {
+        /// Output path.
+        path: PathBuf,
+        /// Cause.
+        source: mcap::McapError,
+    },
+    /// A payload type this build does not know.
+    #[error("unknown payload type `{0}`")]
+    UnknownType(String),
+    /// The bytes handed in do not match the payload's size.
+    #[error("`{type_name}`: {got} bytes, the payload has {want}")]
+    Size {
+        /// Type name.
+        type_name: String,
+        /// Bytes given.
+        got: usize,
+        /// Bytes expected.
+        want: usize,
+    },
+}
+
+/// How the sink writes.
+#[derive(Debug, Clone)]
+pub struct SinkOptions {
+    /// Close a chunk at least this often, ns.
+    pub flush_ns: u64,
+    /// Target chunk size, bytes.
+    pub chunk_bytes: u64,
+    /// zstd level; `None` writes uncompressed chunks.
+    pub zstd_level: Option<u32>,
+    /// Also write `foxglove.FrameTransform` and `sensor_msgs/msg/JointState` channels derived
+    /// from the sensor state.
+    pub foxglove: bool,
+}
+
+impl Default for SinkOptions {
+    fn default() -> Self {
+        Self {
+            flush_ns: DEFAULT_FLUSH_NS,
+            chunk_bytes: DEFAULT_CHUNK_BYTES,
+            zstd_level: Some(DEFAULT_ZSTD_LEVEL),
+            foxglove: true,
+        }
+    }
+}
+
+/// What the file records about the run (metadata and attachments).
+#[derive(Debug, Clone, Default)]
+pub struct RunInfo {
+    /// Group name.
+    pub group: String,
+    /// Launch file path and text, when the group was launched from one.
+    pub launch: Option<(String, String)>,
+    /// URDF name and text, attached for Foxglove's URDF layer.
+    pub urdf: Option<(String, String)>,
+    /// Extra key/value pairs (git revision, mode, host, ...).
+    pub extra: BTreeMap<String, String>,
+}
+
+/// Per-topic counts.
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
+pub struct TopicCount {
+    /// Payload type name.
+    pub type_name: String,
+    /// Messages written.
+    pub messages: u64,
+    /// Samples lost before the logger saw them (gaps in each publisher's `seq`).
+    pub missed: u64,
+    /// Publishers seen.
+    pub publishers: u64,
+}
+
+struct Channel {
+    id: u16,
+    fields: &'static [Field],
+    size: usize,
+    /// Last seq per publisher id.
+    last_seq: HashMap<u128, u64>,
+    count: TopicCount,
+    derived: Option<(u16, u16)>,
+    sequence: u32,
+}
+
+/// An open MCAP file receiving samples.
+pub struct McapSink {
+    writer: Option<Writer<BufWriter<File>>>,
+    path: PathBuf,
+    opts: SinkOptions,
+    channels: HashMap<String, Channel>,
+    schemas: HashMap<String, u16>,
+    buf: Vec<u8>,
+    last_flush_ns: u64,
+    /// Added to a `CLOCK_MONOTONIC` stamp to get ns since the Unix epoch.
+    epoch_offset_ns: i128,
+    messages: u64,
+    bytes_in: u64,
+}
+
+fn epoch_offset_ns() -> i128 {
+    let real = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i128);
+    real - cb_runtime::clock::monotonic_ns() as i128
+}
+
+impl McapSink {
+    /// Creates `path` and writes the run's metadata and attachments.
+    pub fn create(path: &Path, opts: SinkOptions, run: &RunInfo) -> Result<Self, SinkError> {
+        let file = File::create(path).map_err(|source| SinkError::Create {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let wopts = WriteOptions::new()
+            .profile("")
+            .library(format!("cb-logger {}", env!("CARGO_PKG_VERSION")))
+            .compression(opts.zstd_level.map(|_| Compression::Zstd))
+            .compression_level(opts.zstd_level.unwrap_or(0))
+            .chunk_size(Some(opts.chunk_bytes))
+            // One thread: zstd's worker pool would compete with the hard loops for the cores.
+            .compression_threads(0);
+        let wr = |source| SinkError::Write {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut writer = wopts
+            .create(BufWriter::with_capacity(1 << 20, file))
+            .map_err(wr)?;
+        let epoch = epoch_offset_ns();
+        let mut meta = run.extra.clone();
+        meta.insert("group".into(), run.group.clone());
+        meta.insert("time_base".into(), "log_time: ns since the Unix epoch (CLOCK_REALTIME); publish_time: the payload's header.stamp_ns (CLOCK_MONOTONIC)".into());
+        meta.insert("monotonic_to_epoch_offset_ns".into(), epoch.to_string());
+        if let Some((p, _)) = &run.launch {
+            meta.insert("launch_file".into(), p.clone());
+        }
+        writer
+            .write_metadata(&Metadata {
+                name: RUN_METADATA.into(),
+                metadata: meta,
+            })
+            .map_err(wr)?;
+        let now = (cb_runtime::clock::monotonic_ns() as i128 + epoch) as u64;
+        for (name, media, text) in [
+            run.launch.as_ref().map(|(p, t)| (p, "application/toml", t)),
+            run.urdf.as_ref().map(|(p, t)| (p, "application/xml", t)),
+        ]
+        .into_iter()
+        .flatten()
+        .map(|(p, m, t)| (p.clone(), m, t.clone()))
+        {
+            writer
+                .attach(&Attachment {
+                    log_time: now,
+                    create_time: now,
+                    name,
+                    media_type: media.into(),
+                    data: Cow::Owned(text.into_bytes()),
+                })
+                .map_err(wr)?;
+        }
+        writer.flush().map_err(wr)?;
+        Ok(Self {
+            writer: Some(writer),
+            path: path.to_path_buf(),
+            opts,
+            channels: HashMap::new(),
+            schemas: HashMap::new(),
+            buf: Vec::with_capacity(8192),
+            last_flush_ns: cb_runtime::clock::monotonic_ns(),
+            epoch_offset_ns: epoch,
+            messages: 0,
+            bytes_in: 0,
+        })
+    }
+
+    fn err(&self, source: mcap::McapError) -> SinkError {
+        SinkError::Write {
+            path: self.path.clone(),
+            source,
+        }
+    }
+
+    fn writer(&mut self) -> &mut Writer<BufWriter<File>> {
+        self.writer.as_mut().expect("the writer lives until finish")
+    }
+
+    fn schema_id(&mut self, name: &str, text: impl FnOnce() -> String) -> Result<u16, SinkError> {
+        if let Some(&id) = self.schemas.get(name) {
+            return Ok(id);
+        }
+        let text = text();
+        let id = self
+            .writer()
+            .add_schema(name, json::SCHEMA_ENCODING, text.as_bytes())
+            .map_err(|e| self.err(e))?;
+        self.schemas.insert(name.to_string(), id);
+        Ok(id)
+    }
+
+    fn open_channel(&mut self, topic: &str, type_name: &str) -> Result<(), SinkError> {
+        let (fields, size) =
+            fields_of(type_name).ok_or_else(|| SinkError::UnknownType(type_name.into()))?;
+        let schema = self.schema_id(type_name, || json::schema(type_name, fields))?;
+        let mut meta = BTreeMap::new();
+        meta.insert("type_name".to_string(), type_name.to_string());
+        let id = self
+            .writer()
+            .add_channel(schema, topic, json::MESSAGE_ENCODING, &meta)
+            .map_err(|e| self.err(e))?;
+        let derived = if self.opts.foxglove && type_name == SensorState::TYPE_NAME {
+            let base = topic.rsplit_once('/').map_or("", |(b, _)| b).to_string();
+            let ft = self.schema_id(foxglove::FRAME_TRANSFORM, foxglove::frame_transform_schema)?;
+            let js = self.schema_id(foxglove::JOINT_STATE, foxglove::joint_state_schema)?;
+            let empty = BTreeMap::new();
+            let w = self.writer();
+            let a = w.add_channel(ft, &format!("{base}/base_pose"), "json", &empty);
+            let b = w.add_channel(js, &format!("{base}/joint_states"), "json", &empty);
+            match (a, b) {
+                (Ok(a), Ok(b)) => Some((a, b)),
+                (Err(e), _) | (_, Err(e)) => return Err(self.err(e)),
+            }
+        } else {
+            None
+        };
+        self.channels.insert(
+            topic.to_string(),
+            Channel {
+                id,
+                fields,
+                size,
+                last_seq: HashMap::new(),
+                count: TopicCount {
+                    type_name: type_name.into(),
+                    ..Default::default()
+                },
+                derived,
+                sequence: 0,
+            },
+        );
+        Ok(())
+    }
+
+    /// Writes one sample: `bytes` is the whole payload of type `type_name` as published on
+    /// `topic` by publisher `publisher` (an id unique per publisher port).
+    pub fn write(
+        &mut self,
+        topic: &str,
+        type_name: &str,
+        bytes: &[u8],
+        publisher: u128,
+    ) -> Result<(), SinkError> {
+        if !self.channels.contains_key(topic) {
+            self.open_channel(topic, type_name)?;
+        }
+        let epoch = self.epoch_offset_ns;
+        let ch = self.channels.get_mut(topic).expect("opened above");
+        if bytes.len() != ch.size {
+            return Err(SinkError::Size {
+                type_name: type_name.into(),
+                got: bytes.len(),
+                want: ch.size,
+            });
+        }
+        // Header: tick, stamp_ns, seq (see cb_shm_types::Header).
+        let word = |i: usize| {
+            let mut a = [0u8; 8];
+            a.copy_from_slice(&bytes[8 * i..8 * i + 8]);
+            u64::from_ne_bytes(a)
+        };
+        let (stamp, seq) = (word(1), word(2));
+        match ch.last_seq.insert(publisher, seq) {
+            None => ch.count.publishers += 1,
+            Some(last) if seq > last + 1 => ch.count.missed += seq - last - 1,
+            Some(_) => {}
+        }
+        ch.count.messages += 1;
+        ch.sequence = ch.sequence.wrapping_add(1);
+        let log_time = (stamp as i128 + epoch).max(0) as u64;
+        let header = MessageHeader {
+            channel_id: ch.id,
+            sequence: ch.sequence,
+            log_time,
+            publish_time: stamp,
+        };
+        self.buf.clear();
+        json::encode(bytes, ch.fields, &mut self.buf);
+        let derived = ch.derived;
+        let w = self.writer.as_mut().expect("the writer lives until finish");
+        let r = w.write_to_known_channel(&header, &self.buf);
+        if let (Ok(()), Some((ft, js))) = (&r, derived) {
+            let mut s = SensorState::zeroed();
+            // SAFETY: `bytes` is a whole SensorState (size checked above), plain data.
+            unsafe {
+                std::ptr::copy_nonoverlapping(
+                    bytes.as_ptr(),
+                    (&mut s as *mut SensorState).cast::<u8>(),
+                    bytes.len(),
+                )
+            };
+            for (id, v) in [
+                (ft, foxglove::frame_transform(&s, log_time)),
+                (js, foxglove::joint_state(&s, log_time)),
+            ] {
+                self.buf.clear();
+                let _ = serde_json::to_writer(&mut self.buf, &v);
+                let h = MessageHeader {
+                    channel_id: id,
+                    ..header
+                };
+                w.write_to_known_channel(&h, &self.buf)
+                    .map_err(|source| SinkError::Write {
+                        path: self.path.clone(),
+                        source,
+                    })?;
+            }
+        }
+        r.map_err(|e| self.err(e))?;
+        self.messages += 1;
+        self.bytes_in += bytes.len() as u64;
+        Ok(())
+    }
+
+    /// Closes the current chunk if `flush_ns` has passed since the last one (call often);
+    /// returns whether it flushed.
+    pub fn maybe_flush(&mut self, now_ns: u64) -> Result<bool, SinkError> {
+        if now_ns.saturating_sub(self.last_flush_ns) < self.opts.flush_ns {
+            return Ok(false);
+        }
+        self.flush(now_ns)?;
+        Ok(true)
+    }
+
+    /// Writes the loss counts and closes the current chunk: everything so far is readable
+    /// even if the process dies next.
+    pub fn flush(&mut self, now_ns: u64) -> Result<(), SinkError> {
+        self.last_flush_ns = now_ns;
+        let meta = Metadata {
+            name: LOSS_METADATA.into(),
+            metadata: self.loss_map(),
+        };
+        let w = self.writer();
+        let r = w.write_metadata(&meta).and_then(|_| w.flush());
+        r.map_err(|e| self.err(e))
+    }
+
+    fn loss_map(&self) -> BTreeMap<String, String> {
+        let mut m = BTreeMap::new();
+        for (topic, ch) in &self.channels {
+            m.insert(format!("{topic}.messages"), ch.count.messages.to_string());
+            m.insert(format!("{topic}.missed"), ch.count.missed.to_string());
+        }
+        m
+    }
+
+    /// Per-topic counts so far.
+    pub fn counts(&self) -> BTreeMap<String, TopicCount> {
+        self.channels
+            .iter()
+            .map(|(t, c)| (t.clone(), c.count.clone()))
+            .collect()
+    }
+
+    /// Samples written so far (derived Foxglove messages not counted).
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// Payload bytes received so far.
+    pub fn bytes_in(&self) -> u64 {
+        self.bytes_in
+    }
+
+    /// The output path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Writes the final counts, the summary and the footer.
+    pub fn finish(mut self) -> Result<BTreeMap<String, TopicCount>, SinkError> {
+        let counts = self.counts();
+        let meta = Metadata {
+            name: LOSS_METADATA.into(),
+            metadata: self.loss_map(),
+        };
+        let mut w = self.writer.take().expect("the writer lives until finish");
+        let r = w.write_metadata(&meta).and_then(|_| w.finish().map(|_| ()));
+        let r = r.and_then(|_| {
+            use std::io::Write;
+            w.into_inner().flush().map_err(mcap::McapError::from)
+        });
+        r.map_err(|e| self.err(e))?;
+        Ok(counts)
+    }
+}
