@@ -81,6 +81,18 @@ impl Histogram {
         self.sum += v as u128;
     }
 
+    /// Records `n` values equal to `v` (rebuilding a histogram from its buckets).
+    pub fn record_n(&mut self, v: u64, n: u64) {
+        if n == 0 {
+            return;
+        }
+        self.counts[bucket_of(v)] += n;
+        self.total += n;
+        self.min = self.min.min(v);
+        self.max = self.max.max(v);
+        self.sum += u128::from(v) * u128::from(n);
+    }
+
     /// Number of recorded values.
     pub fn count(&self) -> u64 {
         self.total

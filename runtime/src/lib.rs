@@ -19,6 +19,7 @@ pub mod lockstep;
 pub mod member;
 pub mod monitor;
 pub mod periodic;
+pub mod report;
 pub mod rt;
 pub mod signals;
 pub mod supervisor;

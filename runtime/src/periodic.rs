@@ -33,8 +33,10 @@ pub struct PeriodicLoop {
     cycles_run: u64,
     overruns: u64,
     woke_at_ns: u64,
+    last_wake_ns: u64,
     wakeup: Histogram,
     compute: Histogram,
+    jitter: Histogram,
 }
 
 impl PeriodicLoop {
@@ -53,8 +55,10 @@ impl PeriodicLoop {
             cycles_run: 0,
             overruns: 0,
             woke_at_ns: 0,
+            last_wake_ns: 0,
             wakeup: Histogram::new(),
             compute: Histogram::new(),
+            jitter: Histogram::new(),
         }
     }
 
@@ -75,6 +79,14 @@ impl PeriodicLoop {
             next += skipped * self.period_ns;
         }
         self.overruns += skipped;
+        // Period jitter: how far this wake-up's distance from the last one is from the
+        // period(s) it should span.
+        if self.last_wake_ns != 0 {
+            let want = (1 + skipped) * self.period_ns;
+            self.jitter
+                .record(now.saturating_sub(self.last_wake_ns).abs_diff(want));
+        }
+        self.last_wake_ns = now;
         let wake = Wake {
             cycle: self.cycle,
             deadline_ns: deadline,
@@ -85,6 +97,24 @@ impl PeriodicLoop {
         self.cycles_run += 1;
         self.next_deadline_ns = next;
         wake
+    }
+
+    /// Moves the next deadline toward `target_ns` by at most `max_step_ns`: a loop that follows
+    /// another process's clock (the servo following the sim's publications) stays in phase
+    /// with it through drift and a slow first cycle, without ever jumping.
+    #[inline]
+    pub fn retarget(&mut self, target_ns: u64, max_step_ns: u64) {
+        let d = target_ns as i128 - self.next_deadline_ns as i128;
+        let step = d.clamp(-(max_step_ns as i128), max_step_ns as i128);
+        self.next_deadline_ns = (self.next_deadline_ns as i128 + step).max(0) as u64;
+    }
+
+    /// Restarts the cycle's compute timer: a loop that first waits for its input (the servo
+    /// waiting for the sensor state of this period) calls this when the input arrives, so
+    /// compute time is the work, not the wait.
+    #[inline]
+    pub fn begin_compute(&mut self) {
+        self.woke_at_ns = monotonic_ns();
     }
 
     /// Marks the end of the cycle's work: records its compute time. An end past the next
@@ -114,6 +144,11 @@ impl PeriodicLoop {
     /// Wake-up latency histogram, ns.
     pub fn wakeup_histogram(&self) -> &Histogram {
         &self.wakeup
+    }
+
+    /// Period jitter histogram: |interval between wake-ups − period|, ns.
+    pub fn jitter_histogram(&self) -> &Histogram {
+        &self.jitter
     }
 
     /// Compute-time histogram, ns.

@@ -2,8 +2,9 @@
 //!
 //! * lockstep: driven by each sensor sample; answers every one with a joint command.
 //! * realtime: its own absolute-deadline 1 kHz loop, in phase with the sim: it wakes
-//!   `--phase-offset-us` after the sim publishes, reads the newest sensor state (none for more
-//!   than 5 ticks, or non-finite data: safe mode) and publishes the command.
+//!   `--lead-us` before the sim's expected publication, waits for that sensor state (at most
+//!   0.4 ms; none for more than 5 ticks, or non-finite data: safe mode) and publishes the
+//!   command at once. At exit it writes `latency-<member>.json` into the run folder.
 //!
 //! Every tick it also publishes the oscillator state, and at each Poincaré section a section
 //! sample. It applies the newest policy command it holds and never waits for the learner.
@@ -12,7 +13,7 @@ use anyhow::{Context, Result};
 use cb_runtime::lockstep::{wait_for, WaitPolicy};
 use cb_runtime::member::Heartbeater;
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
-use cb_runtime::{rt, signals, MemberEnv, Mode};
+use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_servo::{Servo, ServoOutput, ServoParams};
 use cb_shm_types::{
     member_state, JointCommand, LoopStats, OscillatorState, PolicyCommand, SectionSample,
@@ -20,6 +21,16 @@ use cb_shm_types::{
 };
 use clap::Parser;
 use std::path::PathBuf;
+
+/// Realtime: longest wait for the sensor state of a period, ns (chosen here: past it the servo
+/// steps on stale data and counts a timeout; five in a row enter safe mode).
+const SENSOR_WAIT_NS: u64 = 400_000;
+/// Busy-spin part of the realtime waits before yielding, ns (chosen here).
+const WAIT_SPIN_NS: u64 = 2_000;
+
+/// Realtime: largest phase correction per cycle, ns (chosen here: follows the sim's phase
+/// within a few ms after a start or a hiccup, and ignores a single late publication).
+const PHASE_STEP_NS: u64 = 20_000;
 
 #[derive(Parser)]
 #[command(about = "The hard-real-time servo: oscillators, patterns, PD, Poincaré sections")]
@@ -30,9 +41,9 @@ struct Args {
     /// Built-in defaults when no file is given: `stepping` or `walking`.
     #[arg(long, default_value = "stepping")]
     task: String,
-    /// Realtime: wake this long after the sim's publication, µs.
-    #[arg(long, default_value_t = 150)]
-    phase_offset_us: u64,
+    /// Realtime: wake this long before the sim's expected publication and wait for it, µs.
+    #[arg(long, default_value_t = 30)]
+    lead_us: u64,
 }
 
 struct Ports {
@@ -128,8 +139,9 @@ fn main() -> Result<()> {
             stats_pub.publish(meter.stats(&env.member, sensor_sub.missed()), ticks)?;
         }
         Mode::Realtime => {
-            // Phase: wait for the first sample, then wake `phase_offset_us` after each of the
-            // sim's publications.
+            // Phase: wait for the first sample, then wake `lead_us` before each of the sim's
+            // expected publications and wait (spinning, at most SENSOR_WAIT_NS) for it, so the
+            // command follows the state by the IPC latency plus the servo's compute.
             let first = loop {
                 if signals::terminate_requested() {
                     return Ok(());
@@ -141,18 +153,56 @@ fn main() -> Result<()> {
                 cb_runtime::clock::sleep_ns(200_000);
             };
             let period = 1_000_000;
+            let lead = args.lead_us * 1000;
             let mut lp = PeriodicLoop::starting_at(
                 period,
-                first.header.stamp_ns + period + args.phase_offset_us * 1000,
+                first.header.stamp_ns + period - lead.min(period),
             );
+            let wait = WaitPolicy {
+                // Spin briefly, then yield: under SCHED_FIFO a yield hands the core to a
+                // peer of the same priority on it (the other side of this wait), a spin would
+                // block it until the timeout.
+                spin_ns: WAIT_SPIN_NS,
+                yield_ns: SENSOR_WAIT_NS,
+                nap_ns: 1000,
+            };
+            let mut last_tick = first.header.tick;
+            let mut sensor_ipc = Histogram::new();
+            let mut timeouts = 0u64;
+            let mut out_of_order = 0u64;
             while !signals::terminate_requested() {
                 let w = lp.wait();
-                let s = sensor_sub.latest()?;
+                let got = wait_for(
+                    &wait,
+                    || {
+                        let mut newest: Option<SensorState> = None;
+                        while let Ok(Some(s)) = sensor_sub.receive() {
+                            if s.header.tick <= last_tick {
+                                out_of_order += u64::from(s.header.tick < last_tick);
+                                continue;
+                            }
+                            newest = Some(s);
+                        }
+                        newest
+                    },
+                    |_| true,
+                );
+                lp.begin_compute();
+                if let Some(s) = &got {
+                    sensor_ipc.record(
+                        cb_runtime::clock::monotonic_ns().saturating_sub(s.header.stamp_ns),
+                    );
+                    last_tick = s.header.tick;
+                    // Phase lock: the next wake-up `lead` before the next expected publication.
+                    lp.retarget(s.header.stamp_ns + period - lead.min(period), PHASE_STEP_NS);
+                } else {
+                    timeouts += 1;
+                }
                 if let Some(p) = policy_sub.latest()? {
                     servo.set_policy(p);
                 }
-                let out = servo.step(s.as_ref());
-                let tick = s.map_or(ticks, |s| s.header.tick);
+                let out = servo.step(got.as_ref());
+                let tick = got.map_or(ticks, |s| s.header.tick);
                 ports.publish(&out, tick)?;
                 ticks += 1 + w.skipped;
                 lp.end_cycle();
@@ -173,6 +223,27 @@ fn main() -> Result<()> {
                 lp.stats(&env.member, sensor_sub.missed(), rt.fifo, rt.memory_locked),
                 ticks,
             )?;
+            if let Some(dir) = &env.out {
+                report::write(
+                    dir,
+                    &env.member,
+                    &[
+                        ("sensor_ipc", &sensor_ipc),
+                        ("wakeup", lp.wakeup_histogram()),
+                        ("jitter", lp.jitter_histogram()),
+                        ("compute", lp.compute_histogram()),
+                    ],
+                    &[
+                        ("cycles", lp.cycles_run()),
+                        ("overruns", lp.overruns()),
+                        ("sensor_timeouts", timeouts),
+                        ("out_of_order_sensor", out_of_order),
+                        ("missed_sensor", sensor_sub.missed()),
+                        ("realtime", u64::from(rt.fifo)),
+                    ],
+                )
+                .context("writing the latency report")?;
+            }
         }
     }
     Ok(())

@@ -11,7 +11,7 @@ use anyhow::{Context, Result};
 use cb_runtime::lockstep::{wait_for, WaitPolicy};
 use cb_runtime::member::Heartbeater;
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
-use cb_runtime::{rt, signals, MemberEnv, Mode};
+use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_shm_types::{
     member_state, sim_command, JointCommand, LoopStats, SensorState, SimControl, N_JOINTS,
 };
@@ -21,6 +21,11 @@ use std::path::PathBuf;
 
 /// Realtime: ticks without a command before the passive hold takes over (20 ms, chosen here).
 const HOLD_AFTER_TICKS: u64 = 20;
+/// Realtime: how long after publishing a tick's state the sim waits for its command, ns
+/// (chosen here: half the 1 ms period, leaving the rest for the next step).
+const CMD_WAIT_NS: u64 = 500_000;
+/// Busy-spin part of the realtime waits before yielding, ns (chosen here).
+const WAIT_SPIN_NS: u64 = 2_000;
 /// Gains of the passive hold, N·m/rad and N·m·s/rad (chosen here).
 const HOLD_KP: f64 = 2000.0;
 const HOLD_KD: f64 = 50.0;
@@ -152,12 +157,29 @@ fn main() -> Result<()> {
             let mut last_cmd_tick = 0u64;
             let mut torque = [0.0; N_JOINTS];
             let mut have_cmd = false;
+            // Preallocated before the loop: recording never allocates.
+            let mut tick_to_cmd = Histogram::new();
+            let mut cmd_ipc = Histogram::new();
+            let mut late = 0u64;
+            let mut out_of_order = 0u64;
+            let mut last_seen_cmd_tick = 0u64;
+            let wait = WaitPolicy {
+                // Spin briefly, then yield: under SCHED_FIFO a yield hands the core to a
+                // peer of the same priority on it (the other side of this wait), a spin would
+                // block it until the timeout.
+                spin_ns: WAIT_SPIN_NS,
+                yield_ns: CMD_WAIT_NS,
+                nap_ns: 1000,
+            };
             while ticks < total_ticks && !signals::terminate_requested() {
                 let w = lp.wait();
+                // A command that came after last cycle's wait window still applies now.
                 if let Some(c) = command_sub.latest()? {
-                    torque = c.torque;
-                    last_cmd_tick = ticks;
-                    have_cmd = true;
+                    if c.header.tick >= last_seen_cmd_tick {
+                        torque = c.torque;
+                        last_cmd_tick = ticks;
+                        have_cmd = true;
+                    }
                 }
                 if let Some(s) = handle_control(&mut sim, &mut control_sub)? {
                     state = s;
@@ -169,8 +191,53 @@ fn main() -> Result<()> {
                 };
                 state = sim.step(&t);
                 ticks += 1 + w.skipped;
-                sensor_pub.publish(state, ticks)?;
+                let stamp = sensor_pub.publish(state, ticks)?;
                 lp.end_cycle();
+                // Like a robot controller, wait (briefly) for this tick's command; it is
+                // applied at the next step. Its arrival time is the tick-to-command latency.
+                let want = ticks;
+                // Until a servo has answered once, poll once instead of waiting.
+                let policy = if have_cmd {
+                    wait
+                } else {
+                    WaitPolicy {
+                        spin_ns: 0,
+                        yield_ns: 0,
+                        nap_ns: 1000,
+                    }
+                };
+                let got = wait_for(
+                    &policy,
+                    || match command_sub.receive() {
+                        Ok(Some(c)) if c.header.tick == want => Some(Some(c)),
+                        Ok(Some(c)) => {
+                            if c.header.tick < last_seen_cmd_tick {
+                                out_of_order += 1;
+                            }
+                            last_seen_cmd_tick = last_seen_cmd_tick.max(c.header.tick);
+                            None
+                        }
+                        Ok(None) => None,
+                        Err(_) => Some(None),
+                    },
+                    |_| true,
+                );
+                match got.flatten() {
+                    Some(c) => {
+                        let now = cb_runtime::clock::monotonic_ns();
+                        tick_to_cmd.record(now.saturating_sub(stamp));
+                        cmd_ipc.record(now.saturating_sub(c.header.stamp_ns));
+                        last_seen_cmd_tick = c.header.tick;
+                        torque = c.torque;
+                        last_cmd_tick = ticks;
+                        have_cmd = true;
+                    }
+                    None => {
+                        if have_cmd {
+                            late += 1;
+                        }
+                    }
+                }
                 hb.beat(member_state::RUNNING, ticks, false)?;
                 if ticks.is_multiple_of(1000) {
                     stats_pub.publish(
@@ -183,6 +250,28 @@ fn main() -> Result<()> {
                 lp.stats(&env.member, command_sub.missed(), rt.fifo, rt.memory_locked),
                 ticks,
             )?;
+            if let Some(dir) = &env.out {
+                report::write(
+                    dir,
+                    &env.member,
+                    &[
+                        ("tick_to_cmd", &tick_to_cmd),
+                        ("command_ipc", &cmd_ipc),
+                        ("wakeup", lp.wakeup_histogram()),
+                        ("jitter", lp.jitter_histogram()),
+                        ("compute", lp.compute_histogram()),
+                    ],
+                    &[
+                        ("ticks", ticks),
+                        ("late_commands", late),
+                        ("out_of_order_commands", out_of_order),
+                        ("missed_commands", command_sub.missed()),
+                        ("overruns", lp.overruns()),
+                        ("realtime", u64::from(rt.fifo)),
+                    ],
+                )
+                .context("writing the latency report")?;
+            }
         }
     }
     eprintln!(

@@ -207,7 +207,7 @@ fn bare_rtt(samples: usize) -> Result<Histogram> {
 }
 
 /// UDP loopback round trip of the same number of bytes (blocking sockets).
-fn udp_rtt(samples: usize) -> Result<Histogram> {
+pub fn udp_rtt(samples: usize) -> Result<Histogram> {
     let sock = std::net::UdpSocket::bind("127.0.0.1:0")?;
     sock.set_read_timeout(Some(Duration::from_secs(2)))?;
     let port = sock.local_addr()?.port();

@@ -5,6 +5,7 @@ mod bench_sim;
 mod experiment;
 mod group;
 mod kdr_cmd;
+mod latency;
 mod log_cmd;
 mod plots;
 mod stats;
@@ -144,6 +145,40 @@ enum Cmd {
         #[arg(long)]
         no_foxglove: bool,
     },
+    /// Real-time latency test of a group against the machine's own baseline in the same run:
+    /// tick-to-command, wake-up, jitter, compute, one-way IPC; CSV, PNG and a pass/fail line.
+    Latency {
+        /// Launch file (default: the built-in sim + servo at SCHED_FIFO 80).
+        #[arg(long)]
+        launch: Option<PathBuf>,
+        /// Run length, s.
+        #[arg(long, default_value_t = 10.0)]
+        duration: f64,
+        /// Background load while measuring.
+        #[arg(long, value_enum, default_value = "none")]
+        load: latency::Load,
+        /// Attach the MCAP logger to the group while measuring.
+        #[arg(long)]
+        logger: bool,
+        /// Run folder (reports, latency.csv, latency.png, latency.json).
+        #[arg(long, default_value = "runs/latency")]
+        out: PathBuf,
+        /// SCHED_FIFO priority of the baseline loop (the members' own come from the file).
+        #[arg(long, default_value_t = 80)]
+        priority: u8,
+        /// Fail when the servo misses more deadlines than this.
+        #[arg(long)]
+        max_miss: Option<u64>,
+        /// Fail when tick-to-command p99.9 exceeds this, µs.
+        #[arg(long)]
+        p999_us: Option<f64>,
+        /// Fail when tick-to-command p99 exceeds this, µs.
+        #[arg(long)]
+        p99_us: Option<f64>,
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Internal: the far end of `cb bench ipc`.
     #[command(hide = true)]
     BenchPeer {
@@ -262,6 +297,34 @@ fn main() -> Result<()> {
                 log_cmd::attach(&group, &out, duration, !no_foxglove)
             }
         },
+        Cmd::Latency {
+            launch,
+            duration,
+            load,
+            logger,
+            out,
+            priority,
+            max_miss,
+            p999_us,
+            p99_us,
+            json,
+        } => latency::run(
+            latency::LatencyOptions {
+                launch,
+                duration_s: duration,
+                load,
+                logger,
+                out,
+                priority,
+                udp_samples: 20_000,
+            },
+            latency::Thresholds {
+                max_miss,
+                p999_us,
+                p99_us,
+            },
+            json,
+        ),
         Cmd::BenchPeer { kind, tag } => bench_ipc::peer(&kind, &tag),
         Cmd::Experiment {
             task,
