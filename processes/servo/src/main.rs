@@ -202,7 +202,8 @@ fn main() -> Result<()> {
                     servo.set_policy(p);
                 }
                 let out = servo.step(got.as_ref());
-                let tick = got.map_or(ticks, |s| s.header.tick);
+                // A command answers the newest state the servo has seen (on a timeout: the last one).
+                let tick = got.map_or(last_tick, |s| s.header.tick);
                 ports.publish(&out, tick)?;
                 ticks += 1 + w.skipped;
                 lp.end_cycle();

@@ -161,6 +161,7 @@ fn main() -> Result<()> {
             let mut tick_to_cmd = Histogram::new();
             let mut cmd_ipc = Histogram::new();
             let mut late = 0u64;
+            let mut waits = 0u64;
             let mut out_of_order = 0u64;
             let mut last_seen_cmd_tick = 0u64;
             let wait = WaitPolicy {
@@ -196,6 +197,7 @@ fn main() -> Result<()> {
                 // Like a robot controller, wait (briefly) for this tick's command; it is
                 // applied at the next step. Its arrival time is the tick-to-command latency.
                 let want = ticks;
+                waits += u64::from(have_cmd);
                 // Until a servo has answered once, poll once instead of waiting.
                 let policy = if have_cmd {
                     wait
@@ -264,6 +266,7 @@ fn main() -> Result<()> {
                     &[
                         ("ticks", ticks),
                         ("late_commands", late),
+                        ("command_waits", waits),
                         ("out_of_order_commands", out_of_order),
                         ("missed_commands", command_sub.missed()),
                         ("overruns", lp.overruns()),

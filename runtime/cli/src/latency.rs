@@ -306,6 +306,7 @@ pub fn figures(series: &[Series], counters: &Value, o: &LatencyOptions) -> Value
         "servo_overruns": counters["servo"]["overruns"],
         "sim_overruns": counters["sim"]["overruns"],
         "late_commands": counters["sim"]["late_commands"],
+        "command_waits": counters["sim"]["command_waits"],
         "sensor_timeouts": counters["servo"]["sensor_timeouts"],
         "lost_sensor": counters["servo"]["missed_sensor"],
         "lost_commands": counters["sim"]["missed_commands"],

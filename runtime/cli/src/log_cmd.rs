@@ -169,3 +169,145 @@ pub fn default_out(group: &str) -> PathBuf {
         .map_or(0, |d| d.as_secs());
     PathBuf::from(format!("{group}-{t}.mcap"))
 }
+
+/// The sink alone: `n` samples (sensor, command, oscillator in turn, as a stepping group
+/// publishes them) encoded and written; returns (messages/s, MB/s on disk, bytes on disk).
+fn sink_throughput(n: u64, dir: &Path) -> Result<(f64, f64, u64)> {
+    use cb_shm_types::describe::as_bytes;
+    use cb_shm_types::*;
+    let path = dir.join("bench-sink.mcap");
+    let _ = std::fs::remove_file(&path);
+    let mut sink = cb_logger::McapSink::create(&path, SinkOptions::default(), &RunInfo::default())?;
+    let t0 = cb_runtime::clock::monotonic_ns();
+    let (mut s, mut c, mut o) = (
+        SensorState::zeroed(),
+        JointCommand::zeroed(),
+        OscillatorState::zeroed(),
+    );
+    for k in 0..n / 3 {
+        let t = k as f64 * 1e-3;
+        for i in 0..N_JOINTS {
+            s.joint_pos[i] = (t * (i as f64 + 1.0)).sin() * 0.3;
+            s.joint_vel[i] = (t * 3.0 + i as f64).cos();
+            s.joint_torque[i] = (t * 7.0 + i as f64).sin() * 40.0;
+            c.torque[i] = s.joint_torque[i];
+            o.desired_pos[i] = s.joint_pos[i] * 0.9;
+        }
+        s.base_rpy = [0.1 * t.sin(), 0.02, 0.0];
+        s.header = Header {
+            tick: k,
+            stamp_ns: k * 1_000_000,
+            seq: k + 1,
+        };
+        c.header = Header {
+            tick: k,
+            stamp_ns: k * 1_000_000 + 9_000,
+            seq: k + 1,
+        };
+        o.header = c.header;
+        sink.write("cb/bench/sensor", SensorState::TYPE_NAME, as_bytes(&s), 1)?;
+        sink.write("cb/bench/command", JointCommand::TYPE_NAME, as_bytes(&c), 2)?;
+        sink.write(
+            "cb/bench/oscillator",
+            OscillatorState::TYPE_NAME,
+            as_bytes(&o),
+            3,
+        )?;
+        sink.maybe_flush(cb_runtime::clock::monotonic_ns())?;
+    }
+    sink.finish()?;
+    let dt = (cb_runtime::clock::monotonic_ns() - t0) as f64 * 1e-9;
+    let bytes = std::fs::metadata(&path)?.len();
+    let _ = std::fs::remove_file(&path);
+    Ok((n as f64 / dt, bytes as f64 / 1e6 / dt, bytes))
+}
+
+/// `cb bench log`: logger throughput, and the servo's tick-to-command latency with and without
+/// the logger attached, in one invocation.
+pub fn bench(seconds: f64, as_json: bool) -> Result<()> {
+    use crate::latency::{measure, LatencyOptions, Load};
+    let dir = std::env::temp_dir().join(format!("cb-bench-log-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let (rate, mbps, bytes) = sink_throughput(300_000, &dir)?;
+    // The stepping group publishes sensor, command and oscillator every 1 ms, plus a few
+    // heartbeats and statistics: ~3 000 messages/s.
+    let group_rate = 3000.0;
+    let mut runs = Vec::new();
+    for logger in [false, true] {
+        let o = LatencyOptions {
+            launch: None,
+            duration_s: seconds,
+            load: Load::None,
+            logger,
+            out: dir.join(if logger { "with" } else { "without" }),
+            priority: 80,
+            udp_samples: 1000,
+        };
+        let (series, counters) = measure(&o)?;
+        let t2c = &series
+            .iter()
+            .find(|s| s.name == "tick_to_cmd")
+            .expect("measured")
+            .hist;
+        let wake = &series
+            .iter()
+            .find(|s| s.name == "servo_wakeup")
+            .expect("measured")
+            .hist;
+        let info = if logger {
+            cb_logger::info(&o.out.join("log.mcap")).ok()
+        } else {
+            None
+        };
+        runs.push((
+            crate::stats::us(t2c),
+            crate::stats::us(wake),
+            counters,
+            info,
+        ));
+    }
+    let (without, with) = (&runs[0], &runs[1]);
+    let ratio = with.0[1] / without.0[1].max(1e-9);
+    let logged = with.3.as_ref().map_or(0, |i| i.messages);
+    let lost = with.3.as_ref().map_or(0, |i| i.missed);
+    let v = serde_json::json!({
+        "logger_msgs_per_s": rate,
+        "logger_mb_per_s_on_disk": mbps,
+        "logger_bytes_per_msg_on_disk": bytes as f64 / 300_000.0,
+        "group_msgs_per_s": group_rate,
+        "throughput_ratio": rate / group_rate,
+        "tick_to_cmd_us_p99_without_logger": without.0[1],
+        "tick_to_cmd_us_p99_with_logger": with.0[1],
+        "tick_to_cmd_us_p50_without_logger": without.0[0],
+        "tick_to_cmd_us_p50_with_logger": with.0[0],
+        "servo_wakeup_us_p99_without_logger": without.1[1],
+        "servo_wakeup_us_p99_with_logger": with.1[1],
+        "tick_to_cmd_p99_ratio": ratio,
+        "logged_messages": logged,
+        "logged_lost": lost,
+        "seconds": seconds,
+    });
+    let _ = std::fs::remove_dir_all(&dir);
+    if as_json {
+        println!("{}", serde_json::to_string(&v)?);
+        return Ok(());
+    }
+    println!(
+        "logger sink: {rate:.0} messages/s, {mbps:.1} MB/s on disk ({:.0} B/message, zstd 3): {:.0}x the stepping group's ~{group_rate:.0} messages/s",
+        bytes as f64 / 300_000.0,
+        rate / group_rate
+    );
+    println!("realtime stepping group, {seconds} s each, SCHED_FIFO 80 where permitted:");
+    println!(
+        "{:<34} {:>9} {:>9} {:>9} {:>10}",
+        "tick-to-command µs", "p50", "p99", "p99.9", "max"
+    );
+    for (name, r) in [("without logger", without), ("with logger attached", with)] {
+        println!(
+            "{name:<34} {:>9.1} {:>9.1} {:>9.1} {:>10.1}",
+            r.0[0], r.0[1], r.0[2], r.0[3]
+        );
+    }
+    println!("with/without at p99: {ratio:.2}x; the logger wrote {logged} messages, lost {lost}");
+    Ok(())
+}

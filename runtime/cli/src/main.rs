@@ -242,6 +242,16 @@ enum BenchCmd {
         #[arg(long)]
         json: bool,
     },
+    /// Logger throughput, and the servo's tick-to-command latency with and without the logger
+    /// attached, in one run.
+    Log {
+        /// Realtime run length of each of the two group runs, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// KDR fit time at the paper's sizes and larger, against a numpy reference.
     Kdr {
         /// One JSON object on stdout.
@@ -278,6 +288,7 @@ fn main() -> Result<()> {
                 json,
             } => bench_sim::run(steps, iterations, json),
             BenchCmd::Kdr { json } => kdr_cmd::bench(json),
+            BenchCmd::Log { seconds, json } => log_cmd::bench(seconds, json),
             BenchCmd::Servo { seconds, json } => bench_sim::servo(seconds, json),
         },
         Cmd::Log {
