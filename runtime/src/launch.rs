@@ -16,6 +16,7 @@
 //! env = { RUST_LOG = "info" }
 //! after = []                  # members that must be up (first heartbeat) before this one
 //! clock_master = true         # its clean exit ends the run
+//! optional = false            # true: its failure is reported, the group goes on (loggers)
 //! ```
 //!
 //! Unknown keys and bad values are errors that name the file, the line and the field.
