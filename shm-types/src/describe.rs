@@ -222,6 +222,25 @@ describe!(SimControl {
     perturbation: F64 [] "rad",
 });
 
+/// Calls macro `$m` with every payload type, comma separated: the one list code that must
+/// handle each payload (by type name, say) expands from, so a new payload is added once.
+#[macro_export]
+macro_rules! for_each_payload {
+    ($m:ident) => {
+        $m!(
+            SensorState,
+            JointCommand,
+            OscillatorState,
+            SectionSample,
+            PolicyCommand,
+            LearnerStats,
+            LoopStats,
+            Heartbeat,
+            SimControl
+        )
+    };
+}
+
 /// The field table of the payload named `type_name` (`cb.X.vN`), with the payload's size in
 /// bytes; `None` for a name this build does not know.
 pub fn fields_of(type_name: &str) -> Option<(&'static [Field], usize)> {
@@ -232,17 +251,7 @@ pub fn fields_of(type_name: &str) -> Option<(&'static [Field], usize)> {
             })*
         };
     }
-    one!(
-        SensorState,
-        JointCommand,
-        OscillatorState,
-        SectionSample,
-        PolicyCommand,
-        LearnerStats,
-        LoopStats,
-        Heartbeat,
-        SimControl
-    );
+    crate::for_each_payload!(one);
     None
 }
 
@@ -255,17 +264,7 @@ pub fn topic_of(type_name: &str) -> Option<&'static str> {
             })*
         };
     }
-    one!(
-        SensorState,
-        JointCommand,
-        OscillatorState,
-        SectionSample,
-        PolicyCommand,
-        LearnerStats,
-        LoopStats,
-        Heartbeat,
-        SimControl
-    );
+    crate::for_each_payload!(one);
     None
 }
 

@@ -57,17 +57,7 @@ fn tap_for(ctx: &GroupContext, type_name: &str) -> Option<Result<Box<dyn Tap>, I
             })*
         };
     }
-    by_name!(
-        SensorState,
-        JointCommand,
-        OscillatorState,
-        SectionSample,
-        PolicyCommand,
-        LearnerStats,
-        LoopStats,
-        Heartbeat,
-        SimControl
-    );
+    cb_shm_types::for_each_payload!(by_name);
     None
 }
 
