@@ -202,20 +202,7 @@ fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
     .env("CB_STATE_DIR", &state_dir)
     .spawn()
     .unwrap();
-    let mut up = false;
-    for _ in 0..100 {
-        std::thread::sleep(Duration::from_millis(50));
-        let o = cb(&["status", "--group", &group, "--json"])
-            .env("CB_STATE_DIR", &state_dir)
-            .output()
-            .unwrap();
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_default();
-        let ms = v[0]["members"].as_array().cloned().unwrap_or_default();
-        if ms.len() == 2 && ms.iter().all(|m| m["alive"] == true) {
-            up = true;
-            break;
-        }
-    }
+    let up = wait_members_alive(&group, &state_dir, 2, Duration::from_secs(5));
     assert!(up, "cb status never showed both members alive");
     let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state_dir));
     assert!(o.status.success());

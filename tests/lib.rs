@@ -128,3 +128,29 @@ pub fn monotonic_ns() -> u64 {
     unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
+
+/// Polls `cb status` (state folder `state_dir`) every 50 ms until at least `n` members of
+/// `group` are alive; false if that does not happen within `timeout`.
+pub fn wait_members_alive(
+    group: &str,
+    state_dir: &Path,
+    n: usize,
+    timeout: std::time::Duration,
+) -> bool {
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < timeout {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+        let o = cb(&["status", "--group", group, "--json"])
+            .env("CB_STATE_DIR", state_dir)
+            .output()
+            .expect("spawn cb status");
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_default();
+        let alive = v[0]["members"]
+            .as_array()
+            .map_or(0, |m| m.iter().filter(|m| m["alive"] == true).count());
+        if alive >= n {
+            return true;
+        }
+    }
+    false
+}

@@ -403,25 +403,10 @@ fn an_unwritable_path_or_a_full_disk_stops_the_logger_not_the_group() {
     .spawn()
     .unwrap();
     // Wait for the group's services, then try to attach with bad outputs.
-    let t0 = Instant::now();
-    loop {
-        let o = cb(&["status", "--group", &group, "--json"])
-            .env("CB_STATE_DIR", &state_dir)
-            .output()
-            .unwrap();
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_default();
-        if v[0]["members"]
-            .as_array()
-            .is_some_and(|m| m.iter().filter(|m| m["alive"] == true).count() >= 2)
-        {
-            break;
-        }
-        assert!(
-            t0.elapsed() < Duration::from_secs(20),
-            "the group never came up"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
+    assert!(
+        wait_members_alive(&group, &state_dir, 2, Duration::from_secs(20)),
+        "the group never came up"
+    );
     let o = run(cb(&[
         "log",
         "--group",

@@ -339,6 +339,14 @@ impl<T: Payload> Subscriber<T> {
     /// goes back (a restarted publisher) starts a new stream and counts nothing.
     #[inline]
     pub fn receive(&mut self) -> Result<Option<T>, IpcError> {
+        Ok(self.receive_with_origin()?.map(|(v, _)| v))
+    }
+
+    /// Like [`receive`](Self::receive), with the id of the publisher port that sent the
+    /// sample (unique per port, so per-publisher `seq` streams can be told apart on a topic
+    /// with several publishers, such as `health`: [`missed`](Self::missed) assumes one).
+    #[inline]
+    pub fn receive_with_origin(&mut self) -> Result<Option<(T, u128)>, IpcError> {
         match self.inner.receive() {
             Ok(Some(sample)) => {
                 let v: T = *sample;
@@ -347,22 +355,6 @@ impl<T: Payload> Subscriber<T> {
                     self.missed += seq - self.last_seq - 1;
                 }
                 self.last_seq = seq;
-                self.received += 1;
-                Ok(Some(v))
-            }
-            Ok(None) => Ok(None),
-            Err(e) => Err(IpcError::Receive(format!("{e:?}"))),
-        }
-    }
-
-    /// Like [`receive`](Self::receive), with the id of the publisher port that sent the
-    /// sample (unique per port, so per-publisher `seq` streams can be told apart on a topic
-    /// with several publishers, such as `health`).
-    #[inline]
-    pub fn receive_with_origin(&mut self) -> Result<Option<(T, u128)>, IpcError> {
-        match self.inner.receive() {
-            Ok(Some(sample)) => {
-                let v: T = *sample;
                 self.received += 1;
                 Ok(Some((v, sample.header().publisher_id().value())))
             }

@@ -28,7 +28,33 @@ impl Default for WaitPolicy {
     }
 }
 
+/// Busy-spin part of a [`WaitPolicy::realtime`] wait, ns (chosen here: the answer of a peer
+/// on the other core usually comes within this).
+pub const REALTIME_SPIN_NS: u64 = 2_000;
+
 impl WaitPolicy {
+    /// A hard loop's bounded wait for its peer (the sim for the command, the servo for the
+    /// state): spin [`REALTIME_SPIN_NS`], then yield until `timeout_ns`, then give up (with a
+    /// `give_up` that returns true). Yield, not spin: two SCHED_FIFO processes of one priority
+    /// that share a core hand it over only by yielding; a spin would block the peer until the
+    /// timeout.
+    pub const fn realtime(timeout_ns: u64) -> Self {
+        Self {
+            spin_ns: REALTIME_SPIN_NS,
+            yield_ns: timeout_ns,
+            nap_ns: 1000,
+        }
+    }
+
+    /// One poll and no wait (with a `give_up` that returns true).
+    pub const fn poll_once() -> Self {
+        Self {
+            spin_ns: 0,
+            yield_ns: 0,
+            nap_ns: 1000,
+        }
+    }
+
     /// The default policy, with any of `CB_WAIT_SPIN_US`, `CB_WAIT_YIELD_US`, `CB_WAIT_NAP_US`
     /// (µs) from the environment overriding its phases (a launch file's `env` table sets them
     /// per member, to tune a machine without rebuilding).

@@ -5,6 +5,7 @@
 //! hard loop only records into preallocated [`Histogram`]s; the file is written after it ends.
 
 use crate::histogram::Histogram;
+use crate::periodic::PeriodicLoop;
 use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 
@@ -50,6 +51,26 @@ pub fn write(
         serde_json::to_vec_pretty(&v).map_err(std::io::Error::other)?,
     )?;
     Ok(p)
+}
+
+/// Writes the report of a member driven by `lp`: its wake-up, jitter and compute histograms
+/// and its cycle and overrun counts, then the member's own `histograms` and `counters`.
+pub fn write_loop(
+    dir: &Path,
+    member: &str,
+    lp: &PeriodicLoop,
+    histograms: &[(&str, &Histogram)],
+    counters: &[(&str, u64)],
+) -> std::io::Result<PathBuf> {
+    let mut hs = vec![
+        ("wakeup", lp.wakeup_histogram()),
+        ("jitter", lp.jitter_histogram()),
+        ("compute", lp.compute_histogram()),
+    ];
+    hs.extend_from_slice(histograms);
+    let mut cs = vec![("cycles", lp.cycles_run()), ("overruns", lp.overruns())];
+    cs.extend_from_slice(counters);
+    write(dir, member, &hs, &cs)
 }
 
 #[cfg(test)]

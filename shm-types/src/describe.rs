@@ -276,3 +276,14 @@ pub fn as_bytes<T: Payload>(value: &T) -> &[u8] {
         core::slice::from_raw_parts((value as *const T).cast::<u8>(), core::mem::size_of::<T>())
     }
 }
+
+/// A payload value from its bytes (the inverse of [`as_bytes`]); `None` when `bytes` is not
+/// exactly `size_of::<T>()` long.
+pub fn from_bytes<T: Payload>(bytes: &[u8]) -> Option<T> {
+    if bytes.len() != core::mem::size_of::<T>() {
+        return None;
+    }
+    // SAFETY: the length matches and every payload is `#[repr(C)]` plain numbers, for which
+    // any bit pattern is a valid value; the read is unaligned-safe.
+    Some(unsafe { core::ptr::read_unaligned(bytes.as_ptr().cast::<T>()) })
+}

@@ -25,10 +25,14 @@ use cb_runtime::clock::{monotonic_ns, sleep_ns};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
+/// The git revision this crate was built from (`build.rs`; `-dirty` with uncommitted changes):
+/// the `git_revision` of every log's metadata.
+pub const GIT_REVISION: &str = env!("CB_GIT_REVISION");
+
 /// The robot model attached to every log unless another is given.
 pub const DEFAULT_URDF: &str = include_str!("../../../assets/cb_biped.urdf");
 
-/// How often subscriptions are drained, ns (chosen here: 2 ms keeps a 4096-sample buffer of a
+/// How often subscriptions are drained, ns (chosen here: 1 ms keeps a 4096-sample buffer of a
 /// 1 kHz topic far from full even at 20x lockstep speed).
 pub const POLL_NS: u64 = 1_000_000;
 /// How often the group is scanned for new services, ns (chosen here).
@@ -81,7 +85,7 @@ pub struct RecordReport {
 /// recording with [`RecordReport::error`] set; the chunks written before stay readable.
 pub fn record(
     opts: &RecordOptions,
-    stop: &dyn Fn() -> bool,
+    stop: &mut dyn FnMut() -> bool,
     progress: &mut dyn FnMut(u64, &BTreeMap<String, TopicCount>),
 ) -> Result<RecordReport, RecordError> {
     let mut sink = McapSink::create(&opts.out, opts.sink.clone(), &opts.run)?;

@@ -11,7 +11,6 @@ use cb_runtime::member::Heartbeater;
 use cb_runtime::{signals, MemberEnv};
 use cb_shm_types::member_state;
 use clap::Parser;
-use std::cell::RefCell;
 use std::path::PathBuf;
 
 #[derive(Parser)]
@@ -34,9 +33,6 @@ struct Args {
     no_foxglove: bool,
 }
 
-/// The git revision this binary was built from (set by build.rs).
-const GIT_REVISION: &str = env!("CB_GIT_REVISION");
-
 fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
@@ -52,7 +48,8 @@ fn main() -> Result<()> {
         group: env.group.clone(),
         ..Default::default()
     };
-    run.extra.insert("git_revision".into(), GIT_REVISION.into());
+    run.extra
+        .insert("git_revision".into(), cb_logger::GIT_REVISION.into());
     run.extra.insert("mode".into(), env.mode.to_string());
     run.extra.insert("member".into(), env.member.clone());
     if let Ok(p) = std::env::var("CB_LAUNCH") {
@@ -82,14 +79,14 @@ fn main() -> Result<()> {
         run,
     };
     let ctx = env.connect().context("joining the group")?;
-    let hb = RefCell::new(Heartbeater::new(&ctx)?);
+    let mut hb = Heartbeater::new(&ctx)?;
     // The first heartbeat goes out from the first `stop` check, once every subscription
     // exists: members started `after` the logger lose nothing.
-    let stop = || {
-        let _ = hb.borrow_mut().beat(member_state::RUNNING, 0, false);
+    let mut stop = || {
+        let _ = hb.beat(member_state::RUNNING, 0, false);
         signals::terminate_requested()
     };
-    let report = record(&opts, &stop, &mut |_, _| {})
+    let report = record(&opts, &mut stop, &mut |_, _| {})
         .with_context(|| format!("recording group `{}`", env.group))?;
     eprintln!(
         "[{}] {}: {} messages in {:.1} s, {} lost",

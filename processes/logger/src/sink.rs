@@ -3,7 +3,7 @@
 
 use crate::foxglove;
 use crate::json;
-use cb_shm_types::describe::{fields_of, Field};
+use cb_shm_types::describe::{fields_of, from_bytes, Field};
 use cb_shm_types::{Payload, SensorState};
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, Compression, WriteOptions, Writer};
@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 pub const DEFAULT_FLUSH_NS: u64 = 500_000_000;
 /// Target uncompressed chunk size, bytes (chosen here: ~0.3 s of a stepping group).
 pub const DEFAULT_CHUNK_BYTES: u64 = 4 << 20;
-/// zstd level (chosen here: level 3 keeps ~60 k messages/s on one core, see PERFORMANCE.md).
+/// zstd level (chosen here: level 3 keeps ~167 k messages/s on one core, `cb bench log`).
 pub const DEFAULT_ZSTD_LEVEL: u32 = 3;
 /// Name of the metadata record carrying per-topic message and loss counts (written at every
 /// flush; the last one is the final count).
@@ -124,7 +124,7 @@ struct Channel {
 
 /// An open MCAP file receiving samples.
 pub struct McapSink {
-    writer: Option<Writer<BufWriter<File>>>,
+    writer: Writer<BufWriter<File>>,
     path: PathBuf,
     opts: SinkOptions,
     channels: HashMap<String, Channel>,
@@ -201,7 +201,7 @@ impl McapSink {
         }
         writer.flush().map_err(wr)?;
         Ok(Self {
-            writer: Some(writer),
+            writer,
             path: path.to_path_buf(),
             opts,
             channels: HashMap::new(),
@@ -221,17 +221,13 @@ impl McapSink {
         }
     }
 
-    fn writer(&mut self) -> &mut Writer<BufWriter<File>> {
-        self.writer.as_mut().expect("the writer lives until finish")
-    }
-
     fn schema_id(&mut self, name: &str, text: impl FnOnce() -> String) -> Result<u16, SinkError> {
         if let Some(&id) = self.schemas.get(name) {
             return Ok(id);
         }
         let text = text();
         let id = self
-            .writer()
+            .writer
             .add_schema(name, json::SCHEMA_ENCODING, text.as_bytes())
             .map_err(|e| self.err(e))?;
         self.schemas.insert(name.to_string(), id);
@@ -245,7 +241,7 @@ impl McapSink {
         let mut meta = BTreeMap::new();
         meta.insert("type_name".to_string(), type_name.to_string());
         let id = self
-            .writer()
+            .writer
             .add_channel(schema, topic, json::MESSAGE_ENCODING, &meta)
             .map_err(|e| self.err(e))?;
         let derived = if self.opts.foxglove && type_name == SensorState::TYPE_NAME {
@@ -253,7 +249,7 @@ impl McapSink {
             let ft = self.schema_id(foxglove::FRAME_TRANSFORM, foxglove::frame_transform_schema)?;
             let js = self.schema_id(foxglove::JOINT_STATE, foxglove::joint_state_schema)?;
             let empty = BTreeMap::new();
-            let w = self.writer();
+            let w = &mut self.writer;
             let a = w.add_channel(ft, &format!("{base}/base_pose"), "json", &empty);
             let b = w.add_channel(js, &format!("{base}/joint_states"), "json", &empty);
             match (a, b) {
@@ -326,18 +322,9 @@ impl McapSink {
         self.buf.clear();
         json::encode(bytes, ch.fields, &mut self.buf);
         let derived = ch.derived;
-        let w = self.writer.as_mut().expect("the writer lives until finish");
+        let w = &mut self.writer;
         let r = w.write_to_known_channel(&header, &self.buf);
-        if let (Ok(()), Some((ft, js))) = (&r, derived) {
-            let mut s = SensorState::zeroed();
-            // SAFETY: `bytes` is a whole SensorState (size checked above), plain data.
-            unsafe {
-                std::ptr::copy_nonoverlapping(
-                    bytes.as_ptr(),
-                    (&mut s as *mut SensorState).cast::<u8>(),
-                    bytes.len(),
-                )
-            };
+        if let (Ok(()), Some((ft, js)), Some(s)) = (&r, derived, from_bytes::<SensorState>(bytes)) {
             for (id, v) in [
                 (ft, foxglove::frame_transform(&s, log_time)),
                 (js, foxglove::joint_state(&s, log_time)),
@@ -375,22 +362,23 @@ impl McapSink {
     /// even if the process dies next.
     pub fn flush(&mut self, now_ns: u64) -> Result<(), SinkError> {
         self.last_flush_ns = now_ns;
-        let meta = Metadata {
-            name: LOSS_METADATA.into(),
-            metadata: self.loss_map(),
-        };
-        let w = self.writer();
+        let meta = self.loss_metadata();
+        let w = &mut self.writer;
         let r = w.write_metadata(&meta).and_then(|_| w.flush());
         r.map_err(|e| self.err(e))
     }
 
-    fn loss_map(&self) -> BTreeMap<String, String> {
+    /// The `cb.loss` record: `<topic>.messages` and `<topic>.missed` for every topic.
+    fn loss_metadata(&self) -> Metadata {
         let mut m = BTreeMap::new();
         for (topic, ch) in &self.channels {
             m.insert(format!("{topic}.messages"), ch.count.messages.to_string());
             m.insert(format!("{topic}.missed"), ch.count.missed.to_string());
         }
-        m
+        Metadata {
+            name: LOSS_METADATA.into(),
+            metadata: m,
+        }
     }
 
     /// Per-topic counts so far.
@@ -417,19 +405,17 @@ impl McapSink {
     }
 
     /// Writes the final counts, the summary and the footer.
-    pub fn finish(mut self) -> Result<BTreeMap<String, TopicCount>, SinkError> {
+    pub fn finish(self) -> Result<BTreeMap<String, TopicCount>, SinkError> {
         let counts = self.counts();
-        let meta = Metadata {
-            name: LOSS_METADATA.into(),
-            metadata: self.loss_map(),
-        };
-        let mut w = self.writer.take().expect("the writer lives until finish");
+        let meta = self.loss_metadata();
+        let path = self.path;
+        let mut w = self.writer;
         let r = w.write_metadata(&meta).and_then(|_| w.finish().map(|_| ()));
         let r = r.and_then(|_| {
             use std::io::Write;
             w.into_inner().flush().map_err(mcap::McapError::from)
         });
-        r.map_err(|e| self.err(e))?;
+        r.map_err(|source| SinkError::Write { path, source })?;
         Ok(counts)
     }
 }

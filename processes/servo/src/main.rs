@@ -25,8 +25,6 @@ use std::path::PathBuf;
 /// Realtime: longest wait for the sensor state of a period, ns (chosen here: past it the servo
 /// steps on stale data and counts a timeout; five in a row enter safe mode).
 const SENSOR_WAIT_NS: u64 = 400_000;
-/// Busy-spin part of the realtime waits before yielding, ns (chosen here).
-const WAIT_SPIN_NS: u64 = 2_000;
 
 /// Realtime: largest phase correction per cycle, ns (chosen here: follows the sim's phase
 /// within a few ms after a start or a hiccup, and ignores a single late publication).
@@ -158,14 +156,7 @@ fn main() -> Result<()> {
                 period,
                 first.header.stamp_ns + period - lead.min(period),
             );
-            let wait = WaitPolicy {
-                // Spin briefly, then yield: under SCHED_FIFO a yield hands the core to a
-                // peer of the same priority on it (the other side of this wait), a spin would
-                // block it until the timeout.
-                spin_ns: WAIT_SPIN_NS,
-                yield_ns: SENSOR_WAIT_NS,
-                nap_ns: 1000,
-            };
+            let wait = WaitPolicy::realtime(SENSOR_WAIT_NS);
             let mut last_tick = first.header.tick;
             let mut sensor_ipc = Histogram::new();
             let mut timeouts = 0u64;
@@ -225,18 +216,12 @@ fn main() -> Result<()> {
                 ticks,
             )?;
             if let Some(dir) = &env.out {
-                report::write(
+                report::write_loop(
                     dir,
                     &env.member,
+                    &lp,
+                    &[("sensor_ipc", &sensor_ipc)],
                     &[
-                        ("sensor_ipc", &sensor_ipc),
-                        ("wakeup", lp.wakeup_histogram()),
-                        ("jitter", lp.jitter_histogram()),
-                        ("compute", lp.compute_histogram()),
-                    ],
-                    &[
-                        ("cycles", lp.cycles_run()),
-                        ("overruns", lp.overruns()),
                         ("sensor_timeouts", timeouts),
                         ("out_of_order_sensor", out_of_order),
                         ("missed_sensor", sensor_sub.missed()),

@@ -24,8 +24,6 @@ const HOLD_AFTER_TICKS: u64 = 20;
 /// Realtime: how long after publishing a tick's state the sim waits for its command, ns
 /// (chosen here: half the 1 ms period, leaving the rest for the next step).
 const CMD_WAIT_NS: u64 = 500_000;
-/// Busy-spin part of the realtime waits before yielding, ns (chosen here).
-const WAIT_SPIN_NS: u64 = 2_000;
 /// Gains of the passive hold, N·m/rad and N·m·s/rad (chosen here).
 const HOLD_KP: f64 = 2000.0;
 const HOLD_KD: f64 = 50.0;
@@ -164,14 +162,7 @@ fn main() -> Result<()> {
             let mut waits = 0u64;
             let mut out_of_order = 0u64;
             let mut last_seen_cmd_tick = 0u64;
-            let wait = WaitPolicy {
-                // Spin briefly, then yield: under SCHED_FIFO a yield hands the core to a
-                // peer of the same priority on it (the other side of this wait), a spin would
-                // block it until the timeout.
-                spin_ns: WAIT_SPIN_NS,
-                yield_ns: CMD_WAIT_NS,
-                nap_ns: 1000,
-            };
+            let wait = WaitPolicy::realtime(CMD_WAIT_NS);
             while ticks < total_ticks && !signals::terminate_requested() {
                 let w = lp.wait();
                 // A command that came after last cycle's wait window still applies now.
@@ -202,11 +193,7 @@ fn main() -> Result<()> {
                 let policy = if have_cmd {
                     wait
                 } else {
-                    WaitPolicy {
-                        spin_ns: 0,
-                        yield_ns: 0,
-                        nap_ns: 1000,
-                    }
+                    WaitPolicy::poll_once()
                 };
                 let got = wait_for(
                     &policy,
@@ -253,23 +240,17 @@ fn main() -> Result<()> {
                 ticks,
             )?;
             if let Some(dir) = &env.out {
-                report::write(
+                report::write_loop(
                     dir,
                     &env.member,
-                    &[
-                        ("tick_to_cmd", &tick_to_cmd),
-                        ("command_ipc", &cmd_ipc),
-                        ("wakeup", lp.wakeup_histogram()),
-                        ("jitter", lp.jitter_histogram()),
-                        ("compute", lp.compute_histogram()),
-                    ],
+                    &lp,
+                    &[("tick_to_cmd", &tick_to_cmd), ("command_ipc", &cmd_ipc)],
                     &[
                         ("ticks", ticks),
                         ("late_commands", late),
                         ("command_waits", waits),
                         ("out_of_order_commands", out_of_order),
                         ("missed_commands", command_sub.missed()),
-                        ("overruns", lp.overruns()),
                         ("realtime", u64::from(rt.fifo)),
                     ],
                 )

@@ -201,23 +201,16 @@ rt_priority = 80
 "#
     );
     let sup = bench_group(&src, seconds)?;
-    // Baseline: a plain 1 kHz absolute-deadline loop at the same priority, for the same time.
-    let baseline = std::thread::spawn(move || {
-        let st = cb_runtime::rt::configure(cb_runtime::rt::RtRequest {
-            priority: Some(80),
-            cpu: None,
-            lock_memory: false,
-        });
-        let mut lp = cb_runtime::PeriodicLoop::new(1_000_000);
-        let n = (seconds * 1000.0) as u64 + 1000;
-        for _ in 0..n {
-            lp.wait();
-            lp.end_cycle();
-        }
-        (lp.wakeup_histogram().clone(), lp.overruns(), st.fifo)
-    });
+    // Baseline: a plain 1 kHz absolute-deadline loop at the same priority, for the same time
+    // (one extra second covers the group's start-up).
+    let baseline = std::thread::spawn(move || crate::latency::baseline_loop(80, seconds + 1.0));
     let summary = sup.run().context("realtime run")?;
-    let (base, base_over, fifo) = baseline
+    let crate::latency::Baseline {
+        wakeup: base,
+        overruns: base_over,
+        fifo,
+        ..
+    } = baseline
         .join()
         .map_err(|_| anyhow::anyhow!("baseline thread panicked"))?;
     let ls = &summary["members"]["servo"]["loop_stats"];

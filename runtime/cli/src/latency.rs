@@ -75,6 +75,40 @@ pub struct Series {
     pub hist: Histogram,
 }
 
+/// What the plain loop measured.
+pub struct Baseline {
+    /// Wake-up latency, ns.
+    pub wakeup: Histogram,
+    /// Period jitter, ns.
+    pub jitter: Histogram,
+    /// Deadlines missed.
+    pub overruns: u64,
+    /// Whether it ran under SCHED_FIFO.
+    pub fifo: bool,
+}
+
+/// The machine's own limit: a plain 1 kHz absolute-deadline `clock_nanosleep` loop at
+/// SCHED_FIFO `priority` (where permitted) for `seconds`, doing nothing (the cyclictest
+/// method). Run it on its own thread beside the group being measured.
+pub fn baseline_loop(priority: u8, seconds: f64) -> Baseline {
+    let st = cb_runtime::rt::configure(cb_runtime::rt::RtRequest {
+        priority: Some(priority),
+        cpu: None,
+        lock_memory: false,
+    });
+    let mut lp = cb_runtime::PeriodicLoop::new(1_000_000);
+    for _ in 0..(seconds * 1000.0) as u64 {
+        lp.wait();
+        lp.end_cycle();
+    }
+    Baseline {
+        wakeup: lp.wakeup_histogram().clone(),
+        jitter: lp.jitter_histogram().clone(),
+        overruns: lp.overruns(),
+        fifo: st.fifo,
+    }
+}
+
 /// Rebuilds a histogram from a member report's `buckets` array.
 pub fn histogram_from_report(v: &Value) -> Histogram {
     let mut h = Histogram::new();
@@ -169,27 +203,9 @@ pub fn measure(o: &LatencyOptions) -> Result<(Vec<Series>, Value)> {
     // The baseline runs alongside the group, for the same time, at the same priority.
     let prio = o.priority;
     let secs = o.duration_s;
-    let baseline = std::thread::spawn(move || {
-        let st = cb_runtime::rt::configure(cb_runtime::rt::RtRequest {
-            priority: Some(prio),
-            cpu: None,
-            lock_memory: false,
-        });
-        let mut lp = cb_runtime::PeriodicLoop::new(1_000_000);
-        let n = (secs * 1000.0) as u64;
-        for _ in 0..n {
-            lp.wait();
-            lp.end_cycle();
-        }
-        (
-            lp.wakeup_histogram().clone(),
-            lp.jitter_histogram().clone(),
-            lp.overruns(),
-            st.fifo,
-        )
-    });
+    let baseline = std::thread::spawn(move || baseline_loop(prio, secs));
     let summary = sup.run().context("the realtime run")?;
-    let (base_wake, base_jitter, base_over, base_fifo) = baseline
+    let base = baseline
         .join()
         .map_err(|_| anyhow::anyhow!("the baseline thread panicked"))?;
     stop.store(true, Ordering::Relaxed);
@@ -250,12 +266,12 @@ pub fn measure(o: &LatencyOptions) -> Result<(Vec<Series>, Value)> {
         Series {
             name: "baseline_wakeup",
             what: "plain clock_nanosleep loop, same priority, same run",
-            hist: base_wake,
+            hist: base.wakeup,
         },
         Series {
             name: "baseline_jitter",
             what: "plain loop period jitter",
-            hist: base_jitter,
+            hist: base.jitter,
         },
         Series {
             name: "udp_rtt",
@@ -266,7 +282,7 @@ pub fn measure(o: &LatencyOptions) -> Result<(Vec<Series>, Value)> {
     let counters = json!({
         "sim": sim["counters"],
         "servo": servo["counters"],
-        "baseline": {"overruns": base_over, "realtime": base_fifo},
+        "baseline": {"overruns": base.overruns, "realtime": base.fifo},
         "group_status": summary["status"],
         "logger": summary["members"]["logger"]["exit"],
     });

@@ -6,9 +6,6 @@ use cb_runtime::ipc::{default_prefix, list_services};
 use cb_runtime::{signals, supervisor};
 use std::path::{Path, PathBuf};
 
-/// The git revision `cb` was built from.
-const GIT_REVISION: &str = env!("CB_GIT_REVISION");
-
 /// Records `group` into `out` until Ctrl-C or `duration` s.
 pub fn attach(group: &str, out: &Path, duration: Option<f64>, foxglove: bool) -> Result<()> {
     if let Some(d) = duration {
@@ -32,7 +29,8 @@ pub fn attach(group: &str, out: &Path, duration: Option<f64>, foxglove: bool) ->
         urdf: Some(("cb_biped.urdf".into(), cb_logger::DEFAULT_URDF.into())),
         ..Default::default()
     };
-    run.extra.insert("git_revision".into(), GIT_REVISION.into());
+    run.extra
+        .insert("git_revision".into(), cb_logger::GIT_REVISION.into());
     run.extra.insert("attached_by".into(), "cb log".into());
     if let Some(s) = &state {
         run.extra.insert(
@@ -71,7 +69,7 @@ pub fn attach(group: &str, out: &Path, duration: Option<f64>, foxglove: bool) ->
         ));
         bar.tick();
     };
-    let report = record(&opts, &|| signals::terminate_requested(), &mut prog)
+    let report = record(&opts, &mut signals::terminate_requested, &mut prog)
         .with_context(|| format!("recording group `{group}` into {}", out.display()))?;
     bar.finish_and_clear();
     println!(
