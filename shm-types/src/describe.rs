@@ -222,6 +222,13 @@ describe!(SimControl {
     perturbation: F64 [] "rad",
 });
 
+describe!(EStop {
+    engage: U32 [] "",
+    reserved: U32 [] "",
+    source: Name [] "",
+    reason: Name [] "",
+});
+
 /// Calls macro `$m` with every payload type, comma separated: the one list code that must
 /// handle each payload (by type name, say) expands from, so a new payload is added once.
 #[macro_export]
@@ -236,7 +243,8 @@ macro_rules! for_each_payload {
             LearnerStats,
             LoopStats,
             Heartbeat,
-            SimControl
+            SimControl,
+            EStop
         )
     };
 }

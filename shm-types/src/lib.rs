@@ -363,6 +363,33 @@ pub struct SimControl {
     pub perturbation: f64,
 }
 
+/// Values of [`EStop::engage`].
+pub mod estop_command {
+    /// Release the e-stop: normal commands pass again.
+    pub const RELEASE: u32 = 0;
+    /// Engage the e-stop: the robot gets damping commands until released (latched).
+    pub const ENGAGE: u32 = 1;
+}
+
+/// An emergency stop request, from `cb estop` or any member. The hardware bridge (and the sim)
+/// latch it: while engaged, every joint command sent to the robot is pure damping, and the
+/// sensor state carries [`sensor_flags::ESTOP`].
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cb.EStop.v1")]
+pub struct EStop {
+    /// Common header.
+    pub header: Header,
+    /// [`estop_command`] value.
+    pub engage: u32,
+    /// Reserved, zero.
+    pub reserved: u32,
+    /// Who asked (a member or tool name), UTF-8, zero padded.
+    pub source: [u8; NAME_LEN],
+    /// Why, UTF-8, zero padded (truncated to [`NAME_LEN`] bytes).
+    pub reason: [u8; NAME_LEN],
+}
+
 /// Implemented by every payload: access to its header and an all-zero value.
 pub trait Payload: ZeroCopySend + Copy + core::fmt::Debug + 'static {
     /// Topic suffix of the service carrying this payload (`cb/<group>/<TOPIC>`).
@@ -473,8 +500,10 @@ payload!(
     history = 0
 );
 
+payload!(EStop, "estop", "cb.EStop.v1", buffer = 64, history = 1);
+
 /// Type names of every payload, in one list (the logger and the layout test use it).
-pub const ALL_TYPE_NAMES: [&str; 9] = [
+pub const ALL_TYPE_NAMES: [&str; 10] = [
     SensorState::TYPE_NAME,
     JointCommand::TYPE_NAME,
     OscillatorState::TYPE_NAME,
@@ -484,6 +513,7 @@ pub const ALL_TYPE_NAMES: [&str; 9] = [
     LoopStats::TYPE_NAME,
     Heartbeat::TYPE_NAME,
     SimControl::TYPE_NAME,
+    EStop::TYPE_NAME,
 ];
 
 /// The iceoryx2 service name of `topic` in `group`: `cb/<group>/<topic>`.
@@ -529,6 +559,7 @@ assert_layout!(LearnerStats, 24 + 16 + 32 + 24 + 8 + 624 + 8);
 assert_layout!(LoopStats, 24 + 32 + 24 + 32 + 32 + 8 + 8);
 assert_layout!(Heartbeat, 24 + 32 + 8 + 8);
 assert_layout!(SimControl, 24 + 8 + 8);
+assert_layout!(EStop, 24 + 8 + 32 + 32);
 
 #[cfg(test)]
 mod tests {
@@ -557,6 +588,7 @@ mod tests {
             assert_eq!(LoopStats::type_name(), LoopStats::TYPE_NAME);
             assert_eq!(Heartbeat::type_name(), Heartbeat::TYPE_NAME);
             assert_eq!(SimControl::type_name(), SimControl::TYPE_NAME);
+            assert_eq!(EStop::type_name(), EStop::TYPE_NAME);
         }
     }
 

@@ -35,6 +35,7 @@ fn current() -> Vec<(&'static str, String)> {
             compute_ns, missed_samples, realtime, memory_locked),
         fingerprint!(Heartbeat; header, member, pid, state, progress),
         fingerprint!(SimControl; header, command, seed, perturbation),
+        fingerprint!(EStop; header, engage, reserved, source, reason),
     ]
 }
 
@@ -49,6 +50,7 @@ const RECORDED: &[(&str, &str)] = &[
     ("cb.LoopStats.v1", "size=160;align=8;header@0;member@24;cycles@56;overruns@64;period_ns@72;wakeup_ns@80;compute_ns@112;missed_samples@144;realtime@152;memory_locked@156"),
     ("cb.Heartbeat.v1", "size=72;align=8;header@0;member@24;pid@56;state@60;progress@64"),
     ("cb.SimControl.v1", "size=40;align=8;header@0;command@24;seed@28;perturbation@32"),
+    ("cb.EStop.v1", "size=96;align=8;header@0;engage@24;reserved@28;source@32;reason@64"),
 ];
 
 #[test]

@@ -11,4 +11,4 @@ pub mod model;
 pub mod world;
 
 pub use model::{Model, ModelError, DEFAULT_URDF};
-pub use world::{Sim, SimConfig, SimError, REST_POSTURE};
+pub use world::{Sim, SimConfig, SimError, HOLD_KD, HOLD_KP, REST_POSTURE};

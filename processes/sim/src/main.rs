@@ -24,9 +24,6 @@ const HOLD_AFTER_TICKS: u64 = 20;
 /// Realtime: how long after publishing a tick's state the sim waits for its command, ns
 /// (chosen here: half the 1 ms period, leaving the rest for the next step).
 const CMD_WAIT_NS: u64 = 500_000;
-/// Gains of the passive hold, N·m/rad and N·m·s/rad (chosen here).
-const HOLD_KP: f64 = 2000.0;
-const HOLD_KD: f64 = 50.0;
 
 #[derive(Parser)]
 #[command(about = "The simulated CB biped (rapier3d), 1 kHz clock master")]
@@ -43,15 +40,6 @@ struct Args {
     /// Seed of the initial perturbation.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-}
-
-fn hold_torque(sim: &Sim, s: &SensorState) -> [f64; N_JOINTS] {
-    let q0 = sim.config().initial_posture;
-    let mut t = [0.0; N_JOINTS];
-    for i in 0..N_JOINTS {
-        t[i] = HOLD_KP * (q0[i] - s.joint_pos[i]) - HOLD_KD * s.joint_vel[i];
-    }
-    t
 }
 
 fn main() -> Result<()> {
@@ -179,7 +167,7 @@ fn main() -> Result<()> {
                 let t = if have_cmd && ticks - last_cmd_tick <= HOLD_AFTER_TICKS {
                     torque
                 } else {
-                    hold_torque(&sim, &state)
+                    sim.hold_torque(&state)
                 };
                 state = sim.step(&t);
                 ticks += 1 + w.skipped;

@@ -100,6 +100,11 @@ struct JointRef {
     link_id: usize,
 }
 
+/// Stiffness of the passive hold ([`Sim::hold_torque`]), N·m/rad (chosen here).
+pub const HOLD_KP: f64 = 2000.0;
+/// Damping of the passive hold, N·m·s/rad (chosen here).
+pub const HOLD_KD: f64 = 50.0;
+
 /// The simulated robot and its floor.
 pub struct Sim {
     model: Model,
@@ -428,6 +433,27 @@ impl Sim {
         // A fallen robot stays fallen until a reset.
         self.fallen |= self.last.flags & sensor_flags::FALLEN != 0;
         self.last
+    }
+
+    /// Torques of the passive hold, N·m: a stiff PD to the initial posture from state `s`
+    /// ([`HOLD_KP`], [`HOLD_KD`]), what a parked hydraulic robot's locked valves do. The sim and
+    /// the robot emulator apply it when no command comes.
+    pub fn hold_torque(&self, s: &SensorState) -> [f64; N_JOINTS] {
+        let q0 = self.cfg.initial_posture;
+        let mut t = [0.0; N_JOINTS];
+        for i in 0..N_JOINTS {
+            t[i] = HOLD_KP * (q0[i] - s.joint_pos[i]) - HOLD_KD * s.joint_vel[i];
+        }
+        t
+    }
+
+    /// Damping torques, N·m (τ = −kd·θ̇ from state `s`), for an e-stop.
+    pub fn damping_torque(s: &SensorState, kd: f64) -> [f64; N_JOINTS] {
+        let mut t = [0.0; N_JOINTS];
+        for i in 0..N_JOINTS {
+            t[i] = -kd * s.joint_vel[i];
+        }
+        t
     }
 
     /// The sensor state now (without stepping).

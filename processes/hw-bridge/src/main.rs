@@ -1,0 +1,198 @@
+//! `cb-hw-bridge`: stands in for `cb-sim` in a group, with a robot controller behind it.
+//!
+//! The robot is the clock master. Each turn of the loop: read the robot's next state (blocking
+//! up to 1 ms when nothing is pending, polling while the newest state waits for its command),
+//! publish it on `sensor`; forward each fresh servo command from `command` through the safety
+//! core; pass `estop` and `sim_control` requests on; let the watchdog answer an unanswered state
+//! with damping. Nothing in the loop allocates or prints. At exit it writes
+//! `latency-<member>.json` (counters and histograms) into the run folder.
+
+use anyhow::{Context, Result};
+use cb_hw_bridge::{Bridge, BridgeConfig, HardwareInterface, Limits, UdpRobot};
+use cb_runtime::clock::monotonic_ns;
+use cb_runtime::member::Heartbeater;
+use cb_runtime::periodic::CycleMeter;
+use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
+use cb_shm_types::{
+    estop_command, member_state, EStop, JointCommand, LoopStats, SensorState, SimControl,
+};
+use clap::Parser;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+
+/// Longest blocking read of the robot while no state is pending, ns (chosen here: one
+/// controller period, so e-stop and control requests wait at most this long).
+const IDLE_READ_NS: u64 = 1_000_000;
+/// Default watchdog in realtime mode, ms (see `BridgeConfig::default`).
+const WATCHDOG_MS_REALTIME: f64 = 5.0;
+/// Default watchdog in lockstep mode, ms of wall time (chosen here: robot time is virtual
+/// there, and a busy machine may hold the servo for tens of ms without anything being wrong).
+const WATCHDOG_MS_LOCKSTEP: f64 = 250.0;
+/// After this long without a state the robot counts as silent once, ns (chosen here).
+const SILENCE_NS: u64 = 100_000_000;
+
+#[derive(Parser)]
+#[command(
+    about = "Hardware bridge: the group's sensor/command topics ⇄ the CB wire protocol over UDP"
+)]
+struct Args {
+    /// UDP address the bridge binds.
+    #[arg(long, default_value = cb_hw_bridge::DEFAULT_BRIDGE_ADDR)]
+    listen: SocketAddr,
+    /// UDP address of the robot controller (only its packets are accepted).
+    #[arg(long, default_value = cb_hw_bridge::DEFAULT_ROBOT_ADDR)]
+    robot: SocketAddr,
+    /// Robot id on the link.
+    #[arg(long, default_value_t = cb_hw_bridge::DEFAULT_ROBOT_ID)]
+    robot_id: u32,
+    /// URDF whose joint and effort limits clamp the commands (default: the embedded CB).
+    #[arg(long)]
+    urdf: Option<PathBuf>,
+    /// Command watchdog, ms (default 5 in realtime mode, 250 of wall time in lockstep).
+    #[arg(long)]
+    watchdog_ms: Option<f64>,
+    /// Damping gain of safe commands, N·m·s/rad.
+    #[arg(long, default_value_t = BridgeConfig::default().damping)]
+    damping: f64,
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    signals::install();
+    let env = MemberEnv::from_env("hw-bridge").map_err(anyhow::Error::msg)?;
+    let limits = match &args.urdf {
+        Some(p) => Limits::load(p)?,
+        None => Limits::parse(
+            cb_hw_bridge::DEFAULT_URDF,
+            "assets/cb_biped.urdf (embedded)",
+        )?,
+    };
+    let watchdog_ms = args.watchdog_ms.unwrap_or(match env.mode {
+        Mode::Realtime => WATCHDOG_MS_REALTIME,
+        Mode::Lockstep => WATCHDOG_MS_LOCKSTEP,
+    });
+    if !(watchdog_ms.is_finite() && watchdog_ms > 0.0) {
+        anyhow::bail!("--watchdog-ms {watchdog_ms}: must be a positive number of ms");
+    }
+    if !(args.damping.is_finite() && args.damping >= 0.0) {
+        anyhow::bail!("--damping {}: must be ≥ 0", args.damping);
+    }
+    let mut core = Bridge::new(
+        BridgeConfig {
+            watchdog_ns: (watchdog_ms * 1e6) as u64,
+            damping: args.damping,
+        },
+        limits,
+    );
+    let mut hw =
+        UdpRobot::bind(args.listen, args.robot, args.robot_id).context("opening the robot link")?;
+    let rt = rt::configure(env.rt);
+    if let Some(w) = rt.warning_line() {
+        eprintln!("[{}] {w}", env.member);
+    }
+    let ctx = env.connect().context("joining the group")?;
+    let mut sensor_pub = ctx.publisher::<SensorState>()?;
+    let mut stats_pub = ctx.publisher::<LoopStats>()?;
+    let mut command_sub = ctx.subscriber::<JointCommand>(64)?;
+    let mut control_sub = ctx.subscriber::<SimControl>(64)?;
+    let mut estop_sub = ctx.subscriber::<EStop>(64)?;
+    let mut hb = Heartbeater::new(&ctx)?;
+    hb.beat(member_state::RUNNING, 0, true)?;
+
+    // Preallocated: the loop only records.
+    let mut robot_to_publish = Histogram::new();
+    let mut turnaround = Histogram::new();
+    let mut meter = CycleMeter::new();
+    let mut published_ns = 0u64;
+    let mut last_state_ns = monotonic_ns();
+    let mut silences = 0u64;
+    let mut silent = false;
+    let mut last_tick = 0u64;
+    while !signals::terminate_requested() {
+        let awaiting = core.awaiting_command();
+        let mut busy = false;
+        if let Some(s) = hw.read(if awaiting { 0 } else { IDLE_READ_NS })? {
+            busy = true;
+            meter.start();
+            let out = core.on_state(&s);
+            published_ns = sensor_pub.publish(out, s.header.tick)?;
+            robot_to_publish.record(published_ns.saturating_sub(s.header.stamp_ns));
+            last_state_ns = published_ns;
+            silent = false;
+            last_tick = s.header.tick;
+            meter.end();
+            if core.counters().states.is_multiple_of(1000) {
+                stats_pub.publish(meter.stats(&env.member, command_sub.missed()), last_tick)?;
+            }
+        } else if !silent && monotonic_ns().saturating_sub(last_state_ns) > SILENCE_NS {
+            silent = true;
+            silences += 1;
+        }
+        while let Some(c) = command_sub.receive()? {
+            busy = true;
+            if let Some(w) = core.on_command(&c, monotonic_ns()) {
+                hw.write(&w)?;
+                if w.sensor_stamp_ns != 0 {
+                    turnaround.record(monotonic_ns().saturating_sub(published_ns));
+                }
+            }
+        }
+        while let Some(e) = estop_sub.receive()? {
+            core.set_estop(e.engage == estop_command::ENGAGE);
+        }
+        while let Some(c) = control_sub.receive()? {
+            hw.request(last_tick, &c)?;
+        }
+        if let Some(w) = core.poll(monotonic_ns()) {
+            hw.write(&w)?;
+        }
+        if awaiting && !busy {
+            std::thread::yield_now();
+        }
+        let state = if core.watchdog_active() || core.estop_engaged() {
+            member_state::SAFE
+        } else {
+            member_state::RUNNING
+        };
+        hb.beat(state, core.counters().states, false)?;
+    }
+    stats_pub.publish(meter.stats(&env.member, command_sub.missed()), last_tick)?;
+
+    let link = hw.counters();
+    let bridge = *core.counters();
+    let mut counters: Vec<(&str, u64)> = Vec::new();
+    counters.extend(bridge.named());
+    counters.extend(link.named().iter().map(|&(k, v)| (k, v)));
+    counters.push(("robot_silences", silences));
+    counters.push(("missed_commands", command_sub.missed()));
+    counters.push(("realtime", u64::from(rt.fifo)));
+    if let Some(dir) = &env.out {
+        report::write(
+            dir,
+            &env.member,
+            &[
+                ("robot_to_publish", &robot_to_publish),
+                ("turnaround", &turnaround),
+            ],
+            &counters,
+        )
+        .context("writing the bridge report")?;
+    }
+    eprintln!(
+        "[{}] {} states, {} commands forwarded, {} watchdog ({} trips), {} e-stop, {} clamped, \
+         {} rejected; link: {} packets dropped ({} out of order, {} bad CRC, {} foreign)",
+        env.member,
+        bridge.states,
+        bridge.forwarded,
+        bridge.watchdog_commands,
+        bridge.watchdog_trips,
+        bridge.estop_commands,
+        bridge.clamped_commands,
+        bridge.rejected_commands,
+        link.dropped(),
+        link.out_of_order,
+        link.bad_crc,
+        link.foreign_source + link.wrong_robot,
+    );
+    Ok(())
+}

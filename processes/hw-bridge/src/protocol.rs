@@ -1,0 +1,623 @@
+//! The CB robot wire protocol, version 1: fixed-layout little-endian UDP datagrams.
+//!
+//! Every packet is a 40-byte [`PacketHeader`], a body whose layout the header's kind fixes, and
+//! a CRC-32 (IEEE 802.3, the zlib/Ethernet polynomial) of everything before it:
+//!
+//! | offset | size | field      | meaning                                                   |
+//! |-------:|-----:|------------|-----------------------------------------------------------|
+//! | 0      | 4    | magic      | `"CBHW"` (0x43 0x42 0x48 0x57)                            |
+//! | 4      | 2    | version    | [`VERSION`]                                               |
+//! | 6      | 1    | kind       | [`PacketKind`]: 1 sensor, 2 command, 3 control            |
+//! | 7      | 1    | reserved   | zero                                                      |
+//! | 8      | 2    | length     | whole packet, bytes (header + body + CRC)                 |
+//! | 10     | 2    | reserved   | zero                                                      |
+//! | 12     | 4    | robot_id   | which robot this link serves (both directions)            |
+//! | 16     | 8    | seq        | per-sender sequence number, from 1, +1 per packet sent    |
+//! | 24     | 8    | tick       | control tick (1 ms) the packet belongs to                 |
+//! | 32     | 8    | stamp_ns   | sender's `CLOCK_MONOTONIC` when it sent the packet, ns    |
+//! | 40     | …    | body       | [`SENSOR_BODY_LEN`], [`COMMAND_BODY_LEN`] or [`CONTROL_BODY_LEN`] |
+//! | end−4  | 4    | crc32      | of bytes `0 .. end−4`                                     |
+//!
+//! The bodies are the fields of `cb.SensorState.v1`, `cb.JointCommand.v1` and
+//! `cb.SimControl.v1` after their shared-memory headers, in the same order and units; see
+//! `docs/HARDWARE.md` for the tables. A receiver checks, in this order: length ≥ header + CRC,
+//! magic, version, kind, length field = datagram length = the kind's length, CRC. Only then does
+//! it look at the source, the robot id and the sequence number ([`crate::link`]).
+
+use cb_shm_types::{Header, JointCommand, SensorState, SimControl, N_JOINTS};
+
+/// The four magic bytes every packet starts with.
+pub const MAGIC: [u8; 4] = *b"CBHW";
+/// The protocol version this build speaks. A change of any layout bumps it.
+pub const VERSION: u16 = 1;
+/// Bytes of the packet header.
+pub const HEADER_LEN: usize = 40;
+/// Bytes of the trailing CRC-32.
+pub const CRC_LEN: usize = 4;
+/// Bytes of a sensor body: 60 `f64` (robot time, joints, base, feet, COP, COM, ground truth),
+/// then `flags: u32`, `reset_count: u32`, `rejected_commands: u64`.
+pub const SENSOR_BODY_LEN: usize = 60 * 8 + 4 + 4 + 8;
+/// Bytes of a command body: `sensor_stamp_ns: u64`, 10 torques `f64`, `mode: u32`,
+/// `flags: u32` ([`command_flags`]).
+pub const COMMAND_BODY_LEN: usize = 8 + N_JOINTS * 8 + 4 + 4;
+/// Bytes of a control body: `command: u32`, `seed: u32`, `perturbation: f64`.
+pub const CONTROL_BODY_LEN: usize = 4 + 4 + 8;
+/// Bytes of a whole sensor packet (540).
+pub const SENSOR_LEN: usize = HEADER_LEN + SENSOR_BODY_LEN + CRC_LEN;
+/// Bytes of a whole command packet (140).
+pub const COMMAND_LEN: usize = HEADER_LEN + COMMAND_BODY_LEN + CRC_LEN;
+/// Bytes of a whole control packet (60).
+pub const CONTROL_LEN: usize = HEADER_LEN + CONTROL_BODY_LEN + CRC_LEN;
+/// The largest packet; a receive buffer of this size holds any valid one.
+pub const MAX_LEN: usize = SENSOR_LEN;
+
+/// Bits of a command packet's `flags`: why the bridge sent what it sent.
+pub mod command_flags {
+    /// The command watchdog fired: these are damping torques, not the servo's.
+    pub const WATCHDOG: u32 = 1 << 0;
+    /// The e-stop is engaged: damping torques.
+    pub const ESTOP: u32 = 1 << 1;
+    /// At least one torque was clamped to an effort limit or cut at a joint limit.
+    pub const CLAMPED: u32 = 1 << 2;
+    /// The servo's command was invalid (non-finite): damping torques instead.
+    pub const REJECTED: u32 = 1 << 3;
+}
+
+/// What a packet carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum PacketKind {
+    /// Robot → bridge: the sensor state of one tick.
+    Sensor = 1,
+    /// Bridge → robot: the joint torques for one tick.
+    Command = 2,
+    /// Bridge → robot: a request (reset between trials).
+    Control = 3,
+}
+
+impl PacketKind {
+    /// The kind of a header byte.
+    pub fn from_u8(b: u8) -> Option<Self> {
+        match b {
+            1 => Some(Self::Sensor),
+            2 => Some(Self::Command),
+            3 => Some(Self::Control),
+            _ => None,
+        }
+    }
+
+    /// The whole packet length of this kind, bytes.
+    pub const fn packet_len(self) -> usize {
+        match self {
+            Self::Sensor => SENSOR_LEN,
+            Self::Command => COMMAND_LEN,
+            Self::Control => CONTROL_LEN,
+        }
+    }
+}
+
+/// The decoded packet header.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PacketHeader {
+    /// Packet kind.
+    pub kind: PacketKind,
+    /// Robot id of the link.
+    pub robot_id: u32,
+    /// Sender's sequence number.
+    pub seq: u64,
+    /// Control tick.
+    pub tick: u64,
+    /// Sender's send time, ns on its `CLOCK_MONOTONIC`.
+    pub stamp_ns: u64,
+}
+
+/// A command as it goes on the wire: the servo's [`JointCommand`] after the bridge's safety
+/// layer, and why it is what it is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WireCommand {
+    /// Tick of the sensor state this command answers.
+    pub tick: u64,
+    /// The robot's `stamp_ns` of that sensor packet (the robot measures its round trip).
+    pub sensor_stamp_ns: u64,
+    /// Joint torques, N·m, in `JOINT_NAMES` order.
+    pub torque: [f64; N_JOINTS],
+    /// `command_mode` value (normal or safe damping).
+    pub mode: u32,
+    /// [`command_flags`] bits.
+    pub flags: u32,
+}
+
+/// A decoded packet.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Packet {
+    /// A sensor state; its `header` holds the packet's tick (seq and stamp are the link's).
+    Sensor(PacketHeader, SensorState),
+    /// A command.
+    Command(PacketHeader, WireCommand),
+    /// A control request.
+    Control(PacketHeader, SimControl),
+}
+
+impl Packet {
+    /// The packet's header.
+    pub fn header(&self) -> &PacketHeader {
+        match self {
+            Packet::Sensor(h, _) | Packet::Command(h, _) | Packet::Control(h, _) => h,
+        }
+    }
+}
+
+/// Why a datagram is not a valid packet. Each is counted by the receiver.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    /// Shorter than a header and a CRC.
+    #[error("truncated: {len} bytes, a packet has at least {}", HEADER_LEN + CRC_LEN)]
+    Truncated {
+        /// Datagram length, bytes.
+        len: usize,
+    },
+    /// The first four bytes are not [`MAGIC`].
+    #[error("bad magic {0:02x?}")]
+    BadMagic([u8; 4]),
+    /// Another protocol version.
+    #[error("protocol version {got}, this build speaks {VERSION}")]
+    BadVersion {
+        /// The version in the packet.
+        got: u16,
+    },
+    /// An unknown kind byte.
+    #[error("unknown packet kind {0}")]
+    UnknownKind(u8),
+    /// The length field, the datagram length and the kind's length disagree.
+    #[error("length: field {field}, datagram {datagram}, kind needs {expected}")]
+    BadLength {
+        /// Length field.
+        field: usize,
+        /// Received bytes.
+        datagram: usize,
+        /// What the kind needs.
+        expected: usize,
+    },
+    /// The CRC does not match.
+    #[error("CRC mismatch: packet {got:08x}, computed {computed:08x}")]
+    BadCrc {
+        /// CRC in the packet.
+        got: u32,
+        /// CRC of the bytes received.
+        computed: u32,
+    },
+}
+
+/// Little-endian writer over a fixed buffer (no allocation).
+struct Writer<'a> {
+    buf: &'a mut [u8],
+    at: usize,
+}
+
+impl Writer<'_> {
+    fn bytes(&mut self, b: &[u8]) {
+        self.buf[self.at..self.at + b.len()].copy_from_slice(b);
+        self.at += b.len();
+    }
+    fn u8(&mut self, v: u8) {
+        self.bytes(&[v]);
+    }
+    fn u16(&mut self, v: u16) {
+        self.bytes(&v.to_le_bytes());
+    }
+    fn u32(&mut self, v: u32) {
+        self.bytes(&v.to_le_bytes());
+    }
+    fn u64(&mut self, v: u64) {
+        self.bytes(&v.to_le_bytes());
+    }
+    fn f64(&mut self, v: f64) {
+        self.bytes(&v.to_le_bytes());
+    }
+    fn f64s(&mut self, v: &[f64]) {
+        for &x in v {
+            self.f64(x);
+        }
+    }
+}
+
+/// Little-endian reader over a slice whose length was checked against the kind's layout.
+struct Reader<'a> {
+    buf: &'a [u8],
+    at: usize,
+}
+
+impl Reader<'_> {
+    fn take<const N: usize>(&mut self) -> [u8; N] {
+        let mut out = [0u8; N];
+        out.copy_from_slice(&self.buf[self.at..self.at + N]);
+        self.at += N;
+        out
+    }
+    fn u32(&mut self) -> u32 {
+        u32::from_le_bytes(self.take())
+    }
+    fn u64(&mut self) -> u64 {
+        u64::from_le_bytes(self.take())
+    }
+    fn f64(&mut self) -> f64 {
+        f64::from_le_bytes(self.take())
+    }
+    fn f64s<const N: usize>(&mut self) -> [f64; N] {
+        let mut out = [0.0; N];
+        for x in &mut out {
+            *x = self.f64();
+        }
+        out
+    }
+}
+
+fn write_header(w: &mut Writer<'_>, h: &PacketHeader) {
+    w.bytes(&MAGIC);
+    w.u16(VERSION);
+    w.u8(h.kind as u8);
+    w.u8(0);
+    w.u16(h.kind.packet_len() as u16);
+    w.u16(0);
+    w.u32(h.robot_id);
+    w.u64(h.seq);
+    w.u64(h.tick);
+    w.u64(h.stamp_ns);
+}
+
+fn finish(buf: &mut [u8], len: usize) -> usize {
+    let crc = crc32fast::hash(&buf[..len - CRC_LEN]);
+    buf[len - CRC_LEN..len].copy_from_slice(&crc.to_le_bytes());
+    len
+}
+
+/// Encodes a sensor packet into `buf` (at least [`SENSOR_LEN`] bytes); returns its length.
+/// `h.kind` must be [`PacketKind::Sensor`]; the state's own header is not sent.
+pub fn encode_sensor(buf: &mut [u8], h: &PacketHeader, s: &SensorState) -> usize {
+    debug_assert_eq!(h.kind, PacketKind::Sensor);
+    let mut w = Writer { buf, at: 0 };
+    write_header(&mut w, h);
+    w.f64(s.time_s);
+    w.f64s(&s.joint_pos);
+    w.f64s(&s.joint_vel);
+    w.f64s(&s.joint_torque);
+    w.f64s(&s.base_rpy);
+    w.f64s(&s.base_rpy_rate);
+    w.f64s(&s.base_ang_vel);
+    w.f64s(&s.foot_force);
+    w.f64s(&s.foot_cop[0]);
+    w.f64s(&s.foot_cop[1]);
+    w.f64s(&s.cop);
+    w.f64s(&s.com);
+    w.f64s(&s.com_vel);
+    w.f64s(&s.base_pos);
+    w.f64s(&s.base_lin_vel);
+    w.u32(s.flags);
+    w.u32(s.reset_count);
+    w.u64(s.rejected_commands);
+    debug_assert_eq!(w.at, SENSOR_LEN - CRC_LEN);
+    finish(w.buf, SENSOR_LEN)
+}
+
+/// Encodes a command packet into `buf` (at least [`COMMAND_LEN`] bytes); returns its length.
+pub fn encode_command(buf: &mut [u8], h: &PacketHeader, c: &WireCommand) -> usize {
+    debug_assert_eq!(h.kind, PacketKind::Command);
+    let mut w = Writer { buf, at: 0 };
+    write_header(&mut w, h);
+    w.u64(c.sensor_stamp_ns);
+    w.f64s(&c.torque);
+    w.u32(c.mode);
+    w.u32(c.flags);
+    debug_assert_eq!(w.at, COMMAND_LEN - CRC_LEN);
+    finish(w.buf, COMMAND_LEN)
+}
+
+/// Encodes a control packet into `buf` (at least [`CONTROL_LEN`] bytes); returns its length.
+pub fn encode_control(buf: &mut [u8], h: &PacketHeader, c: &SimControl) -> usize {
+    debug_assert_eq!(h.kind, PacketKind::Control);
+    let mut w = Writer { buf, at: 0 };
+    write_header(&mut w, h);
+    w.u32(c.command);
+    w.u32(c.seed);
+    w.f64(c.perturbation);
+    debug_assert_eq!(w.at, CONTROL_LEN - CRC_LEN);
+    finish(w.buf, CONTROL_LEN)
+}
+
+/// Decodes and checks one datagram. Never panics, whatever the bytes.
+pub fn decode(d: &[u8]) -> Result<Packet, DecodeError> {
+    if d.len() < HEADER_LEN + CRC_LEN {
+        return Err(DecodeError::Truncated { len: d.len() });
+    }
+    let mut r = Reader { buf: d, at: 0 };
+    let magic: [u8; 4] = r.take();
+    if magic != MAGIC {
+        return Err(DecodeError::BadMagic(magic));
+    }
+    let version = u16::from_le_bytes(r.take());
+    if version != VERSION {
+        return Err(DecodeError::BadVersion { got: version });
+    }
+    let [kind_byte, _reserved] = r.take::<2>();
+    let kind = PacketKind::from_u8(kind_byte).ok_or(DecodeError::UnknownKind(kind_byte))?;
+    let field = u16::from_le_bytes(r.take()) as usize;
+    let expected = kind.packet_len();
+    if field != expected || d.len() != expected {
+        return Err(DecodeError::BadLength {
+            field,
+            datagram: d.len(),
+            expected,
+        });
+    }
+    let got = u32::from_le_bytes([
+        d[expected - 4],
+        d[expected - 3],
+        d[expected - 2],
+        d[expected - 1],
+    ]);
+    let computed = crc32fast::hash(&d[..expected - CRC_LEN]);
+    if got != computed {
+        return Err(DecodeError::BadCrc { got, computed });
+    }
+    let _reserved: [u8; 2] = r.take();
+    let h = PacketHeader {
+        kind,
+        robot_id: r.u32(),
+        seq: r.u64(),
+        tick: r.u64(),
+        stamp_ns: r.u64(),
+    };
+    Ok(match kind {
+        PacketKind::Sensor => {
+            let mut s = SensorState::default();
+            s.header = Header {
+                tick: h.tick,
+                stamp_ns: h.stamp_ns,
+                seq: h.seq,
+            };
+            s.time_s = r.f64();
+            s.joint_pos = r.f64s();
+            s.joint_vel = r.f64s();
+            s.joint_torque = r.f64s();
+            s.base_rpy = r.f64s();
+            s.base_rpy_rate = r.f64s();
+            s.base_ang_vel = r.f64s();
+            s.foot_force = r.f64s();
+            s.foot_cop = [r.f64s(), r.f64s()];
+            s.cop = r.f64s();
+            s.com = r.f64s();
+            s.com_vel = r.f64s();
+            s.base_pos = r.f64s();
+            s.base_lin_vel = r.f64s();
+            s.flags = r.u32();
+            s.reset_count = r.u32();
+            s.rejected_commands = r.u64();
+            Packet::Sensor(h, s)
+        }
+        PacketKind::Command => Packet::Command(
+            h,
+            WireCommand {
+                tick: h.tick,
+                sensor_stamp_ns: r.u64(),
+                torque: r.f64s(),
+                mode: r.u32(),
+                flags: r.u32(),
+            },
+        ),
+        PacketKind::Control => {
+            let mut c = SimControl::default();
+            c.header = Header {
+                tick: h.tick,
+                stamp_ns: h.stamp_ns,
+                seq: h.seq,
+            };
+            c.command = r.u32();
+            c.seed = r.u32();
+            c.perturbation = r.f64();
+            Packet::Control(h, c)
+        }
+    })
+}
+
+/// Whether every number a sensor state carries is finite.
+pub fn sensor_is_finite(s: &SensorState) -> bool {
+    let arrays: [&[f64]; 15] = [
+        core::slice::from_ref(&s.time_s),
+        &s.joint_pos,
+        &s.joint_vel,
+        &s.joint_torque,
+        &s.base_rpy,
+        &s.base_rpy_rate,
+        &s.base_ang_vel,
+        &s.foot_force,
+        &s.foot_cop[0],
+        &s.foot_cop[1],
+        &s.cop,
+        &s.com,
+        &s.com_vel,
+        &s.base_pos,
+        &s.base_lin_vel,
+    ];
+    arrays.iter().all(|a| a.iter().all(|x| x.is_finite()))
+}
+
+impl WireCommand {
+    /// The wire form of a servo command (before the safety layer).
+    pub fn from_joint_command(c: &JointCommand) -> Self {
+        Self {
+            tick: c.header.tick,
+            sensor_stamp_ns: c.sensor_stamp_ns,
+            torque: c.torque,
+            mode: c.mode,
+            flags: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    fn header(kind: PacketKind) -> PacketHeader {
+        PacketHeader {
+            kind,
+            robot_id: 7,
+            seq: 42,
+            tick: 1234,
+            stamp_ns: 99_000,
+        }
+    }
+
+    fn state() -> SensorState {
+        let mut s = SensorState::default();
+        s.time_s = 1.234;
+        for i in 0..N_JOINTS {
+            s.joint_pos[i] = 0.1 * i as f64 - 0.3;
+            s.joint_vel[i] = -1e-300 * i as f64;
+            s.joint_torque[i] = f64::MAX / (i + 1) as f64;
+        }
+        s.base_rpy = [0.01, -0.02, 0.03];
+        s.foot_force = [400.0, 532.5];
+        s.foot_cop = [[0.01, -0.1], [0.02, 0.1]];
+        s.com = [0.0, 0.001, 0.9];
+        s.base_pos = [1.0, 2.0, 3.0];
+        s.flags = 0b11;
+        s.reset_count = 5;
+        s.rejected_commands = u64::MAX;
+        s
+    }
+
+    #[test]
+    fn lengths_are_the_documented_ones() {
+        assert_eq!(SENSOR_LEN, 540);
+        assert_eq!(COMMAND_LEN, 140);
+        assert_eq!(CONTROL_LEN, 60);
+    }
+
+    #[test]
+    fn every_kind_round_trips_bit_for_bit() {
+        let mut buf = [0u8; MAX_LEN];
+        let s = state();
+        let n = encode_sensor(&mut buf, &header(PacketKind::Sensor), &s);
+        let Ok(Packet::Sensor(h, d)) = decode(&buf[..n]) else {
+            panic!("not a sensor packet")
+        };
+        assert_eq!(h, header(PacketKind::Sensor));
+        let mut want = s;
+        want.header = Header {
+            tick: 1234,
+            stamp_ns: 99_000,
+            seq: 42,
+        };
+        assert_eq!(
+            cb_shm_types::describe::as_bytes(&d),
+            cb_shm_types::describe::as_bytes(&want)
+        );
+
+        let c = WireCommand {
+            tick: 1234,
+            sensor_stamp_ns: 98_000,
+            torque: [1.5, -2.5, 0.0, -0.0, 1e-310, 6.0, 7.0, 8.0, 9.0, -10.0],
+            mode: 1,
+            flags: command_flags::WATCHDOG | command_flags::CLAMPED,
+        };
+        let n = encode_command(&mut buf, &header(PacketKind::Command), &c);
+        assert_eq!(n, COMMAND_LEN);
+        assert_eq!(
+            decode(&buf[..n]),
+            Ok(Packet::Command(header(PacketKind::Command), c))
+        );
+
+        let mut ctl = SimControl::default();
+        ctl.command = 1;
+        ctl.seed = 77;
+        ctl.perturbation = 0.05;
+        let n = encode_control(&mut buf, &header(PacketKind::Control), &ctl);
+        let Ok(Packet::Control(_, d)) = decode(&buf[..n]) else {
+            panic!("not a control packet")
+        };
+        assert_eq!((d.command, d.seed, d.perturbation), (1, 77, 0.05));
+    }
+
+    #[test]
+    fn each_defect_has_its_error() {
+        let mut buf = [0u8; MAX_LEN];
+        let n = encode_sensor(&mut buf, &header(PacketKind::Sensor), &state());
+        let good = buf[..n].to_vec();
+        assert!(matches!(
+            decode(&good[..43]),
+            Err(DecodeError::Truncated { len: 43 })
+        ));
+        assert!(matches!(
+            decode(&good[..n - 1]),
+            Err(DecodeError::BadLength { .. })
+        ));
+        let mut b = good.clone();
+        b[0] = b'X';
+        assert!(matches!(decode(&b), Err(DecodeError::BadMagic(_))));
+        let mut b = good.clone();
+        b[4] = 2;
+        assert_eq!(decode(&b), Err(DecodeError::BadVersion { got: 2 }));
+        let mut b = good.clone();
+        b[6] = 9;
+        assert_eq!(decode(&b), Err(DecodeError::UnknownKind(9)));
+        let mut b = good.clone();
+        b[100] ^= 0x01;
+        assert!(matches!(decode(&b), Err(DecodeError::BadCrc { .. })));
+        // A command-length datagram claiming to be a sensor packet.
+        let mut b = good[..COMMAND_LEN].to_vec();
+        b[8..10].copy_from_slice(&(COMMAND_LEN as u16).to_le_bytes());
+        assert!(matches!(decode(&b), Err(DecodeError::BadLength { .. })));
+    }
+
+    #[test]
+    fn random_bytes_and_every_single_bit_flip_are_rejected_without_panicking() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut buf = [0u8; 2048];
+        for _ in 0..20_000 {
+            let len = rng.gen_range(0..buf.len());
+            rng.fill(&mut buf[..len]);
+            assert!(decode(&buf[..len]).is_err());
+        }
+        // Random bytes behind a valid magic, version and length: the CRC catches them.
+        for _ in 0..5_000 {
+            rng.fill(&mut buf[..SENSOR_LEN]);
+            buf[..4].copy_from_slice(&MAGIC);
+            buf[4..6].copy_from_slice(&VERSION.to_le_bytes());
+            buf[6] = 1;
+            buf[8..10].copy_from_slice(&(SENSOR_LEN as u16).to_le_bytes());
+            assert!(matches!(
+                decode(&buf[..SENSOR_LEN]),
+                Err(DecodeError::BadCrc { .. })
+            ));
+        }
+        let n = encode_command(
+            &mut buf,
+            &header(PacketKind::Command),
+            &WireCommand {
+                tick: 1,
+                sensor_stamp_ns: 2,
+                torque: [3.0; N_JOINTS],
+                mode: 0,
+                flags: 0,
+            },
+        );
+        for bit in 0..n * 8 {
+            let mut b = buf[..n].to_vec();
+            b[bit / 8] ^= 1 << (bit % 8);
+            assert!(decode(&b).is_err(), "bit {bit} flipped and still accepted");
+        }
+    }
+
+    #[test]
+    fn non_finite_sensor_values_are_found() {
+        let mut s = state();
+        assert!(sensor_is_finite(&s));
+        s.foot_cop[1][0] = f64::NAN;
+        assert!(!sensor_is_finite(&s));
+        let mut s = state();
+        s.com_vel[2] = f64::INFINITY;
+        assert!(!sensor_is_finite(&s));
+    }
+}
