@@ -128,6 +128,8 @@ pub struct WireCommand {
 }
 
 /// A decoded packet.
+// Decoded on the stack in the hard loop: boxing the large variant would allocate per packet.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Packet {
     /// A sensor state; its `header` holds the packet's tick (seq and stamp are the link's).
