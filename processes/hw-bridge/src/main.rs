@@ -28,6 +28,14 @@ const WATCHDOG_MS_REALTIME: f64 = 5.0;
 /// Default watchdog in lockstep mode, ms of wall time (chosen here: robot time is virtual
 /// there, and a busy machine may hold the servo for tens of ms without anything being wrong).
 const WATCHDOG_MS_LOCKSTEP: f64 = 250.0;
+/// While a state waits for its command: busy-spin this long, ns (chosen here, as
+/// `cb_runtime::lockstep::REALTIME_SPIN_NS`)...
+const AWAIT_SPIN_NS: u64 = 2_000;
+/// ...then `sched_yield` until this long, ns (chosen here: the servo answers in ~10–100 µs)...
+const AWAIT_YIELD_NS: u64 = 300_000;
+/// ...then sleep this long per turn, ns (chosen here: a late or dead servo must not keep a
+/// SCHED_FIFO core busy until the watchdog, or the kernel's RT throttling stalls every member).
+const AWAIT_NAP_NS: u64 = 20_000;
 /// After this long without a state the robot counts as silent once, ns (chosen here).
 const SILENCE_NS: u64 = 100_000_000;
 
@@ -108,6 +116,7 @@ fn main() -> Result<()> {
     let mut silences = 0u64;
     let mut silent = false;
     let mut last_tick = 0u64;
+    let mut awaiting_since = 0u64;
     while !signals::terminate_requested() {
         let awaiting = core.awaiting_command();
         let mut busy = false;
@@ -118,6 +127,7 @@ fn main() -> Result<()> {
             published_ns = sensor_pub.publish(out, s.header.tick)?;
             robot_to_publish.record(published_ns.saturating_sub(s.header.stamp_ns));
             last_state_ns = published_ns;
+            awaiting_since = published_ns;
             silent = false;
             last_tick = s.header.tick;
             meter.end();
@@ -147,7 +157,14 @@ fn main() -> Result<()> {
             hw.write(&w)?;
         }
         if awaiting && !busy {
-            std::thread::yield_now();
+            let waited = monotonic_ns().saturating_sub(awaiting_since);
+            if waited < AWAIT_SPIN_NS {
+                core::hint::spin_loop();
+            } else if waited < AWAIT_YIELD_NS {
+                std::thread::yield_now();
+            } else {
+                cb_runtime::clock::sleep_ns(AWAIT_NAP_NS);
+            }
         }
         let state = if core.watchdog_active() || core.estop_engaged() {
             member_state::SAFE

@@ -6,6 +6,9 @@
 //! * realtime: a 1 kHz absolute-deadline loop; each cycle applies the newest command. When no
 //!   command came for [`HOLD_AFTER_TICKS`], the sim holds the robot passively (a stiff PD to the
 //!   initial posture, like a parked hydraulic robot's locked valves) and keeps publishing.
+//!
+//! Both modes honour the `estop` topic as the hardware bridge does: while engaged (latched
+//! until released) the joints get damping only and the state carries `ESTOP`.
 
 use anyhow::{Context, Result};
 use cb_runtime::lockstep::{wait_for, WaitPolicy};
@@ -13,11 +16,32 @@ use cb_runtime::member::Heartbeater;
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
 use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_shm_types::{
-    member_state, sim_command, JointCommand, LoopStats, SensorState, SimControl, N_JOINTS,
+    estop_command, member_state, sensor_flags, sim_command, EStop, JointCommand, LoopStats,
+    SensorState, SimControl, N_JOINTS,
 };
 use cb_sim::{Model, Sim, SimConfig};
 use clap::Parser;
 use std::path::PathBuf;
+
+/// Damping while the e-stop is engaged, N·m·s/rad (the bridge's default, the servo's
+/// safe-mode `kd_safe`).
+const ESTOP_KD: f64 = 20.0;
+
+/// Drains the e-stop topic into `engaged` (latched until a release).
+fn poll_estop(sub: &mut cb_runtime::Subscriber<EStop>, engaged: &mut bool) {
+    while let Ok(Some(e)) = sub.receive() {
+        *engaged = e.engage == estop_command::ENGAGE;
+    }
+}
+
+/// The state as published: flagged while the e-stop is engaged.
+fn flagged(s: SensorState, estop: bool) -> SensorState {
+    let mut out = s;
+    if estop {
+        out.flags |= sensor_flags::ESTOP;
+    }
+    out
+}
 
 /// Realtime: ticks without a command before the passive hold takes over (20 ms, chosen here).
 const HOLD_AFTER_TICKS: u64 = 20;
@@ -67,6 +91,8 @@ fn main() -> Result<()> {
     let mut stats_pub = ctx.publisher::<LoopStats>()?;
     let mut command_sub = ctx.subscriber::<JointCommand>(64)?;
     let mut control_sub = ctx.subscriber::<SimControl>(64)?;
+    let mut estop_sub = ctx.subscriber::<EStop>(64)?;
+    let mut estop = false;
     let mut hb = Heartbeater::new(&ctx)?;
     let total_ticks = env
         .duration_s
@@ -97,7 +123,7 @@ fn main() -> Result<()> {
             let policy = WaitPolicy::from_env();
             let mut meter = CycleMeter::new();
             // Ticks are numbered across resets so every stream stays monotonic.
-            sensor_pub.publish(state, ticks)?;
+            sensor_pub.publish(flagged(state, estop), ticks)?;
             while ticks < total_ticks && !signals::terminate_requested() {
                 let want = ticks;
                 let cmd = wait_for(
@@ -113,13 +139,16 @@ fn main() -> Result<()> {
                     Some(c) => {
                         let c = c?;
                         meter.start();
+                        poll_estop(&mut estop_sub, &mut estop);
                         if let Some(s) = handle_control(&mut sim, &mut control_sub)? {
                             state = s;
+                        } else if estop {
+                            state = sim.step(&Sim::damping_torque(&state, ESTOP_KD));
                         } else {
                             state = sim.step(&c.torque);
                         }
                         ticks += 1;
-                        sensor_pub.publish(state, ticks)?;
+                        sensor_pub.publish(flagged(state, estop), ticks)?;
                         meter.end();
                         if ticks.is_multiple_of(1000) {
                             stats_pub
@@ -131,7 +160,8 @@ fn main() -> Result<()> {
                         if let Some(s) = handle_control(&mut sim, &mut control_sub)? {
                             state = s;
                         }
-                        sensor_pub.publish(state, ticks)?;
+                        poll_estop(&mut estop_sub, &mut estop);
+                        sensor_pub.publish(flagged(state, estop), ticks)?;
                     }
                 }
                 hb.beat(member_state::RUNNING, ticks, false)?;
@@ -164,14 +194,17 @@ fn main() -> Result<()> {
                 if let Some(s) = handle_control(&mut sim, &mut control_sub)? {
                     state = s;
                 }
-                let t = if have_cmd && ticks - last_cmd_tick <= HOLD_AFTER_TICKS {
+                poll_estop(&mut estop_sub, &mut estop);
+                let t = if estop {
+                    Sim::damping_torque(&state, ESTOP_KD)
+                } else if have_cmd && ticks - last_cmd_tick <= HOLD_AFTER_TICKS {
                     torque
                 } else {
                     sim.hold_torque(&state)
                 };
                 state = sim.step(&t);
                 ticks += 1 + w.skipped;
-                let stamp = sensor_pub.publish(state, ticks)?;
+                let stamp = sensor_pub.publish(flagged(state, estop), ticks)?;
                 lp.end_cycle();
                 // Like a robot controller, wait (briefly) for this tick's command; it is
                 // applied at the next step. Its arrival time is the tick-to-command latency.

@@ -2,6 +2,7 @@
 
 mod bench_ipc;
 mod bench_sim;
+mod estop;
 mod experiment;
 mod group;
 mod kdr_cmd;
@@ -57,6 +58,21 @@ enum Cmd {
         /// The group.
         #[arg(long, default_value = "default")]
         group: String,
+    },
+    /// Engage (or release) the e-stop of a running group; waits for the robot's confirmation.
+    Estop {
+        /// The group.
+        #[arg(long, default_value = "default")]
+        group: String,
+        /// Release instead of engage.
+        #[arg(long)]
+        release: bool,
+        /// Why (recorded in the request).
+        #[arg(long, default_value = "operator")]
+        reason: String,
+        /// Fail when not confirmed within this many seconds.
+        #[arg(long, default_value_t = 2.0)]
+        timeout: f64,
     },
     /// Benchmarks: print p50/p99/p99.9/max and ratios against a baseline run alongside.
     Bench {
@@ -280,6 +296,12 @@ fn main() -> Result<()> {
         } => group::launch(file, duration, mode, group, out, quiet),
         Cmd::Status { group, json } => group::status(group, json),
         Cmd::Stop { group } => group::stop(&group),
+        Cmd::Estop {
+            group,
+            release,
+            reason,
+            timeout,
+        } => estop::run(&group, release, &reason, timeout),
         Cmd::Bench { which } => match which {
             BenchCmd::Ipc { samples, json } => bench_ipc::run(samples, json),
             BenchCmd::Sim {

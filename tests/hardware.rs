@@ -1,0 +1,483 @@
+//! The hardware bridge against the emulated robot: real processes, real UDP on loopback, real
+//! shared memory. Each test takes its own group and its own pair of free UDP ports.
+
+use cb_hw_bridge::protocol::{
+    encode_command, encode_sensor, PacketHeader, PacketKind, WireCommand, CRC_LEN, MAX_LEN,
+};
+use cb_integration_tests::*;
+use cb_shm_types::{SensorState, N_JOINTS};
+use std::net::UdpSocket;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+/// Two free UDP ports on loopback (bound, read, released).
+fn free_ports() -> (u16, u16) {
+    let a = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let b = UdpSocket::bind("127.0.0.1:0").unwrap();
+    (
+        a.local_addr().unwrap().port(),
+        b.local_addr().unwrap().port(),
+    )
+}
+
+/// A launch file: robot-emu + hw-bridge + servo (or only the bridge), in `mode`.
+fn hw_launch(
+    dir: &Path,
+    group: &str,
+    mode: &str,
+    ports: (u16, u16),
+    with_robot: bool,
+    servo_optional: bool,
+) -> PathBuf {
+    let (robot, bridge) = ports;
+    let mut txt = format!("group = \"{group}\"\nmode = \"{mode}\"\n");
+    if with_robot {
+        txt.push_str(&format!(
+            r#"
+[[member]]
+name = "robot-emu"
+binary = "cb-robot-emu"
+args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"]
+clock_master = true
+rt_priority = 80
+"#
+        ));
+    }
+    txt.push_str(&format!(
+        r#"
+[[member]]
+name = "hw-bridge"
+binary = "cb-hw-bridge"
+args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"]
+{after}rt_priority = 80
+"#,
+        after = if with_robot {
+            "after = [\"robot-emu\"]\n"
+        } else {
+            ""
+        }
+    ));
+    if with_robot {
+        txt.push_str(&format!(
+            r#"
+[[member]]
+name = "servo"
+binary = "cb-servo"
+args = ["--params", "assets/params/stepping.toml"]
+after = ["hw-bridge"]
+rt_priority = 80
+optional = {servo_optional}
+"#
+        ));
+    }
+    let p = dir.join(format!("{group}.toml"));
+    std::fs::write(&p, txt).unwrap();
+    p
+}
+
+fn launch_and_wait(file: &Path, out: &Path, duration: &str) -> serde_json::Value {
+    let o = run(cb(&[
+        "launch",
+        file.to_str().unwrap(),
+        "--duration",
+        duration,
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(o.status.success(), "cb launch {} failed", file.display());
+    read_json(&out.join("summary.json"))
+}
+
+fn counters(out: &Path, member: &str) -> serde_json::Value {
+    read_json(&out.join(format!("latency-{member}.json")))["counters"].clone()
+}
+
+/// Pids of the members of `group` once all `n` are started (from the supervisor's state file).
+fn member_pids(state_dir: &Path, group: &str, n: usize) -> Vec<(String, i32)> {
+    let state = state_dir.join(format!("{group}.json"));
+    for _ in 0..500 {
+        std::thread::sleep(Duration::from_millis(20));
+        let Ok(txt) = std::fs::read_to_string(&state) else {
+            continue;
+        };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&txt) else {
+            continue;
+        };
+        let ms = v["members"].as_array().cloned().unwrap_or_default();
+        if ms.len() == n && ms.iter().all(|m| m["pid"].as_i64().unwrap_or(0) > 0) {
+            return ms
+                .iter()
+                .map(|m| {
+                    (
+                        m["name"].as_str().unwrap().to_string(),
+                        m["pid"].as_i64().unwrap() as i32,
+                    )
+                })
+                .collect();
+        }
+    }
+    panic!("group `{group}` never came up");
+}
+
+#[test]
+fn stepping_over_the_bridge_keeps_stepping_for_30_s_like_the_sim() {
+    let dir = temp_dir("hwstep");
+    let group = unique_group("hwstep");
+    let lf = hw_launch(&dir, &group, "lockstep", free_ports(), true, false);
+    let out = dir.join("hw");
+    let hw = launch_and_wait(&lf, &out, "30");
+    assert_eq!(hw["status"], "ok");
+    assert_eq!(hw["falls"], 0);
+    assert!((hw["sim_seconds"].as_f64().unwrap() - 30.0).abs() < 1e-6);
+    assert!(hw["sections"].as_u64().unwrap() >= 15, "{}", hw["sections"]);
+    let emu = counters(&out, "robot-emu");
+    let bridge = counters(&out, "hw-bridge");
+    assert_eq!(emu["ticks"], 30_000);
+    assert_eq!(emu["commands"], 30_000, "one command per tick");
+    assert_eq!(emu["dropped"], 0);
+    assert_eq!(bridge["dropped"], 0);
+    assert_eq!(bridge["watchdog_commands"], 0);
+    // Every state, the last one (tick 30 000) included, had its command forwarded.
+    assert_eq!(bridge["states"], 30_001);
+    assert_eq!(bridge["forwarded"], 30_001);
+    assert!(shm_files(&format!("cb_{group}_")).is_empty());
+
+    // The same servo on the sim, same physics seed (none), same 30 s.
+    let simdir = temp_dir("hwstep-sim");
+    let sim = launch_and_wait(
+        &repo_root().join("assets/launch/stepping-nominal.toml"),
+        &simdir.join("sim"),
+        "30",
+    );
+    let _ = &simdir;
+    // Stated tolerance (docs/HARDWARE.md): 1e-9 in every summary figure. The wire format
+    // carries every f64 bit for bit, so lockstep over the bridge is in fact identical.
+    assert_eq!(hw["sections"], sim["sections"]);
+    assert_eq!(hw["falls"], sim["falls"]);
+    for k in [
+        "psi_roll_deg_mean",
+        "psi_roll_deg_std",
+        "forward_distance_m",
+    ] {
+        let (a, b) = (hw[k].as_f64().unwrap(), sim[k].as_f64().unwrap());
+        eprintln!("{k}: bridge {a} sim {b}");
+        assert!((a - b).abs() <= 1e-9, "{k}: bridge {a} vs sim {b}");
+    }
+}
+
+#[test]
+fn killing_the_servo_brings_damping_within_the_watchdog_and_estop_is_confirmed() {
+    let dir = temp_dir("hwdog");
+    let group = unique_group("hwdog");
+    let lf = hw_launch(&dir, &group, "realtime", free_ports(), true, true);
+    let out = dir.join("run");
+    let state_dir = dir.join("state");
+    let mut sup = cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--duration",
+        "6",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .spawn()
+    .unwrap();
+    let pids = member_pids(&state_dir, &group, 3);
+    std::thread::sleep(Duration::from_millis(1000));
+
+    // The e-stop: engaged and released, each confirmed by the bridge's sensor state.
+    let e = run(cb(&["estop", "--group", &group]).env("CB_STATE_DIR", &state_dir));
+    assert!(e.status.success(), "cb estop failed");
+    let said = String::from_utf8_lossy(&e.stdout);
+    assert!(
+        said.contains("ENGAGED") && said.contains("hardware bridge"),
+        "{said}"
+    );
+    std::thread::sleep(Duration::from_millis(200));
+    let r = run(cb(&["estop", "--group", &group, "--release"]).env("CB_STATE_DIR", &state_dir));
+    assert!(r.status.success(), "cb estop --release failed");
+    std::thread::sleep(Duration::from_millis(1000));
+
+    let servo = pids.iter().find(|(n, _)| n == "servo").unwrap().1;
+    // SAFETY: plain kill of the servo child.
+    assert_eq!(unsafe { libc::kill(servo, libc::SIGKILL) }, 0);
+    let killed_ns = monotonic_ns();
+    assert!(sup.wait().unwrap().success(), "the run failed");
+    // Robot time after the kill, ms, less the group's shutdown (generous).
+    let run_left_ms = (monotonic_ns() - killed_ns) as f64 / 1e6 - 500.0;
+    let emu = counters(&out, "robot-emu");
+    let bridge = counters(&out, "hw-bridge");
+    let gap_ms = emu["watchdog_gap_ns"].as_f64().unwrap() / 1e6;
+    let watchdog = emu["watchdog_commands"].as_u64().unwrap();
+    eprintln!(
+        "last servo command → first watchdog command at the robot: {gap_ms:.2} ms (watchdog 5 ms); \
+         {watchdog} watchdog commands; e-stop commands {}",
+        emu["estop_commands"]
+    );
+    assert!(emu["estop_commands"].as_u64().unwrap() > 0);
+    assert_eq!(bridge["estop_commands"], emu["estop_commands"]);
+    assert!(watchdog > 0, "no safe command after the servo died");
+    assert_eq!(bridge["watchdog_commands"].as_u64().unwrap(), watchdog);
+    // Generous bound: 5 ms watchdog plus scheduling on a shared 2-core machine.
+    assert!(gap_ms >= 4.9 && gap_ms < 25.0, "{gap_ms} ms");
+    // After the kill the robot got a safe command for most of its ticks.
+    assert!(
+        watchdog as f64 > 0.5 * run_left_ms,
+        "{watchdog} safe commands in ~{run_left_ms} ms"
+    );
+}
+
+#[test]
+fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_bridge() {
+    use rand::{Rng, SeedableRng};
+    let dir = temp_dir("hwfuzz");
+    let group = unique_group("hwfuzz");
+    let (robot_port, bridge_port) = free_ports();
+    let lf = hw_launch(
+        &dir,
+        &group,
+        "realtime",
+        (robot_port, bridge_port),
+        false,
+        false,
+    );
+    let out = dir.join("run");
+    let state_dir = dir.join("state");
+    // The test is the robot: it owns the robot's address. A second socket is a stranger.
+    let robot = UdpSocket::bind(("127.0.0.1", robot_port)).unwrap();
+    let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let bridge = format!("127.0.0.1:{bridge_port}");
+    let mut sup = cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--duration",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .spawn()
+    .unwrap();
+    member_pids(&state_dir, &group, 1);
+    assert!(wait_members_alive(
+        &group,
+        &state_dir,
+        1,
+        Duration::from_secs(5)
+    ));
+
+    // Subscribe to what the bridge publishes.
+    let state = read_json(&state_dir.join(format!("{group}.json")));
+    let ctx = cb_runtime::GroupContext::new(&group, "fuzzcheck", state["prefix"].as_str().unwrap())
+        .unwrap();
+    let mut sensor = ctx.subscriber::<SensorState>(4096).unwrap();
+
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let mut buf = [0u8; MAX_LEN];
+    let mut seq = 0u64;
+    let mut sent: std::collections::BTreeMap<&str, u64> = Default::default();
+    let mut valid_packets: Vec<Vec<u8>> = Vec::new();
+    let mut s = SensorState::default();
+    let sensor_packet = |seq: u64, robot_id: u32, s: &SensorState, buf: &mut [u8]| {
+        let h = PacketHeader {
+            kind: PacketKind::Sensor,
+            robot_id,
+            seq,
+            tick: seq,
+            stamp_ns: monotonic_ns(),
+        };
+        let n = encode_sensor(buf, &h, s);
+        buf[..n].to_vec()
+    };
+    for i in 0..3000u64 {
+        let what = rng.gen_range(0..10);
+        let (socket, bytes, kind): (&UdpSocket, Vec<u8>, &str) = match what {
+            0 => {
+                // Random bytes (never starting with the magic).
+                let len = rng.gen_range(0..700);
+                let mut b: Vec<u8> = (0..len).map(|_| rng.gen()).collect();
+                if len >= 1 {
+                    b[0] = b'x';
+                }
+                let k = if len < 44 { "truncated" } else { "bad_magic" };
+                (&robot, b, k)
+            }
+            1 => {
+                seq += 1;
+                let p = sensor_packet(seq, 1, &s, &mut buf);
+                let cut = rng.gen_range(0..44);
+                (&robot, p[..cut].to_vec(), "truncated")
+            }
+            2 => {
+                seq += 1;
+                let mut p = sensor_packet(seq, 1, &s, &mut buf);
+                let at = rng.gen_range(40..p.len() - CRC_LEN);
+                p[at] ^= 1 << rng.gen_range(0..8);
+                (&robot, p, "bad_crc")
+            }
+            3 if !valid_packets.is_empty() => {
+                let j = rng.gen_range(0..valid_packets.len());
+                (&robot, valid_packets[j].clone(), "out_of_order")
+            }
+            4 => {
+                seq += 1;
+                let mut p = sensor_packet(seq, 1, &s, &mut buf);
+                p[4..6].copy_from_slice(&2u16.to_le_bytes());
+                let n = p.len();
+                let crc = crc32(&p[..n - CRC_LEN]);
+                p[n - CRC_LEN..].copy_from_slice(&crc.to_le_bytes());
+                (&robot, p, "bad_version")
+            }
+            5 => {
+                seq += 1;
+                (&robot, sensor_packet(seq, 9, &s, &mut buf), "wrong_robot")
+            }
+            6 => {
+                seq += 1;
+                (
+                    &stranger,
+                    sensor_packet(seq, 1, &s, &mut buf),
+                    "foreign_source",
+                )
+            }
+            7 => {
+                seq += 1;
+                let h = PacketHeader {
+                    kind: PacketKind::Command,
+                    robot_id: 1,
+                    seq,
+                    tick: seq,
+                    stamp_ns: 0,
+                };
+                let c = WireCommand {
+                    tick: seq,
+                    sensor_stamp_ns: 0,
+                    torque: [1.0; N_JOINTS],
+                    mode: 0,
+                    flags: 0,
+                };
+                let n = encode_command(&mut buf, &h, &c);
+                (&robot, buf[..n].to_vec(), "wrong_kind")
+            }
+            8 => {
+                seq += 1;
+                let mut bad = s;
+                bad.joint_vel[rng.gen_range(0..N_JOINTS)] = f64::NAN;
+                (&robot, sensor_packet(seq, 1, &bad, &mut buf), "non_finite")
+            }
+            _ => {
+                seq += 1;
+                s.time_s = seq as f64 * 1e-3;
+                let p = sensor_packet(seq, 1, &s, &mut buf);
+                valid_packets.push(p.clone());
+                (&robot, p, "accepted")
+            }
+        };
+        socket.send_to(&bytes, &bridge).unwrap();
+        *sent.entry(kind).or_default() += 1;
+        if i % 20 == 19 {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    // Every valid sensor packet reaches shared memory, in order.
+    let want = sent["accepted"];
+    let mut got = Vec::new();
+    let t0 = std::time::Instant::now();
+    while (got.len() as u64) < want && t0.elapsed() < Duration::from_secs(3) {
+        while let Ok(Some(x)) = sensor.receive() {
+            got.push(x.time_s);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    assert!(sup.wait().unwrap().success(), "the bridge's group failed");
+    let c = counters(&out, "hw-bridge");
+    eprintln!("sent {sent:?}\nbridge counted {c}");
+    assert_eq!(got.len() as u64, want, "valid states published");
+    assert!(got.windows(2).all(|w| w[0] < w[1]), "published in order");
+    let total: u64 = sent.values().sum();
+    assert_eq!(
+        c["received"], total,
+        "every datagram arrived and was looked at"
+    );
+    for (k, n) in &sent {
+        assert_eq!(c[*k].as_u64(), Some(*n), "{k}");
+    }
+    assert_eq!(c["dropped"].as_u64().unwrap(), total - want);
+}
+
+fn crc32(b: &[u8]) -> u32 {
+    // Bitwise CRC-32 (IEEE, reflected, 0xEDB88320): an independent check of the protocol's.
+    let mut crc = !0u32;
+    for &x in b {
+        crc ^= u32::from(x);
+        for _ in 0..8 {
+            crc = if crc & 1 != 0 {
+                (crc >> 1) ^ 0xEDB8_8320
+            } else {
+                crc >> 1
+            };
+        }
+    }
+    !crc
+}
+
+#[test]
+fn the_sim_honours_the_estop_too_and_bad_bridge_settings_are_clear_errors() {
+    let dir = temp_dir("simestop");
+    let group = unique_group("simestop");
+    let state_dir = dir.join("state");
+    let out = dir.join("run");
+    let mut sup = cb(&[
+        "launch",
+        "assets/launch/stepping-nominal.toml",
+        "--group",
+        &group,
+        "--duration",
+        "600",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .spawn()
+    .unwrap();
+    assert!(wait_members_alive(
+        &group,
+        &state_dir,
+        2,
+        Duration::from_secs(10)
+    ));
+    let e = run(cb(&["estop", "--group", &group]).env("CB_STATE_DIR", &state_dir));
+    assert!(e.status.success());
+    assert!(String::from_utf8_lossy(&e.stdout).contains("(sim)"));
+    let r = run(cb(&["estop", "--group", &group, "--release"]).env("CB_STATE_DIR", &state_dir));
+    assert!(r.status.success());
+    assert!(
+        run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state_dir))
+            .status
+            .success()
+    );
+    let _ = sup.wait();
+    // No group: a clear error, not a hang.
+    let n = run(cb(&["estop", "--group", "nosuchgroup", "--timeout", "0.3"]));
+    assert!(!n.status.success());
+    assert!(String::from_utf8_lossy(&n.stderr).contains("no sensor state"));
+
+    let bad = dir.join("bad.urdf");
+    std::fs::write(&bad, "<robot name='x'><link").unwrap();
+    let o = run(
+        std::process::Command::new(bin("cb-hw-bridge")).args(["--urdf", bad.to_str().unwrap()])
+    );
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bad.urdf") && err.contains("malformed"),
+        "{err}"
+    );
+    let o = run(std::process::Command::new(bin("cb-hw-bridge")).args(["--watchdog-ms", "0"]));
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--watchdog-ms"));
+}
