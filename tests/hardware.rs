@@ -221,7 +221,7 @@ fn killing_the_servo_brings_damping_within_the_watchdog_and_estop_is_confirmed()
     assert!(watchdog > 0, "no safe command after the servo died");
     assert_eq!(bridge["watchdog_commands"].as_u64().unwrap(), watchdog);
     // Generous bound: 5 ms watchdog plus scheduling on a shared 2-core machine.
-    assert!(gap_ms >= 4.9 && gap_ms < 25.0, "{gap_ms} ms");
+    assert!((4.9..25.0).contains(&gap_ms), "{gap_ms} ms");
     // After the kill the robot got a safe command for most of its ticks.
     assert!(
         watchdog as f64 > 0.5 * run_left_ms,
