@@ -1,7 +1,8 @@
 //! `cb-hw-bridge`: stands in for `cb-sim` in a group, with a robot controller behind it.
 //!
-//! The robot is the clock master. Each turn of the loop: read the robot's next state (blocking
-//! up to 1 ms when nothing is pending, polling while the newest state waits for its command),
+//! The robot is the clock master. Each turn of the loop: read the robot's next state (sleeping
+//! until shortly before it is due, then polling; polling while the newest state waits for its
+//! command),
 //! publish it on `sensor`; forward each fresh servo command from `command` through the safety
 //! core; pass `estop` and `sim_control` requests on; let the watchdog answer an unanswered state
 //! with damping. Nothing in the loop allocates or prints. At exit it writes
@@ -36,6 +37,51 @@ const AWAIT_YIELD_NS: u64 = 300_000;
 /// ...then sleep this long per turn, ns (chosen here: a late or dead servo must not keep a
 /// SCHED_FIFO core busy until the watchdog, or the kernel's RT throttling stalls every member).
 const AWAIT_NAP_NS: u64 = 20_000;
+/// Open the polling window this long before the next state is due, ns (chosen here: above the
+/// robot's typical wake-up jitter, ~25 µs here); until then the bridge sleeps in `ppoll`.
+const ARRIVAL_LEAD_NS: u64 = 50_000;
+/// Close it this long after the state was due, ns, and sleep again (chosen here).
+const ARRIVAL_WINDOW_NS: u64 = 200_000;
+
+/// When the robot's next state is due: the last arrival plus a running mean of the intervals.
+/// Polling (instead of sleeping) from shortly before it saves a wake-up per tick; in lockstep
+/// the intervals are short and the bridge polls throughout.
+struct Arrival {
+    last_ns: u64,
+    period_ns: u64,
+}
+
+impl Arrival {
+    fn note(&mut self, now: u64) {
+        if self.last_ns != 0 {
+            let dt = now.saturating_sub(self.last_ns).min(2 * IDLE_READ_NS);
+            if self.period_ns == 0 {
+                self.period_ns = dt;
+            } else {
+                // Running mean over ~8 intervals.
+                self.period_ns = (7 * self.period_ns + dt) / 8;
+            }
+        }
+        self.last_ns = now;
+    }
+
+    /// How long a read may block now: up to the window's opening, 0 inside the window.
+    fn read_timeout(&self, now: u64) -> u64 {
+        if self.period_ns == 0 {
+            return IDLE_READ_NS;
+        }
+        let due = self.last_ns + self.period_ns;
+        let open = due.saturating_sub(ARRIVAL_LEAD_NS);
+        if now < open {
+            (open - now).min(IDLE_READ_NS)
+        } else if now < due + ARRIVAL_WINDOW_NS {
+            0
+        } else {
+            IDLE_READ_NS
+        }
+    }
+}
+
 /// After this long without a state the robot counts as silent once, ns (chosen here).
 const SILENCE_NS: u64 = 100_000_000;
 
@@ -92,8 +138,6 @@ fn main() -> Result<()> {
         },
         limits,
     );
-    let mut hw =
-        UdpRobot::bind(args.listen, args.robot, args.robot_id).context("opening the robot link")?;
     let rt = rt::configure(env.rt);
     if let Some(w) = rt.warning_line() {
         eprintln!("[{}] {w}", env.member);
@@ -105,6 +149,10 @@ fn main() -> Result<()> {
     let mut control_sub = ctx.subscriber::<SimControl>(64)?;
     let mut estop_sub = ctx.subscriber::<EStop>(64)?;
     let mut hb = Heartbeater::new(&ctx)?;
+    // Bound last, right before the loop: states the robot sends earlier are refused by the
+    // kernel (counted as its send errors) instead of queuing up as stale data.
+    let mut hw =
+        UdpRobot::bind(args.listen, args.robot, args.robot_id).context("opening the robot link")?;
     hb.beat(member_state::RUNNING, 0, true)?;
 
     // Preallocated: the loop only records.
@@ -117,10 +165,20 @@ fn main() -> Result<()> {
     let mut silent = false;
     let mut last_tick = 0u64;
     let mut awaiting_since = 0u64;
+    let mut arrival = Arrival {
+        last_ns: 0,
+        period_ns: 0,
+    };
     while !signals::terminate_requested() {
         let awaiting = core.awaiting_command();
         let mut busy = false;
-        if let Some(s) = hw.read(if awaiting { 0 } else { IDLE_READ_NS })? {
+        let timeout = if awaiting {
+            0
+        } else {
+            arrival.read_timeout(monotonic_ns())
+        };
+        if let Some(s) = hw.read(timeout)? {
+            arrival.note(monotonic_ns());
             busy = true;
             meter.start();
             let out = core.on_state(&s);
@@ -156,7 +214,10 @@ fn main() -> Result<()> {
         if let Some(w) = core.poll(monotonic_ns()) {
             hw.write(&w)?;
         }
-        if awaiting && !busy {
+        if !busy && !awaiting && timeout == 0 {
+            // Inside the arrival window.
+            std::thread::yield_now();
+        } else if awaiting && !busy {
             let waited = monotonic_ns().saturating_sub(awaiting_since);
             if waited < AWAIT_SPIN_NS {
                 core::hint::spin_loop();

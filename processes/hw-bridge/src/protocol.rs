@@ -498,6 +498,46 @@ mod tests {
     }
 
     #[test]
+    fn fields_sit_at_the_offsets_docs_hardware_md_gives() {
+        let f64_at = |b: &[u8], at: usize| f64::from_le_bytes(b[at..at + 8].try_into().unwrap());
+        let u32_at = |b: &[u8], at: usize| u32::from_le_bytes(b[at..at + 4].try_into().unwrap());
+        let mut buf = [0u8; MAX_LEN];
+        let s = state();
+        encode_sensor(&mut buf, &header(PacketKind::Sensor), &s);
+        assert_eq!(&buf[..4], b"CBHW");
+        assert_eq!(u32_at(&buf, 12), 7, "robot_id");
+        assert_eq!(
+            u64::from_le_bytes(buf[16..24].try_into().unwrap()),
+            42,
+            "seq"
+        );
+        assert_eq!(f64_at(&buf, 40), s.time_s);
+        assert_eq!(f64_at(&buf, 48 + 8), s.joint_pos[1]);
+        assert_eq!(f64_at(&buf, 288 + 8), s.base_rpy[1]);
+        assert_eq!(f64_at(&buf, 360 + 8), s.foot_force[1]);
+        assert_eq!(f64_at(&buf, 376 + 16), s.foot_cop[1][0]);
+        assert_eq!(f64_at(&buf, 424 + 16), s.com[2]);
+        assert_eq!(f64_at(&buf, 472 + 16), s.base_pos[2]);
+        assert_eq!(u32_at(&buf, 520), s.flags);
+        assert_eq!(u32_at(&buf, 524), s.reset_count);
+        assert_eq!(u32_at(&buf, 536), crc32fast::hash(&buf[..536]));
+        let c = WireCommand {
+            tick: 3,
+            sensor_stamp_ns: 77,
+            torque: [0.5, 1.5, 2.5, 3.5, 4.5, 5.5, 6.5, 7.5, 8.5, 9.5],
+            mode: 1,
+            flags: 0b1010,
+        };
+        encode_command(&mut buf, &header(PacketKind::Command), &c);
+        assert_eq!(u64::from_le_bytes(buf[40..48].try_into().unwrap()), 77);
+        assert_eq!(f64_at(&buf, 48 + 72), 9.5);
+        assert_eq!((u32_at(&buf, 128), u32_at(&buf, 132)), (1, 0b1010));
+        assert_eq!(u32_at(&buf, 136), crc32fast::hash(&buf[..136]));
+        // The documented CRC: CRC-32/ISO-HDLC check value of "123456789".
+        assert_eq!(crc32fast::hash(b"123456789"), 0xCBF4_3926);
+    }
+
+    #[test]
     fn every_kind_round_trips_bit_for_bit() {
         let mut buf = [0u8; MAX_LEN];
         let s = state();

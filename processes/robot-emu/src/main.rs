@@ -16,6 +16,7 @@ use anyhow::{Context, Result};
 use cb_hw_bridge::link::{LinkConfig, UdpLink};
 use cb_hw_bridge::protocol::{command_flags, Packet, PacketKind, WireCommand};
 use cb_runtime::clock::monotonic_ns;
+use cb_runtime::lockstep::REALTIME_SPIN_NS;
 use cb_runtime::member::Heartbeater;
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
 use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
@@ -235,14 +236,16 @@ fn main() -> Result<()> {
                 ticks += 1 + w.skipped;
                 let sent_ns = link.send_sensor(ticks, &state)?;
                 lp.end_cycle();
-                // Like the real controller: wait briefly for this tick's command.
+                // Like the real controller: wait briefly for this tick's command, polling
+                // (spin, then yield) as `cb-sim` does, not sleeping: a sleeping wait adds a
+                // wake-up (~25 µs here) to every round trip.
                 let deadline = sent_ns + CMD_WAIT_NS;
                 loop {
                     let now = monotonic_ns();
                     if now >= deadline {
                         break;
                     }
-                    match link.recv(deadline - now)? {
+                    match link.recv(0)? {
                         Some(Packet::Command(_, c)) => {
                             let now = monotonic_ns();
                             got.note(&c, now);
@@ -256,7 +259,8 @@ fn main() -> Result<()> {
                         }
                         Some(Packet::Control(_, c)) => pending_reset = Some(c),
                         Some(Packet::Sensor(..)) => {}
-                        None => break,
+                        None if now - sent_ns < REALTIME_SPIN_NS => core::hint::spin_loop(),
+                        None => std::thread::yield_now(),
                     }
                 }
                 hb.beat(member_state::RUNNING, ticks, false)?;

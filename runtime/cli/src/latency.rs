@@ -375,20 +375,23 @@ pub fn write_csv(path: &Path, series: &[Series]) -> Result<()> {
     std::fs::write(path, out).with_context(|| format!("writing {}", path.display()))
 }
 
-/// `latency.png`: for each series, the fraction of samples above x (log-log).
-pub fn write_plot(path: &Path, series: &[Series]) -> Result<()> {
+/// The series `cb latency` plots.
+pub const PLOTTED: [&str; 6] = [
+    "tick_to_cmd",
+    "servo_wakeup",
+    "baseline_wakeup",
+    "ipc_sensor",
+    "servo_compute",
+    "udp_rtt",
+];
+
+/// `latency.png`: for each series named in `shown` (at most 6), the fraction of samples above
+/// x (log-log).
+pub fn write_plot(path: &Path, series: &[Series], shown: &[&str]) -> Result<()> {
     use plotters::prelude::*;
     let text = crate::plots::init_font();
     let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE)?;
-    let shown = [
-        "tick_to_cmd",
-        "servo_wakeup",
-        "baseline_wakeup",
-        "ipc_sensor",
-        "servo_compute",
-        "udp_rtt",
-    ];
     let colors = [RED, BLUE, BLACK, GREEN, MAGENTA, CYAN];
     let max_us = series
         .iter()
@@ -450,7 +453,7 @@ pub fn run(o: LatencyOptions, t: Thresholds, as_json: bool) -> Result<()> {
     let (series, counters) = measure(&o)?;
     let v = figures(&series, &counters, &o);
     write_csv(&o.out.join("latency.csv"), &series)?;
-    write_plot(&o.out.join("latency.png"), &series)?;
+    write_plot(&o.out.join("latency.png"), &series, &PLOTTED)?;
     std::fs::write(o.out.join("latency.json"), serde_json::to_vec_pretty(&v)?)?;
     let why = verdict(&v, &t);
     if as_json {

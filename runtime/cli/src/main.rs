@@ -1,5 +1,6 @@
 //! `cb`: launch and inspect process groups, and run the benchmarks and experiments.
 
+mod bench_hw;
 mod bench_ipc;
 mod bench_sim;
 mod estop;
@@ -258,6 +259,19 @@ enum BenchCmd {
         #[arg(long)]
         json: bool,
     },
+    /// The hardware-loop latency (robot-emu → UDP → bridge → servo → back) against the sim
+    /// path, both realtime, in one invocation.
+    Hw {
+        /// Realtime run length of each path, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Folder for bench-hw.{csv,png,json} and the runs' reports (default: a temp folder).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Logger throughput, and the servo's tick-to-command latency with and without the logger
     /// attached, in one run.
     Log {
@@ -312,6 +326,7 @@ fn main() -> Result<()> {
             BenchCmd::Kdr { json } => kdr_cmd::bench(json),
             BenchCmd::Log { seconds, json } => log_cmd::bench(seconds, json),
             BenchCmd::Servo { seconds, json } => bench_sim::servo(seconds, json),
+            BenchCmd::Hw { seconds, out, json } => bench_hw::run(seconds, out, json),
         },
         Cmd::Log {
             cmd,

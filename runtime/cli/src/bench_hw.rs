@@ -1,0 +1,227 @@
+//! `cb bench hw`: the hardware-loop latency, against the sim path, in one invocation.
+//!
+//! Two realtime runs of the same servo, one after the other, each `seconds` long:
+//! 1. the sim path (`cb latency`'s default group: sim + servo over shared memory), with the
+//!    plain `clock_nanosleep` baseline and a UDP loopback round trip alongside;
+//! 2. the hardware path: `cb-robot-emu` (the 1 kHz controller) ⇄ UDP ⇄ `cb-hw-bridge` ⇄ shared
+//!    memory ⇄ `cb-servo`.
+//!
+//! The figure is the same in both: from the state leaving the robot's side (the sim's publish,
+//! the emulator's `sendto`) to the matching command arriving back there. The hardware path adds
+//! two UDP hops and the bridge.
+
+use crate::latency::{self, LatencyOptions, Load, Series};
+use crate::stats;
+use anyhow::{Context, Result};
+use cb_runtime::supervisor::{RunOptions, Supervisor};
+use cb_runtime::{LaunchFile, Mode};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+
+/// The hardware group; `{robot}` and `{bridge}` are the two UDP ports (SCHED_FIFO 80 for every
+/// member, as the shipped launch files).
+const HW_LAUNCH: &str = r#"group = "benchhw"
+mode = "realtime"
+
+[[member]]
+name = "robot-emu"
+binary = "cb-robot-emu"
+args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"]
+clock_master = true
+rt_priority = 80
+
+[[member]]
+name = "hw-bridge"
+binary = "cb-hw-bridge"
+args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"]
+after = ["robot-emu"]
+rt_priority = 80
+
+[[member]]
+name = "servo"
+binary = "cb-servo"
+args = ["--params", "assets/params/stepping.toml"]
+after = ["hw-bridge"]
+rt_priority = 80
+"#;
+
+/// Two free UDP ports on loopback.
+fn free_ports() -> Result<(u16, u16)> {
+    let a = std::net::UdpSocket::bind("127.0.0.1:0")?;
+    let b = std::net::UdpSocket::bind("127.0.0.1:0")?;
+    Ok((a.local_addr()?.port(), b.local_addr()?.port()))
+}
+
+fn read_report(dir: &Path, member: &str) -> Result<Value> {
+    let p = cb_runtime::report::report_path(dir, member);
+    let txt = std::fs::read_to_string(&p)
+        .with_context(|| format!("{member} wrote no report ({})", p.display()))?;
+    Ok(serde_json::from_str(&txt)?)
+}
+
+/// Runs the hardware group for `seconds`; returns its series and counters.
+fn hardware_run(seconds: f64, out: &Path) -> Result<(Vec<Series>, Value)> {
+    let (robot, bridge) = free_ports()?;
+    let text = HW_LAUNCH
+        .replace("{robot}", &robot.to_string())
+        .replace("{bridge}", &bridge.to_string());
+    let lf = LaunchFile::parse(&text, Path::new("<cb bench hw>"))?;
+    let sup = Supervisor::new(
+        lf,
+        RunOptions {
+            group: Some(format!("benchhw{}", std::process::id())),
+            mode: Some(Mode::Realtime),
+            duration_s: Some(seconds),
+            out: Some(out.to_path_buf()),
+            ..Default::default()
+        },
+    )?;
+    let summary = sup.run().context("the hardware-path run")?;
+    let emu = read_report(out, "robot-emu")?;
+    let br = read_report(out, "hw-bridge")?;
+    let servo = read_report(out, "servo")?;
+    let h = |v: &Value, k: &str| latency::histogram_from_report(&v["histograms"][k]);
+    let series = vec![
+        Series {
+            name: "hw_round_trip",
+            what: "robot-emu sends a state → its command back at robot-emu (UDP, bridge, servo)",
+            hist: h(&emu, "tick_to_cmd"),
+        },
+        Series {
+            name: "hw_robot_to_publish",
+            what: "robot-emu sends a state → the bridge has published it",
+            hist: h(&br, "robot_to_publish"),
+        },
+        Series {
+            name: "hw_bridge_turnaround",
+            what: "bridge publishes a state → forwards its command (servo path)",
+            hist: h(&br, "turnaround"),
+        },
+        Series {
+            name: "hw_servo_wakeup",
+            what: "servo wake-up latency, hardware path",
+            hist: h(&servo, "wakeup"),
+        },
+        Series {
+            name: "hw_robot_wakeup",
+            what: "robot-emu wake-up latency",
+            hist: h(&emu, "wakeup"),
+        },
+    ];
+    let counters = json!({
+        "robot": emu["counters"],
+        "bridge": br["counters"],
+        "servo": servo["counters"],
+        "group_status": summary["status"],
+    });
+    Ok((series, counters))
+}
+
+/// `cb bench hw`.
+pub fn run(seconds: f64, out: Option<PathBuf>, as_json: bool) -> Result<()> {
+    let out = out.unwrap_or_else(|| {
+        std::env::temp_dir().join(format!("cb-bench-hw-{}", std::process::id()))
+    });
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let (sim_series, sim_counters) = latency::measure(&LatencyOptions {
+        launch: None,
+        duration_s: seconds,
+        load: Load::None,
+        logger: false,
+        out: out.join("sim"),
+        priority: 80,
+        udp_samples: 20_000,
+    })?;
+    let (hw_series, hw) = hardware_run(seconds, &out.join("hw"))?;
+    let mut series: Vec<Series> = Vec::new();
+    for s in sim_series {
+        let name = match s.name {
+            "tick_to_cmd" => "sim_tick_to_cmd",
+            "servo_wakeup" => "sim_servo_wakeup",
+            "baseline_wakeup" | "udp_rtt" => s.name,
+            _ => continue,
+        };
+        series.push(Series { name, ..s });
+    }
+    series.extend(hw_series);
+    let find = |n: &str| &series.iter().find(|s| s.name == n).expect("series").hist;
+    let (hwh, simh) = (find("hw_round_trip"), find("sim_tick_to_cmd"));
+    let ratio = |p: f64| hwh.percentile(p) as f64 / (simh.percentile(p).max(1)) as f64;
+    let mut v = stats::merge(
+        &series
+            .iter()
+            .map(|s| stats::keys(s.name, &s.hist))
+            .collect::<Vec<_>>(),
+    );
+    let extra = json!({
+        "seconds": seconds,
+        "ratio_p50": ratio(50.0),
+        "ratio_p99": ratio(99.0),
+        "added_us_p50": (hwh.percentile(50.0) as f64 - simh.percentile(50.0) as f64) / 1e3,
+        "added_us_p99": (hwh.percentile(99.0) as f64 - simh.percentile(99.0) as f64) / 1e3,
+        "hw_round_trips": hwh.count(),
+        "sim_round_trips": simh.count(),
+        "hw_ticks": hw["robot"]["ticks"],
+        "hw_dropped_packets": hw["robot"]["dropped"].as_u64().unwrap_or(0)
+            + hw["bridge"]["dropped"].as_u64().unwrap_or(0),
+        "hw_watchdog_commands": hw["bridge"]["watchdog_commands"],
+        "hw_robot_overruns": hw["robot"]["overruns"],
+        "hw_servo_overruns": hw["servo"]["overruns"],
+        "sim_servo_overruns": sim_counters["servo"]["overruns"],
+        "sim_overruns": sim_counters["sim"]["overruns"],
+        "hw_servo_realtime": hw["servo"]["realtime"],
+        "hw_group_status": hw["group_status"],
+    });
+    v = stats::merge(&[v, extra]);
+    latency::write_csv(&out.join("bench-hw.csv"), &series)?;
+    latency::write_plot(
+        &out.join("bench-hw.png"),
+        &series,
+        &[
+            "hw_round_trip",
+            "sim_tick_to_cmd",
+            "hw_bridge_turnaround",
+            "hw_robot_to_publish",
+            "udp_rtt",
+            "baseline_wakeup",
+        ],
+    )?;
+    std::fs::write(out.join("bench-hw.json"), serde_json::to_vec_pretty(&v)?)?;
+    if as_json {
+        println!("{}", serde_json::to_string(&v)?);
+        return Ok(());
+    }
+    println!(
+        "cb bench hw: {seconds} s realtime on each path (SCHED_FIFO servo: {})",
+        v["hw_servo_realtime"]
+    );
+    println!("{}", stats::header());
+    for s in &series {
+        println!("{}   {}", stats::row(s.name, &s.hist), s.what);
+    }
+    println!(
+        "hardware loop / sim path: p50 {:.2}x, p99 {:.2}x (added {:.1} µs at p50, {:.1} µs at p99)",
+        v["ratio_p50"].as_f64().unwrap_or(f64::NAN),
+        v["ratio_p99"].as_f64().unwrap_or(f64::NAN),
+        v["added_us_p50"].as_f64().unwrap_or(f64::NAN),
+        v["added_us_p99"].as_f64().unwrap_or(f64::NAN),
+    );
+    println!(
+        "hardware path: {} ticks, {} round trips, {} packets dropped, {} watchdog commands, \
+         overruns robot {} servo {} (sim path: sim {} servo {})",
+        v["hw_ticks"],
+        v["hw_round_trips"],
+        v["hw_dropped_packets"],
+        v["hw_watchdog_commands"],
+        v["hw_robot_overruns"],
+        v["hw_servo_overruns"],
+        v["sim_overruns"],
+        v["sim_servo_overruns"]
+    );
+    println!(
+        "histograms: {}  plot: {}",
+        out.join("bench-hw.csv").display(),
+        out.join("bench-hw.png").display()
+    );
+    Ok(())
+}
