@@ -37,9 +37,11 @@ const AWAIT_YIELD_NS: u64 = 300_000;
 /// ...then sleep this long per turn, ns (chosen here: a late or dead servo must not keep a
 /// SCHED_FIFO core busy until the watchdog, or the kernel's RT throttling stalls every member).
 const AWAIT_NAP_NS: u64 = 20_000;
-/// Open the polling window this long before the next state is due, ns (chosen here: above the
-/// robot's typical wake-up jitter, ~25 µs here); until then the bridge sleeps in `ppoll`.
-const ARRIVAL_LEAD_NS: u64 = 50_000;
+/// Open the polling window this long before the next state is due, ns; until then the bridge
+/// sleeps in `ppoll`. Chosen here by `cb bench hw`: with 50 µs the state usually came before the
+/// window opened (the arrivals the bridge measures include its own wake-up, ~40 µs, so the
+/// prediction runs late) and one hop cost 54–65 µs at p50; with 150 µs, 21 µs.
+const ARRIVAL_LEAD_NS: u64 = 150_000;
 /// Close it this long after the state was due, ns, and sleep again (chosen here).
 const ARRIVAL_WINDOW_NS: u64 = 200_000;
 
