@@ -53,3 +53,132 @@ fn walking_as_separate_processes_walks_forward() {
     eprintln!("walking: {v:.3} m/s over 20 s");
     assert!(v > 0.08, "{v} m/s");
 }
+
+#[test]
+fn a_learner_killed_mid_run_leaves_the_servo_stepping_on_the_nominal_amplitude() {
+    use cb_shm_types::{OscillatorState, PolicyCommand, SectionSample};
+    use std::time::{Duration, Instant};
+    let dir = temp_dir("learnerkill");
+    let group = unique_group("learnerkill");
+    let lf = dir.join("kill.toml");
+    std::fs::write(
+        &lf,
+        format!(
+            r#"group = "{group}"
+mode = "lockstep"
+
+[[member]]
+name = "sim"
+binary = "cb-sim"
+clock_master = true
+
+[[member]]
+name = "servo"
+binary = "cb-servo"
+args = ["--params", "assets/params/stepping.toml"]
+after = ["sim"]
+
+[[member]]
+name = "learner"
+binary = "cb-learner"
+args = ["--task", "stepping", "--features", "kdr"]
+after = ["servo"]
+optional = true
+"#
+        ),
+    )
+    .unwrap();
+    let state_dir = dir.join("state");
+    let mut sup = cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--duration",
+        "300",
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .spawn()
+    .unwrap();
+    assert!(wait_members_alive(
+        &group,
+        &state_dir,
+        3,
+        Duration::from_secs(10)
+    ));
+    let state = read_json(&state_dir.join(format!("{group}.json")));
+    let learner_pid = state["members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == "learner")
+        .unwrap()["pid"]
+        .as_i64()
+        .unwrap() as i32;
+    let ctx = cb_runtime::GroupContext::new(&group, "killcheck", state["prefix"].as_str().unwrap())
+        .unwrap();
+    let mut policy = ctx.subscriber::<PolicyCommand>(256).unwrap();
+    let mut osc = ctx.subscriber::<OscillatorState>(4096).unwrap();
+    let mut sections = ctx.subscriber::<SectionSample>(256).unwrap();
+    // The nominal amplitude: what the servo applies before any policy command.
+    let mut nominal = None;
+    let mut kill_tick = None;
+    let mut after: Vec<(u64, f64, u32)> = Vec::new();
+    let mut sections_after = Vec::new();
+    let t0 = Instant::now();
+    while t0.elapsed() < Duration::from_secs(120) {
+        while let Ok(Some(o)) = osc.receive() {
+            if nominal.is_none() && o.policy_active == 0 {
+                nominal = Some(o.a_step);
+            }
+            if let Some(k) = kill_tick {
+                after.push((o.header.tick - k, o.a_step, o.policy_active));
+            }
+        }
+        if let (None, Some(n)) = (kill_tick, nominal) {
+            while let Ok(Some(p)) = policy.receive() {
+                // Mid-run (exploring). Its answers are random amplitudes, some of which topple
+                // the robot within a step or two; kill it after a benign one, so that what is
+                // tested is the servo's fallback, not the luck of the last draw.
+                if (p.a_step - n).abs() < 0.5f64.to_radians() && p.request_reset == 0 {
+                    // SAFETY: plain kill of the learner child.
+                    assert_eq!(unsafe { libc::kill(learner_pid, libc::SIGKILL) }, 0);
+                    kill_tick = Some(p.header.tick);
+                    break;
+                }
+            }
+        }
+        while let Ok(Some(s)) = sections.receive() {
+            if kill_tick.is_some_and(|k| s.header.tick > k + 6000) {
+                sections_after.push(s);
+            }
+        }
+        if after.last().is_some_and(|a| a.0 > 20_000) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let _ = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state_dir));
+    let _ = sup.wait();
+    let nominal = nominal.expect("no oscillator state before the first policy command");
+    assert!(kill_tick.is_some(), "the learner never answered a section");
+    // The stale policy command is dropped two sections after the one it answered, or at the
+    // latest after its age limit (5 000 ticks); from then on the servo runs the nominal pattern.
+    let late: Vec<_> = after.iter().filter(|a| a.0 > 5_100).collect();
+    assert!(
+        late.len() > 100,
+        "too few oscillator samples after the kill"
+    );
+    assert!(late.iter().all(|a| a.2 == 0), "a policy is still applied");
+    assert!(
+        late.iter().all(|a| a.1 == nominal),
+        "not the nominal amplitude"
+    );
+    eprintln!(
+        "nominal A_step {:.2} deg; {} sections more than 6 s after the kill, fallen: {}",
+        nominal.to_degrees(),
+        sections_after.len(),
+        sections_after.iter().filter(|s| s.fallen != 0).count()
+    );
+    assert!(sections_after.len() >= 5, "the robot stopped stepping");
+    assert!(sections_after.iter().all(|s| s.fallen == 0), "it fell");
+}

@@ -11,7 +11,14 @@ use cb_shm_types::{
     MAX_FEATURE_DIM, STATE_DIM,
 };
 use clap::Parser;
+use std::io::Write;
 use std::path::PathBuf;
+
+/// Columns of `sections.csv`: one row per section the learner answered. `trial` counts from 0
+/// (the exploration phase holds trial 0's row numbers too), `psi_roll_deg` is ψ_roll at the
+/// section, `u_deg` the amplitude chosen for the next step, `feature*` the learner's input
+/// (NaN while exploring or beyond the feature dimension).
+const SECTIONS_HEADER: &str = "trial,phase,section_index,tick,time_s,psi_roll_deg,psi_pitch_rate,u_deg,reward,value,feature0,feature1,feature2,fallen";
 
 #[derive(Parser)]
 #[command(about = "Actor-critic on KDR features, once per Poincaré section")]
@@ -67,6 +74,26 @@ fn main() -> Result<()> {
         }
         _ => Learner::new(LearnerConfig::new(task, features, args.seed)),
     };
+    // One row per section answered, for the run folder's plots (`cb launch` draws them).
+    let mut section_log = match &env.out {
+        Some(dir) => {
+            let p = dir.join("sections.csv");
+            let resumed = learner.trial > 0 && p.is_file();
+            let f = std::fs::OpenOptions::new()
+                .create(true)
+                .append(resumed)
+                .write(true)
+                .truncate(!resumed)
+                .open(&p)
+                .with_context(|| format!("opening {}", p.display()))?;
+            let mut w = std::io::BufWriter::new(f);
+            if !resumed {
+                writeln!(w, "{SECTIONS_HEADER}")?;
+            }
+            Some(w)
+        }
+        None => None,
+    };
     let ctx = env.connect().context("joining the group")?;
     let mut sections = ctx.subscriber::<SectionSample>(256)?;
     let mut policy = ctx.publisher::<PolicyCommand>()?;
@@ -95,6 +122,27 @@ fn main() -> Result<()> {
         }
         stale_reset = None;
         let d = learner.on_section(&s)?;
+        if let Some(w) = section_log.as_mut() {
+            let f = |k: usize| d.feature.get(k).copied().unwrap_or(f64::NAN);
+            writeln!(
+                w,
+                "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.8},{:.8},{:.8},{:.8},{:.8},{}",
+                learner.trial,
+                if d.exploring { "explore" } else { "learn" },
+                s.section_index,
+                s.header.tick,
+                s.time_s,
+                s.psi_roll.to_degrees(),
+                s.psi_pitch_rate,
+                d.u_deg,
+                d.reward,
+                d.value,
+                f(0),
+                f(1),
+                f(2),
+                s.fallen
+            )?;
+        }
         if d.reset {
             let mut c = SimControl::default();
             c.command = sim_command::RESET;
@@ -142,6 +190,9 @@ fn main() -> Result<()> {
                 "[{}] trial {:4}  return {:+.5}  sigma {:.2} deg",
                 env.member, learner.trial, ret, d.sigma
             );
+            if let Some(w) = section_log.as_mut() {
+                w.flush().context("writing sections.csv")?;
+            }
             if let Some(p) = &ckpt {
                 learner.save(p)?;
             }
@@ -150,6 +201,9 @@ fn main() -> Result<()> {
             }
         }
         hb.beat(member_state::RUNNING, learner.trial, false)?;
+    }
+    if let Some(mut w) = section_log {
+        w.flush().context("writing sections.csv")?;
     }
     Ok(())
 }

@@ -31,6 +31,10 @@ struct Args {
     /// Leave out the Foxglove base-pose and joint-state channels.
     #[arg(long)]
     no_foxglove: bool,
+    /// Write only every Nth tick of the 1 kHz topics (sensor, command, oscillator); the
+    /// others are written whole. Loss is still counted on every sample.
+    #[arg(long, default_value_t = 1)]
+    decimate: u64,
 }
 
 fn main() -> Result<()> {
@@ -52,6 +56,8 @@ fn main() -> Result<()> {
         .insert("git_revision".into(), cb_logger::GIT_REVISION.into());
     run.extra.insert("mode".into(), env.mode.to_string());
     run.extra.insert("member".into(), env.member.clone());
+    run.extra
+        .insert("decimate".into(), args.decimate.max(1).to_string());
     if let Ok(p) = std::env::var("CB_LAUNCH") {
         if let Ok(text) = std::fs::read_to_string(&p) {
             run.launch = Some((p, text));
@@ -74,6 +80,7 @@ fn main() -> Result<()> {
         sink: SinkOptions {
             flush_ns: args.flush_ms.clamp(10, 1000) * 1_000_000,
             foxglove: !args.no_foxglove,
+            decimate: args.decimate.max(1),
             ..Default::default()
         },
         run,

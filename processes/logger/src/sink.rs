@@ -4,7 +4,7 @@
 use crate::foxglove;
 use crate::json;
 use cb_shm_types::describe::{fields_of, from_bytes, Field};
-use cb_shm_types::{Payload, SensorState};
+use cb_shm_types::{JointCommand, OscillatorState, Payload, SensorState};
 use mcap::records::{MessageHeader, Metadata};
 use mcap::{Attachment, Compression, WriteOptions, Writer};
 use std::borrow::Cow;
@@ -72,6 +72,10 @@ pub struct SinkOptions {
     /// Also write `foxglove.FrameTransform` and `sensor_msgs/msg/JointState` channels derived
     /// from the sensor state.
     pub foxglove: bool,
+    /// Of the topics published every tick (sensor, command, oscillator), write only the samples
+    /// whose tick is a multiple of this (1: every sample). Loss is still counted on every
+    /// sample received; the skipped ones are counted as `decimated`.
+    pub decimate: u64,
 }
 
 impl Default for SinkOptions {
@@ -81,6 +85,7 @@ impl Default for SinkOptions {
             chunk_bytes: DEFAULT_CHUNK_BYTES,
             zstd_level: Some(DEFAULT_ZSTD_LEVEL),
             foxglove: true,
+            decimate: 1,
         }
     }
 }
@@ -109,10 +114,14 @@ pub struct TopicCount {
     pub missed: u64,
     /// Publishers seen.
     pub publishers: u64,
+    /// Samples received but not written ([`SinkOptions::decimate`]).
+    pub decimated: u64,
 }
 
 struct Channel {
     id: u16,
+    /// Published every tick (decimated when asked).
+    every_tick: bool,
     fields: &'static [Field],
     size: usize,
     /// Last seq per publisher id.
@@ -263,6 +272,12 @@ impl McapSink {
             topic.to_string(),
             Channel {
                 id,
+                every_tick: [
+                    SensorState::TYPE_NAME,
+                    JointCommand::TYPE_NAME,
+                    OscillatorState::TYPE_NAME,
+                ]
+                .contains(&type_name),
                 fields,
                 size,
                 last_seq: HashMap::new(),
@@ -304,11 +319,16 @@ impl McapSink {
             a.copy_from_slice(&bytes[8 * i..8 * i + 8]);
             u64::from_ne_bytes(a)
         };
-        let (stamp, seq) = (word(1), word(2));
+        let (tick, stamp, seq) = (word(0), word(1), word(2));
         match ch.last_seq.insert(publisher, seq) {
             None => ch.count.publishers += 1,
             Some(last) if seq > last + 1 => ch.count.missed += seq - last - 1,
             Some(_) => {}
+        }
+        let every = self.opts.decimate.max(1);
+        if ch.every_tick && every > 1 && !tick.is_multiple_of(every) {
+            ch.count.decimated += 1;
+            return Ok(());
         }
         ch.count.messages += 1;
         ch.sequence = ch.sequence.wrapping_add(1);
@@ -368,12 +388,16 @@ impl McapSink {
         r.map_err(|e| self.err(e))
     }
 
-    /// The `cb.loss` record: `<topic>.messages` and `<topic>.missed` for every topic.
+    /// The `cb.loss` record: `<topic>.messages` and `<topic>.missed` for every topic, and
+    /// `<topic>.decimated` where decimation skipped samples.
     fn loss_metadata(&self) -> Metadata {
         let mut m = BTreeMap::new();
         for (topic, ch) in &self.channels {
             m.insert(format!("{topic}.messages"), ch.count.messages.to_string());
             m.insert(format!("{topic}.missed"), ch.count.missed.to_string());
+            if ch.count.decimated > 0 {
+                m.insert(format!("{topic}.decimated"), ch.count.decimated.to_string());
+            }
         }
         Metadata {
             name: LOSS_METADATA.into(),
@@ -417,5 +441,59 @@ impl McapSink {
         });
         r.map_err(|source| SinkError::Write { path, source })?;
         Ok(counts)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cb_shm_types::describe::as_bytes;
+    use cb_shm_types::SectionSample;
+
+    #[test]
+    fn decimation_keeps_every_nth_tick_of_the_1khz_topics_and_counts_the_rest() {
+        let dir = std::env::temp_dir().join(format!("cb-sink-decimate-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("d.mcap");
+        let opts = SinkOptions {
+            decimate: 10,
+            foxglove: false,
+            ..Default::default()
+        };
+        let mut sink = McapSink::create(&path, opts, &RunInfo::default()).unwrap();
+        for tick in 1..=100u64 {
+            let mut s = SensorState::default();
+            s.header.tick = tick;
+            s.header.seq = tick;
+            sink.write("cb/g/sensor", SensorState::TYPE_NAME, as_bytes(&s), 1)
+                .unwrap();
+        }
+        // A gap of 5 in seq is still seen, though the samples around it are skipped.
+        let mut s = SensorState::default();
+        s.header.tick = 107;
+        s.header.seq = 106;
+        sink.write("cb/g/sensor", SensorState::TYPE_NAME, as_bytes(&s), 1)
+            .unwrap();
+        for k in 1..=3u64 {
+            let mut x = SectionSample::default();
+            x.header.tick = 3 * k;
+            x.header.seq = k;
+            sink.write("cb/g/section", SectionSample::TYPE_NAME, as_bytes(&x), 2)
+                .unwrap();
+        }
+        let counts = sink.finish().unwrap();
+        let sensor = &counts["cb/g/sensor"];
+        assert_eq!(
+            (sensor.messages, sensor.decimated, sensor.missed),
+            (10, 91, 5)
+        );
+        assert_eq!(
+            (
+                counts["cb/g/section"].messages,
+                counts["cb/g/section"].decimated
+            ),
+            (3, 0)
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

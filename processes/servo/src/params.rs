@@ -74,6 +74,11 @@ pub struct ServoParams {
     pub section_refractory_s: f64,
     /// A policy command older than this is ignored (nominal amplitudes apply), ticks.
     pub policy_max_age_ticks: u64,
+    /// A policy command answers one section (its amplitude is meant for the next step); once
+    /// the servo has crossed this many sections after it without a newer command, it is
+    /// ignored. A dead learner's last amplitude so lasts at most this many steps (chosen here:
+    /// 2, one step of grace for a late answer).
+    pub policy_max_sections: u64,
     /// Safe mode after this many ticks without a fresh sensor sample.
     pub stale_limit_ticks: u64,
     /// Control period, s.
@@ -120,6 +125,7 @@ impl ServoParams {
             rate_filter_hz: 10.0,
             section_refractory_s: 0.5,
             policy_max_age_ticks: 5000,
+            policy_max_sections: 2,
             stale_limit_ticks: 5,
             dt: 1e-3,
         }

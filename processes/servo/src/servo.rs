@@ -129,7 +129,8 @@ impl Servo {
     }
 
     /// Takes a policy command (applied from the next tick until it is older than
-    /// `policy_max_age_ticks`). A non-finite amplitude is dropped; an out-of-range one clamped.
+    /// `policy_max_age_ticks`, or `policy_max_sections` sections have passed after the one it
+    /// answers). A non-finite amplitude is dropped; an out-of-range one clamped.
     pub fn set_policy(&mut self, mut cmd: PolicyCommand) {
         if !cmd.a_step.is_finite() || !cmd.a_walk.is_finite() {
             self.policy_clamped += 1;
@@ -156,9 +157,10 @@ impl Servo {
     pub fn amplitudes(&self) -> (Amplitudes, bool) {
         let p = &self.p;
         let ramp = (self.t / p.ramp_s).clamp(0.0, 1.0);
-        let fresh = self
-            .policy
-            .filter(|(_, at)| self.tick.saturating_sub(*at) <= p.policy_max_age_ticks);
+        let fresh = self.policy.filter(|(c, at)| {
+            self.tick.saturating_sub(*at) <= p.policy_max_age_ticks
+                && self.section_index <= c.section_index + p.policy_max_sections
+        });
         let (step, walk) = match fresh {
             Some((c, _)) => (c.a_step, c.a_walk),
             None => (

@@ -34,6 +34,18 @@ pub fn launch(
     print_summary(&summary);
     if let Some(o) = out {
         println!("summary: {}", o.join("summary.json").display());
+        // The members wrote CSVs; the pictures are drawn here, once the run is over.
+        match crate::plots::run_folder(&o) {
+            Ok(files) => {
+                for f in files {
+                    println!("plot: {}", f.display());
+                }
+            }
+            Err(e) => eprintln!("[cb] plots of {} not drawn: {e:#}", o.display()),
+        }
+        if o.join("log.mcap").is_file() {
+            println!("log: {}  (cb log info {0})", o.join("log.mcap").display());
+        }
     }
     if summary["status"] != "ok" {
         bail!("the run failed: {}", summary["error"]);

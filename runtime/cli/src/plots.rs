@@ -152,3 +152,142 @@ pub fn line_plot(
     root.present()?;
     Ok(())
 }
+
+/// The plots of a run folder, drawn by `cb launch --out DIR` after the group ends from the CSVs
+/// the members wrote: `learning_curve.png` (from the learner's `learning_curve.csv`), and from
+/// its `sections.csv`: `section_psi_roll.png` (stepping, Fig. 5: ψ_roll at each section, with
+/// ψ_d) or `section_pitch_rate.png` (walking, Fig. 8), and `feature_vs_roll.png` (stepping,
+/// Fig. 4, on the learning phase's sections). Returns the files written.
+pub fn run_folder(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
+    let mut written = Vec::new();
+    let read = |name: &str| -> Option<Vec<Vec<String>>> {
+        let text = std::fs::read_to_string(dir.join(name)).ok()?;
+        Some(
+            text.lines()
+                .skip(1)
+                .map(|l| l.split(',').map(str::to_string).collect())
+                .collect(),
+        )
+    };
+    let num = |s: &str| s.parse::<f64>().unwrap_or(f64::NAN);
+    if let Some(rows) = read("learning_curve.csv") {
+        let pts: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| r.len() >= 2)
+            .map(|r| (num(&r[0]), num(&r[1])))
+            .collect();
+        if !pts.is_empty() {
+            let p = dir.join("learning_curve.png");
+            line_plot(
+                &p,
+                "learning curve (return per trial)",
+                "trial",
+                "return",
+                &[Series {
+                    name: "return",
+                    points: pts,
+                    band: None,
+                    color: BLUE,
+                    scatter: false,
+                }],
+                None,
+            )?;
+            written.push(p);
+        }
+    }
+    if let Some(rows) = read("sections.csv") {
+        let rows: Vec<&Vec<String>> = rows.iter().filter(|r| r.len() >= 14).collect();
+        let learn = |r: &&&Vec<String>| r[1] == "learn";
+        // Walking learns on a 3-D feature; stepping on a 1-D one.
+        let walking = rows.iter().filter(learn).any(|r| num(&r[11]).is_finite());
+        let (col, file, title, unit, target) = if walking {
+            (
+                6,
+                "section_pitch_rate.png",
+                "Fig. 8: dψ_pitch/dt at the Poincaré section",
+                "dψ_pitch/dt (rad/s)",
+                None,
+            )
+        } else {
+            (
+                5,
+                "section_psi_roll.png",
+                "Fig. 5: ψ_roll at the Poincaré section",
+                "ψ_roll (deg)",
+                Some((2.0, "ψ_d")),
+            )
+        };
+        let pick = |phase: &str| -> Vec<(f64, f64)> {
+            rows.iter()
+                .enumerate()
+                .filter(|(_, r)| r[1] == phase)
+                .map(|(i, r)| (i as f64, num(&r[col])))
+                .filter(|p| p.1.is_finite())
+                .collect()
+        };
+        let p = dir.join(file);
+        line_plot(
+            &p,
+            title,
+            "section (in order)",
+            unit,
+            &[
+                Series {
+                    name: "exploration",
+                    points: pick("explore"),
+                    band: None,
+                    color: RGBColor(150, 150, 150),
+                    scatter: true,
+                },
+                Series {
+                    name: "learning",
+                    points: pick("learn"),
+                    band: None,
+                    color: BLUE,
+                    scatter: true,
+                },
+            ],
+            target,
+        )?;
+        written.push(p);
+        if !walking {
+            let pts: Vec<(f64, f64)> = rows
+                .iter()
+                .filter(learn)
+                .map(|r| (num(&r[10]), num(&r[5])))
+                .filter(|p| p.0.is_finite() && p.1.is_finite())
+                .collect();
+            if pts.len() > 2 {
+                let n = pts.len() as f64;
+                let (mx, my) = (
+                    pts.iter().map(|p| p.0).sum::<f64>() / n,
+                    pts.iter().map(|p| p.1).sum::<f64>() / n,
+                );
+                let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+                for (x, y) in &pts {
+                    sxy += (x - mx) * (y - my);
+                    sxx += (x - mx) * (x - mx);
+                    syy += (y - my) * (y - my);
+                }
+                let r = sxy / (sxx * syy).sqrt().max(f64::MIN_POSITIVE);
+                let p = dir.join("feature_vs_roll.png");
+                line_plot(
+                    &p,
+                    &format!("Fig. 4: feature vs ψ_roll at the section (r = {r:.2})"),
+                    "feature x = Bᵀx^f",
+                    "ψ_roll (deg)",
+                    &[Series {
+                        name: "learning-phase sections",
+                        points: pts,
+                        band: None,
+                        color: BLUE,
+                        scatter: true,
+                    }],
+                    None,
+                )?;
+                written.push(p);
+            }
+        }
+    }
+    Ok(written)
+}
