@@ -10,16 +10,6 @@ use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// Two free UDP ports on loopback (bound, read, released).
-fn free_ports() -> (u16, u16) {
-    let a = UdpSocket::bind("127.0.0.1:0").unwrap();
-    let b = UdpSocket::bind("127.0.0.1:0").unwrap();
-    (
-        a.local_addr().unwrap().port(),
-        b.local_addr().unwrap().port(),
-    )
-}
-
 /// A launch file: robot-emu + hw-bridge + servo (or only the bridge), in `mode`.
 fn hw_launch(
     dir: &Path,
@@ -123,7 +113,7 @@ fn member_pids(state_dir: &Path, group: &str, n: usize) -> Vec<(String, i32)> {
 fn stepping_over_the_bridge_keeps_stepping_for_30_s_like_the_sim() {
     let dir = temp_dir("hwstep");
     let group = unique_group("hwstep");
-    let lf = hw_launch(&dir, &group, "lockstep", free_ports(), true, false);
+    let lf = hw_launch(&dir, &group, "lockstep", free_udp_ports(), true, false);
     let out = dir.join("hw");
     let hw = launch_and_wait(&lf, &out, "30");
     assert_eq!(hw["status"], "ok");
@@ -169,7 +159,7 @@ fn stepping_over_the_bridge_keeps_stepping_for_30_s_like_the_sim() {
 fn killing_the_servo_brings_damping_within_the_watchdog_and_estop_is_confirmed() {
     let dir = temp_dir("hwdog");
     let group = unique_group("hwdog");
-    let lf = hw_launch(&dir, &group, "realtime", free_ports(), true, true);
+    let lf = hw_launch(&dir, &group, "realtime", free_udp_ports(), true, true);
     let out = dir.join("run");
     let state_dir = dir.join("state");
     let mut sup = cb(&[
@@ -234,7 +224,7 @@ fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_brid
     use rand::{Rng, SeedableRng};
     let dir = temp_dir("hwfuzz");
     let group = unique_group("hwfuzz");
-    let (robot_port, bridge_port) = free_ports();
+    let (robot_port, bridge_port) = free_udp_ports();
     let lf = hw_launch(
         &dir,
         &group,

@@ -154,3 +154,13 @@ pub fn wait_members_alive(
     }
     false
 }
+
+/// Two free UDP ports on loopback (bound, read, released).
+pub fn free_udp_ports() -> (u16, u16) {
+    let a = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    let b = std::net::UdpSocket::bind("127.0.0.1:0").expect("bind");
+    (
+        a.local_addr().expect("addr").port(),
+        b.local_addr().expect("addr").port(),
+    )
+}

@@ -182,3 +182,87 @@ optional = true
     assert!(sections_after.len() >= 5, "the robot stopped stepping");
     assert!(sections_after.iter().all(|s| s.fallen == 0), "it fell");
 }
+
+#[test]
+fn a_group_run_with_the_learner_is_reproducible_and_the_same_over_the_bridge() {
+    // The learner's answer holds its section's tick (lockstep), so a whole run (exploration,
+    // KDR fit, trials with resets) repeats exactly; the bridge carries every bit, so the
+    // emulated robot gives the same run as the sim.
+    let dir = temp_dir("repro");
+    let learner = r#"
+[[member]]
+name = "servo"
+binary = "cb-servo"
+args = ["--params", "assets/params/stepping.toml"]
+after = ["ROBOT"]
+
+[[member]]
+name = "learner"
+binary = "cb-learner"
+args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "3"]
+after = ["servo"]
+clock_master = true
+"#;
+    let sim = format!(
+        "group = \"{}\"\nmode = \"lockstep\"\n\n[[member]]\nname = \"sim\"\nbinary = \"cb-sim\"\nclock_master = true\n{}",
+        unique_group("reprosim"),
+        learner.replace("ROBOT", "sim")
+    );
+    let (robot, bridge) = free_udp_ports();
+    let hw = format!(
+        r#"group = "{}"
+mode = "lockstep"
+
+[[member]]
+name = "robot-emu"
+binary = "cb-robot-emu"
+args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"]
+clock_master = true
+
+[[member]]
+name = "hw-bridge"
+binary = "cb-hw-bridge"
+args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"]
+after = ["robot-emu"]
+{}"#,
+        unique_group("reprohw"),
+        learner.replace("ROBOT", "hw-bridge")
+    );
+    let mut outs = Vec::new();
+    for (name, text) in [("sim", sim), ("hw", hw)] {
+        let lf = dir.join(format!("{name}.toml"));
+        std::fs::write(&lf, text).unwrap();
+        let out = dir.join(name);
+        let o = run(cb(&[
+            "launch",
+            lf.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ]));
+        assert!(o.status.success(), "{name} run failed");
+        assert!(
+            !String::from_utf8_lossy(&o.stderr).contains("no answer from the learner"),
+            "the servo gave up waiting for the learner"
+        );
+        outs.push(out);
+    }
+    let read = |o: &std::path::Path, f: &str| std::fs::read_to_string(o.join(f)).unwrap();
+    let curve = read(&outs[0], "learning_curve.csv");
+    assert_eq!(curve.lines().count(), 4, "3 trials: {curve}");
+    assert_eq!(curve, read(&outs[1], "learning_curve.csv"));
+    let sections = read(&outs[0], "sections.csv");
+    assert!(
+        sections.lines().count() > 40,
+        "{} sections",
+        sections.lines().count()
+    );
+    assert_eq!(
+        sections,
+        read(&outs[1], "sections.csv"),
+        "section by section (tick, ψ_roll, amplitude, reward, feature)"
+    );
+    for o in &outs {
+        assert!(o.join("learning_curve.png").is_file() && o.join("section_psi_roll.png").is_file());
+    }
+}

@@ -383,8 +383,15 @@ impl<T: Payload> Subscriber<T> {
         self.received
     }
 
-    /// Whether any publisher is connected... approximated by whether samples are queued.
+    /// Whether samples are queued.
     pub fn has_samples(&self) -> bool {
         self.inner.has_samples().unwrap_or(false)
+    }
+
+    /// Publisher ports connected to this topic now (a dead process's stay counted until its
+    /// node is cleaned up: the supervisor does that when a member dies).
+    pub fn publishers(&self) -> usize {
+        use iceoryx2::service::port_factory::PortFactory as _;
+        self._service.dynamic_config().number_of_publishers()
     }
 }

@@ -544,6 +544,9 @@ impl Supervisor {
                     self.spawn(i)?;
                     self.event(&name, "restarted", format!("{n}/{}", spec.restart_limit));
                 } else if spec.optional {
+                    // Its ports go, so peers that watch for a publisher (the servo waiting for
+                    // the learner in lockstep) see it is gone.
+                    let _ = remove_stale_resources(&self.prefix);
                     self.event(
                         "group",
                         "continuing",

@@ -27,8 +27,9 @@ const IDLE_READ_NS: u64 = 1_000_000;
 /// Default watchdog in realtime mode, ms (see `BridgeConfig::default`).
 const WATCHDOG_MS_REALTIME: f64 = 5.0;
 /// Default watchdog in lockstep mode, ms of wall time (chosen here: robot time is virtual
-/// there, and a busy machine may hold the servo for tens of ms without anything being wrong).
-const WATCHDOG_MS_LOCKSTEP: f64 = 250.0;
+/// there, and the servo holds a tick for up to 10 s while the learner answers a section, e.g.
+/// during its KDR fit).
+const WATCHDOG_MS_LOCKSTEP: f64 = 15_000.0;
 /// While a state waits for its command: busy-spin this long, ns (chosen here, as
 /// `cb_runtime::lockstep::REALTIME_SPIN_NS`)...
 const AWAIT_SPIN_NS: u64 = 2_000;
@@ -104,7 +105,7 @@ struct Args {
     /// URDF whose joint and effort limits clamp the commands (default: the embedded CB).
     #[arg(long)]
     urdf: Option<PathBuf>,
-    /// Command watchdog, ms (default 5 in realtime mode, 250 of wall time in lockstep).
+    /// Command watchdog, ms (default 5 in realtime mode, 15 000 of wall time in lockstep).
     #[arg(long)]
     watchdog_ms: Option<f64>,
     /// Damping gain of safe commands, N·m·s/rad.
@@ -200,6 +201,13 @@ fn main() -> Result<()> {
         }
         while let Some(c) = command_sub.receive()? {
             busy = true;
+            // Requests go out before the command that follows them: a reset the learner asked
+            // for before the servo's command of that tick was published reaches the robot
+            // first, as it reaches the sim (so lockstep runs are the same on both). Drained
+            // here, after the command was seen, the request is certain to be queued already.
+            while let Some(r) = control_sub.receive()? {
+                hw.request(last_tick, &r)?;
+            }
             if let Some(w) = core.on_command(&c, monotonic_ns()) {
                 hw.write(&w)?;
                 if w.sensor_stamp_ns != 0 {
@@ -207,11 +215,11 @@ fn main() -> Result<()> {
                 }
             }
         }
+        while let Some(r) = control_sub.receive()? {
+            hw.request(last_tick, &r)?;
+        }
         while let Some(e) = estop_sub.receive()? {
             core.set_estop(e.engage == estop_command::ENGAGE);
-        }
-        while let Some(c) = control_sub.receive()? {
-            hw.request(last_tick, &c)?;
         }
         if let Some(w) = core.poll(monotonic_ns()) {
             hw.write(&w)?;

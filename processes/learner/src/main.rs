@@ -41,6 +41,9 @@ struct Args {
     /// Reset perturbation, rad (standard deviation of the joint offsets).
     #[arg(long, default_value_t = 0.01)]
     perturbation: f64,
+    /// Exploration samples before the feature is fitted (the paper's 200).
+    #[arg(long, default_value_t = 200)]
+    explore: usize,
 }
 
 fn main() -> Result<()> {
@@ -72,7 +75,14 @@ fn main() -> Result<()> {
             );
             l
         }
-        _ => Learner::new(LearnerConfig::new(task, features, args.seed)),
+        _ => {
+            let mut cfg = LearnerConfig::new(task, features, args.seed);
+            if args.explore < 10 {
+                anyhow::bail!("--explore {}: at least 10 samples", args.explore);
+            }
+            cfg.n_explore = args.explore;
+            Learner::new(cfg)
+        }
     };
     // One row per section answered, for the run folder's plots (`cb launch` draws them).
     let mut section_log = match &env.out {

@@ -1,13 +1,17 @@
 //! `cb-servo`: the 1 kHz servo process.
 //!
-//! * lockstep: driven by each sensor sample; answers every one with a joint command.
+//! * lockstep: driven by each sensor sample; answers every one with a joint command. At a
+//!   Poincaré section it holds the tick until the learner (when one publishes policy commands)
+//!   has answered that section, at most 10 s: the amplitude and any reset land on the same tick
+//!   in every run.
 //! * realtime: its own absolute-deadline 1 kHz loop, in phase with the sim: it wakes
 //!   `--lead-us` before the sim's expected publication, waits for that sensor state (at most
 //!   0.4 ms; none for more than 5 ticks, or non-finite data: safe mode) and publishes the
 //!   command at once. At exit it writes `latency-<member>.json` into the run folder.
 //!
 //! Every tick it also publishes the oscillator state, and at each Poincaré section a section
-//! sample. It applies the newest policy command it holds and never waits for the learner.
+//! sample. It applies the newest policy command it holds; in realtime it never waits for the
+//! learner.
 
 use anyhow::{Context, Result};
 use cb_runtime::lockstep::{wait_for, WaitPolicy};
@@ -25,6 +29,10 @@ use std::path::PathBuf;
 /// Realtime: longest wait for the sensor state of a period, ns (chosen here: past it the servo
 /// steps on stale data and counts a timeout; five in a row enter safe mode).
 const SENSOR_WAIT_NS: u64 = 400_000;
+
+/// Lockstep: longest wait for the learner's answer to a section, ns of wall time (chosen here:
+/// well above its KDR fit, ~1–2 s, the slowest answer it gives).
+const LEARNER_WAIT_NS: u64 = 10_000_000_000;
 
 /// Realtime: largest phase correction per cycle, ns (chosen here: follows the sim's phase
 /// within a few ms after a start or a hiccup, and ignores a single late publication).
@@ -97,6 +105,8 @@ fn main() -> Result<()> {
             let policy = WaitPolicy::from_env();
             let mut meter = CycleMeter::new();
             let mut last: Option<(u64, ServoOutput)> = None;
+            // Set when the learner did not answer a section: then sections no longer wait.
+            let mut learner_silent = false;
             while !signals::terminate_requested() {
                 let got = wait_for(
                     &policy,
@@ -114,10 +124,49 @@ fn main() -> Result<()> {
                     meter.start();
                     if let Some(p) = policy_sub.latest()? {
                         servo.set_policy(p);
+                        learner_silent = false;
                     }
                     let out = servo.step(Some(&s));
-                    ports.publish(&out, s.header.tick)?;
-                    last = Some((s.header.tick, out));
+                    let tick = s.header.tick;
+                    match out.section {
+                        // Lockstep: a section holds the tick until the learner has answered,
+                        // so its amplitude (and a reset it asks for) lands on the same tick in
+                        // every run: group runs are reproducible.
+                        Some(sec) if !learner_silent && policy_sub.publishers() > 0 => {
+                            ports.oscillator.publish(out.oscillator, tick)?;
+                            ports.section.publish(sec, tick)?;
+                            let t0 = cb_runtime::clock::monotonic_ns();
+                            let answer = wait_for(
+                                &policy,
+                                || match policy_sub.receive() {
+                                    Ok(Some(p)) if p.header.tick == tick => Some(Some(p)),
+                                    Ok(Some(p)) => {
+                                        servo.set_policy(p);
+                                        None
+                                    }
+                                    // The learner is gone (its ports were cleaned up).
+                                    Ok(None) if policy_sub.publishers() == 0 => Some(None),
+                                    Ok(None) => None,
+                                    Err(_) => Some(None),
+                                },
+                                |waited| waited > LEARNER_WAIT_NS || signals::terminate_requested(),
+                            );
+                            match answer.flatten() {
+                                Some(p) => servo.set_policy(p),
+                                None => {
+                                    learner_silent = true;
+                                    eprintln!(
+                                        "[{}] no answer from the learner to the section at tick {tick} within {:.1} s: not waiting for it again until it speaks",
+                                        env.member,
+                                        (cb_runtime::clock::monotonic_ns() - t0) as f64 / 1e9
+                                    );
+                                }
+                            }
+                            ports.command.publish(out.command, tick)?;
+                        }
+                        _ => ports.publish(&out, tick)?,
+                    }
+                    last = Some((tick, out));
                     meter.end();
                     ticks += 1;
                     if ticks.is_multiple_of(1000) {
