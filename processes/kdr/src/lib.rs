@@ -338,6 +338,10 @@ pub const SIGMA_X_FACTOR: f64 = 0.5;
 /// examples/gsweep.rs).
 pub const GKDR_SIGMA_FACTOR: f64 = 1.0;
 
+/// Rows the low-rank route's gKDR start uses at most (chosen here: at N = 1000 the start then
+/// costs ~0.1 s instead of ~0.5 s, and the descent finds the same subspace).
+pub const GKDR_START_SAMPLES: usize = 500;
+
 /// gKDR's regularisation ε (chosen here: examples/gsweep.rs, best of 1e-6..1e-3 on N = 200,
 /// M = 10 synthetic problems).
 pub const GKDR_EPS: f64 = 1e-4;
@@ -522,6 +526,8 @@ pub fn descend(
     let mut step = 0.5;
     let mut iters = 0;
     let mut small = 0;
+    // The previous iterate and its tangent gradient, for the Barzilai–Borwein step.
+    let mut prev: Option<(DMatrix<f64>, DMatrix<f64>)> = None;
     for _ in 0..max_iter {
         iters += 1;
         let xi = tangent(&b, &g);
@@ -529,26 +535,50 @@ pub fn descend(
         if gn2.sqrt() < 1e-10 {
             break;
         }
-        // Backtracking: the step is relative to the gradient's size.
+        // Backtracking: the step is relative to the gradient's size. The first trial is the
+        // Barzilai–Borwein step α = ⟨s, s⟩/⟨s, y⟩ (s = B − B_prev, y = ξ − ξ_prev: a
+        // curvature estimate, so the first trial is usually accepted and the descent is far
+        // faster than with a remembered step; Wen & Yin 2013 use it on the Stiefel manifold),
+        // at most one unit of relative step.
         let scale = 1.0 / gn2.sqrt();
-        let mut t = step * 2.0;
+        let bb = prev.as_ref().and_then(|(bp, xp)| {
+            let s = &b - bp;
+            let yv = &xi - xp;
+            let sy = s.dot(&yv);
+            (sy > 0.0).then(|| s.norm_squared() / sy)
+        });
+        let mut t = match bb {
+            Some(alpha) => (alpha / scale).min(1.0),
+            None => step * 2.0,
+        };
         let mut accepted = None;
-        for _ in 0..20 {
+        for trial in 0..20 {
             let cand = orthonormalize(&(&b - &xi * (t * scale)));
-            let jc = obj.value(&cand);
+            // The first trial (usually accepted) computes the gradient with the value: one
+            // factorisation instead of two per iteration.
+            let (jc, gc) = if trial == 0 {
+                let (v, gr) = obj.value_and_gradient(&cand);
+                (v, Some(gr))
+            } else {
+                (obj.value(&cand), None)
+            };
             if jc <= j - 1e-4 * t * scale * gn2 {
-                accepted = Some((cand, jc));
+                accepted = Some((cand, jc, gc));
                 break;
             }
             t *= 0.5;
         }
-        let Some((bn, jn)) = accepted else {
+        let Some((bn, jn, gn)) = accepted else {
             break;
         };
         step = t;
         let rel = (j - jn) / j.abs().max(1e-300);
+        prev = Some((b, xi));
         b = bn;
-        let (jv, gv) = obj.value_and_gradient(&b);
+        let (jv, gv) = match gn {
+            Some(gr) => (jn, gr),
+            None => obj.value_and_gradient(&b),
+        };
         j = jv;
         g = gv;
         trace.push(j);
@@ -604,33 +634,41 @@ pub fn gkdr_standardized(
     let n = x.nrows();
     let m = x.ncols();
     let gx = gram(&sq_dists(x), sigma_x);
-    let gy = gram(&sq_dists(y), sigma_y);
     let mut a = gx.clone();
     for i in 0..n {
         a[(i, i)] += n as f64 * eps;
     }
-    let f = match a.cholesky() {
-        Some(ch) => {
-            let t = ch.solve(&gy);
-            ch.solve(&t.transpose())
-        }
+    // (G_X + NεI)⁻¹ G_Y (G_X + NεI)⁻¹ = C Cᵀ with C = (G_X + NεI)⁻¹ L_Y and G_Y ≈ L_Y L_Yᵀ
+    // (pivoted incomplete Cholesky to a relative 1e-10: exact to rounding, rank r ≪ N for a
+    // low-dimensional Y), so Σ_i Ξ_i F Ξ_iᵀ = Σ_i (Ξ_i C)(Ξ_i C)ᵀ costs O(N² M r), not O(N³ M).
+    let ly = lowrank::incomplete_cholesky_tol(y, None, sigma_y, 1e-10, n);
+    let c = match a.cholesky() {
+        Some(ch) => ch.solve(&ly),
         None => return random_projection(m, d, 0),
     };
-    // ∇_x k(x_j, x)|x_i = k(x_j, x_i)(x_j − x_i)/σ²: for each i an M×N matrix Ξ_i.
-    // Σ_i Ξ_i F Ξ_iᵀ; Ξ_i = (Xᵀ − x_i 1ᵀ) diag(k_i)/σ².
+    let r = c.ncols();
+    // ∇_x k(x_j, x)|x_i = k(x_j, x_i)(x_j − x_i)/σ²: Ξ_i = (Xᵀ − x_i 1ᵀ) diag(k_i)/σ², so
+    // Ξ_i C = (Xᵀ diag(k_i) C − x_i (k_iᵀ C))/σ².
     let s2 = sigma_x * sigma_x;
+    let kc = &gx * &c;
     let xt = x.transpose();
     let mut acc = DMatrix::<f64>::zeros(m, m);
-    let mut xi = DMatrix::<f64>::zeros(m, n);
+    let mut scaled = DMatrix::<f64>::zeros(n, r);
+    let mut xic = DMatrix::<f64>::zeros(m, r);
     for i in 0..n {
-        for j in 0..n {
-            let kij = gx[(i, j)] / s2;
-            for c in 0..m {
-                xi[(c, j)] = (xt[(c, j)] - xt[(c, i)]) * kij;
+        for k in 0..r {
+            for j in 0..n {
+                scaled[(j, k)] = gx[(i, j)] * c[(j, k)];
             }
         }
-        let xf = &xi * &f;
-        acc += &xf * xi.transpose();
+        xic.gemm(1.0 / s2, &xt, &scaled, 0.0);
+        for k in 0..r {
+            let w = kc[(i, k)] / s2;
+            for cc in 0..m {
+                xic[(cc, k)] -= x[(i, cc)] * w;
+            }
+        }
+        acc.gemm(1.0, &xic, &xic.transpose(), 1.0);
     }
     acc /= n as f64;
     let sym = (&acc + acc.transpose()) * 0.5;
@@ -680,9 +718,21 @@ pub fn fit(
         .unwrap_or(SIGMA_X_FACTOR * med_x * (d as f64 / m as f64).sqrt());
     let sigma_y = opts.sigma_y.unwrap_or_else(|| median_distance(&ys));
     let eps = opts.eps;
+    let lowrank = opts.lowrank_from > 0 && x.nrows() >= opts.lowrank_from;
+    // The low-rank route starts from gKDR on an evenly spaced subset of at most
+    // GKDR_START_SAMPLES rows: gKDR is O(N² M r) and only has to find the basin.
+    let (gx, gy) = if lowrank && xs.nrows() > GKDR_START_SAMPLES && opts.method == Method::Kdr {
+        let step = xs.nrows() as f64 / GKDR_START_SAMPLES as f64;
+        let rows: Vec<usize> = (0..GKDR_START_SAMPLES)
+            .map(|i| (i as f64 * step) as usize)
+            .collect();
+        (xs.select_rows(&rows), ys.select_rows(&rows))
+    } else {
+        (xs.clone(), ys.clone())
+    };
     let g0 = match opts.sigma_x {
-        Some(s) => gkdr_standardized(&xs, &ys, d, s, sigma_y, eps),
-        None => gkdr_iterative(&xs, &ys, d, GKDR_SIGMA_FACTOR, sigma_y, GKDR_EPS),
+        Some(s) => gkdr_standardized(&gx, &gy, d, s, sigma_y, eps),
+        None => gkdr_iterative(&gx, &gy, d, GKDR_SIGMA_FACTOR, sigma_y, GKDR_EPS),
     };
     if opts.method == Method::Gkdr || d == m {
         let obj = Objective::new(xs, us.as_ref(), &ys, sigma_x, sigma_y, eps);
@@ -697,7 +747,6 @@ pub fn fit(
             iterations: 0,
         });
     }
-    let lowrank = opts.lowrank_from > 0 && x.nrows() >= opts.lowrank_from;
     let mut starts = vec![g0];
     for r in 0..opts.restarts {
         starts.push(random_projection(
@@ -707,34 +756,48 @@ pub fn fit(
         ));
     }
     let stages = opts.anneal_stages.max(1);
-    let mut best: Option<(DMatrix<f64>, f64, Vec<f64>)> = None;
-    let mut total_iters = 0;
-    for b0 in starts {
-        let mut b = b0;
-        let mut last = (0.0, Vec::new());
-        for st in 0..stages {
-            let frac = if stages == 1 {
-                1.0
-            } else {
-                st as f64 / (stages - 1) as f64
-            };
-            let factor = opts.anneal_start.max(1.0).powf(1.0 - frac);
-            let s = sigma_x * factor;
-            let (bn, j, trace, it) = if lowrank {
-                let obj =
-                    lowrank::LowRankObjective::new(xs.clone(), us.as_ref(), &ys, s, sigma_y, eps);
-                descend(&obj, b.clone(), opts.max_iter, opts.tol)
-            } else {
-                let obj = Objective::new(xs.clone(), us.as_ref(), &ys, s, sigma_y, eps);
-                descend(&obj, b.clone(), opts.max_iter, opts.tol)
-            };
-            total_iters += it;
-            b = bn;
-            last = (j, trace);
+    let width = |st: usize| {
+        let frac = if stages == 1 {
+            1.0
+        } else {
+            st as f64 / (stages - 1) as f64
+        };
+        sigma_x * opts.anneal_start.max(1.0).powf(1.0 - frac)
+    };
+    // Early (wide) stages only find the basin: a third of the iterations each. Every start
+    // runs the first stage; only the best of them goes on through the narrower ones (the
+    // wide objective is smooth enough to rank the starts, and the later stages cost the most).
+    let early_iter = (opts.max_iter / 3).max(1);
+    let run = |b: DMatrix<f64>, st: usize| {
+        let s = width(st);
+        let it = if st + 1 == stages {
+            opts.max_iter
+        } else {
+            early_iter
+        };
+        if lowrank {
+            let obj = lowrank::LowRankObjective::new(xs.clone(), us.as_ref(), &ys, s, sigma_y, eps);
+            descend(&obj, b, it, opts.tol)
+        } else {
+            let obj = Objective::new(xs.clone(), us.as_ref(), &ys, s, sigma_y, eps);
+            descend(&obj, b, it, opts.tol)
         }
-        let better = best.as_ref().is_none_or(|(_, bj, _)| last.0 < *bj);
-        if better {
-            best = Some((b, last.0, last.1));
+    };
+    let mut total_iters = 0;
+    let mut first: Option<(DMatrix<f64>, f64, Vec<f64>)> = None;
+    for b0 in starts {
+        let (bn, j, trace, it) = run(b0, 0);
+        total_iters += it;
+        if first.as_ref().is_none_or(|(_, bj, _)| j < *bj) {
+            first = Some((bn, j, trace));
+        }
+    }
+    let mut best = first;
+    for st in 1..stages {
+        if let Some((b, _, _)) = best.take() {
+            let (bn, j, trace, it) = run(b, st);
+            total_iters += it;
+            best = Some((bn, j, trace));
         }
     }
     let (b, objective, trace) = best.ok_or_else(|| KdrError::BadOption("no start".into()))?;

@@ -4,15 +4,16 @@
 //! K_Z ≈ G Gᵀ and K_Y ≈ F Fᵀ (rank r, stopping at a relative residual of
 //! [`ICHOL_TOL`] or [`MAX_RANK`] columns). With G̃ = HG, F̃ = HF and λ = Nε,
 //! (G̃G̃ᵀ + λI)⁻¹ = (I − G̃(λI + G̃ᵀG̃)⁻¹G̃ᵀ)/λ, so J = Tr[F̃ᵀ R F̃] costs O(N r²). The gradient
-//! uses the same R on the exact Gram matrix's elementwise product, O(N²(d + r)).
+//! uses the same R and the same factor of K_Z, never forming an N×N matrix: O(N r_y r_z d).
 
 use crate::{sq_dists, ObjectiveFn};
+
 use nalgebra::DMatrix;
 
 /// Relative trace residual at which the incomplete Cholesky stops (chosen here).
-pub const ICHOL_TOL: f64 = 1e-4;
+pub const ICHOL_TOL: f64 = 1e-5;
 /// Largest rank of a factor (chosen here).
-pub const MAX_RANK: usize = 120;
+pub const MAX_RANK: usize = 200;
 
 /// Pivoted incomplete Cholesky of the Gaussian Gram matrix of the rows of `z` (plus squared
 /// distances `extra_d2(i, j)` added inside the exponent): G with K ≈ G Gᵀ.
@@ -59,13 +60,16 @@ pub fn incomplete_cholesky_tol(
             break;
         }
         let sq = dp.sqrt();
-        let mut col = vec![0.0; n];
-        for i in 0..n {
-            let mut v = kernel(i, p);
-            for g in &cols {
-                v -= g[i] * g[p];
+        let mut col: Vec<f64> = (0..n).map(|i| kernel(i, p)).collect();
+        // Column by column (contiguous, vectorised), not row by row across the columns.
+        for g in &cols {
+            let gp = g[p];
+            for (c, gi) in col.iter_mut().zip(g) {
+                *c -= gi * gp;
             }
-            col[i] = v / sq;
+        }
+        for c in &mut col {
+            *c /= sq;
         }
         for i in 0..n {
             diag[i] = (diag[i] - col[i] * col[i]).max(0.0);
@@ -119,12 +123,13 @@ impl LowRankObjective {
         }
     }
 
-    /// R F̃ with R = (K_Zc + λI)⁻¹ by Woodbury, and the centred factor G̃.
+    /// R F̃ with R = (K_Zc + λI)⁻¹ by Woodbury, and the uncentred factor P (K_Z ≈ P Pᵀ).
     fn r_f(&self, b: &DMatrix<f64>) -> Option<(DMatrix<f64>, DMatrix<f64>)> {
         let n = self.x.nrows();
         let lambda = n as f64 * self.eps;
         let z = &self.x * b;
-        let g = center_columns(&incomplete_cholesky(&z, self.u_d2.as_ref(), self.sigma_x));
+        let p = incomplete_cholesky(&z, self.u_d2.as_ref(), self.sigma_x);
+        let g = center_columns(&p);
         let r = g.ncols();
         let mut s = g.transpose() * &g;
         for i in 0..r {
@@ -133,7 +138,7 @@ impl LowRankObjective {
         let ch = s.cholesky()?;
         let gtf = g.transpose() * &self.f;
         let rf = (&self.f - &g * ch.solve(&gtf)) / lambda;
-        Some((rf, g))
+        Some((rf, p))
     }
 }
 
@@ -146,18 +151,43 @@ impl ObjectiveFn for LowRankObjective {
     }
 
     fn value_and_gradient(&self, b: &DMatrix<f64>) -> (f64, DMatrix<f64>) {
-        let Some((rf, _)) = self.r_f(b) else {
+        let Some((rf, p)) = self.r_f(b) else {
             return (f64::INFINITY, DMatrix::zeros(b.nrows(), b.ncols()));
         };
         let j = (self.f.transpose() * &rf).trace();
-        // G = R K_Yc R = (R F̃)(R F̃)ᵀ; W = (H G H) ∘ K; ∂J/∂B = (2/σ²) Xᵀ L X B.
-        let gm = &rf * rf.transpose();
-        let z = &self.x * b;
-        let mut d2 = sq_dists(&z);
-        if let Some(u) = &self.u_d2 {
-            d2 += u;
+        // G = R K_Yc R = (R F̃)(R F̃)ᵀ, so H G H = Q Qᵀ with Q = H R F̃; and K ≈ P Pᵀ. Then
+        // W = (H G H) ∘ K = Σ_ab (q_a ∘ p_b)(q_a ∘ p_b)ᵀ and W u = Σ_a q_a ∘ (P (Pᵀ (q_a ∘ u))):
+        // the Laplacian L = diag(W 1) − W is applied to X B without any N×N matrix,
+        // O(N r_y r_z d) instead of O(N² (r_y + d)). ∂J/∂B = (2/σ²) Xᵀ L X B.
+        let q = center_columns(&rf);
+        let v = &self.x * b;
+        let n = v.nrows();
+        let mut cols = DMatrix::<f64>::zeros(n, v.ncols() + 1);
+        cols.column_mut(0).fill(1.0);
+        cols.columns_mut(1, v.ncols()).copy_from(&v);
+        let mut wu = DMatrix::<f64>::zeros(n, cols.ncols());
+        let mut qu = DMatrix::<f64>::zeros(n, cols.ncols());
+        for a in 0..q.ncols() {
+            for c in 0..cols.ncols() {
+                for i in 0..n {
+                    qu[(i, c)] = q[(i, a)] * cols[(i, c)];
+                }
+            }
+            let ppq = &p * (p.transpose() * &qu);
+            for c in 0..cols.ncols() {
+                for i in 0..n {
+                    wu[(i, c)] += q[(i, a)] * ppq[(i, c)];
+                }
+            }
         }
-        let k = crate::gram(&d2, self.sigma_x);
-        (j, crate::kernel_gradient(&self.x, &gm, &k, b, self.sigma_x))
+        // L V = diag(W 1) V − W V.
+        let mut lv = DMatrix::<f64>::zeros(n, v.ncols());
+        for c in 0..v.ncols() {
+            for i in 0..n {
+                lv[(i, c)] = wu[(i, 0)] * v[(i, c)] - wu[(i, c + 1)];
+            }
+        }
+        let grad = (self.x.transpose() * lv) * (2.0 / (self.sigma_x * self.sigma_x));
+        (j, grad)
     }
 }

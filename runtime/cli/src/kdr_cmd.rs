@@ -175,24 +175,37 @@ pub fn run(
 }
 
 /// Synthetic data of the paper's sizes: x ~ N(0, I_M), y = f(b₁ᵀx, …) + noise.
-fn synthetic(n: usize, m: usize, seed: u64) -> (DMatrix<f64>, DMatrix<f64>) {
+/// Benchmark data: x ~ N(0, I_m), y = 2 sin(z₁) + 0.5 z₂² (+ 0.8 z₃ with a 3-D truth) + noise,
+/// z = Bᵀx; returns (x, y, B).
+fn synthetic(
+    n: usize,
+    m: usize,
+    seed: u64,
+    truth: usize,
+) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let x = DMatrix::from_fn(n, m, |_, _| StandardNormal.sample(&mut rng));
-    let b = random_projection(m, 2, seed + 1);
+    let b = random_projection(m, truth, seed + 1);
     let z = &x * &b;
     let y = DMatrix::from_fn(n, 1, |r, _| {
         let e: f64 = StandardNormal.sample(&mut rng);
-        2.0 * z[(r, 0)].sin() + 0.5 * z[(r, 1)].powi(2) + 0.1 * e
+        let third = if truth >= 3 { 0.8 * z[(r, 2)] } else { 0.0 };
+        2.0 * z[(r, 0)].sin() + 0.5 * z[(r, 1)].powi(2) + third + 0.1 * e
     });
-    (x, y)
+    (x, y, b)
 }
 
+/// Fit time, s, and B in x's own coordinates.
 fn time_fit(x: &DMatrix<f64>, y: &DMatrix<f64>, opts: &KdrOptions) -> Result<(f64, DMatrix<f64>)> {
     let t0 = Instant::now();
     let f = fit(x, y, None, opts)?;
-    Ok((t0.elapsed().as_secs_f64(), f.b))
+    let t = t0.elapsed().as_secs_f64();
+    let b = DMatrix::from_fn(f.b.nrows(), f.b.ncols(), |r, c| {
+        f.b[(r, c)] / f.x_map.scale[r]
+    });
+    Ok((t, b))
 }
 
 /// Times the numpy reference (`runtime/cli/bench/kdr_numpy.py`) on the same data, if numpy is
@@ -220,7 +233,7 @@ fn numpy_time(x: &DMatrix<f64>, y: &DMatrix<f64>, d: usize, dir: &Path) -> Optio
 pub fn bench(as_json: bool) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("cb-bench-kdr-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let (x200, y200) = synthetic(200, 26, 1);
+    let (x200, y200, _) = synthetic(200, 26, 1, 2);
     let exact = |d| KdrOptions {
         dim: d,
         lowrank_from: 0,
@@ -231,7 +244,9 @@ pub fn bench(as_json: bool) -> Result<()> {
     let np3 = numpy_time(&x200, &y200, 3, &dir);
     let mut big = Vec::new();
     for n in [1000usize, 2000] {
-        let (x, y) = synthetic(n, 26, 2);
+        // A 3-D central subspace, so that d = 3 is identifiable and both routes' errors
+        // against the truth mean something.
+        let (x, y, truth) = synthetic(n, 26, 2, 3);
         // Both routes get the same budget (one start, one width, 15 iterations): the exact
         // route's O(N³) solve makes a full fit at N = 2000 take minutes.
         let budget = KdrOptions {
@@ -251,7 +266,11 @@ pub fn bench(as_json: bool) -> Result<()> {
             ..budget
         };
         let (te, be) = time_fit(&x, &y, &ex)?;
-        big.push((n, tl, te, cb_kdr::subspace_distance(&bl, &be)));
+        let (el, ee) = (
+            cb_kdr::subspace_distance(&bl, &truth),
+            cb_kdr::subspace_distance(&be, &truth),
+        );
+        big.push((n, tl, te, el, ee, cb_kdr::subspace_distance(&bl, &be)));
     }
     let _ = std::fs::remove_dir_all(&dir);
     let v = json!({
@@ -262,11 +281,17 @@ pub fn bench(as_json: bool) -> Result<()> {
         "fit_s_n1000_d3": big[0].1,
         "exact_fit_s_n1000_d3": big[0].2,
         "lowrank_speedup_n1000": big[0].2 / big[0].1,
-        "lowrank_subspace_gap_n1000": big[0].3,
+        "lowrank_subspace_error_n1000": big[0].3,
+        "exact_subspace_error_n1000": big[0].4,
+        "lowrank_subspace_gap_n1000": (big[0].3 - big[0].4).abs(),
+        "lowrank_exact_distance_n1000": big[0].5,
         "fit_s_n2000_d3": big[1].1,
         "exact_fit_s_n2000_d3": big[1].2,
         "lowrank_speedup_n2000": big[1].2 / big[1].1,
-        "lowrank_subspace_gap_n2000": big[1].3,
+        "lowrank_subspace_error_n2000": big[1].3,
+        "exact_subspace_error_n2000": big[1].4,
+        "lowrank_subspace_gap_n2000": (big[1].3 - big[1].4).abs(),
+        "lowrank_exact_distance_n2000": big[1].5,
     });
     if as_json {
         println!("{}", serde_json::to_string(&v)?);
@@ -280,8 +305,12 @@ pub fn bench(as_json: bool) -> Result<()> {
                 n / t3
             ))
         );
-        for (n, tl, te, gap) in &big {
-            println!("  N = {n}, d = 3: low-rank {tl:.3} s, exact {te:.3} s ({:.1}x), subspace gap {gap:.4}", te / tl);
+        for (n, tl, te, el, ee, between) in &big {
+            println!(
+                "  N = {n}, d = 3: low-rank {tl:.3} s, exact {te:.3} s ({:.1}x); subspace error vs the truth: low-rank {el:.4}, exact {ee:.4} (gap {:.4}); between the two {between:.4}",
+                te / tl,
+                (el - ee).abs()
+            );
         }
     }
     let _ = stats::header;
