@@ -50,7 +50,7 @@ def qf(a):
 
 def descend(x, kyc, b, s, eps, iters=60, tol=1e-6):
     j, g = objective(x, kyc, b, s, eps, True)
-    step, small = 0.5, 0
+    step, small, prev = 0.5, 0, None
     for _ in range(iters):
         btg = b.T @ g
         xi = g - b @ ((btg + btg.T) / 2)
@@ -58,10 +58,18 @@ def descend(x, kyc, b, s, eps, iters=60, tol=1e-6):
         if gn < 1e-10:
             break
         t = step * 2
-        ok = False
-        for _ in range(20):
+        if prev is not None:
+            sv, yv = b - prev[0], xi - prev[1]
+            sy = float(np.sum(sv * yv))
+            if sy > 0:
+                t = min(float(np.sum(sv * sv)) / sy * gn, 1.0)
+        ok, gc = False, None
+        for trial in range(20):
             c = qf(b - xi * (t / gn))
-            jc = objective(x, kyc, c, s, eps)
+            if trial == 0:
+                jc, gc = objective(x, kyc, c, s, eps, True)
+            else:
+                jc, gc = objective(x, kyc, c, s, eps), None
             if jc <= j - 1e-4 * t / gn * gn * gn:
                 ok = True
                 break
@@ -70,8 +78,12 @@ def descend(x, kyc, b, s, eps, iters=60, tol=1e-6):
             break
         step = t
         rel = (j - jc) / abs(j)
+        prev = (b, xi)
         b = c
-        j, g = objective(x, kyc, b, s, eps, True)
+        if gc is None:
+            j, g = objective(x, kyc, b, s, eps, True)
+        else:
+            j, g = jc, gc
         small = small + 1 if rel < tol else 0
         if small >= 2:
             break
@@ -93,12 +105,13 @@ def main():
     best = None
     for _ in range(3):
         b = qf(rng.standard_normal((m, d)))
-        for st in range(3):
-            f = 3.0 ** (1 - st / 2)
-            b, j = descend(x, kyc, b, sx * f, 1e-3)
+        b, j = descend(x, kyc, b, sx * 3.0, 1e-3, iters=20)
         if best is None or j < best[1]:
             best = (b, j)
-    print(json.dumps({"fit_s": time.perf_counter() - t0, "objective": float(best[1])}))
+    b = best[0]
+    b, j = descend(x, kyc, b, sx * 3.0 ** 0.5, 1e-3, iters=20)
+    b, j = descend(x, kyc, b, sx, 1e-3, iters=60)
+    print(json.dumps({"fit_s": time.perf_counter() - t0, "objective": float(j)}))
 
 
 if __name__ == "__main__":

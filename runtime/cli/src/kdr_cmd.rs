@@ -216,7 +216,11 @@ fn numpy_time(x: &DMatrix<f64>, y: &DMatrix<f64>, d: usize, dir: &Path) -> Optio
     let yp = dir.join("y.csv");
     write_csv(&xp, None, x).ok()?;
     write_csv(&yp, None, y).ok()?;
+    // One core, like the Rust fit: numpy's BLAS would otherwise use every core.
     let o = std::process::Command::new("python3")
+        .env("OMP_NUM_THREADS", "1")
+        .env("OPENBLAS_NUM_THREADS", "1")
+        .env("MKL_NUM_THREADS", "1")
         .arg(&script)
         .arg(&xp)
         .arg(&yp)
