@@ -8,6 +8,7 @@
 //! * [`launch`] and [`supervisor`]: the process group.
 //! * [`member`]: what a member reads from its supervisor, and its heartbeat.
 //! * [`lockstep`]: how a lockstep member waits for its input.
+//! * [`robot`]: the ports of the member that stands for the robot (sim or hardware bridge).
 
 #![deny(missing_docs)]
 
@@ -20,6 +21,7 @@ pub mod member;
 pub mod monitor;
 pub mod periodic;
 pub mod report;
+pub mod robot;
 pub mod rt;
 pub mod signals;
 pub mod supervisor;

@@ -14,9 +14,7 @@ use cb_runtime::clock::monotonic_ns;
 use cb_runtime::member::Heartbeater;
 use cb_runtime::periodic::CycleMeter;
 use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
-use cb_shm_types::{
-    estop_command, member_state, EStop, JointCommand, LoopStats, SensorState, SimControl,
-};
+use cb_shm_types::{estop_command, member_state};
 use clap::Parser;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -146,11 +144,13 @@ fn main() -> Result<()> {
         eprintln!("[{}] {w}", env.member);
     }
     let ctx = env.connect().context("joining the group")?;
-    let mut sensor_pub = ctx.publisher::<SensorState>()?;
-    let mut stats_pub = ctx.publisher::<LoopStats>()?;
-    let mut command_sub = ctx.subscriber::<JointCommand>(64)?;
-    let mut control_sub = ctx.subscriber::<SimControl>(64)?;
-    let mut estop_sub = ctx.subscriber::<EStop>(64)?;
+    let cb_runtime::robot::RobotSourcePorts {
+        sensor: mut sensor_pub,
+        stats: mut stats_pub,
+        command: mut command_sub,
+        control: mut control_sub,
+        estop: mut estop_sub,
+    } = cb_runtime::robot::RobotSourcePorts::open(&ctx)?;
     let mut hb = Heartbeater::new(&ctx)?;
     // Bound last, right before the loop: states the robot sends earlier are refused by the
     // kernel (counted as its send errors) instead of queuing up as stale data.

@@ -20,8 +20,8 @@ use cb_runtime::lockstep::REALTIME_SPIN_NS;
 use cb_runtime::member::Heartbeater;
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
 use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
-use cb_shm_types::{member_state, sim_command, LoopStats, SensorState, SimControl, N_JOINTS};
-use cb_sim::{Model, Sim, SimConfig};
+use cb_shm_types::{member_state, LoopStats, SimControl, N_JOINTS};
+use cb_sim::Sim;
 use clap::Parser;
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -104,34 +104,17 @@ impl Received {
     }
 }
 
-fn reset(sim: &mut Sim, c: &SimControl) -> Result<Option<SensorState>> {
-    if c.command != sim_command::RESET {
-        return Ok(None);
-    }
-    let p = if c.perturbation.is_finite() {
-        c.perturbation.clamp(0.0, 0.2)
-    } else {
-        0.0
-    };
-    Ok(Some(sim.reset(p, u64::from(c.seed))?))
-}
-
 fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("robot-emu").map_err(anyhow::Error::msg)?;
-    let model = match &args.model {
-        Some(p) => Model::load(p)?,
-        None => Model::parse(cb_sim::DEFAULT_URDF, "assets/cb_biped.urdf (embedded)")?,
-    };
-    let mut cfg = SimConfig::default();
-    if let Some(n) = args.iterations {
-        cfg = cfg.with_solver_iterations(n);
-    }
-    let mut sim = Sim::new(model, cfg).context("building the simulation")?;
-    if args.perturbation > 0.0 {
-        sim.reset(args.perturbation, args.seed)?;
-    }
+    let mut sim = Sim::load(
+        args.model.as_deref(),
+        args.iterations,
+        args.perturbation,
+        args.seed,
+    )
+    .context("building the simulation")?;
     let mut link = UdpLink::bind(LinkConfig {
         local: args.listen,
         peer: args.bridge,
@@ -180,7 +163,7 @@ fn main() -> Result<()> {
                 got.note(&cmd, now);
                 meter.start();
                 state = match pending_reset.take() {
-                    Some(c) => match reset(&mut sim, &c)? {
+                    Some(c) => match sim.apply_control(&c)? {
                         Some(s) => {
                             got.resets += 1;
                             s
@@ -222,7 +205,7 @@ fn main() -> Result<()> {
                     }
                 }
                 if let Some(c) = pending_reset.take() {
-                    if let Some(s) = reset(&mut sim, &c)? {
+                    if let Some(s) = sim.apply_control(&c)? {
                         got.resets += 1;
                         state = s;
                     }

@@ -16,10 +16,9 @@ use cb_runtime::member::Heartbeater;
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
 use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_shm_types::{
-    estop_command, member_state, sensor_flags, sim_command, EStop, JointCommand, LoopStats,
-    SensorState, SimControl, N_JOINTS,
+    estop_command, member_state, sensor_flags, EStop, SensorState, SimControl, N_JOINTS,
 };
-use cb_sim::{Model, Sim, SimConfig};
+use cb_sim::Sim;
 use clap::Parser;
 use std::path::PathBuf;
 
@@ -70,28 +69,25 @@ fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("sim").map_err(anyhow::Error::msg)?;
-    let model = match &args.model {
-        Some(p) => Model::load(p)?,
-        None => Model::parse(cb_sim::DEFAULT_URDF, "assets/cb_biped.urdf (embedded)")?,
-    };
-    let mut cfg = SimConfig::default();
-    if let Some(n) = args.iterations {
-        cfg = cfg.with_solver_iterations(n);
-    }
-    let mut sim = Sim::new(model, cfg).context("building the simulation")?;
-    if args.perturbation > 0.0 {
-        sim.reset(args.perturbation, args.seed)?;
-    }
+    let mut sim = Sim::load(
+        args.model.as_deref(),
+        args.iterations,
+        args.perturbation,
+        args.seed,
+    )
+    .context("building the simulation")?;
     let rt = rt::configure(env.rt);
     if let Some(w) = rt.warning_line() {
         eprintln!("[{}] {w}", env.member);
     }
     let ctx = env.connect().context("joining the group")?;
-    let mut sensor_pub = ctx.publisher::<SensorState>()?;
-    let mut stats_pub = ctx.publisher::<LoopStats>()?;
-    let mut command_sub = ctx.subscriber::<JointCommand>(64)?;
-    let mut control_sub = ctx.subscriber::<SimControl>(64)?;
-    let mut estop_sub = ctx.subscriber::<EStop>(64)?;
+    let cb_runtime::robot::RobotSourcePorts {
+        sensor: mut sensor_pub,
+        stats: mut stats_pub,
+        command: mut command_sub,
+        control: mut control_sub,
+        estop: mut estop_sub,
+    } = cb_runtime::robot::RobotSourcePorts::open(&ctx)?;
     let mut estop = false;
     let mut hb = Heartbeater::new(&ctx)?;
     let total_ticks = env
@@ -106,13 +102,8 @@ fn main() -> Result<()> {
      -> Result<Option<SensorState>> {
         let mut out = None;
         while let Some(c) = control_sub.receive()? {
-            if c.command == sim_command::RESET {
-                let p = if c.perturbation.is_finite() {
-                    c.perturbation.clamp(0.0, 0.2)
-                } else {
-                    0.0
-                };
-                out = Some(sim.reset(p, u64::from(c.seed))?);
+            if let Some(s) = sim.apply_control(&c)? {
+                out = Some(s);
             }
         }
         Ok(out)

@@ -7,7 +7,7 @@
 //! damping, see [`SimConfig`].
 
 use crate::model::{Model, ModelError, BASE_LINK, FOOT_LINKS};
-use cb_shm_types::{sensor_flags, SensorState, N_JOINTS};
+use cb_shm_types::{sensor_flags, sim_command, SensorState, SimControl, N_JOINTS};
 use rand::{Rng, SeedableRng};
 use rapier3d::prelude::*;
 use rapier3d_urdf::{UrdfLoaderOptions, UrdfMultibodyOptions, UrdfRobot};
@@ -99,6 +99,10 @@ struct JointRef {
     dof: usize,
     link_id: usize,
 }
+
+/// Largest reset perturbation a control request may ask for, rad (chosen here: beyond it
+/// the robot starts out falling).
+pub const MAX_RESET_PERTURBATION: f64 = 0.2;
 
 /// Stiffness of the passive hold ([`Sim::hold_torque`]), N·m/rad (chosen here).
 pub const HOLD_KP: f64 = 2000.0;
@@ -402,6 +406,47 @@ impl Sim {
         fresh.last = fresh.sense();
         *self = fresh;
         Ok(self.last)
+    }
+
+    /// Carries out a control request: a reset (its perturbation clamped to 0..0.2 rad, a
+    /// non-finite one taken as 0) returns the new state; anything else is ignored (`None`).
+    pub fn apply_control(&mut self, c: &SimControl) -> Result<Option<SensorState>, SimError> {
+        if c.command != sim_command::RESET {
+            return Ok(None);
+        }
+        let p = if c.perturbation.is_finite() {
+            c.perturbation.clamp(0.0, MAX_RESET_PERTURBATION)
+        } else {
+            0.0
+        };
+        Ok(Some(self.reset(p, u64::from(c.seed))?))
+    }
+
+    /// The simulation a process runs: the URDF at `model` (or the embedded CB), the default
+    /// settings with `iterations` solver iterations if given, started with joint offsets of
+    /// standard deviation `perturbation` rad (seeded) if positive.
+    pub fn load(
+        model: Option<&std::path::Path>,
+        iterations: Option<usize>,
+        perturbation: f64,
+        seed: u64,
+    ) -> Result<Self, SimError> {
+        let model = match model {
+            Some(p) => Model::load(p)?,
+            None => Model::parse(
+                crate::model::DEFAULT_URDF,
+                "assets/cb_biped.urdf (embedded)",
+            )?,
+        };
+        let mut cfg = SimConfig::default();
+        if let Some(n) = iterations {
+            cfg = cfg.with_solver_iterations(n);
+        }
+        let mut sim = Self::new(model, cfg)?;
+        if perturbation > 0.0 {
+            sim.reset(perturbation, seed)?;
+        }
+        Ok(sim)
     }
 
     /// Applies `torque` (N·m, clamped to the URDF effort limits) for one step and returns the
