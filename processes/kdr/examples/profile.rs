@@ -39,6 +39,25 @@ fn main() {
     let s = SIGMA_X_FACTOR * median_distance(&xs) * (d as f64 / m as f64).sqrt();
     let obj = Objective::new(xs.clone(), None, &ys, s, median_distance(&ys), 1e-3);
     let reps = 20;
+    {
+        // The two N×N kernels of an objective evaluation on their own.
+        let nn = xs.nrows();
+        let mut k = DMatrix::from_fn(nn, nn, |i, j| ((i as f64 - j as f64) / nn as f64).powi(2));
+        let t = Instant::now();
+        for _ in 0..reps {
+            k = std::hint::black_box(k.map(|v| (-0.5 * v).exp()));
+        }
+        let exp_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+        for i in 0..nn {
+            k[(i, i)] += 1.0;
+        }
+        let t = Instant::now();
+        for _ in 0..reps {
+            std::hint::black_box(k.clone().cholesky());
+        }
+        let ch_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+        println!("N×N exp map: {exp_ms:.3} ms, Cholesky: {ch_ms:.3} ms");
+    }
     let t = Instant::now();
     for _ in 0..reps {
         std::hint::black_box(obj.value(&g0));
