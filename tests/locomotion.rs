@@ -189,35 +189,38 @@ fn a_group_run_with_the_learner_is_reproducible_and_the_same_over_the_bridge() {
     // KDR fit, trials with resets) repeats exactly; the bridge carries every bit, so the
     // emulated robot gives the same run as the sim.
     let dir = temp_dir("repro");
+    // The learner starts first (as in stepping.toml), so its answers are awaited from the
+    // first section on.
     let learner = r#"
+[[member]]
+name = "learner"
+binary = "cb-learner"
+args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "3"]
+clock_master = true
+"#;
+    let servo = r#"
 [[member]]
 name = "servo"
 binary = "cb-servo"
 args = ["--params", "assets/params/stepping.toml"]
 after = ["ROBOT"]
-
-[[member]]
-name = "learner"
-binary = "cb-learner"
-args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "3"]
-after = ["servo"]
-clock_master = true
 "#;
     let sim = format!(
-        "group = \"{}\"\nmode = \"lockstep\"\n\n[[member]]\nname = \"sim\"\nbinary = \"cb-sim\"\nclock_master = true\n{}",
+        "group = \"{}\"\nmode = \"lockstep\"\n{learner}\n[[member]]\nname = \"sim\"\nbinary = \"cb-sim\"\nclock_master = true\nafter = [\"learner\"]\n{}",
         unique_group("reprosim"),
-        learner.replace("ROBOT", "sim")
+        servo.replace("ROBOT", "sim")
     );
     let (robot, bridge) = free_udp_ports();
     let hw = format!(
         r#"group = "{}"
 mode = "lockstep"
-
+{learner}
 [[member]]
 name = "robot-emu"
 binary = "cb-robot-emu"
 args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"]
 clock_master = true
+after = ["learner"]
 
 [[member]]
 name = "hw-bridge"
@@ -226,7 +229,7 @@ args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"]
 after = ["robot-emu"]
 {}"#,
         unique_group("reprohw"),
-        learner.replace("ROBOT", "hw-bridge")
+        servo.replace("ROBOT", "hw-bridge")
     );
     let mut outs = Vec::new();
     for (name, text) in [("sim", sim), ("hw", hw)] {
