@@ -108,27 +108,15 @@ fn a_killed_member_is_reported_dead_restarted_and_the_group_keeps_working() {
     .spawn()
     .unwrap();
     // Wait until the group is up, then SIGKILL the echo.
-    let state = state_dir.join(format!("{group}.json"));
-    let mut echo_pid = 0;
-    for _ in 0..200 {
-        std::thread::sleep(Duration::from_millis(20));
-        if let Ok(txt) = std::fs::read_to_string(&state) {
-            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&txt) {
-                let ms = v["members"].as_array().cloned().unwrap_or_default();
-                if ms.iter().all(|m| m["pid"].as_i64().unwrap_or(0) > 0) && ms.len() == 2 {
-                    echo_pid = ms.iter().find(|m| m["name"] == "echo").unwrap()["pid"]
-                        .as_i64()
-                        .unwrap();
-                    break;
-                }
-            }
-        }
-    }
+    let echo_pid = pid_of(
+        &member_pids(&state_dir, &group, 2, Duration::from_secs(4)),
+        "echo",
+    );
     assert!(echo_pid > 0, "the group never came up");
     std::thread::sleep(Duration::from_millis(800));
     let kill_ns = monotonic_ns();
     // SAFETY: plain kill of the echo child.
-    assert_eq!(unsafe { libc::kill(echo_pid as i32, libc::SIGKILL) }, 0);
+    assert_eq!(unsafe { libc::kill(echo_pid, libc::SIGKILL) }, 0);
     assert!(
         sup.wait().unwrap().success(),
         "the run failed after a restart"

@@ -82,33 +82,6 @@ fn counters(out: &Path, member: &str) -> serde_json::Value {
     read_json(&out.join(format!("latency-{member}.json")))["counters"].clone()
 }
 
-/// Pids of the members of `group` once all `n` are started (from the supervisor's state file).
-fn member_pids(state_dir: &Path, group: &str, n: usize) -> Vec<(String, i32)> {
-    let state = state_dir.join(format!("{group}.json"));
-    for _ in 0..500 {
-        std::thread::sleep(Duration::from_millis(20));
-        let Ok(txt) = std::fs::read_to_string(&state) else {
-            continue;
-        };
-        let Ok(v) = serde_json::from_str::<serde_json::Value>(&txt) else {
-            continue;
-        };
-        let ms = v["members"].as_array().cloned().unwrap_or_default();
-        if ms.len() == n && ms.iter().all(|m| m["pid"].as_i64().unwrap_or(0) > 0) {
-            return ms
-                .iter()
-                .map(|m| {
-                    (
-                        m["name"].as_str().unwrap().to_string(),
-                        m["pid"].as_i64().unwrap() as i32,
-                    )
-                })
-                .collect();
-        }
-    }
-    panic!("group `{group}` never came up");
-}
-
 #[test]
 fn stepping_over_the_bridge_keeps_stepping_for_30_s_like_the_sim() {
     let dir = temp_dir("hwstep");
@@ -174,7 +147,7 @@ fn killing_the_servo_brings_damping_within_the_watchdog_and_estop_is_confirmed()
     .env("CB_STATE_DIR", &state_dir)
     .spawn()
     .unwrap();
-    let pids = member_pids(&state_dir, &group, 3);
+    let pids = member_pids(&state_dir, &group, 3, Duration::from_secs(10));
     std::thread::sleep(Duration::from_millis(1000));
 
     // The e-stop: engaged and released, each confirmed by the bridge's sensor state.
@@ -190,7 +163,7 @@ fn killing_the_servo_brings_damping_within_the_watchdog_and_estop_is_confirmed()
     assert!(r.status.success(), "cb estop --release failed");
     std::thread::sleep(Duration::from_millis(1000));
 
-    let servo = pids.iter().find(|(n, _)| n == "servo").unwrap().1;
+    let servo = pid_of(&pids, "servo");
     // SAFETY: plain kill of the servo child.
     assert_eq!(unsafe { libc::kill(servo, libc::SIGKILL) }, 0);
     let killed_ns = monotonic_ns();
@@ -251,7 +224,7 @@ fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_brid
     .env("CB_STATE_DIR", &state_dir)
     .spawn()
     .unwrap();
-    member_pids(&state_dir, &group, 1);
+    member_pids(&state_dir, &group, 1, Duration::from_secs(10));
     assert!(wait_members_alive(
         &group,
         &state_dir,

@@ -164,3 +164,45 @@ pub fn free_udp_ports() -> (u16, u16) {
         b.local_addr().expect("addr").port(),
     )
 }
+
+/// Names and pids of the members of `group` once all `n` are started, from the supervisor's
+/// state file in `state_dir` (polled every 20 ms); panics when that takes longer than `timeout`.
+pub fn member_pids(
+    state_dir: &Path,
+    group: &str,
+    n: usize,
+    timeout: std::time::Duration,
+) -> Vec<(String, i32)> {
+    let state = state_dir.join(format!("{group}.json"));
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < timeout {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        let Ok(txt) = std::fs::read_to_string(&state) else {
+            continue;
+        };
+        let Ok(v) = serde_json::from_str::<serde_json::Value>(&txt) else {
+            continue;
+        };
+        let ms = v["members"].as_array().cloned().unwrap_or_default();
+        if ms.len() == n && ms.iter().all(|m| m["pid"].as_i64().unwrap_or(0) > 0) {
+            return ms
+                .iter()
+                .map(|m| {
+                    (
+                        m["name"].as_str().unwrap_or_default().to_string(),
+                        m["pid"].as_i64().unwrap_or(0) as i32,
+                    )
+                })
+                .collect();
+        }
+    }
+    panic!("group `{group}` never came up");
+}
+
+/// The pid of member `name` in [`member_pids`]'s answer.
+pub fn pid_of(pids: &[(String, i32)], name: &str) -> i32 {
+    pids.iter()
+        .find(|(n, _)| n == name)
+        .unwrap_or_else(|| panic!("no member `{name}`"))
+        .1
+}

@@ -105,15 +105,11 @@ optional = true
         3,
         Duration::from_secs(10)
     ));
+    let learner_pid = pid_of(
+        &member_pids(&state_dir, &group, 3, Duration::from_secs(10)),
+        "learner",
+    );
     let state = read_json(&state_dir.join(format!("{group}.json")));
-    let learner_pid = state["members"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|m| m["name"] == "learner")
-        .unwrap()["pid"]
-        .as_i64()
-        .unwrap() as i32;
     let ctx = cb_runtime::GroupContext::new(&group, "killcheck", state["prefix"].as_str().unwrap())
         .unwrap();
     let mut policy = ctx.subscriber::<PolicyCommand>(256).unwrap();

@@ -21,16 +21,10 @@ use cb_runtime::member::Heartbeater;
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
 use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_shm_types::{member_state, LoopStats, SimControl, N_JOINTS};
-use cb_sim::Sim;
+use cb_sim::{CMD_WAIT_NS, HOLD_AFTER_TICKS};
 use clap::Parser;
 use std::net::SocketAddr;
-use std::path::PathBuf;
 
-/// Realtime: ticks without a command before the passive hold takes over (as `cb-sim`).
-const HOLD_AFTER_TICKS: u64 = 20;
-/// Realtime: how long after sending a state the controller waits for its command, ns (as
-/// `cb-sim`'s `CMD_WAIT_NS`).
-const CMD_WAIT_NS: u64 = 500_000;
 /// Lockstep: re-send the state after this long without its command, ns (as `cb-sim`).
 const RESEND_NS: u64 = 100_000_000;
 
@@ -46,18 +40,8 @@ struct Args {
     /// Robot id on the link.
     #[arg(long, default_value_t = cb_hw_bridge::DEFAULT_ROBOT_ID)]
     robot_id: u32,
-    /// URDF of the robot (default: the embedded assets/cb_biped.urdf).
-    #[arg(long)]
-    model: Option<PathBuf>,
-    /// rapier solver iterations.
-    #[arg(long)]
-    iterations: Option<usize>,
-    /// Initial joint perturbation, rad (standard deviation).
-    #[arg(long, default_value_t = 0.0)]
-    perturbation: f64,
-    /// Seed of the initial perturbation.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    sim: cb_sim::SimArgs,
 }
 
 /// What the controller received, by kind, and when.
@@ -108,13 +92,7 @@ fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("robot-emu").map_err(anyhow::Error::msg)?;
-    let mut sim = Sim::load(
-        args.model.as_deref(),
-        args.iterations,
-        args.perturbation,
-        args.seed,
-    )
-    .context("building the simulation")?;
+    let mut sim = args.sim.build().context("building the simulation")?;
     let mut link = UdpLink::bind(LinkConfig {
         local: args.listen,
         peer: args.bridge,

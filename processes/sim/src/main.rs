@@ -18,9 +18,8 @@ use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_shm_types::{
     estop_command, member_state, sensor_flags, EStop, SensorState, SimControl, N_JOINTS,
 };
-use cb_sim::Sim;
+use cb_sim::{Sim, CMD_WAIT_NS, HOLD_AFTER_TICKS};
 use clap::Parser;
-use std::path::PathBuf;
 
 /// Damping while the e-stop is engaged, N·m·s/rad (the bridge's default, the servo's
 /// safe-mode `kd_safe`).
@@ -42,40 +41,18 @@ fn flagged(s: SensorState, estop: bool) -> SensorState {
     out
 }
 
-/// Realtime: ticks without a command before the passive hold takes over (20 ms, chosen here).
-const HOLD_AFTER_TICKS: u64 = 20;
-/// Realtime: how long after publishing a tick's state the sim waits for its command, ns
-/// (chosen here: half the 1 ms period, leaving the rest for the next step).
-const CMD_WAIT_NS: u64 = 500_000;
-
 #[derive(Parser)]
 #[command(about = "The simulated CB biped (rapier3d), 1 kHz clock master")]
 struct Args {
-    /// URDF of the robot (default: the embedded assets/cb_biped.urdf).
-    #[arg(long)]
-    model: Option<PathBuf>,
-    /// rapier solver iterations.
-    #[arg(long)]
-    iterations: Option<usize>,
-    /// Initial joint perturbation, rad (standard deviation).
-    #[arg(long, default_value_t = 0.0)]
-    perturbation: f64,
-    /// Seed of the initial perturbation.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    #[command(flatten)]
+    sim: cb_sim::SimArgs,
 }
 
 fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("sim").map_err(anyhow::Error::msg)?;
-    let mut sim = Sim::load(
-        args.model.as_deref(),
-        args.iterations,
-        args.perturbation,
-        args.seed,
-    )
-    .context("building the simulation")?;
+    let mut sim = args.sim.build().context("building the simulation")?;
     let rt = rt::configure(env.rt);
     if let Some(w) = rt.warning_line() {
         eprintln!("[{}] {w}", env.member);
