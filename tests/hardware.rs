@@ -101,8 +101,19 @@ fn stepping_over_the_bridge_keeps_stepping_for_30_s_like_the_sim() {
     assert_eq!(bridge["dropped"], 0);
     assert_eq!(bridge["watchdog_commands"], 0);
     // Every state, the last one (tick 30 000) included, had its command forwarded.
-    assert_eq!(bridge["states"], 30_001);
-    assert_eq!(bridge["forwarded"], 30_001);
+    // A state the robot said again (its command late by more than 100 ms: a loaded CI machine)
+    // reaches the bridge again, or not at all when it was sent before the bridge was bound.
+    let states = bridge["states"].as_u64().unwrap();
+    let resent = emu["resent_states"].as_u64().unwrap();
+    assert!(
+        (30_001..=30_001 + resent).contains(&states),
+        "bridge saw {states} states; robot sent 30 001 + {resent} again"
+    );
+    let forwarded = bridge["forwarded"].as_u64().unwrap();
+    assert!(
+        (30_001..=30_001 + resent).contains(&forwarded),
+        "bridge forwarded {forwarded} commands; robot sent 30 001 + {resent} states again"
+    );
     assert!(shm_files(&format!("cb_{group}_")).is_empty());
 
     // The same servo on the sim, same physics seed (none), same 30 s.

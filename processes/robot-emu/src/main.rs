@@ -54,6 +54,8 @@ struct Received {
     clamped: u64,
     rejected: u64,
     resets: u64,
+    /// Lockstep: states said again because their command had not come within `RESEND_NS`.
+    resent_states: u64,
     /// Arrival of the last command without a safety flag, ns.
     last_normal_ns: u64,
     /// From the last normal command to the first watchdog command after it, ns (largest).
@@ -132,6 +134,7 @@ fn main() -> Result<()> {
                     None => {
                         // No answer: time stands still; say the state again.
                         sent_ns = link.send_sensor(ticks, &state)?;
+                        got.resent_states += 1;
                         hb.beat(member_state::RUNNING, ticks, false)?;
                         continue;
                     }
@@ -260,6 +263,7 @@ fn main() -> Result<()> {
         ("clamped_commands", got.clamped),
         ("rejected_commands", got.rejected),
         ("resets", got.resets),
+        ("resent_states", got.resent_states),
         ("watchdog_gap_ns", got.watchdog_gap_ns),
         ("longest_command_gap_ns", got.longest_gap_ns),
         ("realtime", u64::from(rt.fifo)),
