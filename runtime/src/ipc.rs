@@ -321,6 +321,17 @@ impl<T: Payload> Publisher<T> {
     pub fn sent(&self) -> u64 {
         self.seq
     }
+
+    /// Connects subscribers that came since the last send and hands them the topic's history
+    /// (its last [`Payload::HISTORY`] samples). A send does this too; a lockstep member that
+    /// waits for its peer's first answer calls it so a peer that subscribed after the first
+    /// send gets that sample now rather than at the next re-send.
+    pub fn update_connections(&self) -> Result<(), IpcError> {
+        use iceoryx2::port::update_connections::UpdateConnections;
+        self.inner
+            .update_connections()
+            .map_err(|e| IpcError::Send(format!("{e:?}")))
+    }
 }
 
 /// A subscriber of `T` that counts missed samples from `seq` gaps.

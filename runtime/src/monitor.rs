@@ -68,7 +68,7 @@ impl RunMonitor {
             let fallen = s.flags & sensor_flags::FALLEN != 0;
             if fallen && !self.was_fallen {
                 self.falls += 1;
-                println!("[cb] fall at t = {:.3} s", s.time_s);
+                eprintln!("[cb] fall at t = {:.3} s", s.time_s);
             }
             self.was_fallen = fallen;
             self.last = Some(s);

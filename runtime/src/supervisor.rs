@@ -271,8 +271,9 @@ impl Supervisor {
             what: what.into(),
             detail,
         };
-        // One line per life-cycle event: the user sees deaths as they happen.
-        println!("[cb] {} {}: {} {}", self.group, e.member, e.what, e.detail);
+        // One line per life-cycle event: the user sees deaths as they happen. On stderr, so a
+        // tool whose stdout is JSON (`cb bench sim --json`) can run groups.
+        eprintln!("[cb] {} {}: {} {}", self.group, e.member, e.what, e.detail);
         self.events.push(e);
     }
 
@@ -392,7 +393,7 @@ impl Supervisor {
         }
         let stale = remove_stale_resources(&self.prefix)?;
         if stale > 0 {
-            println!(
+            eprintln!(
                 "[cb] {}: removed the resources of {stale} dead node(s)",
                 self.group
             );

@@ -25,6 +25,15 @@ use clap::Parser;
 /// safe-mode `kd_safe`).
 const ESTOP_KD: f64 = 20.0;
 
+/// Lockstep: re-send the state after this long without its command, ns (chosen here: the
+/// servo's liveness is the supervisor's business; this only keeps the state visible).
+const RESEND_NS: u64 = 100_000_000;
+
+/// Lockstep: after this long without the command, hand the state to newly connected
+/// subscribers (topic history), ns (chosen here: beyond the ~2 µs hand-over and the servo's
+/// compute, so the fast path never pays for it).
+const CONNECT_AFTER_NS: u64 = 1_000_000;
+
 /// Drains the e-stop topic into `engaged` (latched until a release).
 fn poll_estop(sub: &mut cb_runtime::Subscriber<EStop>, engaged: &mut bool) {
     while let Ok(Some(e)) = sub.receive() {
@@ -101,7 +110,14 @@ fn main() -> Result<()> {
                         Ok(_) => None,
                         Err(e) => Some(Err(e)),
                     },
-                    |waited| waited > 100_000_000 || signals::terminate_requested(),
+                    |waited| {
+                        // Past the fast hand-over: a servo that subscribed after this state
+                        // was sent gets it from the topic's history now.
+                        if waited > CONNECT_AFTER_NS {
+                            let _ = sensor_pub.update_connections();
+                        }
+                        waited > RESEND_NS || signals::terminate_requested()
+                    },
                 );
                 match cmd {
                     Some(c) => {

@@ -71,9 +71,43 @@ fn bench_group(src: &str, seconds: f64) -> Result<Supervisor> {
     )?)
 }
 
-/// Lockstep throughput of `cb-sim` and `servo_binary` as separate processes, ticks/s.
-fn lockstep_throughput(servo_member: &str, seconds: f64) -> Result<f64> {
-    let group = format!("bsim{}{}", std::process::id(), servo_member.len());
+/// The servo process of a lockstep throughput run.
+#[derive(Debug, Clone, Copy)]
+enum BenchServo {
+    /// `cb-servo` with `assets/params/stand.toml`: every amplitude zero, a PD hold of the rest
+    /// posture: the trivial servo, and the sim does what the single-core step benchmark times.
+    Stand,
+    /// `cb-servo` stepping in place (`assets/params/stepping.toml`).
+    Stepping,
+    /// `cb-echo`: zero torque; the robot falls at once and lies on the ground (more contacts).
+    ZeroTorque,
+}
+
+impl BenchServo {
+    /// The member's `binary` and `args` lines.
+    fn member(self) -> String {
+        let params = |f: &str| {
+            let p = Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../../assets/params")
+                .join(f);
+            format!(
+                "binary = \"cb-servo\"\nargs = [\"--params\", {:?}]",
+                p.display().to_string()
+            )
+        };
+        match self {
+            Self::Stand => params("stand.toml"),
+            Self::Stepping => params("stepping.toml"),
+            Self::ZeroTorque => "binary = \"cb-echo\"".to_string(),
+        }
+    }
+}
+
+/// Lockstep throughput of `cb-sim` and a servo as separate processes, ticks/s, over `seconds`
+/// of robot time (from the group being up to the sim's exit).
+fn lockstep_throughput(servo: BenchServo, seconds: f64) -> Result<f64> {
+    let group = format!("bsim{}{}", std::process::id(), servo as u8);
+    let servo_member = servo.member();
     let src = format!(
         r#"group = "{group}"
 mode = "lockstep"
@@ -83,7 +117,7 @@ binary = "cb-sim"
 clock_master = true
 [[member]]
 name = "servo"
-binary = "{servo_member}"
+{servo_member}
 after = ["sim"]
 "#
     );
@@ -132,12 +166,19 @@ fn mujoco(steps: usize) -> Option<(f64, f64)> {
     Some((v["step_us_p50"].as_f64()?, v["step_us_p99"].as_f64()?))
 }
 
-pub fn run(steps: usize, iterations: Option<usize>, as_json: bool) -> Result<()> {
+pub fn run(
+    steps: usize,
+    iterations: Option<usize>,
+    lockstep_seconds: f64,
+    as_json: bool,
+) -> Result<()> {
     let (h, iters) = step_cost(steps.max(100), iterations)?;
     let servo = servo_cost(steps.max(100))?;
     let rtf = 1e6 / (h.mean() / 1e3) / 1e3; // 1 ms of robot time per mean step
-    let trivial = lockstep_throughput("cb-echo", 5.0)?;
-    let full = lockstep_throughput("cb-servo", 5.0)?;
+    let secs = lockstep_seconds.max(1.0);
+    let trivial = lockstep_throughput(BenchServo::Stand, secs)?;
+    let full = lockstep_throughput(BenchServo::Stepping, secs)?;
+    let fallen = lockstep_throughput(BenchServo::ZeroTorque, secs)?;
     let mj = mujoco(steps.max(100));
     let p50 = h.percentile(50.0) as f64 / 1e3;
     let v = stats::merge(&[
@@ -150,6 +191,8 @@ pub fn run(steps: usize, iterations: Option<usize>, as_json: bool) -> Result<()>
             "servo_step_ns_p99": servo.percentile(99.0),
             "lockstep_ticks_per_s": trivial,
             "lockstep_ticks_per_s_with_servo": full,
+            "lockstep_ticks_per_s_zero_torque": fallen,
+            "lockstep_seconds": secs,
             "lockstep_realtime_factor": trivial / 1000.0,
             "mujoco_step_us_p50": mj.map(|m| m.0),
             "mujoco_ratio": mj.map(|m| p50 / m.0),
@@ -163,14 +206,17 @@ pub fn run(steps: usize, iterations: Option<usize>, as_json: bool) -> Result<()>
         println!("{}", stats::row("physics step (1 ms)", &h));
         println!("{}", stats::row("servo core step", &servo));
         println!("real-time factor (one core): {rtf:.1}x");
-        println!(
-            "lockstep sim + trivial servo (2 processes): {trivial:.0} ticks/s ({:.1}x real time)",
-            trivial / 1000.0
-        );
-        println!(
-            "lockstep sim + cb-servo (2 processes):      {full:.0} ticks/s ({:.1}x real time)",
-            full / 1000.0
-        );
+        println!("lockstep, sim + servo as 2 processes, {secs} s of robot time each:");
+        for (what, r) in [
+            ("trivial servo (PD hold, standing)", trivial),
+            ("cb-servo stepping in place", full),
+            ("zero torque (fallen, lying)", fallen),
+        ] {
+            println!(
+                "  {what:<36} {r:>6.0} ticks/s ({:.1}x real time)",
+                r / 1000.0
+            );
+        }
         match mj {
             Some((m50, _)) => println!("MuJoCo twin: {m50:.2} µs p50; rapier/MuJoCo = {:.2}x", p50 / m50),
             None => println!("MuJoCo twin: not run (needs python3 with `pip install mujoco numpy`); mujoco_ratio = null"),

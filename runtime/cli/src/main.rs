@@ -245,6 +245,10 @@ enum BenchCmd {
         /// Solver iterations (rapier substeps); default: the sim's own.
         #[arg(long)]
         iterations: Option<usize>,
+        /// Robot time of each lockstep group run, s (the group's start and stop are inside the
+        /// timed span, so short runs understate the steady rate).
+        #[arg(long, default_value_t = 30.0)]
+        lockstep_seconds: f64,
         /// One JSON object on stdout.
         #[arg(long)]
         json: bool,
@@ -321,8 +325,9 @@ fn main() -> Result<()> {
             BenchCmd::Sim {
                 steps,
                 iterations,
+                lockstep_seconds,
                 json,
-            } => bench_sim::run(steps, iterations, json),
+            } => bench_sim::run(steps, iterations, lockstep_seconds, json),
             BenchCmd::Kdr { json } => kdr_cmd::bench(json),
             BenchCmd::Log { seconds, json } => log_cmd::bench(seconds, json),
             BenchCmd::Servo { seconds, json } => bench_sim::servo(seconds, json),
