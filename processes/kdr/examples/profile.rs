@@ -56,7 +56,15 @@ fn main() {
             std::hint::black_box(k.clone().cholesky());
         }
         let ch_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
-        println!("N×N exp map: {exp_ms:.3} ms, Cholesky: {ch_ms:.3} ms");
+        let t = Instant::now();
+        for _ in 0..reps {
+            let mut a = k.clone();
+            std::hint::black_box(dense::cholesky_in_place(a.as_mut_slice(), nn));
+        }
+        let blocked_ms = t.elapsed().as_secs_f64() * 1e3 / reps as f64;
+        println!(
+            "N×N exp map: {exp_ms:.3} ms, Cholesky: nalgebra {ch_ms:.3} ms, blocked (used) {blocked_ms:.3} ms"
+        );
     }
     let t = Instant::now();
     for _ in 0..reps {

@@ -38,6 +38,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
+pub mod dense;
 pub mod dimension;
 pub mod lowrank;
 
@@ -352,16 +353,6 @@ pub(crate) fn gram(d2: &DMatrix<f64>, s: f64) -> DMatrix<f64> {
     d2.map(|v| (c * v).exp())
 }
 
-/// H K H.
-pub(crate) fn center(k: &DMatrix<f64>) -> DMatrix<f64> {
-    let n = k.nrows();
-    let nf = n as f64;
-    let row_means: Vec<f64> = (0..n).map(|i| k.row(i).sum() / nf).collect();
-    let col_means: Vec<f64> = (0..n).map(|j| k.column(j).sum() / nf).collect();
-    let all = row_means.iter().sum::<f64>() / nf;
-    DMatrix::from_fn(n, n, |i, j| k[(i, j)] - row_means[i] - col_means[j] + all)
-}
-
 /// The fixed parts of an objective: the data, the centred K_Y and the width on Z.
 ///
 /// K_Y^c enters only through a factor F (N×r, K_Y^c = F Fᵀ to a relative 1e-8, from the
@@ -373,6 +364,26 @@ pub struct Objective {
     f: DMatrix<f64>,
     sigma_x: f64,
     eps: f64,
+    /// Scratch reused by every evaluation (an evaluation allocates nothing N×N).
+    work: std::cell::RefCell<Workspace>,
+}
+
+/// The buffers of one evaluation of the exact objective.
+struct Workspace {
+    /// Z = X·B, row-major N×d.
+    z: Vec<f64>,
+    /// The lower triangle of K_Z (column-major N×N; only i ≥ j is kept up to date).
+    k: DMatrix<f64>,
+    /// The lower triangle of K_Z^c + NεI, factorised in place ([`dense`]).
+    a: DMatrix<f64>,
+    /// R·F (N×r), solved in place.
+    rf: DMatrix<f64>,
+    /// Q = H·R·F, row-major N×r (its rows' dot products are H R K_Y^c R H).
+    q: Vec<f64>,
+    /// Row sums of K_Z.
+    sums: Vec<f64>,
+    /// L·X·B, row-major N×d.
+    lz: Vec<f64>,
 }
 
 /// An objective on the Stiefel manifold: J(B) and its Euclidean gradient.
@@ -409,73 +420,140 @@ impl Objective {
             1e-8,
             y.nrows(),
         ));
+        let n = x.nrows();
+        let r = f.ncols();
+        let work = Workspace {
+            z: Vec::new(),
+            k: DMatrix::zeros(n, n),
+            a: DMatrix::zeros(n, n),
+            rf: DMatrix::zeros(n, r),
+            q: vec![0.0; n * r],
+            sums: vec![0.0; n],
+            lz: Vec::new(),
+        };
         Self {
             x,
             u_d2: u.map(sq_dists),
             f,
             sigma_x,
             eps,
+            work: std::cell::RefCell::new(work),
         }
     }
 
-    fn kz(&self, b: &DMatrix<f64>) -> DMatrix<f64> {
-        let z = &self.x * b;
-        let mut d2 = sq_dists(&z);
-        if let Some(u) = &self.u_d2 {
-            d2 += u;
+    /// Fills Z = XB, the lower triangle of K_Z and its row sums; returns the factorised
+    /// K_Z^c + NεI in `w.a`, with R·F solved into `w.rf`; false when it is not positive
+    /// definite.
+    fn factor(&self, b: &DMatrix<f64>, w: &mut Workspace) -> bool {
+        let n = self.x.nrows();
+        let d = b.ncols();
+        let zc = &self.x * b;
+        w.z.clear();
+        w.z.extend((0..n * d).map(|k| zc[(k / d, k % d)]));
+        let c = -0.5 / (self.sigma_x * self.sigma_x);
+        w.sums.iter_mut().for_each(|v| *v = 0.0);
+        // The lower triangle, column by column (contiguous in column-major storage): one exp
+        // per pair.
+        for j in 0..n {
+            let zj = &w.z[j * d..(j + 1) * d];
+            let col = &mut w.k.as_mut_slice()[j * n..(j + 1) * n];
+            col[j] = 1.0;
+            let mut sj = 1.0;
+            for i in (j + 1)..n {
+                let zi = &w.z[i * d..(i + 1) * d];
+                let mut s2 = 0.0;
+                for (a, b) in zi.iter().zip(zj) {
+                    let t = a - b;
+                    s2 += t * t;
+                }
+                if let Some(u) = &self.u_d2 {
+                    s2 += u[(i, j)];
+                }
+                let v = (c * s2).exp();
+                col[i] = v;
+                sj += v;
+                w.sums[i] += v;
+            }
+            w.sums[j] += sj;
         }
-        gram(&d2, self.sigma_x)
+        // H K H + NεI on the lower triangle (K symmetric: row means = column means).
+        let nf = n as f64;
+        let all = w.sums.iter().sum::<f64>() / (nf * nf);
+        let ridge = nf * self.eps;
+        let a = &mut w.a;
+        for j in 0..n {
+            let mj = w.sums[j] / nf;
+            let kc = &w.k.as_slice()[j * n..(j + 1) * n];
+            let ac = &mut a.as_mut_slice()[j * n..(j + 1) * n];
+            for i in j..n {
+                ac[i] = kc[i] - w.sums[i] / nf - mj + all;
+            }
+            ac[j] += ridge;
+        }
+        if !dense::cholesky_in_place(a.as_mut_slice(), n) {
+            return false;
+        }
+        w.rf.copy_from(&self.f);
+        let r = w.rf.ncols();
+        dense::cholesky_solve_in_place(a.as_slice(), n, w.rf.as_mut_slice(), r);
+        true
     }
 
     /// J(B) (eq. 6).
     pub fn value(&self, b: &DMatrix<f64>) -> f64 {
-        let n = self.x.nrows();
-        let mut a = center(&self.kz(b));
-        for i in 0..n {
-            a[(i, i)] += n as f64 * self.eps;
-        }
-        match a.cholesky() {
-            Some(ch) => (self.f.transpose() * ch.solve(&self.f)).trace(),
-            None => f64::INFINITY,
+        let mut w = self.work.borrow_mut();
+        let w = &mut *w;
+        if self.factor(b, w) {
+            self.f.dot(&w.rf)
+        } else {
+            f64::INFINITY
         }
     }
 
     /// J(B) and its Euclidean gradient ∂J/∂B (M×d).
     pub fn value_and_gradient(&self, b: &DMatrix<f64>) -> (f64, DMatrix<f64>) {
-        let n = self.x.nrows();
-        let k = self.kz(b);
-        let mut a = center(&k);
-        for i in 0..n {
-            a[(i, i)] += n as f64 * self.eps;
-        }
-        let Some(ch) = a.cholesky() else {
+        let mut w = self.work.borrow_mut();
+        let w = &mut *w;
+        if !self.factor(b, w) {
             return (f64::INFINITY, DMatrix::zeros(b.nrows(), b.ncols()));
-        };
-        // R F, then G = R K_Yc R = (RF)(RF)ᵀ.
-        let rf = ch.solve(&self.f);
-        let j = (self.f.transpose() * &rf).trace();
-        let g = &rf * rf.transpose();
-        // dJ = −Tr[H G H dK]; dK_ij = −K_ij/σ² · d_ij d_ijᵀ B dB ⇒
-        // ∂J/∂B = (1/σ²) Σ_ij W_ij d_ij d_ijᵀ B with W = (H G H) ∘ K, = (2/σ²) Xᵀ L X B.
-        (j, kernel_gradient(&self.x, &g, &k, b, self.sigma_x))
+        }
+        // J = Tr[Fᵀ R F].
+        let j = self.f.dot(&w.rf);
+        // dJ = −Tr[H G H dK] with G = R K_Y^c R = (RF)(RF)ᵀ, so H G H = Q Qᵀ, Q = H R F;
+        // dK_ij = −K_ij/σ² · d_ij d_ijᵀ B dB ⇒ ∂J/∂B = (2/σ²) Xᵀ L X B, L the Laplacian of
+        // W = (Q Qᵀ) ∘ K, and (L X B)_i = Σ_j W_ij (z_i − z_j): W's diagonal drops out.
+        let n = self.x.nrows();
+        let r = w.rf.ncols();
+        let d = b.ncols();
+        for c in 0..r {
+            let col = w.rf.column(c);
+            let m = col.sum() / n as f64;
+            for (i, v) in col.iter().enumerate() {
+                w.q[i * r + c] = v - m;
+            }
+        }
+        w.lz.clear();
+        w.lz.resize(n * d, 0.0);
+        for jx in 0..n {
+            let qj = &w.q[jx * r..(jx + 1) * r];
+            let kc = &w.k.as_slice()[jx * n..(jx + 1) * n];
+            for ix in (jx + 1)..n {
+                let qi = &w.q[ix * r..(ix + 1) * r];
+                let g: f64 = qi.iter().zip(qj).map(|(a, b)| a * b).sum();
+                let wij = g * kc[ix];
+                for c in 0..d {
+                    let t = wij * (w.z[ix * d + c] - w.z[jx * d + c]);
+                    w.lz[ix * d + c] += t;
+                    w.lz[jx * d + c] -= t;
+                }
+            }
+        }
+        let lz = DMatrix::from_row_slice(n, d, &w.lz);
+        (
+            j,
+            (self.x.transpose() * lz) * (2.0 / (self.sigma_x * self.sigma_x)),
+        )
     }
-}
-
-/// ∂J/∂B from G = R K_Y^c R and the Gram matrix K of Z: with W = (H G H) ∘ K and L its
-/// Laplacian, ∂J/∂B = (2/s²) Xᵀ L X B (shared by the exact and the low-rank objectives).
-pub(crate) fn kernel_gradient(
-    x: &DMatrix<f64>,
-    g: &DMatrix<f64>,
-    k: &DMatrix<f64>,
-    b: &DMatrix<f64>,
-    sigma: f64,
-) -> DMatrix<f64> {
-    let w = center(g).component_mul(k);
-    let mut lap = -w.clone();
-    for i in 0..w.nrows() {
-        lap[(i, i)] += w.row(i).sum();
-    }
-    (x.transpose() * (lap * (x * b))) * (2.0 / (sigma * sigma))
 }
 
 /// The Euclidean gradient of J at `b` (exposed for the finite-difference test).

@@ -15,14 +15,144 @@ pub const ICHOL_TOL: f64 = 1e-5;
 /// Largest rank of a factor (chosen here).
 pub const MAX_RANK: usize = 200;
 
+/// Pivots chosen per block of the objective's incomplete Cholesky (chosen here: the columns of a
+/// block are computed with one matrix product instead of one pass over the factor each, which
+/// made the factorisation memory-bound; 16 keeps the subspace gap of `cb bench kdr` at N = 1000
+/// and 2000 where the one-pivot-at-a-time factor had it).
+pub const ICHOL_BLOCK: usize = 16;
+
 /// Pivoted incomplete Cholesky of the Gaussian Gram matrix of the rows of `z` (plus squared
-/// distances `extra_d2(i, j)` added inside the exponent): G with K ≈ G Gᵀ.
+/// distances `extra_d2(i, j)` added inside the exponent): G with K ≈ G Gᵀ, to [`ICHOL_TOL`] or
+/// [`MAX_RANK`] columns, block-greedy ([`incomplete_cholesky_blocked`], [`ICHOL_BLOCK`]).
 pub fn incomplete_cholesky(
     z: &DMatrix<f64>,
     extra: Option<&DMatrix<f64>>,
     sigma: f64,
 ) -> DMatrix<f64> {
-    incomplete_cholesky_tol(z, extra, sigma, ICHOL_TOL, MAX_RANK)
+    incomplete_cholesky_blocked(z, extra, sigma, ICHOL_TOL, MAX_RANK, ICHOL_BLOCK)
+}
+
+/// Block-greedy pivoted incomplete Cholesky: each round takes the `block` rows with the largest
+/// residual diagonal as candidates, computes their columns against the factor so far with one
+/// `dgemm` (N × rank × block), then factorises the candidates among themselves with greedy
+/// pivoting, dropping any whose residual fell to rounding. Stops at a relative trace residual
+/// of `tol` or `max_rank` columns, like [`incomplete_cholesky_tol`] (which it is for `block` =
+/// 1, up to tie-breaking among equal diagonals).
+pub fn incomplete_cholesky_blocked(
+    z: &DMatrix<f64>,
+    extra: Option<&DMatrix<f64>>,
+    sigma: f64,
+    tol: f64,
+    max_rank: usize,
+    block: usize,
+) -> DMatrix<f64> {
+    let n = z.nrows();
+    let cap = max_rank.min(n);
+    let block = block.max(1);
+    let c = -0.5 / (sigma * sigma);
+    let zr: Vec<f64> = (0..n * z.ncols())
+        .map(|k| z[(k / z.ncols(), k % z.ncols())])
+        .collect();
+    let dz = z.ncols();
+    let kernel = |i: usize, j: usize| -> f64 {
+        let (a, b) = (&zr[i * dz..(i + 1) * dz], &zr[j * dz..(j + 1) * dz]);
+        let mut s: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+        if let Some(e) = extra {
+            s += e[(i, j)];
+        }
+        (c * s).exp()
+    };
+    let mut diag = vec![1.0f64; n];
+    let mut g = vec![0.0f64; n * cap];
+    let mut rank = 0;
+    let total = n as f64;
+    let mut cand = vec![0.0f64; n * block];
+    let mut gp = vec![0.0f64; cap * block];
+    let mut order: Vec<usize> = (0..n).collect();
+    'rounds: while rank < cap {
+        let b = block.min(cap - rank);
+        let by_diag = |a: &usize, q: &usize| diag[*q].total_cmp(&diag[*a]).then(a.cmp(q));
+        if b < n {
+            order.select_nth_unstable_by(b - 1, by_diag);
+        }
+        order[..b].sort_unstable_by(by_diag);
+        let piv: Vec<usize> = order[..b].to_vec();
+        // Candidate columns K(:, piv) − G Gᵀ(:, piv).
+        for (t, &p) in piv.iter().enumerate() {
+            for (i, v) in cand[t * n..(t + 1) * n].iter_mut().enumerate() {
+                *v = kernel(i, p);
+            }
+        }
+        if rank > 0 {
+            for (t, &p) in piv.iter().enumerate() {
+                for a in 0..rank {
+                    gp[t * rank + a] = g[a * n + p];
+                }
+            }
+            // SAFETY: G is n×rank (column-major, ld n), gp rank×b (ld rank), cand n×b (ld n),
+            // all inside their buffers; cand does not overlap either.
+            unsafe {
+                matrixmultiply::dgemm(
+                    n,
+                    rank,
+                    b,
+                    -1.0,
+                    g.as_ptr(),
+                    1,
+                    n as isize,
+                    gp.as_ptr(),
+                    1,
+                    rank as isize,
+                    1.0,
+                    cand.as_mut_ptr(),
+                    1,
+                    n as isize,
+                );
+            }
+        }
+        let mut used = vec![false; b];
+        for _ in 0..b {
+            let resid: f64 = diag.iter().sum();
+            if resid <= tol * total || rank >= cap {
+                break 'rounds;
+            }
+            let Some((q, dq)) = (0..b)
+                .filter(|&t| !used[t])
+                .map(|t| (t, diag[piv[t]]))
+                .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
+            else {
+                break;
+            };
+            if dq <= 1e-14 {
+                if used.iter().all(|u| !u) {
+                    break 'rounds; // nothing left anywhere
+                }
+                break;
+            }
+            used[q] = true;
+            let inv = 1.0 / dq.sqrt();
+            let col = &mut g[rank * n..(rank + 1) * n];
+            for (gi, ci) in col.iter_mut().zip(&cand[q * n..(q + 1) * n]) {
+                *gi = ci * inv;
+            }
+            for (d, gi) in diag.iter_mut().zip(col.iter()) {
+                *d = (*d - gi * gi).max(0.0);
+            }
+            for t in 0..b {
+                if !used[t] {
+                    let f = col[piv[t]];
+                    for (ci, gi) in cand[t * n..(t + 1) * n].iter_mut().zip(col.iter()) {
+                        *ci -= gi * f;
+                    }
+                }
+            }
+            rank += 1;
+        }
+    }
+    if rank == 0 {
+        return DMatrix::zeros(n, 1);
+    }
+    DMatrix::from_column_slice(n, rank, &g[..n * rank])
 }
 
 /// [`incomplete_cholesky`] with an explicit relative tolerance and rank cap.
@@ -113,7 +243,9 @@ impl LowRankObjective {
         sigma_y: f64,
         eps: f64,
     ) -> Self {
-        let f = center_columns(&incomplete_cholesky(y, None, sigma_y));
+        let f = center_columns(&incomplete_cholesky_tol(
+            y, None, sigma_y, ICHOL_TOL, MAX_RANK,
+        ));
         Self {
             x,
             u_d2: u.map(sq_dists),
@@ -189,5 +321,32 @@ impl ObjectiveFn for LowRankObjective {
         }
         let grad = (self.x.transpose() * lv) * (2.0 / (self.sigma_x * self.sigma_x));
         (j, grad)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gram;
+
+    fn points(n: usize) -> DMatrix<f64> {
+        DMatrix::from_fn(n, 3, |i, c| ((i * (7 + 3 * c) + c) % 97) as f64 / 30.0 - 1.6)
+    }
+
+    #[test]
+    fn the_blocked_factor_has_the_greedy_rank_at_block_1_and_its_accuracy_at_block_16() {
+        let z = points(300);
+        let greedy = incomplete_cholesky_tol(&z, None, 0.5, 1e-5, 200);
+        let one = incomplete_cholesky_blocked(&z, None, 0.5, 1e-5, 200, 1);
+        // Block 1 is the greedy factor up to tie-breaking among equal diagonals: same rank.
+        assert_eq!(greedy.ncols(), one.ncols());
+        let k = gram(&crate::sq_dists(&z), 0.5);
+        let trace_resid = |g: &DMatrix<f64>| (&k - g * g.transpose()).trace() / 300.0;
+        let blocked = incomplete_cholesky_blocked(&z, None, 0.5, 1e-5, 200, ICHOL_BLOCK);
+        assert!(trace_resid(&greedy) <= 1e-5 + 1e-12);
+        assert!(trace_resid(&one) <= 1e-5 + 1e-12);
+        assert!(trace_resid(&blocked) <= 1e-5 + 1e-12, "{}", trace_resid(&blocked));
+        // At most one block of extra columns for the same residual.
+        assert!(blocked.ncols() <= greedy.ncols() + ICHOL_BLOCK);
     }
 }
