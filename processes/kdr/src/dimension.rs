@@ -116,3 +116,52 @@ pub fn choose_dimension(
         .map_or(1, |s| s.dim);
     Ok(DimChoice { dim, scores })
 }
+
+/// Cross-validated R² of predicting `y` from features: K-fold ([`FOLDS`], interleaved rows)
+/// kernel ridge regression (median-heuristic width, ridge [`RIDGE`]) of the standardised `y`,
+/// 1 − mean held-out squared error (so 0 = no better than the mean, 1 = perfect).
+/// `features(train, test)` returns the (train, test) input rows for a fold, so that features
+/// fitted on the data (a KDR B) can be fitted on the training rows only; each input column is
+/// standardised with its training-rows statistics.
+pub fn cv_r2(
+    y: &DMatrix<f64>,
+    mut features: impl FnMut(&[usize], &[usize]) -> Result<(DMatrix<f64>, DMatrix<f64>), KdrError>,
+) -> Result<f64, KdrError> {
+    let ys = Standardizer::fit(y, "Y", true)?.apply(y);
+    let n = y.nrows();
+    let mut err = 0.0;
+    for f in 0..FOLDS {
+        let te: Vec<usize> = (0..n).filter(|i| i % FOLDS == f).collect();
+        let tr: Vec<usize> = (0..n).filter(|i| i % FOLDS != f).collect();
+        let (ztr, zte) = features(&tr, &te)?;
+        let map = Standardizer::fit(&ztr, "features", true)?;
+        err += krr_error(
+            &map.apply(&ztr),
+            &rows(&ys, &tr),
+            &map.apply(&zte),
+            &rows(&ys, &te),
+        );
+    }
+    Ok(1.0 - err / FOLDS as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cv_r2_is_high_for_the_generating_input_and_near_zero_for_noise() {
+        let n = 200;
+        let z = DMatrix::from_fn(n, 1, |i, _| ((i * 37) % 101) as f64 / 50.0 - 1.0);
+        let noise = DMatrix::from_fn(n, 1, |i, _| ((i * 53 + 7) % 89) as f64 / 44.0 - 1.0);
+        let y = z.map(|v| (2.0 * v).sin());
+        let pick = |m: &DMatrix<f64>| {
+            let m = m.clone();
+            move |tr: &[usize], te: &[usize]| Ok((rows(&m, tr), rows(&m, te)))
+        };
+        let good = cv_r2(&y, pick(&z)).unwrap();
+        let bad = cv_r2(&y, pick(&noise)).unwrap();
+        assert!(good > 0.95, "{good}");
+        assert!(bad < 0.2, "{bad}");
+    }
+}

@@ -330,7 +330,9 @@ mod tests {
     use crate::gram;
 
     fn points(n: usize) -> DMatrix<f64> {
-        DMatrix::from_fn(n, 3, |i, c| ((i * (7 + 3 * c) + c) % 97) as f64 / 30.0 - 1.6)
+        DMatrix::from_fn(n, 3, |i, c| {
+            ((i * (7 + 3 * c) + c) % 97) as f64 / 30.0 - 1.6
+        })
     }
 
     #[test]
@@ -345,7 +347,11 @@ mod tests {
         let blocked = incomplete_cholesky_blocked(&z, None, 0.5, 1e-5, 200, ICHOL_BLOCK);
         assert!(trace_resid(&greedy) <= 1e-5 + 1e-12);
         assert!(trace_resid(&one) <= 1e-5 + 1e-12);
-        assert!(trace_resid(&blocked) <= 1e-5 + 1e-12, "{}", trace_resid(&blocked));
+        assert!(
+            trace_resid(&blocked) <= 1e-5 + 1e-12,
+            "{}",
+            trace_resid(&blocked)
+        );
         // At most one block of extra columns for the same residual.
         assert!(blocked.ncols() <= greedy.ncols() + ICHOL_BLOCK);
     }

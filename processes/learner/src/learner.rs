@@ -180,6 +180,19 @@ pub enum LearnerError {
     },
 }
 
+/// Cross-validated R² of y(k+1) from the exploration data ([`Learner::predictability`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Predictability {
+    /// From u(k) alone.
+    pub u: f64,
+    /// From u(k) and ψ_roll(k).
+    pub u_psi_roll: f64,
+    /// From u(k) and the learner's feature (KDR or random, refitted per fold).
+    pub u_feature: f64,
+    /// From u(k) and the whole state x^f(k).
+    pub u_state: f64,
+}
+
 /// One exploration transition.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Transition {
@@ -267,71 +280,70 @@ impl Learner {
 
     /// Fits the projection from the exploration data.
     pub fn fit_features(&mut self) -> Result<(), LearnerError> {
-        let n = self.explored.len();
-        let d = self.cfg.dim();
-        let x = DMatrix::from_fn(n, STATE_DIM, |r, c| self.explored[r].xf[c]);
-        // Drop the columns that never moved (e.g. a joint the pattern does not drive): KDR
-        // cannot standardise them; they get zero weight in B.
+        self.projection = Some(fit_projection(&self.cfg, &self.explored)?);
+        Ok(())
+    }
+
+    /// How well the next section's target y(k+1) (ψ_roll or dψ_pitch/dt) is predicted from the
+    /// exploration data by u(k) alone and by u(k) with each candidate input, as cross-validated
+    /// R² ([`cb_kdr::dimension::cv_r2`]; the feature map is refitted on each fold's training
+    /// rows). It says whether the feature carries information about the next reward beyond
+    /// the action: the question the paper's Fig. 4 answers with a correlation.
+    pub fn predictability(&self) -> Result<Predictability, LearnerError> {
+        let data = &self.explored;
+        let n = data.len();
+        let y = DMatrix::from_fn(n, 1, |r, _| data[r].y);
+        let cols = |idx: &[usize], f: &dyn Fn(&Transition) -> Vec<f64>| {
+            let v: Vec<Vec<f64>> = idx.iter().map(|&i| f(&data[i])).collect();
+            let w = v.first().map_or(0, Vec::len);
+            DMatrix::from_fn(idx.len(), w, |r, c| v[r][c])
+        };
+        let plain = |f: &dyn Fn(&Transition) -> Vec<f64>| {
+            cb_kdr::dimension::cv_r2(&y, |tr, te| Ok((cols(tr, f), cols(te, f))))
+        };
+        let u = plain(&|t| vec![t.u])?;
+        let u_psi_roll = plain(&|t| vec![t.u, t.psi_roll])?;
+        // The live state columns only (a column that never moved cannot be standardised).
         let live: Vec<usize> = (0..STATE_DIM)
             .filter(|&c| {
-                let col = x.column(c);
-                let m = col.mean();
-                col.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64 > 1e-16
+                let m = data.iter().map(|t| t.xf[c]).sum::<f64>() / n as f64;
+                data.iter().map(|t| (t.xf[c] - m).powi(2)).sum::<f64>() / n as f64 > 1e-16
             })
             .collect();
-        let xl = DMatrix::from_fn(n, live.len(), |r, c| x[(r, live[c])]);
-        let map = Standardizer::fit(&xl, "x^f", true)?;
-        let bl = match self.cfg.features {
-            FeatureKind::Kdr => {
-                let u = DMatrix::from_fn(n, 1, |r, _| self.explored[r].u);
-                let y = DMatrix::from_fn(n, 1, |r, _| self.explored[r].y);
-                let opts = KdrOptions {
-                    dim: d,
-                    sigma_x: Some(self.cfg.kdr_sigma),
-                    sigma_y: Some(self.cfg.kdr_sigma),
-                    seed: self.cfg.seed,
-                    ..Default::default()
-                };
-                fit(&xl, &y, Some(&u), &opts)?.b
-            }
-            FeatureKind::Random => {
-                random_projection(live.len(), d, self.cfg.seed.wrapping_add(1000))
-            }
-        };
-        let mut mean = vec![0.0; STATE_DIM];
-        let mut scale = vec![1.0; STATE_DIM];
-        let mut b = vec![0.0; STATE_DIM * d];
-        for (k, &c) in live.iter().enumerate() {
-            mean[c] = map.mean[k];
-            scale[c] = map.scale[k];
-            for j in 0..d {
-                b[j * STATE_DIM + c] = bl[(k, j)];
-            }
+        let u_state = plain(&|t| {
+            let mut v = vec![t.u];
+            v.extend(live.iter().map(|&c| t.xf[c]));
+            v
+        })?;
+        let mut fold_err = None;
+        let u_feature = cb_kdr::dimension::cv_r2(&y, |tr, te| {
+            let train: Vec<Transition> = tr.iter().map(|&i| data[i].clone()).collect();
+            let p = match fit_projection(&self.cfg, &train) {
+                Ok(p) => p,
+                Err(e) => {
+                    let msg = e.to_string();
+                    fold_err = Some(e);
+                    return Err(cb_kdr::KdrError::BadOption(msg));
+                }
+            };
+            let f = |t: &Transition| {
+                let mut xf = [0.0; STATE_DIM];
+                xf.copy_from_slice(&t.xf);
+                let mut v = vec![t.u];
+                v.extend(p.feature(&xf));
+                v
+            };
+            Ok((cols(tr, &f), cols(te, &f)))
+        });
+        if let Some(e) = fold_err {
+            return Err(e);
         }
-        let mut p = Projection {
-            mean,
-            scale,
-            b,
-            dim: d,
-            feature_scale: vec![1.0; d],
-        };
-        // Feature spread over the exploration data.
-        for j in 0..d {
-            let f: Vec<f64> = self
-                .explored
-                .iter()
-                .map(|t| {
-                    let mut xf = [0.0; STATE_DIM];
-                    xf.copy_from_slice(&t.xf);
-                    p.feature(&xf)[j]
-                })
-                .collect();
-            let m = f.iter().sum::<f64>() / n as f64;
-            let sd = (f.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64).sqrt();
-            p.feature_scale[j] = sd.max(1e-9);
-        }
-        self.projection = Some(p);
-        Ok(())
+        Ok(Predictability {
+            u,
+            u_psi_roll,
+            u_feature: u_feature?,
+            u_state,
+        })
     }
 
     /// The feature of a section (after the fit).
@@ -473,4 +485,73 @@ impl Learner {
         let txt = std::fs::read(path).map_err(|e| err(e.to_string()))?;
         serde_json::from_slice(&txt).map_err(|e| err(e.to_string()))
     }
+}
+
+/// Fits the feature map (KDR or the random baseline, per `cfg.features`) on exploration
+/// transitions `data`.
+pub fn fit_projection(
+    cfg: &LearnerConfig,
+    data: &[Transition],
+) -> Result<Projection, LearnerError> {
+    let n = data.len();
+    let d = cfg.dim();
+    let x = DMatrix::from_fn(n, STATE_DIM, |r, c| data[r].xf[c]);
+    // Drop the columns that never moved (e.g. a joint the pattern does not drive): KDR
+    // cannot standardise them; they get zero weight in B.
+    let live: Vec<usize> = (0..STATE_DIM)
+        .filter(|&c| {
+            let col = x.column(c);
+            let m = col.mean();
+            col.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64 > 1e-16
+        })
+        .collect();
+    let xl = DMatrix::from_fn(n, live.len(), |r, c| x[(r, live[c])]);
+    let map = Standardizer::fit(&xl, "x^f", true)?;
+    let bl = match cfg.features {
+        FeatureKind::Kdr => {
+            let u = DMatrix::from_fn(n, 1, |r, _| data[r].u);
+            let y = DMatrix::from_fn(n, 1, |r, _| data[r].y);
+            let opts = KdrOptions {
+                dim: d,
+                sigma_x: Some(cfg.kdr_sigma),
+                sigma_y: Some(cfg.kdr_sigma),
+                seed: cfg.seed,
+                ..Default::default()
+            };
+            fit(&xl, &y, Some(&u), &opts)?.b
+        }
+        FeatureKind::Random => random_projection(live.len(), d, cfg.seed.wrapping_add(1000)),
+    };
+    let mut mean = vec![0.0; STATE_DIM];
+    let mut scale = vec![1.0; STATE_DIM];
+    let mut b = vec![0.0; STATE_DIM * d];
+    for (k, &c) in live.iter().enumerate() {
+        mean[c] = map.mean[k];
+        scale[c] = map.scale[k];
+        for j in 0..d {
+            b[j * STATE_DIM + c] = bl[(k, j)];
+        }
+    }
+    let mut p = Projection {
+        mean,
+        scale,
+        b,
+        dim: d,
+        feature_scale: vec![1.0; d],
+    };
+    // Feature spread over the exploration data.
+    for j in 0..d {
+        let f: Vec<f64> = data
+            .iter()
+            .map(|t| {
+                let mut xf = [0.0; STATE_DIM];
+                xf.copy_from_slice(&t.xf);
+                p.feature(&xf)[j]
+            })
+            .collect();
+        let m = f.iter().sum::<f64>() / n as f64;
+        let sd = (f.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64).sqrt();
+        p.feature_scale[j] = sd.max(1e-9);
+    }
+    Ok(p)
 }

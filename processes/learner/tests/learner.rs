@@ -89,3 +89,34 @@ fn a_checkpoint_restores_and_continues_identically() {
     assert!(Learner::load(&path).is_err());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn predictability_credits_the_state_column_the_next_target_depends_on() {
+    use cb_learner::learner::Transition;
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut l = Learner::new(LearnerConfig::new(
+        LearnTask::Stepping,
+        FeatureKind::Kdr,
+        1,
+    ));
+    // y(k+1) = sin(2·x₀) + 0.3·u: the state's column 0 carries most of it, ψ_roll(k) none.
+    for _ in 0..200 {
+        let xf: Vec<f64> = (0..cb_shm_types::STATE_DIM)
+            .map(|_| rng.gen_range(-1.0..1.0))
+            .collect();
+        let u: f64 = rng.gen_range(-3.0..3.0);
+        l.explored.push(Transition {
+            y: (2.0 * xf[0]).sin() + 0.3 * u,
+            xf,
+            u,
+            psi_roll: rng.gen_range(-0.1..0.1),
+        });
+    }
+    let p = l.predictability().unwrap();
+    eprintln!("{p:?}");
+    assert!(p.u < 0.5, "{p:?}");
+    assert!(p.u_psi_roll < 0.5, "{p:?}");
+    assert!(p.u_feature > 0.8, "KDR's 1-D feature should find x0: {p:?}");
+    assert!(p.u_feature > p.u_state, "26-D kernel regression on 160 rows is worse: {p:?}");
+}

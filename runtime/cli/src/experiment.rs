@@ -44,6 +44,8 @@ pub struct RunResult {
     pub walk_trace: Vec<(f64, f64)>,
     /// Abandoned trials (no section for 10 s).
     pub timeouts: u64,
+    /// Cross-validated R² of y(k+1) from the exploration data (None where it failed).
+    pub predictability: Option<cb_learner::learner::Predictability>,
 }
 
 fn params(task: LearnTask) -> ServoParams {
@@ -176,6 +178,7 @@ pub fn one_run(
     } else {
         Vec::new()
     };
+    let predictability = learner.predictability().ok();
     let eval_seed = seed.wrapping_add(77);
     let (before, _) = evaluate(task, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
     let (after, _) = evaluate(task, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
@@ -202,6 +205,7 @@ pub fn one_run(
         after,
         walk_trace,
         timeouts,
+        predictability,
     })
 }
 
@@ -386,6 +390,26 @@ fn write_outputs(
         "final_return_random_std": rs,
         "abandoned_trials": results.iter().map(|r| r.timeouts).sum::<u64>(),
         "wall_s": wall_s,
+    });
+    // Is the next target predictable, and from what? Mean cross-validated R² over the runs.
+    let r2 = |kind: Option<FeatureKind>, pick: fn(&cb_learner::learner::Predictability) -> f64| {
+        let v: Vec<f64> = results
+            .iter()
+            .filter(|r| kind.is_none_or(|k| r.features == k))
+            .filter_map(|r| r.predictability.as_ref().map(pick))
+            .collect();
+        if v.is_empty() {
+            None
+        } else {
+            Some(mean_std(&v).0)
+        }
+    };
+    summary["cv_r2_next_target"] = json!({
+        "u": r2(None, |p| p.u),
+        "u_psi_roll": r2(None, |p| p.u_psi_roll),
+        "u_state": r2(None, |p| p.u_state),
+        "u_feature_kdr": r2(Some(FeatureKind::Kdr), |p| p.u_feature),
+        "u_feature_random": r2(Some(FeatureKind::Random), |p| p.u_feature),
     });
 
     // The first KDR run (or the first run) illustrates the per-run figures.
