@@ -95,11 +95,7 @@ fn predictability_credits_the_state_column_the_next_target_depends_on() {
     use cb_learner::learner::Transition;
     use rand::{Rng, SeedableRng};
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let mut l = Learner::new(LearnerConfig::new(
-        LearnTask::Stepping,
-        FeatureKind::Kdr,
-        1,
-    ));
+    let mut l = Learner::new(LearnerConfig::new(LearnTask::Stepping, FeatureKind::Kdr, 1));
     // y(k+1) = sin(2·x₀) + 0.3·u: the state's column 0 carries most of it, ψ_roll(k) none.
     for _ in 0..200 {
         let xf: Vec<f64> = (0..cb_shm_types::STATE_DIM)
@@ -118,5 +114,8 @@ fn predictability_credits_the_state_column_the_next_target_depends_on() {
     assert!(p.u < 0.5, "{p:?}");
     assert!(p.u_psi_roll < 0.5, "{p:?}");
     assert!(p.u_feature > 0.8, "KDR's 1-D feature should find x0: {p:?}");
-    assert!(p.u_feature > p.u_state, "26-D kernel regression on 160 rows is worse: {p:?}");
+    assert!(
+        p.u_feature > p.u_state,
+        "26-D kernel regression on 160 rows is worse: {p:?}"
+    );
 }

@@ -48,7 +48,8 @@ pub struct RunResult {
     pub predictability: Option<cb_learner::learner::Predictability>,
 }
 
-fn params(task: LearnTask) -> ServoParams {
+/// The task's built-in servo parameters.
+pub fn default_params(task: LearnTask) -> ServoParams {
     match task {
         LearnTask::Stepping => ServoParams::stepping(),
         LearnTask::Walking => ServoParams::walking(),
@@ -81,6 +82,7 @@ type SectionView = (
 /// the amplitude at each section (None: nominal). Returns the sections and the (t, x) trace.
 fn evaluate(
     task: LearnTask,
+    params: &ServoParams,
     seed: u64,
     sections: usize,
     seconds: f64,
@@ -88,7 +90,7 @@ fn evaluate(
 ) -> Result<Evaluation> {
     let mut sim = Sim::default_robot()?;
     let mut s = sim.reset(PERTURBATION, seed)?;
-    let mut servo = Servo::new(params(task));
+    let mut servo = Servo::new(params.clone());
     let (mut out_secs, mut trace) = (Vec::new(), Vec::new());
     let ticks = (seconds * 1000.0) as u64;
     for k in 0..ticks {
@@ -116,6 +118,7 @@ fn evaluate(
 /// One learning run: exploration, feature fit, `trials` learning trials, evaluations.
 pub fn one_run(
     task: LearnTask,
+    params: &ServoParams,
     features: FeatureKind,
     run: usize,
     seed: u64,
@@ -125,7 +128,7 @@ pub fn one_run(
     let cfg = LearnerConfig::new(task, features, seed);
     let mut learner = Learner::new(cfg);
     let mut sim = Sim::default_robot()?;
-    let mut servo = Servo::new(params(task));
+    let mut servo = Servo::new(params.clone());
     let mut s = sim.reset(PERTURBATION, seed.wrapping_mul(1_000_003))?;
     let mut resets = 0u64;
     let mut last_section_t = 0.0;
@@ -180,12 +183,12 @@ pub fn one_run(
     };
     let predictability = learner.predictability().ok();
     let eval_seed = seed.wrapping_add(77);
-    let (before, _) = evaluate(task, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
-    let (after, _) = evaluate(task, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
+    let (before, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
+    let (after, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
         learner.greedy(sec)
     })?;
     let walk_trace = if task == LearnTask::Walking {
-        evaluate(task, eval_seed, usize::MAX, 20.0, &|sec| {
+        evaluate(task, params, eval_seed, usize::MAX, 20.0, &|sec| {
             learner.greedy(sec)
         })?
         .1
@@ -261,6 +264,7 @@ pub fn run(
     trials: usize,
     jobs: usize,
     seed: u64,
+    params: Option<PathBuf>,
     out: PathBuf,
 ) -> Result<()> {
     let t0 = Instant::now();
@@ -268,6 +272,12 @@ pub fn run(
         "stepping" => LearnTask::Stepping,
         "walking" => LearnTask::Walking,
         t => bail!("unknown experiment `{t}` (stepping or walking)"),
+    };
+    let servo_params = match &params {
+        Some(p) => {
+            ServoParams::load(p).with_context(|| format!("servo parameters {}", p.display()))?
+        }
+        None => default_params(task),
     };
     let kinds: Vec<FeatureKind> = match features.as_str() {
         "kdr" => vec![FeatureKind::Kdr],
@@ -301,7 +311,7 @@ pub fn run(
                 bar.set_style(style.clone());
                 bar.set_prefix(format!("{:?} run {r}", kind).to_lowercase());
                 let run_seed = seed.wrapping_mul(1000).wrapping_add(r as u64);
-                match one_run(task, kind, r, run_seed, trials, &bar) {
+                match one_run(task, &servo_params, kind, r, run_seed, trials, &bar) {
                     Ok(res) => {
                         if let Ok(mut v) = results.lock() {
                             v.push(res);

@@ -139,6 +139,10 @@ enum Cmd {
         /// Seed.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Servo parameter file (TOML, as `cb-servo --params`) instead of the task's built-in
+        /// parameters (e.g. to study another gain or amplitude).
+        #[arg(long)]
+        params: Option<PathBuf>,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -386,8 +390,9 @@ fn main() -> Result<()> {
             trials,
             jobs,
             seed,
+            params,
             out,
-        } => experiment::run(task, features, runs, trials, jobs, seed, out),
+        } => experiment::run(task, features, runs, trials, jobs, seed, params, out),
         Cmd::Kdr {
             x,
             y,
