@@ -321,8 +321,9 @@ pub fn median_distance(z: &DMatrix<f64>) -> f64 {
     if v.is_empty() {
         return 1.0;
     }
-    v.sort_by(|a, b| a.total_cmp(b));
-    let m = v[v.len() / 2];
+    // The element a full sort would put at len/2, found by selection (O(N²), not O(N² log N)).
+    let mid = v.len() / 2;
+    let m = *v.select_nth_unstable_by(mid, |a, b| a.total_cmp(b)).1;
     if m > 0.0 {
         m
     } else {

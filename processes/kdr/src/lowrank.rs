@@ -297,18 +297,28 @@ impl ObjectiveFn for LowRankObjective {
         let mut cols = DMatrix::<f64>::zeros(n, v.ncols() + 1);
         cols.column_mut(0).fill(1.0);
         cols.columns_mut(1, v.ncols()).copy_from(&v);
-        let mut wu = DMatrix::<f64>::zeros(n, cols.ncols());
-        let mut qu = DMatrix::<f64>::zeros(n, cols.ncols());
-        for a in 0..q.ncols() {
-            for c in 0..cols.ncols() {
-                for i in 0..n {
-                    qu[(i, c)] = q[(i, a)] * cols[(i, c)];
+        // All r_y products at once: S = [q_1 ∘ V, …, q_ry ∘ V] (N × r_y(d+1)), then
+        // P (Pᵀ S) as two large products instead of 2·r_y small ones.
+        let (ry, nc) = (q.ncols(), cols.ncols());
+        let mut qs = DMatrix::<f64>::zeros(n, ry * nc);
+        for a in 0..ry {
+            for c in 0..nc {
+                let dst = &mut qs.as_mut_slice()[(a * nc + c) * n..(a * nc + c + 1) * n];
+                let (qa, vc) = (q.column(a), cols.column(c));
+                for ((d, qi), vi) in dst.iter_mut().zip(qa.iter()).zip(vc.iter()) {
+                    *d = qi * vi;
                 }
             }
-            let ppq = &p * (p.transpose() * &qu);
-            for c in 0..cols.ncols() {
-                for i in 0..n {
-                    wu[(i, c)] += q[(i, a)] * ppq[(i, c)];
+        }
+        let ppqs = &p * (p.transpose() * &qs);
+        let mut wu = DMatrix::<f64>::zeros(n, nc);
+        for a in 0..ry {
+            for c in 0..nc {
+                let src = &ppqs.as_slice()[(a * nc + c) * n..(a * nc + c + 1) * n];
+                let qa = q.column(a);
+                let mut dst = wu.column_mut(c);
+                for ((d, qi), si) in dst.iter_mut().zip(qa.iter()).zip(src) {
+                    *d += qi * si;
                 }
             }
         }

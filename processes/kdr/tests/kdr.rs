@@ -60,6 +60,25 @@ fn the_analytic_gradient_matches_finite_differences() {
 }
 
 #[test]
+fn the_low_rank_gradient_matches_the_exact_one_where_the_factor_is_accurate() {
+    // At N = 60 the incomplete Cholesky reaches its 1e-5 tolerance well below its rank cap,
+    // so the low-rank value and gradient (batched products, block-greedy factor) must agree
+    // with the exact ones.
+    let (x, y, _) = synthetic(60, 6, 2, 1, li_example);
+    let xs = Standardizer::fit(&x, "X", true).unwrap().apply(&x);
+    let ys = Standardizer::fit(&y, "Y", true).unwrap().apply(&y);
+    let exact = Objective::new(xs.clone(), None, &ys, 1.0, 1.0, 1e-3);
+    let low = lowrank::LowRankObjective::new(xs, None, &ys, 1.0, 1.0, 1e-3);
+    let b = random_projection(6, 2, 5);
+    let (je, ge) = ObjectiveFn::value_and_gradient(&exact, &b);
+    let (jl, gl) = ObjectiveFn::value_and_gradient(&low, &b);
+    assert!((je - jl).abs() < 1e-3 * je.abs(), "value: exact {je} low-rank {jl}");
+    let scale = ge.abs().max();
+    let diff = (&ge - &gl).abs().max();
+    assert!(diff < 0.02 * scale, "gradient differs by {diff} (largest entry {scale})");
+}
+
+#[test]
 fn the_objective_never_increases_across_accepted_steps() {
     let (x, y, _) = synthetic(120, 8, 2, 2, li_example);
     let xs = Standardizer::fit(&x, "X", true).unwrap().apply(&x);
