@@ -72,10 +72,16 @@ fn the_low_rank_gradient_matches_the_exact_one_where_the_factor_is_accurate() {
     let b = random_projection(6, 2, 5);
     let (je, ge) = ObjectiveFn::value_and_gradient(&exact, &b);
     let (jl, gl) = ObjectiveFn::value_and_gradient(&low, &b);
-    assert!((je - jl).abs() < 1e-3 * je.abs(), "value: exact {je} low-rank {jl}");
+    assert!(
+        (je - jl).abs() < 1e-3 * je.abs(),
+        "value: exact {je} low-rank {jl}"
+    );
     let scale = ge.abs().max();
     let diff = (&ge - &gl).abs().max();
-    assert!(diff < 0.02 * scale, "gradient differs by {diff} (largest entry {scale})");
+    assert!(
+        diff < 0.02 * scale,
+        "gradient differs by {diff} (largest entry {scale})"
+    );
 }
 
 #[test]

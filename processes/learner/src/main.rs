@@ -215,5 +215,23 @@ fn main() -> Result<()> {
     if let Some(mut w) = section_log {
         w.flush().context("writing sections.csv")?;
     }
+    // After the run, off every loop's path: how predictable the next target was from the
+    // exploration data, and from what (docs/LEARNING.md). The ports go first, so the servo
+    // sees no policy publisher and does not wait for answers during the fits.
+    drop((sections, policy, stats, control));
+    if let (Some(out), Some(_)) = (&env.out, &learner.projection) {
+        match learner.predictability() {
+            Ok(p) => {
+                println!(
+                    "[{}] CV R² of the next target from u: {:.2}; u + feature: {:.2}; u + psi_roll: {:.2}; u + state: {:.2}",
+                    env.member, p.u, p.u_feature, p.u_psi_roll, p.u_state
+                );
+                let txt = serde_json::to_string_pretty(&p).context("predictability")?;
+                std::fs::write(out.join("predictability.json"), txt)
+                    .context("writing predictability.json")?;
+            }
+            Err(e) => eprintln!("[{}] predictability not computed: {e}", env.member),
+        }
+    }
     Ok(())
 }
