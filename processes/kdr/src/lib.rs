@@ -758,6 +758,39 @@ pub fn gkdr_standardized(
     orthonormalize(&b)
 }
 
+/// Width multipliers of gKDR-i tried by [`gkdr_cross_validated`] (chosen here).
+pub const GKDR_CV_SIGMAS: [f64; 5] = [0.5, 0.7, 1.0, 1.4, 2.0];
+/// Regularisations tried by [`gkdr_cross_validated`] (chosen here).
+pub const GKDR_CV_EPS: [f64; 3] = [1e-5, 1e-4, 1e-3];
+
+/// gKDR-i with its width multiplier and ε chosen per data set, as Fukumizu & Leng advise, by
+/// cross-validation: each candidate of [`GKDR_CV_SIGMAS`] × [`GKDR_CV_EPS`] gives a B, scored by
+/// the K-fold kernel-ridge R² of `y` from Bᵀx ([`dimension::cv_r2`]); the best B wins (ties:
+/// the first). `x`, `y` standardised.
+pub fn gkdr_cross_validated(
+    x: &DMatrix<f64>,
+    y: &DMatrix<f64>,
+    d: usize,
+    sigma_y: f64,
+) -> DMatrix<f64> {
+    let mut best: Option<(f64, DMatrix<f64>)> = None;
+    for &sm in &GKDR_CV_SIGMAS {
+        for &eps in &GKDR_CV_EPS {
+            let b = gkdr_iterative(x, y, d, sm, sigma_y, eps);
+            let z = x * &b;
+            let score = dimension::cv_r2(y, |tr, te| Ok((z.select_rows(tr), z.select_rows(te))))
+                .unwrap_or(f64::NEG_INFINITY);
+            if best.as_ref().is_none_or(|(s, _)| score > *s) {
+                best = Some((score, b));
+            }
+        }
+    }
+    best.map_or_else(
+        || gkdr_iterative(x, y, d, GKDR_SIGMA_FACTOR, sigma_y, GKDR_EPS),
+        |(_, b)| b,
+    )
+}
+
 /// Fits B to raw `x` (N×M), optional pass-through `u` (N×p) and response `y` (N×q).
 pub fn fit(
     x: &DMatrix<f64>,
@@ -811,6 +844,9 @@ pub fn fit(
     };
     let g0 = match opts.sigma_x {
         Some(s) => gkdr_standardized(&gx, &gy, d, s, sigma_y, eps),
+        // gKDR as the answer: its width and ε by cross-validation; as KDR's start: the
+        // defaults (the descent refines it anyway, and CV costs ~15 gKDR runs).
+        None if opts.method == Method::Gkdr => gkdr_cross_validated(&gx, &gy, d, sigma_y),
         None => gkdr_iterative(&gx, &gy, d, GKDR_SIGMA_FACTOR, sigma_y, GKDR_EPS),
     };
     if opts.method == Method::Gkdr || d == m {

@@ -100,11 +100,11 @@ fn the_objective_never_increases_across_accepted_steps() {
 
 #[test]
 fn kdr_and_gkdr_recover_a_known_central_subspace() {
-    // KDR meets 0.1 on Li's example; gKDR, a closed-form estimator, reaches about 0.11–0.15 at
-    // N = 200, M = 10 (examples/gsweep.rs), so it is held to 0.2 here: a shortfall against the
-    // issue's 0.1, stated in docs/KDR.md.
+    // Both are held to the 0.1. gKDR (closed form, its width and ε chosen by
+    // cross-validation) makes it with little room on these data (docs/KDR.md has its spread
+    // over seeds).
     let (x, y, truth) = synthetic(200, 10, 2, 3, |z| 2.0 * z[0].sin() + 0.5 * z[1] * z[1]);
-    for (method, bound) in [(Method::Kdr, 0.1), (Method::Gkdr, 0.2)] {
+    for (method, bound) in [(Method::Kdr, 0.1), (Method::Gkdr, 0.1)] {
         let fit = fit(
             &x,
             &y,
