@@ -721,30 +721,29 @@ pub fn gkdr_standardized(
     // (pivoted incomplete Cholesky to a relative 1e-10: exact to rounding, rank r ≪ N for a
     // low-dimensional Y), so Σ_i Ξ_i F Ξ_iᵀ = Σ_i (Ξ_i C)(Ξ_i C)ᵀ costs O(N² M r), not O(N³ M).
     let ly = lowrank::incomplete_cholesky_tol(y, None, sigma_y, 1e-10, n);
-    let c = match a.cholesky() {
-        Some(ch) => ch.solve(&ly),
-        None => return random_projection(m, d, 0),
-    };
+    if !dense::cholesky_in_place(a.as_mut_slice(), n) {
+        return random_projection(m, d, 0);
+    }
+    let mut c = ly;
+    let rl = c.ncols();
+    dense::cholesky_solve_in_place(a.as_slice(), n, c.as_mut_slice(), rl);
     let r = c.ncols();
     // ∇_x k(x_j, x)|x_i = k(x_j, x_i)(x_j − x_i)/σ²: Ξ_i = (Xᵀ − x_i 1ᵀ) diag(k_i)/σ², so
-    // Ξ_i C = (Xᵀ diag(k_i) C − x_i (k_iᵀ C))/σ².
+    // Ξ_i C = (Xᵀ diag(k_i) C − x_i (k_iᵀ C))/σ². The first terms of all i come from one
+    // product: with W (N × M·r), W[j, a·M + m] = x_jm c_ja, column i of Wᵀ G_X is
+    // Xᵀ diag(k_i) C laid out column-major M×r (one dgemm instead of N small ones).
     let s2 = sigma_x * sigma_x;
     let kc = &gx * &c;
-    let xt = x.transpose();
+    let w = DMatrix::from_fn(n, m * r, |j, col| x[(j, col % m)] * c[(j, col / m)]);
+    let t = w.transpose() * &gx;
     let mut acc = DMatrix::<f64>::zeros(m, m);
-    let mut scaled = DMatrix::<f64>::zeros(n, r);
     let mut xic = DMatrix::<f64>::zeros(m, r);
     for i in 0..n {
+        xic.copy_from_slice(t.column(i).as_slice());
         for k in 0..r {
-            for j in 0..n {
-                scaled[(j, k)] = gx[(i, j)] * c[(j, k)];
-            }
-        }
-        xic.gemm(1.0 / s2, &xt, &scaled, 0.0);
-        for k in 0..r {
-            let w = kc[(i, k)] / s2;
+            let wk = kc[(i, k)];
             for cc in 0..m {
-                xic[(cc, k)] -= x[(i, cc)] * w;
+                xic[(cc, k)] = (xic[(cc, k)] - x[(i, cc)] * wk) / s2;
             }
         }
         acc.gemm(1.0, &xic, &xic.transpose(), 1.0);
