@@ -122,11 +122,12 @@ pub fn choose_dimension(
 /// 1 − mean held-out squared error (so 0 = no better than the mean, 1 = perfect).
 /// `features(train, test)` returns the (train, test) input rows for a fold, so that features
 /// fitted on the data (a KDR B) can be fitted on the training rows only; each input column is
-/// standardised with its training-rows statistics.
-pub fn cv_r2(
+/// standardised with its training-rows statistics. Errors are the caller's type (any that a
+/// [`KdrError`] converts into), so a feature fit can fail with its own error.
+pub fn cv_r2<E: From<KdrError>>(
     y: &DMatrix<f64>,
-    mut features: impl FnMut(&[usize], &[usize]) -> Result<(DMatrix<f64>, DMatrix<f64>), KdrError>,
-) -> Result<f64, KdrError> {
+    mut features: impl FnMut(&[usize], &[usize]) -> Result<(DMatrix<f64>, DMatrix<f64>), E>,
+) -> Result<f64, E> {
     let ys = Standardizer::fit(y, "Y", true)?.apply(y);
     let n = y.nrows();
     let mut err = 0.0;
@@ -157,7 +158,9 @@ mod tests {
         let y = z.map(|v| (2.0 * v).sin());
         let pick = |m: &DMatrix<f64>| {
             let m = m.clone();
-            move |tr: &[usize], te: &[usize]| Ok((rows(&m, tr), rows(&m, te)))
+            move |tr: &[usize], te: &[usize]| -> Result<_, KdrError> {
+                Ok((rows(&m, tr), rows(&m, te)))
+            }
         };
         let good = cv_r2(&y, pick(&z)).unwrap();
         let bad = cv_r2(&y, pick(&noise)).unwrap();

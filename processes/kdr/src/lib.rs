@@ -725,9 +725,8 @@ pub fn gkdr_standardized(
         return random_projection(m, d, 0);
     }
     let mut c = ly;
-    let rl = c.ncols();
-    dense::cholesky_solve_in_place(a.as_slice(), n, c.as_mut_slice(), rl);
     let r = c.ncols();
+    dense::cholesky_solve_in_place(a.as_slice(), n, c.as_mut_slice(), r);
     // ∇_x k(x_j, x)|x_i = k(x_j, x_i)(x_j − x_i)/σ²: Ξ_i = (Xᵀ − x_i 1ᵀ) diag(k_i)/σ², so
     // Ξ_i C = (Xᵀ diag(k_i) C − x_i (k_iᵀ C))/σ². The first terms of all i come from one
     // product: with W (N × M·r), W[j, a·M + m] = x_jm c_ja, column i of Wᵀ G_X is
@@ -777,8 +776,10 @@ pub fn gkdr_cross_validated(
         for &eps in &GKDR_CV_EPS {
             let b = gkdr_iterative(x, y, d, sm, sigma_y, eps);
             let z = x * &b;
-            let score = dimension::cv_r2(y, |tr, te| Ok((z.select_rows(tr), z.select_rows(te))))
-                .unwrap_or(f64::NEG_INFINITY);
+            let score = dimension::cv_r2(y, |tr, te| -> Result<_, KdrError> {
+                Ok((z.select_rows(tr), z.select_rows(te)))
+            })
+            .unwrap_or(f64::NEG_INFINITY);
             if best.as_ref().is_none_or(|(s, _)| score > *s) {
                 best = Some((score, b));
             }

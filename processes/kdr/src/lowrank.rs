@@ -15,6 +15,43 @@ pub const ICHOL_TOL: f64 = 1e-5;
 /// Largest rank of a factor (chosen here).
 pub const MAX_RANK: usize = 200;
 
+/// The Gaussian kernel (eq. 8) between rows of `z`, from a row-major copy, with optional
+/// squared distances added inside the exponent (the pass-through inputs).
+struct RowKernel<'a> {
+    rows: Vec<f64>,
+    dim: usize,
+    c: f64,
+    extra: Option<&'a DMatrix<f64>>,
+}
+
+impl<'a> RowKernel<'a> {
+    fn new(z: &DMatrix<f64>, extra: Option<&'a DMatrix<f64>>, sigma: f64) -> Self {
+        let dim = z.ncols();
+        Self {
+            rows: (0..z.nrows() * dim)
+                .map(|k| z[(k / dim, k % dim)])
+                .collect(),
+            dim,
+            c: -0.5 / (sigma * sigma),
+            extra,
+        }
+    }
+
+    /// k(z_i, z_j).
+    fn at(&self, i: usize, j: usize) -> f64 {
+        let d = self.dim;
+        let (a, b) = (
+            &self.rows[i * d..(i + 1) * d],
+            &self.rows[j * d..(j + 1) * d],
+        );
+        let mut s: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
+        if let Some(e) = self.extra {
+            s += e[(i, j)];
+        }
+        (self.c * s).exp()
+    }
+}
+
 /// Pivots chosen per block of the objective's incomplete Cholesky (chosen here: the columns of a
 /// block are computed with one matrix product instead of one pass over the factor each, which
 /// made the factorisation memory-bound; 16 keeps the subspace gap of `cb bench kdr` at N = 1000
@@ -49,19 +86,7 @@ pub fn incomplete_cholesky_blocked(
     let n = z.nrows();
     let cap = max_rank.min(n);
     let block = block.max(1);
-    let c = -0.5 / (sigma * sigma);
-    let zr: Vec<f64> = (0..n * z.ncols())
-        .map(|k| z[(k / z.ncols(), k % z.ncols())])
-        .collect();
-    let dz = z.ncols();
-    let kernel = |i: usize, j: usize| -> f64 {
-        let (a, b) = (&zr[i * dz..(i + 1) * dz], &zr[j * dz..(j + 1) * dz]);
-        let mut s: f64 = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum();
-        if let Some(e) = extra {
-            s += e[(i, j)];
-        }
-        (c * s).exp()
-    };
+    let kernel = RowKernel::new(z, extra, sigma);
     let mut diag = vec![1.0f64; n];
     let mut g = vec![0.0f64; n * cap];
     let mut rank = 0;
@@ -76,11 +101,11 @@ pub fn incomplete_cholesky_blocked(
             order.select_nth_unstable_by(b - 1, by_diag);
         }
         order[..b].sort_unstable_by(by_diag);
-        let piv: Vec<usize> = order[..b].to_vec();
+        let piv = &order[..b];
         // Candidate columns K(:, piv) − G Gᵀ(:, piv).
         for (t, &p) in piv.iter().enumerate() {
             for (i, v) in cand[t * n..(t + 1) * n].iter_mut().enumerate() {
-                *v = kernel(i, p);
+                *v = kernel.at(i, p);
             }
         }
         if rank > 0 {
@@ -164,18 +189,7 @@ pub fn incomplete_cholesky_tol(
     max_rank: usize,
 ) -> DMatrix<f64> {
     let n = z.nrows();
-    let c = -0.5 / (sigma * sigma);
-    let kernel = |i: usize, j: usize| -> f64 {
-        let mut s = 0.0;
-        for k in 0..z.ncols() {
-            let t = z[(i, k)] - z[(j, k)];
-            s += t * t;
-        }
-        if let Some(e) = extra {
-            s += e[(i, j)];
-        }
-        (c * s).exp()
-    };
+    let kernel = RowKernel::new(z, extra, sigma);
     let mut diag = vec![1.0f64; n];
     let mut cols: Vec<Vec<f64>> = Vec::new();
     let total = n as f64;
@@ -190,7 +204,7 @@ pub fn incomplete_cholesky_tol(
             break;
         }
         let sq = dp.sqrt();
-        let mut col: Vec<f64> = (0..n).map(|i| kernel(i, p)).collect();
+        let mut col: Vec<f64> = (0..n).map(|i| kernel.at(i, p)).collect();
         // Column by column (contiguous, vectorised), not row by row across the columns.
         for g in &cols {
             let gp = g[p];

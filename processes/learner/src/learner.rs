@@ -124,8 +124,9 @@ pub struct Projection {
 }
 
 impl Projection {
-    /// x = Bᵀ·standardise(x^f), each component in units of its exploration spread.
-    pub fn feature(&self, xf: &[f64; STATE_DIM]) -> Vec<f64> {
+    /// x = Bᵀ·standardise(x^f), each component in units of its exploration spread. `xf` holds
+    /// [`STATE_DIM`] values (a section's state, or a transition's).
+    pub fn feature(&self, xf: &[f64]) -> Vec<f64> {
         (0..self.dim)
             .map(|c| {
                 let mut z = 0.0;
@@ -299,49 +300,32 @@ impl Learner {
             DMatrix::from_fn(idx.len(), w, |r, c| v[r][c])
         };
         let plain = |f: &dyn Fn(&Transition) -> Vec<f64>| {
-            cb_kdr::dimension::cv_r2(&y, |tr, te| Ok((cols(tr, f), cols(te, f))))
+            cb_kdr::dimension::cv_r2(&y, |tr, te| -> Result<_, LearnerError> {
+                Ok((cols(tr, f), cols(te, f)))
+            })
         };
         let u = plain(&|t| vec![t.u])?;
         let u_psi_roll = plain(&|t| vec![t.u, t.psi_roll])?;
-        // The live state columns only (a column that never moved cannot be standardised).
-        let live: Vec<usize> = (0..STATE_DIM)
-            .filter(|&c| {
-                let m = data.iter().map(|t| t.xf[c]).sum::<f64>() / n as f64;
-                data.iter().map(|t| (t.xf[c] - m).powi(2)).sum::<f64>() / n as f64 > 1e-16
-            })
-            .collect();
+        let live = live_columns(data);
         let u_state = plain(&|t| {
             let mut v = vec![t.u];
             v.extend(live.iter().map(|&c| t.xf[c]));
             v
         })?;
-        let mut fold_err = None;
-        let u_feature = cb_kdr::dimension::cv_r2(&y, |tr, te| {
+        let u_feature = cb_kdr::dimension::cv_r2(&y, |tr, te| -> Result<_, LearnerError> {
             let train: Vec<Transition> = tr.iter().map(|&i| data[i].clone()).collect();
-            let p = match fit_projection(&self.cfg, &train) {
-                Ok(p) => p,
-                Err(e) => {
-                    let msg = e.to_string();
-                    fold_err = Some(e);
-                    return Err(cb_kdr::KdrError::BadOption(msg));
-                }
-            };
+            let p = fit_projection(&self.cfg, &train)?;
             let f = |t: &Transition| {
-                let mut xf = [0.0; STATE_DIM];
-                xf.copy_from_slice(&t.xf);
                 let mut v = vec![t.u];
-                v.extend(p.feature(&xf));
+                v.extend(p.feature(&t.xf));
                 v
             };
             Ok((cols(tr, &f), cols(te, &f)))
-        });
-        if let Some(e) = fold_err {
-            return Err(e);
-        }
+        })?;
         Ok(Predictability {
             u,
             u_psi_roll,
-            u_feature: u_feature?,
+            u_feature,
             u_state,
         })
     }
@@ -495,17 +479,9 @@ pub fn fit_projection(
 ) -> Result<Projection, LearnerError> {
     let n = data.len();
     let d = cfg.dim();
-    let x = DMatrix::from_fn(n, STATE_DIM, |r, c| data[r].xf[c]);
-    // Drop the columns that never moved (e.g. a joint the pattern does not drive): KDR
-    // cannot standardise them; they get zero weight in B.
-    let live: Vec<usize> = (0..STATE_DIM)
-        .filter(|&c| {
-            let col = x.column(c);
-            let m = col.mean();
-            col.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64 > 1e-16
-        })
-        .collect();
-    let xl = DMatrix::from_fn(n, live.len(), |r, c| x[(r, live[c])]);
+    // Columns that never moved get zero weight in B.
+    let live = live_columns(data);
+    let xl = DMatrix::from_fn(n, live.len(), |r, c| data[r].xf[live[c]]);
     let map = Standardizer::fit(&xl, "x^f", true)?;
     let bl = match cfg.features {
         FeatureKind::Kdr => {
@@ -541,17 +517,22 @@ pub fn fit_projection(
     };
     // Feature spread over the exploration data.
     for j in 0..d {
-        let f: Vec<f64> = data
-            .iter()
-            .map(|t| {
-                let mut xf = [0.0; STATE_DIM];
-                xf.copy_from_slice(&t.xf);
-                p.feature(&xf)[j]
-            })
-            .collect();
+        let f: Vec<f64> = data.iter().map(|t| p.feature(&t.xf)[j]).collect();
         let m = f.iter().sum::<f64>() / n as f64;
         let sd = (f.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64).sqrt();
         p.feature_scale[j] = sd.max(1e-9);
     }
     Ok(p)
+}
+
+/// The state columns that moved over `data` (variance above 1e-16): a column that never moved
+/// (e.g. a joint the pattern does not drive) cannot be standardised.
+fn live_columns(data: &[Transition]) -> Vec<usize> {
+    let n = data.len() as f64;
+    (0..STATE_DIM)
+        .filter(|&c| {
+            let m = data.iter().map(|t| t.xf[c]).sum::<f64>() / n;
+            data.iter().map(|t| (t.xf[c] - m).powi(2)).sum::<f64>() / n > 1e-16
+        })
+        .collect()
 }

@@ -21,12 +21,9 @@ use cb_runtime::member::Heartbeater;
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
 use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_shm_types::{member_state, LoopStats, SimControl, N_JOINTS};
-use cb_sim::{CMD_WAIT_NS, HOLD_AFTER_TICKS};
+use cb_sim::{CMD_WAIT_NS, HOLD_AFTER_TICKS, RESEND_NS};
 use clap::Parser;
 use std::net::SocketAddr;
-
-/// Lockstep: re-send the state after this long without its command, ns (as `cb-sim`).
-const RESEND_NS: u64 = 100_000_000;
 
 #[derive(Parser)]
 #[command(about = "Emulated CB robot controller: rapier physics behind the CB UDP protocol")]

@@ -9,6 +9,9 @@ pub const HOLD_AFTER_TICKS: u64 = 20;
 /// Realtime: how long after sending a tick's state the loop waits for its command, ns (chosen
 /// here: half the 1 ms period, leaving the rest for the next step).
 pub const CMD_WAIT_NS: u64 = 500_000;
+/// Lockstep: re-send the state after this long without its command, ns (chosen here: the
+/// servo's liveness is the supervisor's business; this only keeps the state visible).
+pub const RESEND_NS: u64 = 100_000_000;
 
 /// The simulation's options; `#[command(flatten)]` them into a process's arguments.
 #[derive(Debug, Clone, clap::Args)]

@@ -12,6 +12,6 @@ pub mod args;
 pub mod model;
 pub mod world;
 
-pub use args::{SimArgs, CMD_WAIT_NS, HOLD_AFTER_TICKS};
+pub use args::{SimArgs, CMD_WAIT_NS, HOLD_AFTER_TICKS, RESEND_NS};
 pub use model::{Model, ModelError, DEFAULT_URDF};
 pub use world::{Sim, SimConfig, SimError, HOLD_KD, HOLD_KP, REST_POSTURE};

@@ -18,16 +18,12 @@ use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_shm_types::{
     estop_command, member_state, sensor_flags, EStop, SensorState, SimControl, N_JOINTS,
 };
-use cb_sim::{Sim, CMD_WAIT_NS, HOLD_AFTER_TICKS};
+use cb_sim::{Sim, CMD_WAIT_NS, HOLD_AFTER_TICKS, RESEND_NS};
 use clap::Parser;
 
 /// Damping while the e-stop is engaged, N·m·s/rad (the bridge's default, the servo's
 /// safe-mode `kd_safe`).
 const ESTOP_KD: f64 = 20.0;
-
-/// Lockstep: re-send the state after this long without its command, ns (chosen here: the
-/// servo's liveness is the supervisor's business; this only keeps the state visible).
-const RESEND_NS: u64 = 100_000_000;
 
 /// Lockstep: after this long without the command, hand the state to newly connected
 /// subscribers (topic history), ns (chosen here: beyond the ~2 µs hand-over and the servo's

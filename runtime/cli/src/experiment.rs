@@ -170,12 +170,10 @@ pub fn one_run(
             .explored
             .iter()
             .filter_map(|t| {
-                let mut xf = [0.0; cb_shm_types::STATE_DIM];
-                xf.copy_from_slice(&t.xf);
                 learner
                     .projection
                     .as_ref()
-                    .map(|p| (p.feature(&xf)[0], t.psi_roll))
+                    .map(|p| (p.feature(&t.xf)[0], t.psi_roll))
             })
             .collect()
     } else {
