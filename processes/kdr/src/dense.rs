@@ -37,6 +37,46 @@ unsafe fn gemm_sub(
     }
 }
 
+/// The lower triangle of S = Gᵀ G (r×r, column-major, leading dimension r) for G n×r
+/// (column-major, leading dimension n), in column blocks of [`GRAM_BLOCK`] with one `dgemm`
+/// each: S[j.., j..j+w] = G[:, j..]ᵀ G[:, j..j+w]. Entries above the diagonal blocks are left
+/// as they were.
+pub fn gram_lower(g: &[f64], n: usize, r: usize, s: &mut [f64]) {
+    assert!(g.len() >= n * r, "gram_lower: g is not n×r");
+    assert!(s.len() >= r * r, "gram_lower: s is not r×r");
+    let (ld, lr) = (n as isize, r as isize);
+    let mut jb = 0;
+    while jb < r {
+        let w = GRAM_BLOCK.min(r - jb);
+        // SAFETY: G's columns jb..r and S's rows jb..r of columns jb..jb+w are in bounds;
+        // S does not overlap G (distinct slices).
+        unsafe {
+            matrixmultiply::dgemm(
+                r - jb,
+                n,
+                w,
+                1.0,
+                g.as_ptr().add(jb * n),
+                ld,
+                1,
+                g.as_ptr().add(jb * n),
+                1,
+                ld,
+                0.0,
+                s.as_mut_ptr().add(jb * r + jb),
+                1,
+                lr,
+            );
+        }
+        jb += w;
+    }
+}
+
+/// Columns per block of [`gram_lower`] (chosen here: at N = 1000, r = 200 it takes 1.19 ms
+/// against 1.71 ms for the full product; 32 and 64 time alike, 16 and 100 are slower; a
+/// recursive halving was slower still).
+pub const GRAM_BLOCK: usize = 48;
+
 /// Factorises the symmetric positive-definite n×n matrix `a` (column-major, lower triangle) in
 /// place into L with A = L Lᵀ (L in the lower triangle). Returns false (and leaves `a`
 /// partly overwritten) when a pivot is not positive and finite: A is not positive definite.
@@ -201,6 +241,24 @@ mod tests {
             cholesky_solve_in_place(l.as_slice(), n, x.as_mut_slice(), 3);
             let resid = (&a * &x - &b).abs().max();
             assert!(resid < 1e-9, "n {n}: residual {resid}");
+        }
+    }
+
+    #[test]
+    fn the_blocked_gram_matches_the_full_product_on_its_lower_triangle() {
+        for (n, r) in [(7, 1), (50, BLOCK), (90, BLOCK + 5), (300, 2 * BLOCK + 9)] {
+            let g = DMatrix::from_fn(n, r, |i, j| ((i * 5 + j * 11) % 23) as f64 / 23.0 - 0.4);
+            let want = g.transpose() * &g;
+            let mut s = DMatrix::<f64>::from_element(r, r, f64::NAN);
+            gram_lower(g.as_slice(), n, r, s.as_mut_slice());
+            for j in 0..r {
+                for i in j..r {
+                    assert!(
+                        (s[(i, j)] - want[(i, j)]).abs() < 1e-10,
+                        "({n},{r}) S[{i},{j}]"
+                    );
+                }
+            }
         }
     }
 

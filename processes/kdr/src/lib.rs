@@ -135,6 +135,9 @@ pub struct KdrOptions {
     pub tol: f64,
     /// Use the low-rank (incomplete Cholesky) route for N at or above this (0: never).
     pub lowrank_from: usize,
+    /// The low-rank route's largest number of landmarks; `None`: [`lowrank::default_rank`]
+    /// (⌈√(10 N)⌉).
+    pub lowrank_max_rank: Option<usize>,
 }
 
 impl Default for KdrOptions {
@@ -153,6 +156,7 @@ impl Default for KdrOptions {
             anneal_stages: 3,
             tol: 1e-6,
             lowrank_from: 1000,
+            lowrank_max_rank: None,
         }
     }
 }
@@ -891,7 +895,11 @@ pub fn fit(
             early_iter
         };
         if lowrank {
-            let obj = lowrank::LowRankObjective::new(xs.clone(), us.as_ref(), &ys, s, sigma_y, eps);
+            let obj = lowrank::LowRankObjective::new(xs.clone(), us.as_ref(), &ys, s, sigma_y, eps)
+                .with_max_rank(
+                    opts.lowrank_max_rank
+                        .unwrap_or_else(|| lowrank::default_rank(xs.nrows())),
+                );
             descend(&obj, b, it, opts.tol)
         } else {
             let obj = Objective::new(xs.clone(), us.as_ref(), &ys, s, sigma_y, eps);

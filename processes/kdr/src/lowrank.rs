@@ -1,19 +1,31 @@
-//! The low-rank route for large N: pivoted incomplete Cholesky factors of the Gram matrices
-//! and the Woodbury identity replace the O(N³) solve of eq. 6 by O(N·r²) work.
+//! The low-rank route for large N: a Nyström approximation of K_Z on fixed landmarks, an
+//! incomplete-Cholesky factor of K_Y, and the Woodbury identity replace the O(N³) solve of
+//! eq. 6 by O(N·r²) work.
 //!
-//! K_Z ≈ G Gᵀ and K_Y ≈ F Fᵀ (rank r, stopping at a relative residual of
-//! [`ICHOL_TOL`] or [`MAX_RANK`] columns). With G̃ = HG, F̃ = HF and λ = Nε,
-//! (G̃G̃ᵀ + λI)⁻¹ = (I − G̃(λI + G̃ᵀG̃)⁻¹G̃ᵀ)/λ, so J = Tr[F̃ᵀ R F̃] costs O(N r²). The gradient
-//! uses the same R and the same factor of K_Z, never forming an N×N matrix: O(N r_y r_z d).
+//! K_Z ≈ C (W + δI)⁻¹ Cᵀ on r landmark rows ([`LowRankObjective`]) and K_Y ≈ F Fᵀ (pivoted
+//! incomplete Cholesky to a relative residual of [`ICHOL_TOL`] or [`MAX_RANK`] columns). With
+//! C̃ = HC, F̃ = HF and λ = Nε, (K_Zc + λI)⁻¹ = (I − C̃(λ(W + δI) + C̃ᵀC̃)⁻¹C̃ᵀ)/λ, so
+//! J = Tr[F̃ᵀ R F̃] costs O(N r²). The gradient uses the same R and the same approximation of
+//! K_Z, never forming an N×N matrix: O(N r_y r d).
 
-use crate::{sq_dists, ObjectiveFn};
+use crate::{dense, sq_dists, ObjectiveFn};
 
 use nalgebra::DMatrix;
+use std::cell::RefCell;
 
 /// Relative trace residual at which the incomplete Cholesky stops (chosen here).
 pub const ICHOL_TOL: f64 = 1e-5;
-/// Largest rank of a factor (chosen here).
+/// Largest rank of a factor (chosen here), and the landmark cap of [`LowRankObjective::new`].
 pub const MAX_RANK: usize = 200;
+
+/// The fit's default number of landmarks for N samples: ⌈√(10 N)⌉ (100 at N = 1000, 142 at
+/// N = 2000). Nyström kernel ridge regression keeps its statistical accuracy with O(√N)
+/// landmarks (Rudi, Camoriano & Rosasco, "Less is more: Nyström computational
+/// regularization", NeurIPS 2015); the factor 10 is chosen here from the converged fits of
+/// `examples/ranksweep.rs` (docs/KDR.md).
+pub fn default_rank(n: usize) -> usize {
+    ((10.0 * n as f64).sqrt().ceil() as usize).max(1)
+}
 
 /// The Gaussian kernel (eq. 8) between rows of `z`, from a row-major copy, with optional
 /// squared distances added inside the exponent (the pass-through inputs).
@@ -84,100 +96,147 @@ pub fn incomplete_cholesky_blocked(
     block: usize,
 ) -> DMatrix<f64> {
     let n = z.nrows();
-    let cap = max_rank.min(n);
-    let block = block.max(1);
-    let kernel = RowKernel::new(z, extra, sigma);
-    let mut diag = vec![1.0f64; n];
-    let mut g = vec![0.0f64; n * cap];
-    let mut rank = 0;
-    let total = n as f64;
-    let mut cand = vec![0.0f64; n * block];
-    let mut gp = vec![0.0f64; cap * block];
-    let mut order: Vec<usize> = (0..n).collect();
-    'rounds: while rank < cap {
-        let b = block.min(cap - rank);
-        let by_diag = |a: &usize, q: &usize| diag[*q].total_cmp(&diag[*a]).then(a.cmp(q));
-        if b < n {
-            order.select_nth_unstable_by(b - 1, by_diag);
-        }
-        order[..b].sort_unstable_by(by_diag);
-        let piv = &order[..b];
-        // Candidate columns K(:, piv) − G Gᵀ(:, piv).
-        for (t, &p) in piv.iter().enumerate() {
-            for (i, v) in cand[t * n..(t + 1) * n].iter_mut().enumerate() {
-                *v = kernel.at(i, p);
-            }
-        }
-        if rank > 0 {
-            for (t, &p) in piv.iter().enumerate() {
-                for a in 0..rank {
-                    gp[t * rank + a] = g[a * n + p];
-                }
-            }
-            // SAFETY: G is n×rank (column-major, ld n), gp rank×b (ld rank), cand n×b (ld n),
-            // all inside their buffers; cand does not overlap either.
-            unsafe {
-                matrixmultiply::dgemm(
-                    n,
-                    rank,
-                    b,
-                    -1.0,
-                    g.as_ptr(),
-                    1,
-                    n as isize,
-                    gp.as_ptr(),
-                    1,
-                    rank as isize,
-                    1.0,
-                    cand.as_mut_ptr(),
-                    1,
-                    n as isize,
-                );
-            }
-        }
-        let mut used = vec![false; b];
-        for _ in 0..b {
-            let resid: f64 = diag.iter().sum();
-            if resid <= tol * total || rank >= cap {
-                break 'rounds;
-            }
-            let Some((q, dq)) = (0..b)
-                .filter(|&t| !used[t])
-                .map(|t| (t, diag[piv[t]]))
-                .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
-            else {
-                break;
-            };
-            if dq <= 1e-14 {
-                if used.iter().all(|u| !u) {
-                    break 'rounds; // nothing left anywhere
-                }
-                break;
-            }
-            used[q] = true;
-            let inv = 1.0 / dq.sqrt();
-            let col = &mut g[rank * n..(rank + 1) * n];
-            for (gi, ci) in col.iter_mut().zip(&cand[q * n..(q + 1) * n]) {
-                *gi = ci * inv;
-            }
-            for (d, gi) in diag.iter_mut().zip(col.iter()) {
-                *d = (*d - gi * gi).max(0.0);
-            }
-            for t in 0..b {
-                if !used[t] {
-                    let f = col[piv[t]];
-                    for (ci, gi) in cand[t * n..(t + 1) * n].iter_mut().zip(col.iter()) {
-                        *ci -= gi * f;
-                    }
-                }
-            }
-            rank += 1;
-        }
-    }
+    let mut work = IcholWork::default();
+    let rank = work.factor(&RowKernel::new(z, extra, sigma), n, tol, max_rank, block);
     if rank == 0 {
         return DMatrix::zeros(n, 1);
     }
-    DMatrix::from_column_slice(n, rank, &g[..n * rank])
+    DMatrix::from_column_slice(n, rank, &work.g[..n * rank])
+}
+
+/// The buffers of a block-greedy incomplete Cholesky, kept between factorisations so that a
+/// descent's evaluations allocate (and page-fault) nothing of size N × rank.
+#[derive(Default)]
+struct IcholWork {
+    /// Residual diagonal, N.
+    diag: Vec<f64>,
+    /// The factor, column-major N × cap (the first `rank` columns are valid).
+    g: Vec<f64>,
+    /// Candidate columns, N × block.
+    cand: Vec<f64>,
+    /// The factor's rows at the candidates, cap × block.
+    gp: Vec<f64>,
+    /// Row order for the candidate selection.
+    order: Vec<usize>,
+    /// The pivot rows, in the order they were taken (`rank` of them).
+    pivots: Vec<usize>,
+}
+
+impl IcholWork {
+    /// Factorises the kernel's N×N Gram matrix into `self.g`; returns the rank.
+    fn factor(
+        &mut self,
+        kernel: &RowKernel<'_>,
+        n: usize,
+        tol: f64,
+        max_rank: usize,
+        block: usize,
+    ) -> usize {
+        let cap = max_rank.min(n);
+        let block = block.max(1);
+        self.diag.clear();
+        self.diag.resize(n, 1.0);
+        self.g.resize(n * cap, 0.0);
+        self.cand.resize(n * block, 0.0);
+        self.gp.resize(cap * block, 0.0);
+        self.order.clear();
+        self.order.extend(0..n);
+        self.pivots.clear();
+        let Self {
+            diag,
+            g,
+            cand,
+            gp,
+            order,
+            pivots,
+        } = self;
+        let mut rank = 0;
+        let total = n as f64;
+        let mut used = [false; 64];
+        let block = block.min(used.len());
+        'rounds: while rank < cap {
+            let b = block.min(cap - rank);
+            let by_diag = |a: &usize, q: &usize| diag[*q].total_cmp(&diag[*a]).then(a.cmp(q));
+            if b < n {
+                order.select_nth_unstable_by(b - 1, by_diag);
+            }
+            order[..b].sort_unstable_by(by_diag);
+            let piv = &order[..b];
+            // Candidate columns K(:, piv) − G Gᵀ(:, piv).
+            for (t, &p) in piv.iter().enumerate() {
+                for (i, v) in cand[t * n..(t + 1) * n].iter_mut().enumerate() {
+                    *v = kernel.at(i, p);
+                }
+            }
+            if rank > 0 {
+                for (t, &p) in piv.iter().enumerate() {
+                    for a in 0..rank {
+                        gp[t * rank + a] = g[a * n + p];
+                    }
+                }
+                // SAFETY: G is n×rank (column-major, ld n), gp rank×b (ld rank), cand n×b
+                // (ld n), all inside their buffers; cand does not overlap either.
+                unsafe {
+                    matrixmultiply::dgemm(
+                        n,
+                        rank,
+                        b,
+                        -1.0,
+                        g.as_ptr(),
+                        1,
+                        n as isize,
+                        gp.as_ptr(),
+                        1,
+                        rank as isize,
+                        1.0,
+                        cand.as_mut_ptr(),
+                        1,
+                        n as isize,
+                    );
+                }
+            }
+            used[..b].fill(false);
+            for _ in 0..b {
+                let resid: f64 = diag.iter().sum();
+                if resid <= tol * total || rank >= cap {
+                    break 'rounds;
+                }
+                let Some((q, dq)) = (0..b)
+                    .filter(|&t| !used[t])
+                    .map(|t| (t, diag[piv[t]]))
+                    .max_by(|a, b| a.1.total_cmp(&b.1).then(b.0.cmp(&a.0)))
+                else {
+                    break;
+                };
+                if dq <= 1e-14 {
+                    if used[..b].iter().all(|u| !u) {
+                        break 'rounds; // nothing left anywhere
+                    }
+                    break;
+                }
+                used[q] = true;
+                pivots.push(piv[q]);
+                let inv = 1.0 / dq.sqrt();
+                let col = &mut g[rank * n..(rank + 1) * n];
+                for (gi, ci) in col.iter_mut().zip(&cand[q * n..(q + 1) * n]) {
+                    *gi = ci * inv;
+                }
+                for (d, gi) in diag.iter_mut().zip(col.iter()) {
+                    *d = (*d - gi * gi).max(0.0);
+                }
+                for t in 0..b {
+                    if !used[t] {
+                        let f = col[piv[t]];
+                        for (ci, gi) in cand[t * n..(t + 1) * n].iter_mut().zip(col.iter()) {
+                            *ci -= gi * f;
+                        }
+                    }
+                }
+                rank += 1;
+            }
+        }
+        rank
+    }
 }
 
 /// [`incomplete_cholesky`] with an explicit relative tolerance and rank cap.
@@ -238,17 +297,97 @@ pub fn center_columns(g: &DMatrix<f64>) -> DMatrix<f64> {
     out
 }
 
-/// J(B) of eq. 6 through low-rank factors.
+/// Jitter added to the landmarks' Gram matrix W (relative to its unit diagonal; chosen here):
+/// the approximation is K_Z ≈ C (W + δI)⁻¹ Cᵀ, positive semi-definite and well conditioned
+/// even where two landmarks come close as B moves. Where two landmarks pass each other, J has
+/// a sharp but continuous bump (the pair briefly spans a derivative direction of the kernel);
+/// δ = 1e-2 smooths it away but biases J by more than 1e-3 where the landmarks are complete,
+/// 1e-6 keeps the converged fits within 0.006 of the exact route (docs/KDR.md).
+pub const NYSTROM_JITTER: f64 = 1e-6;
+
+/// J(B) of eq. 6 through low-rank factors: a Nyström approximation of K_Z on landmark rows that
+/// stay fixed for the objective's life, and an incomplete-Cholesky factor of K_Y.
+///
+/// The landmarks are the pivots of a pivoted incomplete Cholesky of K_Z at the first B the
+/// objective is evaluated at (the descent's start; [`ICHOL_TOL`], at most
+/// [`LowRankObjective::with_max_rank`] of them). Keeping them fixed makes J one smooth function
+/// of B across the descent (pivots chosen afresh at every B would change with B and make the
+/// line search compare values of different approximations), and it saves the factorisation:
+/// an evaluation computes C = K(Z, Z_L) (N × r kernel values), reads W = K(Z_L, Z_L) off C's
+/// landmark rows, and needs only the r×r matrix M = λ(W + δI) + C̃ᵀC̃ (C̃ = HC) and its
+/// Cholesky factor: (K_Zc + λI)⁻¹ = (I − C̃ M⁻¹ C̃ᵀ)/λ by Woodbury.
 pub struct LowRankObjective {
     x: DMatrix<f64>,
     u_d2: Option<DMatrix<f64>>,
+    /// The centred factor F̃ of K_Y, N × r_y.
     f: DMatrix<f64>,
     sigma_x: f64,
     eps: f64,
+    max_rank: usize,
+    landmarks: RefCell<Option<Vec<usize>>>,
+    work: RefCell<LowRankWork>,
+}
+
+/// The buffers of one evaluation, kept between evaluations (no N × r allocation per call).
+#[derive(Default)]
+struct LowRankWork {
+    /// The landmark selection's factorisation.
+    ichol: IcholWork,
+    /// C = K(Z, Z_L), column-major N × r.
+    c: Vec<f64>,
+    /// M = λ(W + δI) + C̃ᵀC̃, then its Cholesky factor (r × r, column-major, lower triangle).
+    m: Vec<f64>,
+    /// W + δI, then its Cholesky factor (gradient only).
+    w: Vec<f64>,
+    /// C̃ᵀ F̃ = Cᵀ F̃, then M⁻¹ Cᵀ F̃ (r × r_y).
+    cf: Vec<f64>,
+    /// The gradient's stacked products q_a ∘ v_c (N × r_y(d+1)).
+    qs: Vec<f64>,
+    /// (W + δI)⁻¹ Cᵀ (q_a ∘ v_c) (r × r_y(d+1)).
+    t: Vec<f64>,
+    /// K (q_a ∘ v_c) ≈ C (W + δI)⁻¹ Cᵀ (q_a ∘ v_c) (N × r_y(d+1)).
+    ppqs: Vec<f64>,
+}
+
+/// `C = alpha·A·B + beta·C` on column-major raw parts; `(ptr, row stride, column stride)`.
+///
+/// # Safety
+/// The regions must be valid for the shapes and strides, and `c` must not overlap `a` or `b`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm(
+    m: usize,
+    k: usize,
+    n: usize,
+    alpha: f64,
+    a: (*const f64, usize, usize),
+    b: (*const f64, usize, usize),
+    beta: f64,
+    c: (*mut f64, usize, usize),
+) {
+    // SAFETY: forwarded from the caller.
+    unsafe {
+        matrixmultiply::dgemm(
+            m,
+            k,
+            n,
+            alpha,
+            a.0,
+            a.1 as isize,
+            a.2 as isize,
+            b.0,
+            b.1 as isize,
+            b.2 as isize,
+            beta,
+            c.0,
+            c.1 as isize,
+            c.2 as isize,
+        );
+    }
 }
 
 impl LowRankObjective {
-    /// The objective for standardised `x`, pass-through `u`, response `y`.
+    /// The objective for standardised `x`, pass-through `u`, response `y`; at most
+    /// [`MAX_RANK`] landmarks.
     pub fn new(
         x: DMatrix<f64>,
         u: Option<&DMatrix<f64>>,
@@ -266,42 +405,136 @@ impl LowRankObjective {
             f,
             sigma_x,
             eps,
+            max_rank: MAX_RANK,
+            landmarks: RefCell::new(None),
+            work: RefCell::new(LowRankWork::default()),
         }
     }
 
-    /// R F̃ with R = (K_Zc + λI)⁻¹ by Woodbury, and the uncentred factor P (K_Z ≈ P Pᵀ).
-    fn r_f(&self, b: &DMatrix<f64>) -> Option<(DMatrix<f64>, DMatrix<f64>)> {
+    /// The same objective with at most `max_rank` (≥ 1) landmarks.
+    pub fn with_max_rank(mut self, max_rank: usize) -> Self {
+        self.max_rank = max_rank.max(1);
+        self
+    }
+
+    /// The landmark rows, once the objective has been evaluated (chosen at the first B).
+    pub fn landmarks(&self) -> Option<Vec<usize>> {
+        self.landmarks.borrow().clone()
+    }
+
+    /// R F̃ with R = (K_Zc + λI)⁻¹ by Woodbury, leaving C, the landmarks' W and their count in
+    /// the workspace. With m = the column means of C: C̃ᵀC̃ = CᵀC − N m mᵀ, C̃ᵀF̃ = CᵀF̃ (F̃ is
+    /// centred), C̃ v = C v − 1 (mᵀv).
+    fn r_f(&self, b: &DMatrix<f64>, w: &mut LowRankWork) -> Option<(DMatrix<f64>, usize)> {
         let n = self.x.nrows();
         let lambda = n as f64 * self.eps;
         let z = &self.x * b;
-        let p = incomplete_cholesky(&z, self.u_d2.as_ref(), self.sigma_x);
-        let g = center_columns(&p);
-        let r = g.ncols();
-        let mut s = g.transpose() * &g;
-        for i in 0..r {
-            s[(i, i)] += lambda;
+        let kernel = RowKernel::new(&z, self.u_d2.as_ref(), self.sigma_x);
+        let mut marks = self.landmarks.borrow_mut();
+        let marks = marks.get_or_insert_with(|| {
+            let rank = w
+                .ichol
+                .factor(&kernel, n, ICHOL_TOL, self.max_rank, ICHOL_BLOCK);
+            w.ichol.pivots[..rank].to_vec()
+        });
+        let r = marks.len();
+        let ry = self.f.ncols();
+        if r == 0 {
+            return Some((&self.f / lambda, 0));
         }
-        let ch = s.cholesky()?;
-        let gtf = g.transpose() * &self.f;
-        let rf = (&self.f - &g * ch.solve(&gtf)) / lambda;
-        Some((rf, p))
+        w.c.resize(n * r, 0.0);
+        for (a, &l) in marks.iter().enumerate() {
+            for (i, v) in w.c[a * n..(a + 1) * n].iter_mut().enumerate() {
+                *v = kernel.at(i, l);
+            }
+        }
+        let c = &w.c[..n * r];
+        w.w.resize(r * r, 0.0);
+        for a in 0..r {
+            for (bb, &l) in marks.iter().enumerate() {
+                w.w[a * r + bb] = c[a * n + l];
+            }
+            w.w[a * r + a] += NYSTROM_JITTER;
+        }
+        let means: Vec<f64> = (0..r)
+            .map(|a| c[a * n..(a + 1) * n].iter().sum::<f64>() / n as f64)
+            .collect();
+        w.m.resize(r * r, 0.0);
+        dense::gram_lower(c, n, r, &mut w.m);
+        for j in 0..r {
+            for i in j..r {
+                w.m[j * r + i] += lambda * w.w[j * r + i] - n as f64 * means[i] * means[j];
+            }
+        }
+        if !dense::cholesky_in_place(&mut w.m, r) {
+            return None;
+        }
+        w.cf.resize(r * ry, 0.0);
+        // SAFETY: Cᵀ is r×n (element (a, i) at c[a·n + i]), F̃ n×r_y column-major, cf r×r_y.
+        unsafe {
+            gemm(
+                r,
+                n,
+                ry,
+                1.0,
+                (c.as_ptr(), n, 1),
+                (self.f.as_ptr(), 1, n),
+                0.0,
+                (w.cf.as_mut_ptr(), 1, r),
+            );
+        }
+        dense::cholesky_solve_in_place(&w.m, r, &mut w.cf, ry);
+        let mut rf = self.f.clone();
+        // SAFETY: C n×r, cf r×r_y, rf n×r_y, all column-major and disjoint.
+        unsafe {
+            gemm(
+                n,
+                r,
+                ry,
+                -1.0,
+                (c.as_ptr(), 1, n),
+                (w.cf.as_ptr(), 1, r),
+                1.0,
+                (rf.as_mut_ptr(), 1, n),
+            );
+        }
+        for k in 0..ry {
+            let mc: f64 = (0..r).map(|a| means[a] * w.cf[k * r + a]).sum();
+            for v in rf.column_mut(k).iter_mut() {
+                *v = (*v + mc) / lambda;
+            }
+        }
+        if rf.iter().all(|v| v.is_finite()) {
+            Some((rf, r))
+        } else {
+            None
+        }
+    }
+
+    /// Tr[F̃ᵀ R F̃].
+    fn trace(&self, rf: &DMatrix<f64>) -> f64 {
+        self.f.iter().zip(rf.iter()).map(|(a, b)| a * b).sum()
     }
 }
 
 impl ObjectiveFn for LowRankObjective {
     fn value(&self, b: &DMatrix<f64>) -> f64 {
-        match self.r_f(b) {
-            Some((rf, _)) => (self.f.transpose() * rf).trace(),
+        let mut w = self.work.borrow_mut();
+        match self.r_f(b, &mut w) {
+            Some((rf, _)) => self.trace(&rf),
             None => f64::INFINITY,
         }
     }
 
     fn value_and_gradient(&self, b: &DMatrix<f64>) -> (f64, DMatrix<f64>) {
-        let Some((rf, p)) = self.r_f(b) else {
+        let mut guard = self.work.borrow_mut();
+        let w = &mut *guard;
+        let Some((rf, r)) = self.r_f(b, w) else {
             return (f64::INFINITY, DMatrix::zeros(b.nrows(), b.ncols()));
         };
-        let j = (self.f.transpose() * &rf).trace();
-        // G = R K_Yc R = (R F̃)(R F̃)ᵀ, so H G H = Q Qᵀ with Q = H R F̃; and K ≈ P Pᵀ. Then
+        let j = self.trace(&rf);
+        // G = R K_Yc R = (R F̃)(R F̃)ᵀ, so H G H = Q Qᵀ with Q = H R F̃; and K ≈ P Pᵀ
+        // (P = C L_W⁻ᵀ, applied as C (W + δI)⁻¹ Cᵀ). Then
         // W = (H G H) ∘ K = Σ_ab (q_a ∘ p_b)(q_a ∘ p_b)ᵀ and W u = Σ_a q_a ∘ (P (Pᵀ (q_a ∘ u))):
         // the Laplacian L = diag(W 1) − W is applied to X B without any N×N matrix,
         // O(N r_y r_z d) instead of O(N² (r_y + d)). ∂J/∂B = (2/σ²) Xᵀ L X B.
@@ -314,21 +547,58 @@ impl ObjectiveFn for LowRankObjective {
         // All r_y products at once: S = [q_1 ∘ V, …, q_ry ∘ V] (N × r_y(d+1)), then
         // P (Pᵀ S) as two large products instead of 2·r_y small ones.
         let (ry, nc) = (q.ncols(), cols.ncols());
-        let mut qs = DMatrix::<f64>::zeros(n, ry * nc);
+        let width = ry * nc;
+        w.qs.resize(n * width, 0.0);
         for a in 0..ry {
             for c in 0..nc {
-                let dst = &mut qs.as_mut_slice()[(a * nc + c) * n..(a * nc + c + 1) * n];
+                let dst = &mut w.qs[(a * nc + c) * n..(a * nc + c + 1) * n];
                 let (qa, vc) = (q.column(a), cols.column(c));
                 for ((d, qi), vi) in dst.iter_mut().zip(qa.iter()).zip(vc.iter()) {
                     *d = qi * vi;
                 }
             }
         }
-        let ppqs = &p * (p.transpose() * &qs);
+        w.ppqs.resize(n * width, 0.0);
+        if r == 0 {
+            w.ppqs.fill(0.0);
+        } else {
+            if !dense::cholesky_in_place(&mut w.w[..r * r], r) {
+                return (f64::INFINITY, DMatrix::zeros(b.nrows(), b.ncols()));
+            }
+            w.t.resize(r * width, 0.0);
+            let c = &w.c[..n * r];
+            // SAFETY: Cᵀ r×n, qs n×width, t r×width: column-major, in bounds, disjoint.
+            unsafe {
+                gemm(
+                    r,
+                    n,
+                    width,
+                    1.0,
+                    (c.as_ptr(), n, 1),
+                    (w.qs.as_ptr(), 1, n),
+                    0.0,
+                    (w.t.as_mut_ptr(), 1, r),
+                );
+            }
+            dense::cholesky_solve_in_place(&w.w[..r * r], r, &mut w.t[..r * width], width);
+            // SAFETY: C n×r, t r×width, ppqs n×width: column-major, in bounds, disjoint.
+            unsafe {
+                gemm(
+                    n,
+                    r,
+                    width,
+                    1.0,
+                    (c.as_ptr(), 1, n),
+                    (w.t.as_ptr(), 1, r),
+                    0.0,
+                    (w.ppqs.as_mut_ptr(), 1, n),
+                );
+            }
+        }
         let mut wu = DMatrix::<f64>::zeros(n, nc);
         for a in 0..ry {
             for c in 0..nc {
-                let src = &ppqs.as_slice()[(a * nc + c) * n..(a * nc + c + 1) * n];
+                let src = &w.ppqs[(a * nc + c) * n..(a * nc + c + 1) * n];
                 let qa = q.column(a);
                 let mut dst = wu.column_mut(c);
                 for ((d, qi), si) in dst.iter_mut().zip(qa.iter()).zip(src) {

@@ -251,13 +251,15 @@ pub fn bench(as_json: bool) -> Result<()> {
         // A 3-D central subspace, so that d = 3 is identifiable and both routes' errors
         // against the truth mean something.
         let (x, y, truth) = synthetic(n, 26, 2, 3);
-        // Both routes get the same budget (one start, one width, 15 iterations): the exact
-        // route's O(N³) solve makes a full fit at N = 2000 take minutes.
+        // Both routes get the same budget, run to convergence: one start, one width (the
+        // final one), at most 60 iterations, the default tolerance. A full fit (three widths,
+        // three starts) of the exact route at N = 2000 would take minutes; an unconverged
+        // budget would compare the starts more than the estimates.
         let budget = KdrOptions {
             dim: 3,
             restarts: 0,
             anneal_stages: 1,
-            max_iter: 15,
+            max_iter: 60,
             ..Default::default()
         };
         let lr = KdrOptions {
