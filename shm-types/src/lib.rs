@@ -186,7 +186,8 @@ pub struct OscillatorState {
     pub psi_pitch: f64,
     /// dψ_roll/dt, rad/s.
     pub psi_roll_rate: f64,
-    /// dψ_pitch/dt, rad/s.
+    /// dψ_pitch/dt, rad/s: the pendulum's rotation about the COP (the COP's own jumps from foot
+    /// to foot excluded), from the filtered COM velocity.
     pub psi_pitch_rate: f64,
     /// Desired joint angles, rad.
     pub desired_pos: [f64; N_JOINTS],
@@ -223,7 +224,7 @@ pub struct SectionSample {
     pub psi_pitch: f64,
     /// dψ_roll/dt at the crossing, rad/s.
     pub psi_roll_rate: f64,
-    /// dψ_pitch/dt at the crossing, rad/s.
+    /// dψ_pitch/dt at the crossing, rad/s (about the COP, as in [`OscillatorState`]).
     pub psi_pitch_rate: f64,
     /// Simulation ground truth base position at the crossing, m (zeros on hardware).
     pub base_pos: [f64; 3],

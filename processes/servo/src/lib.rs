@@ -13,4 +13,4 @@ pub mod pattern;
 pub mod servo;
 
 pub use params::{ServoParams, Task};
-pub use servo::{full_state, pendulum_angles, Servo, ServoOutput};
+pub use servo::{full_state, pendulum_angles, pivot_pitch_rate, Servo, ServoOutput};

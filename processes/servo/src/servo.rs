@@ -36,6 +36,21 @@ pub fn pendulum_angles(s: &SensorState) -> (f64, f64) {
     )
 }
 
+/// dψ_pitch/dt about the pendulum's current pivot, rad/s: the rate of atan2(x_com − x_cop, z_com)
+/// with the COP held where it is, (ẋ z − Δx ż)/(z² + Δx²), from the filtered COM velocity
+/// (`com_dx`, `com_dz`, m/s).
+///
+/// Chosen here over the filtered rate of ψ_pitch itself (docs/DECISIONS.md): the COP jumps
+/// from foot to foot at every touchdown, near the walking section, and a differentiated jump
+/// made dψ_pitch/dt at the section swing by ±1 rad/s from step to step at any amplitude. The
+/// pendulum's angular velocity is its rotation about the pivot; a pivot switch is not one.
+#[inline]
+pub fn pivot_pitch_rate(s: &SensorState, com_dx: f64, com_dz: f64) -> f64 {
+    let z = s.com[2].max(1e-3);
+    let dx = s.com[0] - s.cop[0];
+    (com_dx * z - dx * com_dz) / (z * z + dx * dx)
+}
+
 /// The full state x^f of a sensor sample: base roll, pitch, yaw, 10 joint angles, then the 13
 /// velocities (paper Sec. IV-A).
 #[inline]
@@ -67,7 +82,9 @@ pub struct Servo {
     osc: Oscillators,
     cop_rate: RateFilter,
     roll_rate: RateFilter,
-    pitch_rate: RateFilter,
+    /// Filtered COM velocity, forward (x) and vertical (z), m/s: dψ_pitch/dt about the pivot.
+    com_x_rate: RateFilter,
+    com_z_rate: RateFilter,
     /// Time since start or the last reset, s.
     t: f64,
     tick: u64,
@@ -90,7 +107,8 @@ impl Servo {
             osc: Oscillators::new(p.omega_c, p.k_c, p.alpha),
             cop_rate: RateFilter::new(p.rate_filter_hz, p.dt),
             roll_rate: RateFilter::new(p.rate_filter_hz, p.dt),
-            pitch_rate: RateFilter::new(p.rate_filter_hz, p.dt),
+            com_x_rate: RateFilter::new(p.rate_filter_hz, p.dt),
+            com_z_rate: RateFilter::new(p.rate_filter_hz, p.dt),
             t: 0.0,
             tick: 0,
             last_sensor: None,
@@ -189,7 +207,8 @@ impl Servo {
         self.osc.reset();
         self.cop_rate.reset();
         self.roll_rate.reset();
-        self.pitch_rate.reset();
+        self.com_x_rate.reset();
+        self.com_z_rate.reset();
         self.t = 0.0;
         self.section_index = 0;
         self.last_section_t = f64::NEG_INFINITY;
@@ -261,7 +280,11 @@ impl Servo {
         // Pendulum state.
         let (psi_roll, psi_pitch) = pendulum_angles(&s);
         let roll_rate = self.roll_rate.update(psi_roll);
-        let pitch_rate = self.pitch_rate.update(psi_pitch);
+        let pitch_rate = pivot_pitch_rate(
+            &s,
+            self.com_x_rate.update(s.com[0]),
+            self.com_z_rate.update(s.com[2]),
+        );
 
         let (amp, policy_active) = self.amplitudes();
         let desired = desired_angles(&self.p, &amp, &self.osc.phase);
@@ -316,5 +339,34 @@ impl Servo {
         }
         self.t += dt;
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(com: [f64; 3], cop: [f64; 2]) -> SensorState {
+        let mut s = SensorState::default();
+        s.com = com;
+        s.cop = cop;
+        s
+    }
+
+    #[test]
+    fn the_pitch_rate_is_the_rotation_about_a_fixed_pivot_and_ignores_a_cop_jump() {
+        // COM 0.5 m up, 0.05 m ahead of the COP, moving forward at 0.2 m/s and down at
+        // 0.01 m/s: the rate equals the time derivative of atan2(Δx, z) with the COP held.
+        let (com, cop) = ([0.05, 0.0, 0.5], [0.0, 0.0]);
+        let (vx, vz, h) = (0.2, -0.01, 1e-6);
+        let angle = |t: f64| (com[0] + vx * t - cop[0]).atan2(com[2] + vz * t);
+        let fd = (angle(h) - angle(-h)) / (2.0 * h);
+        let r = pivot_pitch_rate(&state(com, cop), vx, vz);
+        assert!((r - fd).abs() < 1e-6, "{r} vs {fd}");
+        // The COP jumping 0.1 m forward (a touchdown) changes the geometry, not the rate's
+        // order of magnitude: no 1/dt term.
+        let after = pivot_pitch_rate(&state(com, [0.1, 0.0]), vx, vz);
+        assert!((after - r).abs() < 0.05, "{r} -> {after}");
+        assert!(after > 0.3 && after < 0.5, "{after}");
     }
 }

@@ -1,0 +1,78 @@
+//! Falls in 20-section walking trials from perturbed resets, with per-section amplitude noise:
+//! `cargo run --release -p cb-cli --example fallprobe -- MEAN_DEG SD_DEG [TRIALS]`, servo
+//! parameters overridden by environment variables (OFFSET, APITCH, AROLL, RAMP, START, PERT).
+use cb_servo::{Servo, ServoParams};
+use cb_shm_types::PolicyCommand;
+use cb_sim::Sim;
+use rand::SeedableRng;
+use rand_distr::{Distribution, Normal};
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<f64> = std::env::args()
+        .skip(1)
+        .filter_map(|a| a.parse().ok())
+        .collect();
+    let (mean, sd) = (
+        args.first().copied().unwrap_or(6.0),
+        args.get(1).copied().unwrap_or(0.0),
+    );
+    let trials = args.get(2).copied().unwrap_or(20.0) as u64;
+    let mut p = ServoParams::walking();
+    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+    if let Some(v) = env("RAMP") {
+        p.walk_ramp_s = v;
+    }
+    if let Some(v) = env("START") {
+        p.walk_start_s = v;
+    }
+    if let Some(v) = env("OFFSET") {
+        p.walk_ankle_offset_deg = v;
+    }
+    if let Some(v) = env("APITCH") {
+        p.a_pitch_deg = v;
+    }
+    if let Some(v) = env("AROLL") {
+        p.a_hip_roll_deg = v;
+        p.a_ankle_roll_deg = v;
+    }
+    if let Some(v) = env("KPA") {
+        for l in [3usize, 8] {
+            p.kp[l] = v;
+        }
+    }
+    let pert = env("PERT").unwrap_or(0.01);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let (mut falls, mut dist) = (0, 0.0);
+    for t in 0..trials {
+        let mut sim = Sim::default_robot()?;
+        let mut s = sim.reset(pert, 1000 + t)?;
+        let mut servo = Servo::new(p.clone());
+        let mut n = 0;
+        for _ in 0..120_000 {
+            let out = servo.step(Some(&s));
+            if let Some(sec) = out.section {
+                if sec.fallen != 0 {
+                    falls += 1;
+                    break;
+                }
+                n += 1;
+                if n >= 20 {
+                    dist += sec.base_pos[0] / sec.time_s;
+                    break;
+                }
+                let u: f64 = Normal::new(mean, sd)?.sample(&mut rng);
+                let mut c = PolicyCommand::default();
+                c.section_index = sec.section_index;
+                c.a_walk = u.clamp(0.0, 8.0).to_radians();
+                servo.set_policy(c);
+            }
+            s = sim.step(&out.command.torque);
+        }
+    }
+    let ok = trials - falls;
+    println!(
+        "mean {mean} sd {sd}: {falls}/{trials} falls; mean speed of the others {:.3} m/s",
+        dist / ok.max(1) as f64
+    );
+    Ok(())
+}
