@@ -76,9 +76,9 @@ impl LearnerConfig {
                 ..Default::default()
             },
             LearnTask::Walking => AcConfig {
-                u_range: [0.0, 8.0],
-                u_init: 6.0,
-                sigma_init: 0.7,
+                u_range: [0.0, 16.0],
+                u_init: 8.0,
+                sigma_init: 1.0,
                 grid: 4,
                 ..Default::default()
             },
@@ -92,7 +92,7 @@ impl LearnerConfig {
             kdr_sigma: 0.75,
             reward_scale: match task {
                 LearnTask::Stepping => 100.0,
-                LearnTask::Walking => 10.0,
+                LearnTask::Walking => 300.0,
             },
             ac,
             seed,

@@ -70,6 +70,11 @@ pub struct ServoParams {
     pub walk_ramp_s: f64,
     /// Cut-off of the low-pass filter on the COP and ψ rates, Hz.
     pub rate_filter_hz: f64,
+    /// Torso balance [k_θ, k_ω] (rad per rad, rad per rad/s): the stance leg's desired hip
+    /// pitch gains k_θ·(θ − θ_ref) + k_ω·ω of the base's pitch θ and pitch rate ω (0, 0: off).
+    pub torso_feedback: [f64; 2],
+    /// θ_ref of the torso balance, rad.
+    pub torso_pitch_ref: f64,
     /// Minimum time between two Poincaré sections, s (rejects noise double-crossings).
     pub section_refractory_s: f64,
     /// A policy command older than this is ignored (nominal amplitudes apply), ticks.
@@ -123,6 +128,8 @@ impl ServoParams {
             walk_start_s: 4.0,
             walk_ramp_s: 6.0,
             rate_filter_hz: 10.0,
+            torso_feedback: [0.0, 0.0],
+            torso_pitch_ref: 0.0,
             section_refractory_s: 0.5,
             policy_max_age_ticks: 5000,
             policy_max_sections: 2,
@@ -140,10 +147,14 @@ impl ServoParams {
             a_hip_roll_deg: 5.0,
             a_ankle_roll_deg: 5.0,
             a_pitch_deg: 6.0,
-            // 6°: 0.13 m/s over the first 20 s, 0.18 m/s over 60 s; 7–8° walk faster but fall
-            // with an earlier ramp, so the margin is left to the learner.
-            a_walk_nominal_deg: 6.0,
+            // With the torso balance, 8° walks at ~0.12 m/s over the first 20 s and the gait
+            // takes 0–16° (0.21 m/s at 16°; falls begin at 18°): docs/CONTROLLER.md.
+            a_walk_nominal_deg: 8.0,
+            a_walk_range_deg: [0.0, 16.0],
             walk_ankle_offset_deg: -2.0,
+            // Chosen here (examples/fallprobe.rs): without it the walk fell forward in 15 % of
+            // perturbed starts at its one working setting and in 90–100 % at any neighbour.
+            torso_feedback: [1.0, 0.2],
             ..Self::stepping()
         }
     }

@@ -287,7 +287,17 @@ impl Servo {
         );
 
         let (amp, policy_active) = self.amplitudes();
-        let desired = desired_angles(&self.p, &amp, &self.osc.phase);
+        let mut desired = desired_angles(&self.p, &amp, &self.osc.phase);
+        let [kt, kw] = self.p.torso_feedback;
+        if kt != 0.0 || kw != 0.0 {
+            let stance = if s.foot_force[0] >= s.foot_force[1] {
+                0
+            } else {
+                cb_shm_types::joint::LEFT_OFFSET
+            };
+            desired[stance + cb_shm_types::joint::HIP_PITCH] +=
+                kt * (s.base_rpy[1] - self.p.torso_pitch_ref) + kw * s.base_rpy_rate[1];
+        }
         out.command.torque = pd_torque(&self.p, &desired, &s.joint_pos, &s.joint_vel);
         out.command.mode = command_mode::NORMAL;
 
@@ -368,5 +378,27 @@ mod tests {
         let after = pivot_pitch_rate(&state(com, [0.1, 0.0]), vx, vz);
         assert!((after - r).abs() < 0.05, "{r} -> {after}");
         assert!(after > 0.3 && after < 0.5, "{after}");
+    }
+
+    #[test]
+    fn the_torso_balance_moves_only_the_stance_hip_by_its_gains() {
+        let mut s = state([0.0, 0.0, 0.8], [0.0, 0.0]);
+        s.base_rpy[1] = 0.1;
+        s.base_rpy_rate[1] = -0.5;
+        s.foot_force = [100.0, 800.0]; // left stance
+        let mut on = ServoParams::walking();
+        on.torso_feedback = [1.0, 0.2];
+        on.torso_pitch_ref = 0.02;
+        let mut off = on.clone();
+        off.torso_feedback = [0.0, 0.0];
+        let a = Servo::new(on).step(Some(&s)).oscillator.desired_pos;
+        let b = Servo::new(off).step(Some(&s)).oscillator.desired_pos;
+        let want = 1.0 * (0.1 - 0.02) + 0.2 * -0.5;
+        let left_hip = cb_shm_types::joint::LEFT_OFFSET + cb_shm_types::joint::HIP_PITCH;
+        for i in 0..N_JOINTS {
+            let d = a[i] - b[i];
+            let expect = if i == left_hip { want } else { 0.0 };
+            assert!((d - expect).abs() < 1e-12, "joint {i}: {d} vs {expect}");
+        }
     }
 }

@@ -40,6 +40,17 @@ fn main() -> anyhow::Result<()> {
             p.kp[l] = v;
         }
     }
+    if let Some(v) = env("KT") {
+        p.torso_feedback[0] = v;
+    }
+    if let Some(v) = env("KW") {
+        p.torso_feedback[1] = v;
+    }
+    if let Some(v) = env("TREF") {
+        p.torso_pitch_ref = v;
+    }
+    let umax = env("UMAX").unwrap_or(8.0);
+    p.a_walk_range_deg[1] = p.a_walk_range_deg[1].max(umax);
     let pert = env("PERT").unwrap_or(0.01);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let (mut falls, mut dist) = (0, 0.0);
@@ -63,7 +74,7 @@ fn main() -> anyhow::Result<()> {
                 let u: f64 = Normal::new(mean, sd)?.sample(&mut rng);
                 let mut c = PolicyCommand::default();
                 c.section_index = sec.section_index;
-                c.a_walk = u.clamp(0.0, 8.0).to_radians();
+                c.a_walk = u.clamp(0.0, umax).to_radians();
                 servo.set_policy(c);
             }
             s = sim.step(&out.command.torque);

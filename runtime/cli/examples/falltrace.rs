@@ -1,0 +1,36 @@
+//! Trace of a walking trial from a perturbed reset: every 0.5 s, base pitch, COM velocity,
+//! COM–COP offset. `cargo run --release -p cb-cli --example falltrace -- SEED`.
+use cb_servo::{Servo, ServoParams};
+use cb_sim::Sim;
+
+fn main() -> anyhow::Result<()> {
+    let seed: u64 = std::env::args()
+        .nth(1)
+        .and_then(|a| a.parse().ok())
+        .unwrap_or(1000);
+    let p = ServoParams::walking();
+    let mut sim = Sim::default_robot()?;
+    let mut s = sim.reset(0.01, seed)?;
+    let mut servo = Servo::new(p);
+    for k in 0..20_000u64 {
+        let out = servo.step(Some(&s));
+        if k % 250 == 0 {
+            println!(
+                "t {:5.2} pitch {:+.3} footR {:+.3} footL {:+.3} vx {:+.3} com-cop {:+.3} ff {:4.0} {:4.0} x {:+.2}",
+                s.time_s, s.base_rpy[1],
+                s.base_rpy[1] + s.joint_pos[1] + s.joint_pos[2] + s.joint_pos[3],
+                s.base_rpy[1] + s.joint_pos[6] + s.joint_pos[7] + s.joint_pos[8],
+                s.com_vel[0], s.com[0] - s.cop[0],
+                s.foot_force[0], s.foot_force[1], s.base_pos[0]
+            );
+        }
+        if let Some(sec) = out.section {
+            if sec.fallen != 0 {
+                println!("fell at {:.2}", sec.time_s);
+                break;
+            }
+        }
+        s = sim.step(&out.command.torque);
+    }
+    Ok(())
+}
