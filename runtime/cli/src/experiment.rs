@@ -254,12 +254,21 @@ fn final_return(r: &RunResult) -> f64 {
     tail.iter().sum::<f64>() / tail.len().max(1) as f64
 }
 
+/// Learning trials per run when `--trials` is not given: where the KDR learner's mean curve
+/// plateaus on this model (docs/LEARNING.md; the random baseline gets the same count).
+pub fn default_trials(task: LearnTask) -> usize {
+    match task {
+        LearnTask::Stepping => 40,
+        LearnTask::Walking => 120,
+    }
+}
+
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     task: String,
     features: String,
     runs: usize,
-    trials: usize,
+    trials: Option<usize>,
     jobs: usize,
     seed: u64,
     params: Option<PathBuf>,
@@ -271,6 +280,7 @@ pub fn run(
         "walking" => LearnTask::Walking,
         t => bail!("unknown experiment `{t}` (stepping or walking)"),
     };
+    let trials = trials.unwrap_or_else(|| default_trials(task));
     let servo_params = match &params {
         Some(p) => {
             ServoParams::load(p).with_context(|| format!("servo parameters {}", p.display()))?

@@ -130,9 +130,10 @@ enum Cmd {
         /// Runs per feature kind.
         #[arg(long, default_value_t = 10)]
         runs: usize,
-        /// Learning trials per run.
-        #[arg(long, default_value_t = 40)]
-        trials: usize,
+        /// Learning trials per run [default: the task's, 40 stepping, 120 walking: where the
+        /// KDR learner plateaus, docs/LEARNING.md].
+        #[arg(long)]
+        trials: Option<usize>,
         /// Parallel runs.
         #[arg(long, default_value_t = 2)]
         jobs: usize,
