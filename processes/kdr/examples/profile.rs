@@ -4,8 +4,6 @@
 
 use cb_kdr::*;
 use nalgebra::DMatrix;
-use rand::SeedableRng;
-use rand_distr::{Distribution, StandardNormal};
 use std::time::Instant;
 
 fn main() {
@@ -16,14 +14,7 @@ fn main() {
     let n = args.first().copied().unwrap_or(200);
     let d = args.get(1).copied().unwrap_or(3);
     let m = 26;
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
-    let x = DMatrix::from_fn(n, m, |_, _| StandardNormal.sample(&mut rng));
-    let b = random_projection(m, 3, 2);
-    let z = &x * &b;
-    let y = DMatrix::from_fn(n, 1, |r, _| {
-        let e: f64 = StandardNormal.sample(&mut rng);
-        2.0 * z[(r, 0)].sin() + 0.5 * z[(r, 1)].powi(2) + 0.8 * z[(r, 2)] + 0.1 * e
-    });
+    let (x, y, b) = benchmark_problem(n, m, 1, 3);
     let xs = Standardizer::fit(&x, "X", true).unwrap().apply(&x);
     let ys = Standardizer::fit(&y, "Y", true).unwrap().apply(&y);
     let t = Instant::now();

@@ -1,22 +1,10 @@
-//! Rank cap against time and subspace error on the benchmark's large-N problem:
-//! `cargo run --release -p cb-kdr --example ranksweep [N] [seeds]`.
+//! Landmark cap against time and subspace error on the benchmark's large-N problem
+//! ([`cb_kdr::benchmark_problem`]; seed 0 is `cb bench kdr`'s data), both routes run to
+//! convergence as in the benchmark: `cargo run --release -p cb-kdr --example ranksweep [N]
+//! [seeds] [iterations]` (caps from `CAPS=100,150`, default 60..200).
 use cb_kdr::*;
 use nalgebra::DMatrix;
-use rand::SeedableRng;
-use rand_distr::{Distribution, StandardNormal};
 use std::time::Instant;
-
-fn synthetic(n: usize, m: usize, seed: u64) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let x = DMatrix::from_fn(n, m, |_, _| StandardNormal.sample(&mut rng));
-    let b = random_projection(m, 3, seed + 1);
-    let z = &x * &b;
-    let y = DMatrix::from_fn(n, 1, |r, _| {
-        let e: f64 = StandardNormal.sample(&mut rng);
-        2.0 * z[(r, 0)].sin() + 0.5 * z[(r, 1)].powi(2) + 0.8 * z[(r, 2)] + 0.1 * e
-    });
-    (x, y, b)
-}
 
 fn main() {
     let args: Vec<usize> = std::env::args()
@@ -25,12 +13,12 @@ fn main() {
         .collect();
     let n = args.first().copied().unwrap_or(1000);
     let seeds = args.get(1).copied().unwrap_or(1);
-    let iters = args.get(2).copied().unwrap_or(15);
+    let iters = args.get(2).copied().unwrap_or(60);
     let caps: Vec<usize> = std::env::var("CAPS")
         .map(|s| s.split(",").filter_map(|c| c.parse().ok()).collect())
         .unwrap_or(vec![60, 80, 100, 120, 150, 200]);
     for seed in 0..seeds as u64 {
-        let (x, y, truth) = synthetic(n, 26, 2 + 7 * seed);
+        let (x, y, truth) = benchmark_problem(n, 26, 2 + 7 * seed, 3);
         let budget = KdrOptions {
             dim: 3,
             restarts: 0,

@@ -64,7 +64,7 @@ impl<'a> RowKernel<'a> {
     }
 }
 
-/// Pivots chosen per block of the objective's incomplete Cholesky (chosen here: the columns of a
+/// Pivots chosen per block of the landmark selection's incomplete Cholesky (chosen here: the columns of a
 /// block are computed with one matrix product instead of one pass over the factor each, which
 /// made the factorisation memory-bound; 16 keeps the subspace gap of `cb bench kdr` at N = 1000
 /// and 2000 where the one-pivot-at-a-time factor had it).
@@ -239,7 +239,8 @@ impl IcholWork {
     }
 }
 
-/// [`incomplete_cholesky`] with an explicit relative tolerance and rank cap.
+/// The one-pivot-at-a-time greedy incomplete Cholesky, with an explicit relative tolerance and
+/// rank cap (the factors of K_Y, which are small; [`incomplete_cholesky_blocked`] for K_Z).
 pub fn incomplete_cholesky_tol(
     z: &DMatrix<f64>,
     extra: Option<&DMatrix<f64>>,

@@ -218,6 +218,14 @@ impl ServoParams {
             return Err("omega_c, k_c, dt, ramp_s and rate_filter_hz must be positive".into());
         }
         if self
+            .torso_feedback
+            .iter()
+            .chain([&self.torso_pitch_ref])
+            .any(|v| !v.is_finite())
+        {
+            return Err("torso_feedback and torso_pitch_ref must be finite".into());
+        }
+        if self
             .kp
             .iter()
             .chain(&self.kd)

@@ -66,6 +66,30 @@ pub fn desired_angles(p: &ServoParams, a: &Amplitudes, phase: &[f64; 4]) -> [f64
     q
 }
 
+/// Adds the torso balance to the stance leg's desired hip pitch (the leg with the larger
+/// `foot_force`, N): k_θ·(θ − θ_ref) + k_ω·ω of the base pitch θ (rad) and pitch rate ω (rad/s),
+/// with [`ServoParams::torso_feedback`] = [k_θ, k_ω]. A positive hip pitch turns the pelvis back
+/// against the stance thigh (docs/CONTROLLER.md). Nothing when both gains are zero.
+#[inline]
+pub fn add_torso_balance(
+    p: &ServoParams,
+    desired: &mut [f64; N_JOINTS],
+    foot_force: &[f64; 2],
+    pitch: f64,
+    pitch_rate: f64,
+) {
+    let [kt, kw] = p.torso_feedback;
+    if kt == 0.0 && kw == 0.0 {
+        return;
+    }
+    let stance = if foot_force[0] >= foot_force[1] {
+        0
+    } else {
+        LEFT_OFFSET
+    };
+    desired[stance + HIP_PITCH] += kt * (pitch - p.torso_pitch_ref) + kw * pitch_rate;
+}
+
 /// PD joint servo: τ = kp·(θ_d − θ) − kd·θ̇, clamped to the effort limits, N·m.
 #[inline]
 pub fn pd_torque(

@@ -8,7 +8,7 @@
 
 use crate::oscillator::{robot_phase, simplified_cop, Oscillators, RateFilter};
 use crate::params::{ServoParams, Task};
-use crate::pattern::{desired_angles, pd_torque, Amplitudes};
+use crate::pattern::{add_torso_balance, desired_angles, pd_torque, Amplitudes};
 use cb_shm_types::{
     command_mode, sensor_flags, JointCommand, OscillatorState, PolicyCommand, SectionSample,
     SensorState, N_JOINTS, STATE_DIM,
@@ -288,16 +288,13 @@ impl Servo {
 
         let (amp, policy_active) = self.amplitudes();
         let mut desired = desired_angles(&self.p, &amp, &self.osc.phase);
-        let [kt, kw] = self.p.torso_feedback;
-        if kt != 0.0 || kw != 0.0 {
-            let stance = if s.foot_force[0] >= s.foot_force[1] {
-                0
-            } else {
-                cb_shm_types::joint::LEFT_OFFSET
-            };
-            desired[stance + cb_shm_types::joint::HIP_PITCH] +=
-                kt * (s.base_rpy[1] - self.p.torso_pitch_ref) + kw * s.base_rpy_rate[1];
-        }
+        add_torso_balance(
+            &self.p,
+            &mut desired,
+            &s.foot_force,
+            s.base_rpy[1],
+            s.base_rpy_rate[1],
+        );
         out.command.torque = pd_torque(&self.p, &desired, &s.joint_pos, &s.joint_vel);
         out.command.mode = command_mode::NORMAL;
 

@@ -181,3 +181,18 @@ fn the_shipped_parameter_files_load() {
         .to_string();
     assert!(e.contains("omega"), "{e}");
 }
+
+#[test]
+fn a_non_finite_torso_gain_is_refused_at_load() {
+    let e = ServoParams::parse(
+        "task = \"walking\"\ntorso_feedback = [nan, 0.2]\n",
+        "x.toml",
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("torso_feedback"), "{e}");
+    let e = ServoParams::parse("task = \"walking\"\ntorso_pitch_ref = inf\n", "x.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("torso_pitch_ref"), "{e}");
+}

@@ -1,6 +1,8 @@
 //! Falls in 20-section walking trials from perturbed resets, with per-section amplitude noise:
 //! `cargo run --release -p cb-cli --example fallprobe -- MEAN_DEG SD_DEG [TRIALS]`, servo
-//! parameters overridden by environment variables (OFFSET, APITCH, AROLL, RAMP, START, PERT).
+//! parameters overridden by environment variables (OFFSET, APITCH, AROLL, RAMP, START, KPA:
+//! ankle pitch k_p, KT/KW: torso balance gains (`KT=0 KW=0`: off), TREF, PERT: reset
+//! perturbation, UMAX: largest amplitude, default 8°).
 use cb_servo::{Servo, ServoParams};
 use cb_shm_types::PolicyCommand;
 use cb_sim::Sim;

@@ -1,5 +1,8 @@
-//! Trace of a walking trial from a perturbed reset: every 0.5 s, base pitch, COM velocity,
-//! COM–COP offset. `cargo run --release -p cb-cli --example falltrace -- SEED`.
+//! Trace of a walking trial from a perturbed reset (0.01 rad, as `cb experiment`): every
+//! 0.25 s, base pitch, the feet's pitch, COM velocity, COM–COP offset, foot forces.
+//! `cargo run --release -p cb-cli --example falltrace -- SEED`; `KT=0 KW=0` turns the torso
+//! balance off (seed 1006 then falls at 11.4 s), `AWALK=6` sets the nominal A_walk (with both:
+//! session 4's gait, seed 1006 falls at 8.1 s).
 use cb_servo::{Servo, ServoParams};
 use cb_sim::Sim;
 
@@ -8,7 +11,17 @@ fn main() -> anyhow::Result<()> {
         .nth(1)
         .and_then(|a| a.parse().ok())
         .unwrap_or(1000);
-    let p = ServoParams::walking();
+    let mut p = ServoParams::walking();
+    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
+    if let Some(v) = env("KT") {
+        p.torso_feedback[0] = v;
+    }
+    if let Some(v) = env("KW") {
+        p.torso_feedback[1] = v;
+    }
+    if let Some(v) = env("AWALK") {
+        p.a_walk_nominal_deg = v;
+    }
     let mut sim = Sim::default_robot()?;
     let mut s = sim.reset(0.01, seed)?;
     let mut servo = Servo::new(p);

@@ -3,7 +3,7 @@
 use crate::stats;
 use anyhow::{bail, Context, Result};
 use cb_kdr::dimension::choose_dimension;
-use cb_kdr::{fit, random_projection, KdrOptions, Method};
+use cb_kdr::{benchmark_problem, fit, random_projection, KdrOptions, Method};
 use nalgebra::DMatrix;
 use serde_json::json;
 use std::path::{Path, PathBuf};
@@ -174,29 +174,6 @@ pub fn run(
     Ok(())
 }
 
-/// Synthetic data of the paper's sizes: x ~ N(0, I_M), y = f(b₁ᵀx, …) + noise.
-/// Benchmark data: x ~ N(0, I_m), y = 2 sin(z₁) + 0.5 z₂² (+ 0.8 z₃ with a 3-D truth) + noise,
-/// z = Bᵀx; returns (x, y, B).
-fn synthetic(
-    n: usize,
-    m: usize,
-    seed: u64,
-    truth: usize,
-) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
-    use rand::SeedableRng;
-    use rand_distr::{Distribution, StandardNormal};
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let x = DMatrix::from_fn(n, m, |_, _| StandardNormal.sample(&mut rng));
-    let b = random_projection(m, truth, seed + 1);
-    let z = &x * &b;
-    let y = DMatrix::from_fn(n, 1, |r, _| {
-        let e: f64 = StandardNormal.sample(&mut rng);
-        let third = if truth >= 3 { 0.8 * z[(r, 2)] } else { 0.0 };
-        2.0 * z[(r, 0)].sin() + 0.5 * z[(r, 1)].powi(2) + third + 0.1 * e
-    });
-    (x, y, b)
-}
-
 /// Fit time, s, and B in x's own coordinates.
 fn time_fit(x: &DMatrix<f64>, y: &DMatrix<f64>, opts: &KdrOptions) -> Result<(f64, DMatrix<f64>)> {
     let t0 = Instant::now();
@@ -237,7 +214,7 @@ fn numpy_time(x: &DMatrix<f64>, y: &DMatrix<f64>, d: usize, dir: &Path) -> Optio
 pub fn bench(as_json: bool) -> Result<()> {
     let dir = std::env::temp_dir().join(format!("cb-bench-kdr-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let (x200, y200, _) = synthetic(200, 26, 1, 2);
+    let (x200, y200, _) = benchmark_problem(200, 26, 1, 2);
     let exact = |d| KdrOptions {
         dim: d,
         lowrank_from: 0,
@@ -250,7 +227,7 @@ pub fn bench(as_json: bool) -> Result<()> {
     for n in [1000usize, 2000] {
         // A 3-D central subspace, so that d = 3 is identifiable and both routes' errors
         // against the truth mean something.
-        let (x, y, truth) = synthetic(n, 26, 2, 3);
+        let (x, y, truth) = benchmark_problem(n, 26, 2, 3);
         // Both routes get the same budget, run to convergence: one start, one width (the
         // final one), at most 60 iterations, the default tolerance. A full fit (three widths,
         // three starts) of the exact route at N = 2000 would take minutes; an unconverged
