@@ -99,11 +99,86 @@ impl LearnerConfig {
         }
     }
 
+    /// These settings with the keys of a TOML table `toml` put over them (any subset, nested
+    /// tables merged key by key, e.g. `reward_scale = 500` or `[ac]\nalpha_actor = 0.3`).
+    /// Unknown keys and values of the wrong type are refused with a clear error, and so are
+    /// settings [`validate`](Self::validate) refuses.
+    pub fn with_overrides(&self, toml: &str) -> Result<Self, LearnerError> {
+        let bad = |d: String| LearnerError::Config(d);
+        let over: toml::Table = toml::from_str(toml).map_err(|e| bad(e.to_string()))?;
+        let over = serde_json::to_value(over).map_err(|e| bad(e.to_string()))?;
+        let mut base = serde_json::to_value(self).map_err(|e| bad(e.to_string()))?;
+        merge(&mut base, &over, "").map_err(bad)?;
+        let cfg: Self = serde_json::from_value(base).map_err(|e| bad(e.to_string()))?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Refuses settings the learner cannot run on: non-finite or non-positive rates and
+    /// scales, an empty action range, fewer than 10 exploration samples.
+    pub fn validate(&self) -> Result<(), LearnerError> {
+        let a = &self.ac;
+        let bad = |d: &str| Err(LearnerError::Config(d.to_string()));
+        let pos = [
+            self.reward_scale,
+            self.kdr_sigma,
+            a.alpha_critic,
+            a.alpha_actor,
+            a.grid_span,
+        ];
+        if pos.iter().any(|v| !v.is_finite() || *v <= 0.0) {
+            return bad("reward_scale, kdr_sigma, alpha_critic, alpha_actor and grid_span must be finite and positive");
+        }
+        let unit = [a.gamma, a.lambda];
+        if unit.iter().any(|v| !(0.0..=1.0).contains(v)) || !a.alpha_sigma.is_finite() {
+            return bad("gamma and lambda must lie in [0, 1], alpha_sigma must be finite");
+        }
+        let [ulo, uhi] = a.u_range;
+        let [slo, shi] = a.sigma_range;
+        if !(ulo.is_finite() && uhi.is_finite() && ulo < uhi) || !(ulo..=uhi).contains(&a.u_init) {
+            return bad("u_range must be finite and increasing, with u_init inside it");
+        }
+        if !(slo.is_finite() && shi.is_finite() && 0.0 < slo && slo < shi)
+            || !(slo..=shi).contains(&a.sigma_init)
+        {
+            return bad("sigma_range must be positive and increasing, with sigma_init inside it");
+        }
+        if self.n_explore < 10 || self.sections_per_trial < 2 || a.grid < 2 {
+            return bad("n_explore ≥ 10, sections_per_trial ≥ 2 and grid ≥ 2 are needed");
+        }
+        Ok(())
+    }
+
     /// The feature dimension (paper: 1 stepping, 3 walking).
     pub fn dim(&self) -> usize {
         match self.task {
             LearnTask::Stepping => 1,
             LearnTask::Walking => 3,
+        }
+    }
+}
+
+/// Puts `over` onto `base` key by key (objects merged recursively); a key `base` does not
+/// have is an error naming its path.
+fn merge(base: &mut serde_json::Value, over: &serde_json::Value, path: &str) -> Result<(), String> {
+    match (base, over) {
+        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
+            for (k, v) in o {
+                let p = if path.is_empty() {
+                    k.clone()
+                } else {
+                    format!("{path}.{k}")
+                };
+                let slot = b
+                    .get_mut(k)
+                    .ok_or_else(|| format!("unknown setting `{p}`"))?;
+                merge(slot, v, &p)?;
+            }
+            Ok(())
+        }
+        (b, o) => {
+            *b = o.clone();
+            Ok(())
         }
     }
 }
@@ -171,6 +246,9 @@ pub enum LearnerError {
     /// The learner's state is inconsistent (e.g. a hand-edited checkpoint).
     #[error("learner state: {0}")]
     State(String),
+    /// Learner settings (an override file) were refused.
+    #[error("learner settings: {0}")]
+    Config(String),
     /// A checkpoint could not be read or written.
     #[error("checkpoint {path}: {detail}")]
     Checkpoint {
@@ -266,9 +344,15 @@ impl Learner {
         if s.fallen != 0 {
             return -1.0;
         }
+        self.reward_of_target(self.target(s))
+    }
+
+    /// The reward (unscaled) of a section whose target (ψ_roll or dψ_pitch/dt) is `y`, the
+    /// robot standing: eqs. 10, 11 as functions of the target.
+    fn reward_of_target(&self, y: f64) -> f64 {
         match self.cfg.task {
-            LearnTask::Stepping => -0.1 * (self.cfg.psi_d_deg.to_radians() - s.psi_roll).powi(2),
-            LearnTask::Walking => 0.1 * s.psi_pitch_rate,
+            LearnTask::Stepping => -0.1 * (self.cfg.psi_d_deg.to_radians() - y).powi(2),
+            LearnTask::Walking => 0.1 * y,
         }
     }
 
@@ -356,7 +440,20 @@ impl Learner {
             }
             if self.explored.len() >= self.cfg.n_explore {
                 self.fit_features()?;
-                self.ac = Some(ActorCritic::new(self.cfg.dim(), self.cfg.ac.clone()));
+                let mut ac = ActorCritic::new(self.cfg.dim(), self.cfg.ac.clone());
+                // The critic starts at the value of the exploration phase's mean reward, not
+                // at 0: a critic that starts far below the returns gives TD errors of one sign
+                // for tens of trials, and the actor's and σ's steps follow their noise.
+                let n = self.explored.len().max(1) as f64;
+                let r_mean = self
+                    .explored
+                    .iter()
+                    .map(|t| self.reward_of_target(t.y))
+                    .sum::<f64>()
+                    / n;
+                let v0 = self.cfg.reward_scale * r_mean / (1.0 - self.cfg.ac.gamma).max(1e-3);
+                ac.critic.weights.fill(v0);
+                self.ac = Some(ac);
                 self.section_in_trial = 0;
                 self.trial_return = 0.0;
                 return Ok(Decision {

@@ -119,3 +119,66 @@ fn predictability_credits_the_state_column_the_next_target_depends_on() {
         "26-D kernel regression on 160 rows is worse: {p:?}"
     );
 }
+
+#[test]
+fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
+    let base = LearnerConfig::new(LearnTask::Walking, FeatureKind::Kdr, 4);
+    let c = base
+        .with_overrides("reward_scale = 50.0\n[ac]\nalpha_actor = 0.25\nu_range = [1.0, 12.0]\n")
+        .unwrap();
+    assert_eq!(c.reward_scale, 50.0);
+    assert_eq!(c.ac.alpha_actor, 0.25);
+    assert_eq!(c.ac.u_range, [1.0, 12.0]);
+    // Everything else as it was.
+    let mut back = c.clone();
+    back.reward_scale = base.reward_scale;
+    back.ac.alpha_actor = base.ac.alpha_actor;
+    back.ac.u_range = base.ac.u_range;
+    assert_eq!(back, base);
+    assert_eq!(base.with_overrides("").unwrap(), base);
+    for (bad, says) in [
+        ("rewrd_scale = 1.0", "unknown setting `rewrd_scale`"),
+        ("[ac]\nalpha = 1.0", "unknown setting `ac.alpha`"),
+        ("reward_scale = \"big\"", "learner settings"),
+        ("reward_scale = -1.0", "finite and positive"),
+        ("[ac]\nu_range = [5.0, 1.0]", "u_range"),
+        ("[ac]\nu_init = 30.0", "u_init inside"),
+        ("[ac]\nsigma_init = 9.0", "sigma_init inside"),
+        ("[ac]\ngamma = 1.5", "gamma"),
+        ("reward_scale = nan", "learner settings"),
+        ("this is = = not toml", "learner settings"),
+    ] {
+        let e = base.with_overrides(bad).unwrap_err().to_string();
+        assert!(e.contains(says), "{bad:?} gave {e:?}");
+    }
+}
+
+#[test]
+fn the_critic_starts_at_the_value_of_the_exploration_rewards() {
+    let mut cfg = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Random, 5);
+    cfg.n_explore = 40;
+    let scale = cfg.reward_scale;
+    let gamma = cfg.ac.gamma;
+    let mut l = Learner::new(cfg);
+    // Drive to the end of the exploration phase only.
+    let mut k = 0;
+    while l.ac.is_none() {
+        drive(&mut l, 1, k);
+        k += 1;
+    }
+    let r_mean = l
+        .explored
+        .iter()
+        .map(|t| -0.1 * (2f64.to_radians() - t.y).powi(2))
+        .sum::<f64>()
+        / l.explored.len() as f64;
+    assert!(r_mean < -1e-4, "the synthetic plant rewards {r_mean}");
+    let want = scale * r_mean / (1.0 - gamma);
+    let ac = l.ac.as_ref().unwrap();
+    assert!(ac
+        .critic
+        .weights
+        .iter()
+        .all(|w| (w - want).abs() < 1e-9 * want.abs()));
+    assert!((ac.value(&[0.3]) - want).abs() < 1e-9 * want.abs());
+}

@@ -55,7 +55,7 @@ fn main() -> anyhow::Result<()> {
     p.a_walk_range_deg[1] = p.a_walk_range_deg[1].max(umax);
     let pert = env("PERT").unwrap_or(0.01);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let (mut falls, mut dist) = (0, 0.0);
+    let (mut falls, mut dist, mut x20) = (0, 0.0, 0.0);
     for t in 0..trials {
         let mut sim = Sim::default_robot()?;
         let mut s = sim.reset(pert, 1000 + t)?;
@@ -80,12 +80,16 @@ fn main() -> anyhow::Result<()> {
                 servo.set_policy(c);
             }
             s = sim.step(&out.command.torque);
+            if (s.time_s - 20.0).abs() < 5e-4 {
+                x20 += s.base_pos[0];
+            }
         }
     }
     let ok = trials - falls;
     println!(
-        "mean {mean} sd {sd}: {falls}/{trials} falls; mean speed of the others {:.3} m/s",
-        dist / ok.max(1) as f64
+        "mean {mean} sd {sd}: {falls}/{trials} falls; mean speed of the others {:.3} m/s; x(20 s)/20 s over all trials {:.3} m/s",
+        dist / ok.max(1) as f64,
+        x20 / 20.0 / trials.max(1) as f64
     );
     Ok(())
 }

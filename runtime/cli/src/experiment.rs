@@ -34,6 +34,10 @@ pub struct RunResult {
     pub run: usize,
     /// Return of each learning trial.
     pub returns: Vec<f64>,
+    /// Mean commanded amplitude of each learning trial, degrees.
+    pub mean_u: Vec<f64>,
+    /// The policy's σ at the end of each learning trial, degrees.
+    pub sigma: Vec<f64>,
     /// (feature, ψ_roll) of the exploration data (1-D features only).
     pub feature_vs_roll: Vec<(f64, f64)>,
     /// Evaluation sections with the initial (nominal) policy.
@@ -116,17 +120,23 @@ fn evaluate(
 }
 
 /// One learning run: exploration, feature fit, `trials` learning trials, evaluations.
+#[allow(clippy::too_many_arguments)]
 pub fn one_run(
     task: LearnTask,
     params: &ServoParams,
+    learner_overrides: Option<&str>,
     features: FeatureKind,
     run: usize,
     seed: u64,
     trials: usize,
     bar: &ProgressBar,
 ) -> Result<RunResult> {
-    let cfg = LearnerConfig::new(task, features, seed);
+    let mut cfg = LearnerConfig::new(task, features, seed);
+    if let Some(o) = learner_overrides {
+        cfg = cfg.with_overrides(o)?;
+    }
     let mut learner = Learner::new(cfg);
+    let (mut u_sum, mut u_n, mut mean_u, mut sigma) = (0.0, 0usize, Vec::new(), Vec::new());
     let mut sim = Sim::default_robot()?;
     let mut servo = Servo::new(params.clone());
     let mut s = sim.reset(PERTURBATION, seed.wrapping_mul(1_000_003))?;
@@ -145,6 +155,12 @@ pub fn one_run(
             } else if let Some(ret) = d.trial_return {
                 bar.set_position((learner.cfg.n_explore + learner.returns.len()) as u64);
                 bar.set_message(format!("return {ret:+.4}"));
+                mean_u.push(u_sum / u_n.max(1) as f64);
+                sigma.push(d.sigma);
+                (u_sum, u_n) = (0.0, 0);
+            } else if !d.reset {
+                u_sum += d.u_deg;
+                u_n += 1;
             }
             reset = d.reset;
             if !reset {
@@ -201,6 +217,8 @@ pub fn one_run(
         features,
         run,
         returns: learner.returns,
+        mean_u,
+        sigma,
         feature_vs_roll,
         before,
         after,
@@ -272,6 +290,7 @@ pub fn run(
     jobs: usize,
     seed: u64,
     params: Option<PathBuf>,
+    learner: Option<PathBuf>,
     out: PathBuf,
 ) -> Result<()> {
     let t0 = Instant::now();
@@ -286,6 +305,18 @@ pub fn run(
             ServoParams::load(p).with_context(|| format!("servo parameters {}", p.display()))?
         }
         None => default_params(task),
+    };
+    let overrides = match &learner {
+        Some(p) => {
+            let txt = std::fs::read_to_string(p)
+                .with_context(|| format!("learner settings {}", p.display()))?;
+            // Refuse a bad file before any run starts.
+            LearnerConfig::new(task, FeatureKind::Kdr, seed)
+                .with_overrides(&txt)
+                .with_context(|| format!("learner settings {}", p.display()))?;
+            Some(txt)
+        }
+        None => None,
     };
     let kinds: Vec<FeatureKind> = match features.as_str() {
         "kdr" => vec![FeatureKind::Kdr],
@@ -319,7 +350,16 @@ pub fn run(
                 bar.set_style(style.clone());
                 bar.set_prefix(format!("{:?} run {r}", kind).to_lowercase());
                 let run_seed = seed.wrapping_mul(1000).wrapping_add(r as u64);
-                match one_run(task, &servo_params, kind, r, run_seed, trials, &bar) {
+                match one_run(
+                    task,
+                    &servo_params,
+                    overrides.as_deref(),
+                    kind,
+                    r,
+                    run_seed,
+                    trials,
+                    &bar,
+                ) {
                     Ok(res) => {
                         if let Ok(mut v) = results.lock() {
                             v.push(res);
@@ -351,10 +391,15 @@ fn write_outputs(
     wall_s: f64,
 ) -> Result<()> {
     // Learning curves (Figs. 3, 7).
-    let mut csv = String::from("features,run,trial,return\n");
+    let mut csv = String::from("features,run,trial,return,mean_u_deg,sigma_deg\n");
     for r in results {
         for (t, v) in r.returns.iter().enumerate() {
-            csv.push_str(&format!("{:?},{},{},{}\n", r.features, r.run, t + 1, v).to_lowercase());
+            let u = r.mean_u.get(t).copied().unwrap_or(f64::NAN);
+            let sd = r.sigma.get(t).copied().unwrap_or(f64::NAN);
+            csv.push_str(
+                &format!("{:?},{},{},{},{},{}\n", r.features, r.run, t + 1, v, u, sd)
+                    .to_lowercase(),
+            );
         }
     }
     std::fs::write(out.join("learning_curves.csv"), csv)?;

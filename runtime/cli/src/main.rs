@@ -144,6 +144,10 @@ enum Cmd {
         /// parameters (e.g. to study another gain or amplitude).
         #[arg(long)]
         params: Option<PathBuf>,
+        /// Learner settings to put over the task's defaults (TOML, any subset of
+        /// `cb_learner::LearnerConfig`, e.g. `reward_scale = 500` or `[ac]` `alpha_actor = 0.3`).
+        #[arg(long)]
+        learner: Option<PathBuf>,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -392,8 +396,11 @@ fn main() -> Result<()> {
             jobs,
             seed,
             params,
+            learner,
             out,
-        } => experiment::run(task, features, runs, trials, jobs, seed, params, out),
+        } => experiment::run(
+            task, features, runs, trials, jobs, seed, params, learner, out,
+        ),
         Cmd::Kdr {
             x,
             y,
