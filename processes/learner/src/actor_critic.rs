@@ -47,8 +47,11 @@ impl Default for AcConfig {
             lambda: 0.5,
             alpha_critic: 0.2,
             alpha_actor: 0.1,
-            alpha_sigma: 0.02,
-            sigma_range: [0.1, 2.0],
+            // σ's rate and floor (session 6, docs/DECISIONS.md): at 0.02 and 0.1 σ shrank to
+            // 0.15–0.3 within a few trials in about half the runs of either task, and those
+            // runs stopped exploring.
+            alpha_sigma: 0.005,
+            sigma_range: [0.5, 2.0],
             sigma_init: 1.0,
             u_range: [-3.0, 3.0],
             u_init: 0.0,

@@ -75,10 +75,14 @@ impl LearnerConfig {
                 sigma_init: 1.0,
                 ..Default::default()
             },
+            // Walking (chosen here, session 6, docs/LEARNING.md): the reward's slope with the
+            // amplitude is ~0.005 per section and degree; at the stepping rate the mean
+            // climbed ~2° in 60 trials, at 0.3 it reaches the range's top in ~80.
             LearnTask::Walking => AcConfig {
                 u_range: [0.0, 16.0],
                 u_init: 8.0,
                 sigma_init: 1.0,
+                alpha_actor: 0.3,
                 grid: 4,
                 ..Default::default()
             },

@@ -44,6 +44,11 @@ struct Args {
     /// Exploration samples before the feature is fitted (the paper's 200).
     #[arg(long, default_value_t = 200)]
     explore: usize,
+    /// Learner settings to put over the task's defaults (TOML, any subset of
+    /// `LearnerConfig`, as `cb experiment --learner`); ignored when resuming a checkpoint,
+    /// which carries its own.
+    #[arg(long)]
+    settings: Option<PathBuf>,
 }
 
 fn main() -> Result<()> {
@@ -81,6 +86,13 @@ fn main() -> Result<()> {
                 anyhow::bail!("--explore {}: at least 10 samples", args.explore);
             }
             cfg.n_explore = args.explore;
+            if let Some(f) = &args.settings {
+                let txt = std::fs::read_to_string(f)
+                    .with_context(|| format!("learner settings {}", f.display()))?;
+                cfg = cfg
+                    .with_overrides(&txt)
+                    .with_context(|| format!("learner settings {}", f.display()))?;
+            }
             Learner::new(cfg)
         }
     };

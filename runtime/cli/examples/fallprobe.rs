@@ -2,7 +2,9 @@
 //! `cargo run --release -p cb-cli --example fallprobe -- MEAN_DEG SD_DEG [TRIALS]`, servo
 //! parameters overridden by environment variables (OFFSET, APITCH, AROLL, RAMP, START, KPA:
 //! ankle pitch k_p, KT/KW: torso balance gains (`KT=0 KW=0`: off), TREF, PERT: reset
-//! perturbation, UMAX: largest amplitude, default 8°).
+//! perturbation, UMAX: largest amplitude, default 8°; PARAMS: a servo parameter file to start
+//! from instead of the walking defaults — with a stepping file the noise is on A_step, clipped
+//! to ±UMAX).
 use cb_servo::{Servo, ServoParams};
 use cb_shm_types::PolicyCommand;
 use cb_sim::Sim;
@@ -19,7 +21,11 @@ fn main() -> anyhow::Result<()> {
         args.get(1).copied().unwrap_or(0.0),
     );
     let trials = args.get(2).copied().unwrap_or(20.0) as u64;
-    let mut p = ServoParams::walking();
+    let mut p = match std::env::var("PARAMS") {
+        Ok(f) => ServoParams::load(std::path::Path::new(&f))?,
+        Err(_) => ServoParams::walking(),
+    };
+    let stepping = p.task == cb_servo::params::Task::Stepping;
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
     if let Some(v) = env("RAMP") {
         p.walk_ramp_s = v;
@@ -53,9 +59,11 @@ fn main() -> anyhow::Result<()> {
     }
     let umax = env("UMAX").unwrap_or(8.0);
     p.a_walk_range_deg[1] = p.a_walk_range_deg[1].max(umax);
+    let umin = if stepping { -umax } else { 0.0 };
     let pert = env("PERT").unwrap_or(0.01);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let (mut falls, mut dist, mut x20) = (0, 0.0, 0.0);
+    let (mut fall_t, mut roll) = (Vec::new(), Vec::new());
     for t in 0..trials {
         let mut sim = Sim::default_robot()?;
         let mut s = sim.reset(pert, 1000 + t)?;
@@ -66,8 +74,10 @@ fn main() -> anyhow::Result<()> {
             if let Some(sec) = out.section {
                 if sec.fallen != 0 {
                     falls += 1;
+                    fall_t.push(format!("{:.1}", sec.time_s));
                     break;
                 }
+                roll.push(sec.psi_roll.to_degrees());
                 n += 1;
                 if n >= 20 {
                     dist += sec.base_pos[0] / sec.time_s;
@@ -76,7 +86,11 @@ fn main() -> anyhow::Result<()> {
                 let u: f64 = Normal::new(mean, sd)?.sample(&mut rng);
                 let mut c = PolicyCommand::default();
                 c.section_index = sec.section_index;
-                c.a_walk = u.clamp(0.0, umax).to_radians();
+                if stepping {
+                    c.a_step = u.clamp(umin, umax).to_radians();
+                } else {
+                    c.a_walk = u.clamp(umin, umax).to_radians();
+                }
                 servo.set_policy(c);
             }
             s = sim.step(&out.command.torque);
@@ -86,6 +100,12 @@ fn main() -> anyhow::Result<()> {
         }
     }
     let ok = trials - falls;
+    let rm = roll.iter().sum::<f64>() / roll.len().max(1) as f64;
+    println!(
+        "falls at t = [{}] s; ψ_roll at the sections {rm:.2}° (n = {})",
+        fall_t.join(", "),
+        roll.len()
+    );
     println!(
         "mean {mean} sd {sd}: {falls}/{trials} falls; mean speed of the others {:.3} m/s; x(20 s)/20 s over all trials {:.3} m/s",
         dist / ok.max(1) as f64,

@@ -2,7 +2,8 @@
 //! 0.25 s, base pitch, the feet's pitch, COM velocity, COM–COP offset, foot forces.
 //! `cargo run --release -p cb-cli --example falltrace -- SEED`; `KT=0 KW=0` turns the torso
 //! balance off (seed 1006 then falls at 11.4 s), `AWALK=6` sets the nominal A_walk (with both:
-//! session 4's gait, seed 1006 falls at 8.1 s).
+//! session 4's gait, seed 1006 falls at 8.1 s); `PARAMS=FILE` starts from a servo parameter
+//! file instead of the walking defaults.
 use cb_servo::{Servo, ServoParams};
 use cb_sim::Sim;
 
@@ -11,7 +12,10 @@ fn main() -> anyhow::Result<()> {
         .nth(1)
         .and_then(|a| a.parse().ok())
         .unwrap_or(1000);
-    let mut p = ServoParams::walking();
+    let mut p = match std::env::var("PARAMS") {
+        Ok(f) => ServoParams::load(std::path::Path::new(&f))?,
+        Err(_) => ServoParams::walking(),
+    };
     let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
     if let Some(v) = env("KT") {
         p.torso_feedback[0] = v;

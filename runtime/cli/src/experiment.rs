@@ -46,6 +46,10 @@ pub struct RunResult {
     pub after: Vec<SectionSample>,
     /// (t, x) over the first 20 s of the learned policy (walking).
     pub walk_trace: Vec<(f64, f64)>,
+    /// The learned policy fell within those 20 s (walking).
+    pub walk_fell: bool,
+    /// Speed over the first 20 s of the nominal policy from the same start, m/s (walking).
+    pub walk_speed_nominal: f64,
     /// Abandoned trials (no section for 10 s).
     pub timeouts: u64,
     /// Cross-validated R² of y(k+1) from the exploration data (None where it failed).
@@ -70,8 +74,13 @@ fn policy_cmd(task: LearnTask, u_deg: f64, section: u64) -> PolicyCommand {
     c
 }
 
-/// Sections of an evaluation and its (t, x) trace.
-type Evaluation = (Vec<SectionSample>, Vec<(f64, f64)>);
+/// Sections of an evaluation, its (t, x) trace, and whether it ended in a fall.
+type Evaluation = (Vec<SectionSample>, Vec<(f64, f64)>, bool);
+
+/// Length of the walking-speed evaluation (Fig. 9: "average walking speed … for initial 20
+/// seconds"), s from the reset: 4 s of stepping in place and the 6 s ramp-in of A_walk are
+/// inside it (walk_start_s, walk_ramp_s of the walking parameters).
+const WALK_EVAL_S: f64 = 20.0;
 
 /// How a figure reads a section: (column name, value, axis label, figure, file stem).
 type SectionView = (
@@ -83,7 +92,8 @@ type SectionView = (
 );
 
 /// Runs `sections` sections (or `seconds` of robot time) from a reset, with `policy` choosing
-/// the amplitude at each section (None: nominal). Returns the sections and the (t, x) trace.
+/// the amplitude at each section (None: nominal). Returns the sections, the (t, x) trace and
+/// whether the robot fell (the trace ends at the fall).
 fn evaluate(
     task: LearnTask,
     params: &ServoParams,
@@ -95,12 +105,13 @@ fn evaluate(
     let mut sim = Sim::default_robot()?;
     let mut s = sim.reset(PERTURBATION, seed)?;
     let mut servo = Servo::new(params.clone());
-    let (mut out_secs, mut trace) = (Vec::new(), Vec::new());
+    let (mut out_secs, mut trace, mut fell) = (Vec::new(), Vec::new(), false);
     let ticks = (seconds * 1000.0) as u64;
     for k in 0..ticks {
         let out = servo.step(Some(&s));
         if let Some(sec) = out.section {
             out_secs.push(sec);
+            fell |= sec.fallen != 0;
             if sec.fallen != 0 || out_secs.len() >= sections {
                 break;
             }
@@ -113,10 +124,11 @@ fn evaluate(
             trace.push((s.time_s, s.base_pos[0]));
         }
         if s.flags & cb_shm_types::sensor_flags::FALLEN != 0 && sections == usize::MAX {
+            fell = true;
             break;
         }
     }
-    Ok((out_secs, trace))
+    Ok((out_secs, trace, fell))
 }
 
 /// One learning run: exploration, feature fit, `trials` learning trials, evaluations.
@@ -197,17 +209,19 @@ pub fn one_run(
     };
     let predictability = learner.predictability().ok();
     let eval_seed = seed.wrapping_add(77);
-    let (before, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
-    let (after, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
+    let (before, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
+    let (after, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
         learner.greedy(sec)
     })?;
-    let walk_trace = if task == LearnTask::Walking {
-        evaluate(task, params, eval_seed, usize::MAX, 20.0, &|sec| {
+    let (walk_trace, walk_fell, walk_speed_nominal) = if task == LearnTask::Walking {
+        let (_, trace, fell) = evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|sec| {
             learner.greedy(sec)
-        })?
-        .1
+        })?;
+        let (_, nominal, _) =
+            evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|_| None)?;
+        (trace, fell, walk_speed(&nominal))
     } else {
-        Vec::new()
+        (Vec::new(), false, 0.0)
     };
     bar.finish_with_message(format!(
         "done, final return {:+.4}",
@@ -223,9 +237,17 @@ pub fn one_run(
         before,
         after,
         walk_trace,
+        walk_fell,
+        walk_speed_nominal,
         timeouts,
         predictability,
     })
+}
+
+/// Mean speed over the first [`WALK_EVAL_S`] of a (t, x) trace, m/s: the distance at its end
+/// over the whole span, so a walk that falls counts only what it covered before the fall.
+fn walk_speed(trace: &[(f64, f64)]) -> f64 {
+    trace.last().map_or(0.0, |(_, x)| x / WALK_EVAL_S)
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -583,14 +605,25 @@ fn write_outputs(
     summary[format!("section_{what}_before_mean")] = json!(bm);
     summary[format!("section_{what}_after_mean")] = json!(am);
     if task == LearnTask::Walking {
-        let speeds: Vec<f64> = results
+        let kdr: Vec<&RunResult> = results
             .iter()
             .filter(|r| r.features == FeatureKind::Kdr)
-            .filter_map(|r| r.walk_trace.last().map(|(t, x)| x / t.max(1e-9)))
             .collect();
+        let speeds: Vec<f64> = kdr.iter().map(|r| walk_speed(&r.walk_trace)).collect();
         let (sm, _) = mean_std(&speeds);
         summary["walk_speed_mps_first_20s"] = json!(sm);
         summary["walk_speed_mps_first_20s_runs"] = json!(speeds);
+        summary["walk_speed_falls"] = json!(kdr.iter().filter(|r| r.walk_fell).count());
+        let nominal: Vec<f64> = kdr.iter().map(|r| r.walk_speed_nominal).collect();
+        summary["walk_speed_mps_first_20s_nominal"] = json!(mean_std(&nominal).0);
+        let random: Vec<f64> = results
+            .iter()
+            .filter(|r| r.features == FeatureKind::Random)
+            .map(|r| walk_speed(&r.walk_trace))
+            .collect();
+        if !random.is_empty() {
+            summary["walk_speed_mps_first_20s_random"] = json!(mean_std(&random).0);
+        }
         let mut c = String::from("t,x\n");
         for (t, x) in &show.walk_trace {
             c.push_str(&format!("{t},{x}\n"));
@@ -600,7 +633,7 @@ fn write_outputs(
             &out.join("walk_first_20s.png"),
             &format!(
                 "Fig. 9: learned walk, forward position over the first 20 s ({:.3} m/s)",
-                show.walk_trace.last().map_or(0.0, |(t, x)| x / t.max(1e-9))
+                walk_speed(&show.walk_trace)
             ),
             "t (s)",
             "x (m)",
