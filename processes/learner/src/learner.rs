@@ -139,12 +139,11 @@ impl LearnerConfig {
         }
         let [ulo, uhi] = a.u_range;
         let [slo, shi] = a.sigma_range;
-        if !(ulo.is_finite() && uhi.is_finite() && ulo < uhi) || !(ulo..=uhi).contains(&a.u_init) {
+        if !(ulo.is_finite() && uhi.is_finite() && ulo < uhi && (ulo..=uhi).contains(&a.u_init)) {
             return bad("u_range must be finite and increasing, with u_init inside it");
         }
-        if !(slo.is_finite() && shi.is_finite() && 0.0 < slo && slo < shi)
-            || !(slo..=shi).contains(&a.sigma_init)
-        {
+        let sigma_ok = slo.is_finite() && shi.is_finite() && 0.0 < slo && slo < shi;
+        if !(sigma_ok && (slo..=shi).contains(&a.sigma_init)) {
             return bad("sigma_range must be positive and increasing, with sigma_init inside it");
         }
         if self.n_explore < 10 || self.sections_per_trial < 2 || a.grid < 2 {

@@ -214,9 +214,10 @@ pub fn one_run(
         learner.greedy(sec)
     })?;
     let (walk_trace, walk_fell, walk_speed_nominal) = if task == LearnTask::Walking {
-        let (_, trace, fell) = evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|sec| {
-            learner.greedy(sec)
-        })?;
+        let (_, trace, fell) =
+            evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|sec| {
+                learner.greedy(sec)
+            })?;
         let (_, nominal, _) =
             evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|_| None)?;
         (trace, fell, walk_speed(&nominal))
@@ -270,15 +271,21 @@ fn corr(v: &[(f64, f64)]) -> f64 {
     cb_kdr::correlation(&a, &b)
 }
 
-/// Curves of mean ± std over runs for one feature kind.
-fn curve(results: &[RunResult], kind: FeatureKind, trials: usize) -> (Vec<(f64, f64)>, Vec<f64>) {
+/// Curves of mean ± std over runs for one feature kind, of the per-trial series `pick` (the
+/// returns, or the mean amplitudes).
+fn curve(
+    results: &[RunResult],
+    kind: FeatureKind,
+    trials: usize,
+    pick: fn(&RunResult) -> &[f64],
+) -> (Vec<(f64, f64)>, Vec<f64>) {
     let runs: Vec<&RunResult> = results.iter().filter(|r| r.features == kind).collect();
     let mut pts = Vec::new();
     let mut band = Vec::new();
     for t in 0..trials {
         let v: Vec<f64> = runs
             .iter()
-            .filter_map(|r| r.returns.get(t).copied())
+            .filter_map(|r| pick(r).get(t).copied())
             .collect();
         let (m, s) = mean_std(&v);
         pts.push(((t + 1) as f64, m));
@@ -425,22 +432,26 @@ fn write_outputs(
         }
     }
     std::fs::write(out.join("learning_curves.csv"), csv)?;
-    let mut series = Vec::new();
-    for (kind, name, color) in [
-        (FeatureKind::Kdr, "KDR feature", BLUE),
-        (FeatureKind::Random, "random feature", RED),
-    ] {
-        if results.iter().any(|r| r.features == kind) {
-            let (pts, band) = curve(results, kind, trials);
-            series.push(Series {
-                name,
-                points: pts,
-                band: Some(band),
-                color,
-                scatter: false,
-            });
+    let per_kind = |pick: fn(&RunResult) -> &[f64]| {
+        let mut series = Vec::new();
+        for (kind, name, color) in [
+            (FeatureKind::Kdr, "KDR feature", BLUE),
+            (FeatureKind::Random, "random feature", RED),
+        ] {
+            if results.iter().any(|r| r.features == kind) {
+                let (pts, band) = curve(results, kind, trials, pick);
+                series.push(Series {
+                    name,
+                    points: pts,
+                    band: Some(band),
+                    color,
+                    scatter: false,
+                });
+            }
         }
-    }
+        series
+    };
+    let series = per_kind(|r| &r.returns);
     let fig = if task == LearnTask::Stepping {
         "Fig. 3"
     } else {
@@ -452,6 +463,21 @@ fn write_outputs(
         "trial",
         "return",
         &series,
+        None,
+    )?;
+    line_plot(
+        &out.join("amplitude.png"),
+        &format!(
+            "mean commanded {} per trial (mean ± std over runs)",
+            if task == LearnTask::Stepping {
+                "A_step"
+            } else {
+                "A_walk"
+            }
+        ),
+        "trial",
+        "amplitude (deg)",
+        &per_kind(|r| &r.mean_u),
         None,
     )?;
 
@@ -654,4 +680,21 @@ fn write_outputs(
     println!("{}", serde_json::to_string_pretty(&summary)?);
     println!("wrote {}", out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_walk_that_falls_counts_its_distance_over_the_whole_20_s() {
+        let upright: Vec<(f64, f64)> = (0..200)
+            .map(|k| (k as f64 * 0.1, k as f64 * 0.01))
+            .collect();
+        assert!((walk_speed(&upright) - 1.99 / 20.0).abs() < 1e-12);
+        // Fell at 12 s, 1.5 m out: 1.5 m over 20 s, not over 12 s.
+        let fell = vec![(0.0, 0.0), (6.0, 0.6), (12.0, 1.5)];
+        assert!((walk_speed(&fell) - 0.075).abs() < 1e-12);
+        assert_eq!(walk_speed(&[]), 0.0);
+    }
 }
