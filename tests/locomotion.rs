@@ -265,3 +265,69 @@ after = ["robot-emu"]
         assert!(o.join("learning_curve.png").is_file() && o.join("section_psi_roll.png").is_file());
     }
 }
+
+#[test]
+fn experiment_learner_settings_are_applied_and_a_bad_file_is_refused_before_any_run() {
+    let dir = temp_dir("learnerset");
+    // A bad key: refused by name, before any run (nothing written).
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[ac]\nalpha_actr = 0.3\n").unwrap();
+    let out_bad = dir.join("bad-out");
+    let o = run(cb(&[
+        "experiment",
+        "walking",
+        "--learner",
+        bad.to_str().unwrap(),
+        "--out",
+        out_bad.to_str().unwrap(),
+    ]));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("bad.toml") && err.contains("unknown setting `ac.alpha_actr`"),
+        "{err}"
+    );
+    assert!(!out_bad.join("summary.json").exists());
+
+    // A good file: a short exploration and an action range of 0–3° instead of 0–16°.
+    let good = dir.join("good.toml");
+    std::fs::write(
+        &good,
+        "n_explore = 20\n[ac]\nu_range = [0.0, 3.0]\nu_init = 1.5\n",
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let o = run(cb(&[
+        "experiment",
+        "walking",
+        "--features",
+        "random",
+        "--runs",
+        "1",
+        "--trials",
+        "2",
+        "--jobs",
+        "1",
+        "--learner",
+        good.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(o.status.success());
+    let csv = std::fs::read_to_string(out.join("learning_curves.csv")).unwrap();
+    let rows: Vec<Vec<f64>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').skip(2).map(|v| v.parse().unwrap()).collect())
+        .collect();
+    assert_eq!(rows.len(), 2, "{csv}");
+    for r in &rows {
+        // trial, return, mean_u_deg, sigma_deg
+        assert!(
+            (0.0..=3.0).contains(&r[2]),
+            "mean amplitude {} outside 0–3°: {csv}",
+            r[2]
+        );
+        assert!((0.5..=2.0).contains(&r[3]), "σ {}: {csv}", r[3]);
+    }
+}
