@@ -82,9 +82,6 @@ fn main() -> Result<()> {
         }
         _ => {
             let mut cfg = LearnerConfig::new(task, features, args.seed);
-            if args.explore < 10 {
-                anyhow::bail!("--explore {}: at least 10 samples", args.explore);
-            }
             cfg.n_explore = args.explore;
             if let Some(f) = &args.settings {
                 let txt = std::fs::read_to_string(f)
@@ -93,6 +90,8 @@ fn main() -> Result<()> {
                     .with_overrides(&txt)
                     .with_context(|| format!("learner settings {}", f.display()))?;
             }
+            cfg.validate()
+                .with_context(|| format!("--explore {} / --settings", args.explore))?;
             Learner::new(cfg)
         }
     };

@@ -1,11 +1,12 @@
 //! Falls in 20-section walking trials from perturbed resets, with per-section amplitude noise:
 //! `cargo run --release -p cb-cli --example fallprobe -- MEAN_DEG SD_DEG [TRIALS]`, servo
-//! parameters overridden by environment variables (OFFSET, APITCH, AROLL, RAMP, START, KPA:
-//! ankle pitch k_p, KT/KW: torso balance gains (`KT=0 KW=0`: off), TREF, PERT: reset
-//! perturbation, UMAX: largest amplitude, default 8°; PARAMS: a servo parameter file to start
-//! from instead of the walking defaults — with a stepping file the noise is on A_step, clipped
-//! to ±UMAX).
-use cb_servo::{Servo, ServoParams};
+//! parameters from the environment (`common::servo_params_from_env`: PARAMS=FILE, OFFSET,
+//! APITCH, AROLL, RAMP, START, KPA, KT/KW (`KT=0 KW=0`: torso balance off), TREF), and PERT:
+//! reset perturbation, UMAX: largest amplitude, default 8° (with a stepping PARAMS file the
+//! noise is on A_step, clipped to ±UMAX).
+mod common;
+
+use cb_servo::Servo;
 use cb_shm_types::PolicyCommand;
 use cb_sim::Sim;
 use rand::SeedableRng;
@@ -21,42 +22,9 @@ fn main() -> anyhow::Result<()> {
         args.get(1).copied().unwrap_or(0.0),
     );
     let trials = args.get(2).copied().unwrap_or(20.0) as u64;
-    let mut p = match std::env::var("PARAMS") {
-        Ok(f) => ServoParams::load(std::path::Path::new(&f))?,
-        Err(_) => ServoParams::walking(),
-    };
+    let mut p = common::servo_params_from_env()?;
     let stepping = p.task == cb_servo::params::Task::Stepping;
-    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
-    if let Some(v) = env("RAMP") {
-        p.walk_ramp_s = v;
-    }
-    if let Some(v) = env("START") {
-        p.walk_start_s = v;
-    }
-    if let Some(v) = env("OFFSET") {
-        p.walk_ankle_offset_deg = v;
-    }
-    if let Some(v) = env("APITCH") {
-        p.a_pitch_deg = v;
-    }
-    if let Some(v) = env("AROLL") {
-        p.a_hip_roll_deg = v;
-        p.a_ankle_roll_deg = v;
-    }
-    if let Some(v) = env("KPA") {
-        for l in [3usize, 8] {
-            p.kp[l] = v;
-        }
-    }
-    if let Some(v) = env("KT") {
-        p.torso_feedback[0] = v;
-    }
-    if let Some(v) = env("KW") {
-        p.torso_feedback[1] = v;
-    }
-    if let Some(v) = env("TREF") {
-        p.torso_pitch_ref = v;
-    }
+    let env = common::env_f64;
     let umax = env("UMAX").unwrap_or(8.0);
     p.a_walk_range_deg[1] = p.a_walk_range_deg[1].max(umax);
     let umin = if stepping { -umax } else { 0.0 };

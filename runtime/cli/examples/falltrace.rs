@@ -3,8 +3,11 @@
 //! `cargo run --release -p cb-cli --example falltrace -- SEED`; `KT=0 KW=0` turns the torso
 //! balance off (seed 1006 then falls at 11.4 s), `AWALK=6` sets the nominal A_walk (with both:
 //! session 4's gait, seed 1006 falls at 8.1 s); `PARAMS=FILE` starts from a servo parameter
-//! file instead of the walking defaults.
-use cb_servo::{Servo, ServoParams};
+//! file instead of the walking defaults (and the other overrides of
+//! `common::servo_params_from_env`).
+mod common;
+
+use cb_servo::Servo;
 use cb_sim::Sim;
 
 fn main() -> anyhow::Result<()> {
@@ -12,20 +15,7 @@ fn main() -> anyhow::Result<()> {
         .nth(1)
         .and_then(|a| a.parse().ok())
         .unwrap_or(1000);
-    let mut p = match std::env::var("PARAMS") {
-        Ok(f) => ServoParams::load(std::path::Path::new(&f))?,
-        Err(_) => ServoParams::walking(),
-    };
-    let env = |k: &str| std::env::var(k).ok().and_then(|v| v.parse::<f64>().ok());
-    if let Some(v) = env("KT") {
-        p.torso_feedback[0] = v;
-    }
-    if let Some(v) = env("KW") {
-        p.torso_feedback[1] = v;
-    }
-    if let Some(v) = env("AWALK") {
-        p.a_walk_nominal_deg = v;
-    }
+    let p = common::servo_params_from_env()?;
     let mut sim = Sim::default_robot()?;
     let mut s = sim.reset(0.01, seed)?;
     let mut servo = Servo::new(p);
