@@ -43,6 +43,37 @@ pub const JOINT_NAMES: [&str; N_JOINTS] = [
     "l_ankle_roll",
 ];
 
+/// The components of the full state x^f ([`SectionSample::xf`]), in order: the base's roll,
+/// pitch and yaw and the joint angles (rad), then the same 13 as rates (`_rate`, rad/s).
+pub const STATE_NAMES: [&str; STATE_DIM] = [
+    "base_roll",
+    "base_pitch",
+    "base_yaw",
+    "r_hip_roll",
+    "r_hip_pitch",
+    "r_knee_pitch",
+    "r_ankle_pitch",
+    "r_ankle_roll",
+    "l_hip_roll",
+    "l_hip_pitch",
+    "l_knee_pitch",
+    "l_ankle_pitch",
+    "l_ankle_roll",
+    "base_roll_rate",
+    "base_pitch_rate",
+    "base_yaw_rate",
+    "r_hip_roll_rate",
+    "r_hip_pitch_rate",
+    "r_knee_pitch_rate",
+    "r_ankle_pitch_rate",
+    "r_ankle_roll_rate",
+    "l_hip_roll_rate",
+    "l_hip_pitch_rate",
+    "l_knee_pitch_rate",
+    "l_ankle_pitch_rate",
+    "l_ankle_roll_rate",
+];
+
 /// Index of a joint in [`JOINT_NAMES`] order, for one leg (add [`LEFT_OFFSET`] for the left).
 pub mod joint {
     /// Hip roll.

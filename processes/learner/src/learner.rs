@@ -20,6 +20,7 @@ use cb_shm_types::{SectionSample, STATE_DIM};
 use nalgebra::DMatrix;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// The task, deciding the reward, the KDR target and the modulated amplitude.
@@ -51,6 +52,12 @@ pub struct LearnerConfig {
     pub features: FeatureKind,
     /// Exploration transitions before fitting B (paper: 200).
     pub n_explore: usize,
+    /// How the exploration phase perturbs the amplitude, degrees: 0 draws u(k) uniformly over
+    /// the whole action range `ac.u_range`; a positive value draws it from a Gaussian of this
+    /// standard deviation about the initial amplitude `ac.u_init`, clipped to the range (the
+    /// initial policy's perturbations; chosen here, docs/LEARNING.md).
+    #[serde(default)]
+    pub explore_sd_deg: f64,
     /// Sections per trial at most.
     pub sections_per_trial: usize,
     /// ψ_d of eq. 10, degrees (paper: 2.0).
@@ -91,6 +98,17 @@ impl LearnerConfig {
             task,
             features,
             n_explore: 200,
+            // Stepping explores with the initial policy's perturbations, N(0°, 0.5°): under
+            // amplitudes drawn over the whole ±3° range the action explained the next roll
+            // angle and the KDR feature fitted the leftovers (|corr(x, ψ_roll)| 0.29); about
+            // the initial amplitude it finds the torso's roll angle and rate (|corr| 0.60).
+            // Walking explores its whole 0–16° range: its reward's optimum lies at the top,
+            // and the feature must see the amplitudes the learner goes to. Chosen here,
+            // session 7 (docs/LEARNING.md).
+            explore_sd_deg: match task {
+                LearnTask::Stepping => 0.5,
+                LearnTask::Walking => 0.0,
+            },
             sections_per_trial: 20,
             psi_d_deg: 2.0,
             kdr_sigma: 0.75,
@@ -145,6 +163,9 @@ impl LearnerConfig {
         let sigma_ok = slo.is_finite() && shi.is_finite() && 0.0 < slo && slo < shi;
         if !(sigma_ok && (slo..=shi).contains(&a.sigma_init)) {
             return bad("sigma_range must be positive and increasing, with sigma_init inside it");
+        }
+        if !(self.explore_sd_deg.is_finite() && self.explore_sd_deg >= 0.0) {
+            return bad("explore_sd_deg must be finite and non-negative");
         }
         if self.n_explore < 10 || self.sections_per_trial < 2 || a.grid < 2 {
             return bad("n_explore ≥ 10, sections_per_trial ≥ 2 and grid ≥ 2 are needed");
@@ -342,6 +363,19 @@ impl Learner {
         )
     }
 
+    /// One exploration amplitude, degrees ([`LearnerConfig::explore_sd_deg`]).
+    fn explore_amplitude(&mut self) -> f64 {
+        let [lo, hi] = self.cfg.ac.u_range;
+        let sd = self.cfg.explore_sd_deg;
+        let mut rng = self.rng();
+        if sd > 0.0 {
+            let e: f64 = StandardNormal.sample(&mut rng);
+            (self.cfg.ac.u_init + sd * e).clamp(lo, hi)
+        } else {
+            rng.gen_range(lo..hi)
+        }
+    }
+
     /// The reward of a section (eqs. 10, 11; −1 at a fall), unscaled.
     pub fn reward(&self, s: &SectionSample) -> f64 {
         if s.fallen != 0 {
@@ -471,11 +505,10 @@ impl Learner {
                     trial_return: None,
                 });
             }
-            let [lo, hi] = self.cfg.ac.u_range;
             let u = if end {
                 self.cfg.ac.u_init
             } else {
-                self.rng().gen_range(lo..hi)
+                self.explore_amplitude()
             };
             if end {
                 self.section_in_trial = 0;

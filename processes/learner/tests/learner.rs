@@ -146,6 +146,7 @@ fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
         ("[ac]\nsigma_init = 9.0", "sigma_init inside"),
         ("[ac]\ngamma = 1.5", "gamma"),
         ("reward_scale = nan", "learner settings"),
+        ("explore_sd_deg = -1.0", "explore_sd_deg"),
         ("this is = = not toml", "learner settings"),
     ] {
         let e = base.with_overrides(bad).unwrap_err().to_string();
@@ -181,4 +182,40 @@ fn the_critic_starts_at_the_value_of_the_exploration_rewards() {
         .iter()
         .all(|w| (w - want).abs() < 1e-9 * want.abs()));
     assert!((ac.value(&[0.3]) - want).abs() < 1e-9 * want.abs());
+}
+
+#[test]
+fn exploration_draws_about_the_initial_amplitude_or_over_the_whole_range() {
+    let amplitudes = |sd: f64| {
+        let mut cfg = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Random, 6);
+        cfg.n_explore = 400;
+        cfg.explore_sd_deg = sd;
+        let mut l = Learner::new(cfg);
+        let d = drive(&mut l, 300, 0);
+        let u: Vec<f64> = d
+            .iter()
+            .filter(|(_, reset)| !reset)
+            .map(|(u, _)| *u)
+            .collect();
+        let n = u.len() as f64;
+        let mean = u.iter().sum::<f64>() / n;
+        let sd = (u.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / n).sqrt();
+        let span = u.iter().fold(0f64, |m, v| m.max(v.abs()));
+        (mean, sd, span, n)
+    };
+    // The stepping default: N(u_init = 0°, 0.5°).
+    let (mean, sd, span, n) = amplitudes(0.5);
+    assert!(n > 250.0, "{n} exploration answers");
+    assert!(
+        mean.abs() < 0.1 && (0.4..0.6).contains(&sd),
+        "mean {mean}, sd {sd}"
+    );
+    assert!(span < 3.0, "{span}");
+    // 0: uniform over the action range ±3° (sd 3/√3 ≈ 1.73), reaching near both ends.
+    let (mean, sd, span, _) = amplitudes(0.0);
+    assert!(
+        mean.abs() < 0.3 && (1.5..1.95).contains(&sd),
+        "mean {mean}, sd {sd}"
+    );
+    assert!(span > 2.8 && span <= 3.0, "{span}");
 }

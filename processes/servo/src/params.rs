@@ -75,6 +75,12 @@ pub struct ServoParams {
     pub torso_feedback: [f64; 2],
     /// θ_ref of the torso balance, rad.
     pub torso_pitch_ref: f64,
+    /// Ankle strategy [k_θ, k_v] (rad per rad, rad per m/s): both ankles' desired pitch gain
+    /// k_θ·(θ − θ_ref) + k_v·ẋ_com of the base pitch θ (θ_ref: `torso_pitch_ref`) and the COM's
+    /// forward velocity, each ankle weighted by its foot's share of the load (0, 0: off).
+    /// Chosen here, for compliant ankles (docs/LEARNING.md): a positive ankle pitch presses the
+    /// toes down and pushes a forward-leaning body back.
+    pub ankle_feedback: [f64; 2],
     /// Minimum time between two Poincaré sections, s (rejects noise double-crossings).
     pub section_refractory_s: f64,
     /// A policy command older than this is ignored (nominal amplitudes apply), ticks.
@@ -130,6 +136,7 @@ impl ServoParams {
             rate_filter_hz: 10.0,
             torso_feedback: [0.0, 0.0],
             torso_pitch_ref: 0.0,
+            ankle_feedback: [0.0, 0.0],
             section_refractory_s: 0.5,
             policy_max_age_ticks: 5000,
             policy_max_sections: 2,
@@ -220,10 +227,11 @@ impl ServoParams {
         if self
             .torso_feedback
             .iter()
+            .chain(&self.ankle_feedback)
             .chain([&self.torso_pitch_ref])
             .any(|v| !v.is_finite())
         {
-            return Err("torso_feedback and torso_pitch_ref must be finite".into());
+            return Err("torso_feedback, ankle_feedback and torso_pitch_ref must be finite".into());
         }
         if self
             .kp

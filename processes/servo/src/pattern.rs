@@ -90,6 +90,30 @@ pub fn add_torso_balance(
     desired[stance + HIP_PITCH] += kt * (pitch - p.torso_pitch_ref) + kw * pitch_rate;
 }
 
+/// Adds the ankle strategy to both ankles' desired pitch: k_θ·(θ − θ_ref) + k_v·ẋ_com of the
+/// base pitch θ (rad) and the COM's forward velocity ẋ_com (m/s), with
+/// [`ServoParams::ankle_feedback`] = [k_θ, k_v], each ankle weighted by its foot's share of
+/// `foot_force` (N), so that the term moves from foot to foot with the load and leaves a swing
+/// foot alone. Nothing when both gains are zero or neither foot is loaded.
+#[inline]
+pub fn add_ankle_strategy(
+    p: &ServoParams,
+    desired: &mut [f64; N_JOINTS],
+    foot_force: &[f64; 2],
+    pitch: f64,
+    com_vx: f64,
+) {
+    let [kt, kv] = p.ankle_feedback;
+    let total = foot_force[0].max(0.0) + foot_force[1].max(0.0);
+    if (kt == 0.0 && kv == 0.0) || total <= 0.0 {
+        return;
+    }
+    let delta = kt * (pitch - p.torso_pitch_ref) + kv * com_vx;
+    for (leg, f) in [(0usize, foot_force[0]), (LEFT_OFFSET, foot_force[1])] {
+        desired[leg + ANKLE_PITCH] += delta * f.max(0.0) / total;
+    }
+}
+
 /// PD joint servo: τ = kp·(θ_d − θ) − kd·θ̇, clamped to the effort limits, N·m.
 #[inline]
 pub fn pd_torque(

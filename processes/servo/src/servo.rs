@@ -8,7 +8,9 @@
 
 use crate::oscillator::{robot_phase, simplified_cop, Oscillators, RateFilter};
 use crate::params::{ServoParams, Task};
-use crate::pattern::{add_torso_balance, desired_angles, pd_torque, Amplitudes};
+use crate::pattern::{
+    add_ankle_strategy, add_torso_balance, desired_angles, pd_torque, Amplitudes,
+};
 use cb_shm_types::{
     command_mode, sensor_flags, JointCommand, OscillatorState, PolicyCommand, SectionSample,
     SensorState, N_JOINTS, STATE_DIM,
@@ -295,6 +297,13 @@ impl Servo {
             s.base_rpy[1],
             s.base_rpy_rate[1],
         );
+        add_ankle_strategy(
+            &self.p,
+            &mut desired,
+            &s.foot_force,
+            s.base_rpy[1],
+            s.com_vel[0],
+        );
         out.command.torque = pd_torque(&self.p, &desired, &s.joint_pos, &s.joint_vel);
         out.command.mode = command_mode::NORMAL;
 
@@ -396,6 +405,63 @@ mod tests {
             let d = a[i] - b[i];
             let expect = if i == left_hip { want } else { 0.0 };
             assert!((d - expect).abs() < 1e-12, "joint {i}: {d} vs {expect}");
+        }
+    }
+
+    #[test]
+    fn the_ankle_strategy_moves_the_ankle_pitches_by_load_share() {
+        let mut s = state([0.0, 0.0, 0.8], [0.0, 0.0]);
+        s.base_rpy[1] = 0.05;
+        s.com_vel[0] = 0.2;
+        s.foot_force = [300.0, 100.0]; // right foot carries 3/4
+        let mut on = ServoParams::stepping();
+        on.ankle_feedback = [2.0, 1.0];
+        on.torso_pitch_ref = 0.01;
+        let mut off = on.clone();
+        off.ankle_feedback = [0.0, 0.0];
+        let a = Servo::new(on.clone()).step(Some(&s)).oscillator.desired_pos;
+        let b = Servo::new(off).step(Some(&s)).oscillator.desired_pos;
+        let want = 2.0 * (0.05 - 0.01) + 1.0 * 0.2;
+        use cb_shm_types::joint::{ANKLE_PITCH, LEFT_OFFSET};
+        for i in 0..N_JOINTS {
+            let d = a[i] - b[i];
+            let expect = match i {
+                ANKLE_PITCH => 0.75 * want,
+                j if j == LEFT_OFFSET + ANKLE_PITCH => 0.25 * want,
+                _ => 0.0,
+            };
+            assert!((d - expect).abs() < 1e-12, "joint {i}: {d} vs {expect}");
+        }
+        // No load on either foot (airborne): no term, and no division by zero.
+        s.foot_force = [0.0, 0.0];
+        let c = Servo::new(on).step(Some(&s)).oscillator.desired_pos;
+        assert!(c.iter().zip(&b).all(|(x, y)| x == y && x.is_finite()));
+    }
+
+    #[test]
+    fn the_state_names_label_the_full_state_in_order() {
+        use cb_shm_types::{JOINT_NAMES, STATE_NAMES};
+        let mut s = SensorState::default();
+        for i in 0..3 {
+            s.base_rpy[i] = 1.0 + i as f64;
+            s.base_rpy_rate[i] = 101.0 + i as f64;
+        }
+        for i in 0..N_JOINTS {
+            s.joint_pos[i] = 10.0 + i as f64;
+            s.joint_vel[i] = 110.0 + i as f64;
+        }
+        let x = full_state(&s);
+        let base = ["base_roll", "base_pitch", "base_yaw"];
+        for (k, name) in STATE_NAMES.iter().enumerate() {
+            let (stem, rate) = match name.strip_suffix("_rate") {
+                Some(stem) => (stem, 100.0),
+                None => (*name, 0.0),
+            };
+            let want = match base.iter().position(|b| *b == stem) {
+                Some(i) => 1.0 + i as f64,
+                None => 10.0 + JOINT_NAMES.iter().position(|j| *j == stem).unwrap() as f64,
+            } + rate;
+            assert_eq!(x[k], want, "{name}");
         }
     }
 }

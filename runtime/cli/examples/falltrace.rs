@@ -1,5 +1,6 @@
 //! Trace of a walking trial from a perturbed reset (0.01 rad, as `cb experiment`): every
-//! 0.25 s, base pitch, the feet's pitch, COM velocity, COM–COP offset, foot forces.
+//! 0.25 s, base pitch, the feet's pitch, COM velocity, COM–COP offset, foot forces, base roll
+//! and ψ_roll (rad).
 //! `cargo run --release -p cb-cli --example falltrace -- SEED`; `KT=0 KW=0` turns the torso
 //! balance off (seed 1006 then falls at 11.4 s), `AWALK=6` sets the nominal A_walk (with both:
 //! session 4's gait, seed 1006 falls at 8.1 s); `PARAMS=FILE` starts from a servo parameter
@@ -23,12 +24,13 @@ fn main() -> anyhow::Result<()> {
         let out = servo.step(Some(&s));
         if k % 250 == 0 {
             println!(
-                "t {:5.2} pitch {:+.3} footR {:+.3} footL {:+.3} vx {:+.3} com-cop {:+.3} ff {:4.0} {:4.0} x {:+.2}",
+                "t {:5.2} pitch {:+.3} footR {:+.3} footL {:+.3} vx {:+.3} com-cop {:+.3} ff {:4.0} {:4.0} x {:+.2} roll {:+.3} ψ_roll {:+.3}",
                 s.time_s, s.base_rpy[1],
                 s.base_rpy[1] + s.joint_pos[1] + s.joint_pos[2] + s.joint_pos[3],
                 s.base_rpy[1] + s.joint_pos[6] + s.joint_pos[7] + s.joint_pos[8],
                 s.com_vel[0], s.com[0] - s.cop[0],
-                s.foot_force[0], s.foot_force[1], s.base_pos[0]
+                s.foot_force[0], s.foot_force[1], s.base_pos[0],
+                s.base_rpy[0], out.oscillator.psi_roll
             );
         }
         if let Some(sec) = out.section {

@@ -7,7 +7,7 @@ use crate::plots::{line_plot, Series};
 use anyhow::{bail, Context, Result};
 use cb_learner::{FeatureKind, LearnTask, Learner, LearnerConfig};
 use cb_servo::{Servo, ServoParams};
-use cb_shm_types::{PolicyCommand, SectionSample};
+use cb_shm_types::{PolicyCommand, SectionSample, STATE_DIM, STATE_NAMES};
 use cb_sim::Sim;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use plotters::style::RGBColor;
@@ -40,6 +40,9 @@ pub struct RunResult {
     pub sigma: Vec<f64>,
     /// (feature, ψ_roll) of the exploration data (1-D features only).
     pub feature_vs_roll: Vec<(f64, f64)>,
+    /// The fitted B, column-major [`STATE_DIM`] × d, acting on the standardised x^f (each
+    /// loading per exploration standard deviation of its state component).
+    pub projection: Vec<f64>,
     /// Evaluation sections with the initial (nominal) policy.
     pub before: Vec<SectionSample>,
     /// Evaluation sections with the learned (greedy) policy.
@@ -207,6 +210,11 @@ pub fn one_run(
     } else {
         Vec::new()
     };
+    let projection = learner
+        .projection
+        .as_ref()
+        .map(|p| p.b.clone())
+        .unwrap_or_default();
     let predictability = learner.predictability().ok();
     let eval_seed = seed.wrapping_add(77);
     let (before, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
@@ -235,6 +243,7 @@ pub fn one_run(
         mean_u,
         sigma,
         feature_vs_roll,
+        projection,
         before,
         after,
         walk_trace,
@@ -243,6 +252,17 @@ pub fn one_run(
         timeouts,
         predictability,
     })
+}
+
+/// The `n` state components with the largest |loading| in a 1-D projection, as
+/// "name +0.62" (loading per exploration standard deviation), largest first.
+fn top_states(b: &[f64], n: usize) -> Vec<String> {
+    let mut idx: Vec<usize> = (0..b.len().min(STATE_DIM)).collect();
+    idx.sort_by(|&i, &j| b[j].abs().total_cmp(&b[i].abs()));
+    idx.iter()
+        .take(n)
+        .map(|&i| format!("{} {:+.2}", STATE_NAMES[i], b[i]))
+        .collect()
 }
 
 /// Mean speed over the first [`WALK_EVAL_S`] of a (t, x) trace, m/s: the distance at its end
@@ -432,6 +452,21 @@ fn write_outputs(
         }
     }
     std::fs::write(out.join("learning_curves.csv"), csv)?;
+    // The projections: which state components each run's feature weighs.
+    let mut csv = String::from("features,run,component,state,loading\n");
+    for r in results {
+        for (k, b) in r.projection.iter().enumerate() {
+            let (c, i) = (k / STATE_DIM, k % STATE_DIM);
+            csv.push_str(&format!(
+                "{},{},{},{},{b}\n",
+                format!("{:?}", r.features).to_lowercase(),
+                r.run,
+                c,
+                STATE_NAMES[i]
+            ));
+        }
+    }
+    std::fs::write(out.join("projection.csv"), csv)?;
     let per_kind = |pick: fn(&RunResult) -> &[f64]| {
         let mut series = Vec::new();
         for (kind, name, color) in [
@@ -540,6 +575,11 @@ fn write_outputs(
         let (cm, _) = mean_std(&corrs);
         summary["kdr_feature_corr_roll"] = json!(if corrs.is_empty() { None } else { Some(cm) });
         summary["kdr_feature_corr_roll_runs"] = json!(corrs);
+        summary["kdr_feature_top_states"] = json!(results
+            .iter()
+            .filter(|r| r.features == FeatureKind::Kdr && r.projection.len() == STATE_DIM)
+            .map(|r| top_states(&r.projection, 3))
+            .collect::<Vec<_>>());
         if !show.feature_vs_roll.is_empty() {
             let mut c = String::from("feature,psi_roll_deg\n");
             for (f, p) in &show.feature_vs_roll {

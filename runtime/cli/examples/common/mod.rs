@@ -1,7 +1,7 @@
 //! What the probe examples share: servo parameters from the environment.
 
 use cb_servo::ServoParams;
-use cb_shm_types::joint::{ANKLE_PITCH, LEFT_OFFSET};
+use cb_shm_types::joint::{ANKLE_PITCH, ANKLE_ROLL, LEFT_OFFSET};
 
 /// An environment variable read as a number (None when unset or not a number).
 pub fn env_f64(key: &str) -> Option<f64> {
@@ -12,7 +12,8 @@ pub fn env_f64(key: &str) -> Option<f64> {
 /// single values overridden by RAMP, START (walk ramp-in length and start, s), OFFSET (walking
 /// ankle offset, deg), APITCH, AROLL (A_pitch; hip and ankle A_roll, deg), AWALK (nominal
 /// A_walk, deg), KPA (both ankles' pitch k_p, N·m/rad), KT, KW (torso balance gains; `KT=0
-/// KW=0`: off), TREF (its pitch reference, rad).
+/// KW=0`: off), TREF (its pitch reference, rad), KA, KAV (ankle strategy gains, rad/rad and
+/// rad per m/s), KDA (both ankles' pitch k_d), KPR, KDR (both ankles' roll k_p, k_d).
 pub fn servo_params_from_env() -> anyhow::Result<ServoParams> {
     let mut p = match std::env::var("PARAMS") {
         Ok(f) => ServoParams::load(std::path::Path::new(&f))?,
@@ -31,9 +32,19 @@ pub fn servo_params_from_env() -> anyhow::Result<ServoParams> {
     set("KT", &mut p.torso_feedback[0]);
     set("KW", &mut p.torso_feedback[1]);
     set("TREF", &mut p.torso_pitch_ref);
-    if let Some(v) = env_f64("KPA") {
-        p.kp[ANKLE_PITCH] = v;
-        p.kp[LEFT_OFFSET + ANKLE_PITCH] = v;
+    set("KA", &mut p.ankle_feedback[0]);
+    set("KAV", &mut p.ankle_feedback[1]);
+    for (key, is_kp, joint) in [
+        ("KPA", true, ANKLE_PITCH),
+        ("KDA", false, ANKLE_PITCH),
+        ("KPR", true, ANKLE_ROLL),
+        ("KDR", false, ANKLE_ROLL),
+    ] {
+        if let Some(v) = env_f64(key) {
+            let gains = if is_kp { &mut p.kp } else { &mut p.kd };
+            gains[joint] = v;
+            gains[LEFT_OFFSET + joint] = v;
+        }
     }
     if let Some(v) = env_f64("AROLL") {
         p.a_hip_roll_deg = v;
