@@ -330,4 +330,22 @@ fn experiment_learner_settings_are_applied_and_a_bad_file_is_refused_before_any_
         );
         assert!((0.5..=2.0).contains(&r[3]), "σ {}: {csv}", r[3]);
     }
+    // projection.csv: the run's 26 × 3 B, named, with orthonormal columns (the random B).
+    let csv = std::fs::read_to_string(out.join("projection.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 26 * 3, "{csv}");
+    assert_eq!(rows[0][..4], ["random", "0", "0", "base_roll"], "{csv}");
+    assert_eq!(rows[25][3], "l_ankle_roll_rate", "{csv}");
+    for c in 0..3 {
+        let col: Vec<f64> = rows[c * 26..(c + 1) * 26]
+            .iter()
+            .map(|r| r[4].parse().unwrap())
+            .collect();
+        let norm: f64 = col.iter().map(|v| v * v).sum();
+        assert!((norm - 1.0).abs() < 1e-6, "column {c}: |b|² = {norm}");
+    }
 }
