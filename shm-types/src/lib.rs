@@ -29,26 +29,29 @@ pub const MAX_FEATURE_DIM: usize = 3;
 /// Length of fixed-size member-name fields, in bytes (UTF-8, zero padded).
 pub const NAME_LEN: usize = 32;
 
-/// Joint order used in every joint array: right leg then left leg, proximal to distal.
-pub const JOINT_NAMES: [&str; N_JOINTS] = [
-    "r_hip_roll",
-    "r_hip_pitch",
-    "r_knee_pitch",
-    "r_ankle_pitch",
-    "r_ankle_roll",
-    "l_hip_roll",
-    "l_hip_pitch",
-    "l_knee_pitch",
-    "l_ankle_pitch",
-    "l_ankle_roll",
-];
+/// Defines [`JOINT_NAMES`] and [`STATE_NAMES`] from one list of joint names.
+macro_rules! joint_and_state_names {
+    ($($joint:literal),* $(,)?) => {
+        /// Joint order used in every joint array: right leg then left leg, proximal to distal.
+        pub const JOINT_NAMES: [&str; N_JOINTS] = [$($joint),*];
 
-/// The components of the full state x^f ([`SectionSample::xf`]), in order: the base's roll,
-/// pitch and yaw and the joint angles (rad), then the same 13 as rates (`_rate`, rad/s).
-pub const STATE_NAMES: [&str; STATE_DIM] = [
-    "base_roll",
-    "base_pitch",
-    "base_yaw",
+        /// The components of the full state x^f ([`SectionSample::xf`]), in order: the base's
+        /// roll, pitch and yaw and the joint angles (rad), then the same 13 as rates (`_rate`,
+        /// rad/s).
+        pub const STATE_NAMES: [&str; STATE_DIM] = [
+            "base_roll",
+            "base_pitch",
+            "base_yaw",
+            $($joint,)*
+            "base_roll_rate",
+            "base_pitch_rate",
+            "base_yaw_rate",
+            $(concat!($joint, "_rate"),)*
+        ];
+    };
+}
+
+joint_and_state_names!(
     "r_hip_roll",
     "r_hip_pitch",
     "r_knee_pitch",
@@ -59,20 +62,7 @@ pub const STATE_NAMES: [&str; STATE_DIM] = [
     "l_knee_pitch",
     "l_ankle_pitch",
     "l_ankle_roll",
-    "base_roll_rate",
-    "base_pitch_rate",
-    "base_yaw_rate",
-    "r_hip_roll_rate",
-    "r_hip_pitch_rate",
-    "r_knee_pitch_rate",
-    "r_ankle_pitch_rate",
-    "r_ankle_roll_rate",
-    "l_hip_roll_rate",
-    "l_hip_pitch_rate",
-    "l_knee_pitch_rate",
-    "l_ankle_pitch_rate",
-    "l_ankle_roll_rate",
-];
+);
 
 /// Index of a joint in [`JOINT_NAMES`] order, for one leg (add [`LEFT_OFFSET`] for the left).
 pub mod joint {
