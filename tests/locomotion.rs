@@ -353,4 +353,21 @@ fn experiment_learner_settings_are_applied_and_a_bad_file_is_refused_before_any_
         let norm: f64 = col.iter().map(|v| v * v).sum();
         assert!((norm - 1.0).abs() < 1e-6, "column {c}: |b|² = {norm}");
     }
+    // exploration.csv: the 20 exploration transitions, each inside its trial (sections 1–19
+    // of 20), with the amplitude drawn over the range and a 3-D feature.
+    let csv = std::fs::read_to_string(out.join("exploration.csv")).unwrap();
+    let rows: Vec<Vec<&str>> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').collect())
+        .collect();
+    assert_eq!(rows.len(), 20, "{csv}");
+    for r in &rows {
+        assert_eq!(r[..2], ["random", "0"], "{csv}");
+        let section: usize = r[2].parse().unwrap();
+        assert!((1..20).contains(&section), "section {section}: {csv}");
+        let u: f64 = r[3].parse().unwrap();
+        assert!((0.0..=3.0).contains(&u), "u {u}: {csv}");
+        assert_eq!(r[6].split(' ').count(), 3, "{csv}");
+    }
 }

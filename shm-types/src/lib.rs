@@ -205,7 +205,8 @@ pub struct OscillatorState {
     pub psi_roll: f64,
     /// ψ_pitch: pitch angle of the COP→COM pendulum, rad.
     pub psi_pitch: f64,
-    /// dψ_roll/dt, rad/s.
+    /// dψ_roll/dt, rad/s: the rate the Poincaré section looks at (the servo's `section_rate`:
+    /// about the COP from the filtered COM velocity, or the filtered rate of ψ_roll itself).
     pub psi_roll_rate: f64,
     /// dψ_pitch/dt, rad/s: the pendulum's rotation about the COP (the COP's own jumps from foot
     /// to foot excluded), from the filtered COM velocity.
@@ -243,7 +244,7 @@ pub struct SectionSample {
     pub psi_roll: f64,
     /// ψ_pitch at the crossing, rad.
     pub psi_pitch: f64,
-    /// dψ_roll/dt at the crossing, rad/s.
+    /// dψ_roll/dt at the crossing, rad/s (as in [`OscillatorState`]).
     pub psi_roll_rate: f64,
     /// dψ_pitch/dt at the crossing, rad/s (about the COP, as in [`OscillatorState`]).
     pub psi_pitch_rate: f64,

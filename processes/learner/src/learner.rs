@@ -98,15 +98,16 @@ impl LearnerConfig {
             task,
             features,
             n_explore: 200,
-            // Stepping explores with the initial policy's perturbations, N(0°, 0.5°): under
+            // Stepping explores with the initial policy's perturbations, N(0°, 0.25°): under
             // amplitudes drawn over the whole ±3° range the action explained the next roll
-            // angle and the KDR feature fitted the leftovers (|corr(x, ψ_roll)| 0.29); about
-            // the initial amplitude it finds the torso's roll angle and rate (|corr| 0.60).
-            // Walking explores its whole 0–16° range: its reward's optimum lies at the top,
-            // and the feature must see the amplitudes the learner goes to. Chosen here,
-            // session 7 (docs/LEARNING.md).
+            // angle and the KDR feature fitted the leftovers (|corr(x, ψ_roll)| 0.29 in
+            // session 6); about the initial amplitude it finds the torso's roll (0.60 at
+            // 0.5° on the old section, 0.87 at 0.25° on the turning-point section of session
+            // 8). Walking explores its whole 0–16° range: its reward's optimum lies at the
+            // top, and the feature must see the amplitudes the learner goes to. Chosen here
+            // (docs/LEARNING.md).
             explore_sd_deg: match task {
-                LearnTask::Stepping => 0.5,
+                LearnTask::Stepping => 0.25,
                 LearnTask::Walking => 0.0,
             },
             sections_per_trial: 20,
@@ -307,6 +308,9 @@ pub struct Transition {
     pub y: f64,
     /// ψ_roll(k), rad (for the Fig. 4 plot).
     pub psi_roll: f64,
+    /// Place of section k in its trial: 1 is the first section after a reset.
+    #[serde(default)]
+    pub section: usize,
 }
 
 /// The learner. Serialisable as a whole: a checkpoint is this struct as JSON.
@@ -331,7 +335,7 @@ pub struct Learner {
     rng_state: u64,
     draws: u64,
     #[serde(skip)]
-    prev: Option<(Vec<f64>, f64, f64)>,
+    prev: Option<(Vec<f64>, f64, f64, usize)>,
 }
 
 impl Learner {
@@ -465,13 +469,14 @@ impl Learner {
         let end = fallen || self.section_in_trial >= self.cfg.sections_per_trial;
         if self.ac.is_none() {
             // Exploration.
-            if let Some((xf, u, psi)) = self.prev.take() {
+            if let Some((xf, u, psi, section)) = self.prev.take() {
                 if !fallen {
                     self.explored.push(Transition {
                         xf,
                         u,
                         y: self.target(s),
                         psi_roll: psi,
+                        section,
                     });
                 }
             }
@@ -513,7 +518,7 @@ impl Learner {
             if end {
                 self.section_in_trial = 0;
             } else {
-                self.prev = Some((s.xf.to_vec(), u, s.psi_roll));
+                self.prev = Some((s.xf.to_vec(), u, s.psi_roll, self.section_in_trial));
             }
             return Ok(Decision {
                 u_deg: u,

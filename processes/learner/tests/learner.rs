@@ -107,6 +107,7 @@ fn predictability_credits_the_state_column_the_next_target_depends_on() {
             xf,
             u,
             psi_roll: rng.gen_range(-0.1..0.1),
+            section: 1,
         });
     }
     let p = l.predictability().unwrap();

@@ -12,5 +12,7 @@ pub mod params;
 pub mod pattern;
 pub mod servo;
 
-pub use params::{ServoParams, Task};
-pub use servo::{full_state, pendulum_angles, pivot_pitch_rate, Servo, ServoOutput};
+pub use params::{SectionRate, ServoParams, Task};
+pub use servo::{
+    full_state, pendulum_angles, pivot_pitch_rate, pivot_roll_rate, Servo, ServoOutput,
+};

@@ -17,6 +17,19 @@ pub enum Task {
     Walking,
 }
 
+/// Which rate of ψ_roll the Poincaré section looks for a zero of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SectionRate {
+    /// The low-pass-filtered rate of ψ_roll itself. ψ_roll jumps with the COP at every
+    /// touchdown, and its rate then crosses zero where the COM's sway does not turn.
+    Filtered,
+    /// The pendulum's angular velocity about its current pivot (the COP held where it is),
+    /// from the COM's filtered velocity: zero where the COM's sway turns
+    /// ([`crate::servo::pivot_roll_rate`]).
+    Pivot,
+}
+
 /// Every number of the controller. Angles in rad unless the name says `_deg`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -83,6 +96,8 @@ pub struct ServoParams {
     pub ankle_feedback: [f64; 2],
     /// Minimum time between two Poincaré sections, s (rejects noise double-crossings).
     pub section_refractory_s: f64,
+    /// Which rate of ψ_roll the Poincaré section takes the zero of.
+    pub section_rate: SectionRate,
     /// A policy command older than this is ignored (nominal amplitudes apply), ticks.
     pub policy_max_age_ticks: u64,
     /// A policy command answers one section (its amplitude is meant for the next step); once
@@ -138,6 +153,10 @@ impl ServoParams {
             torso_pitch_ref: 0.0,
             ankle_feedback: [0.0, 0.0],
             section_refractory_s: 0.5,
+            // The pendulum's turning point (chosen here, session 8, docs/CONTROLLER.md): the
+            // filtered rate's maximum of ψ_roll sat just after the COP's jump to the new foot,
+            // and under perturbed amplitudes it also fired mid-sway 0.5 s after a section.
+            section_rate: SectionRate::Pivot,
             policy_max_age_ticks: 5000,
             policy_max_sections: 2,
             stale_limit_ticks: 5,
@@ -162,6 +181,8 @@ impl ServoParams {
             // Chosen here (examples/fallprobe.rs): without it the walk fell forward in 15 % of
             // perturbed starts at its one working setting and in 90–100 % at any neighbour.
             torso_feedback: [1.0, 0.2],
+            // Walking keeps the section its results were measured on (docs/CONTROLLER.md).
+            section_rate: SectionRate::Filtered,
             ..Self::stepping()
         }
     }

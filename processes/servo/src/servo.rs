@@ -2,12 +2,14 @@
 //! into joint torques, the oscillator state, and — at each Poincaré section — a section sample.
 //!
 //! Poincaré section (chosen here, documented in docs/CONTROLLER.md): the captions of Figs. 5
-//! and 8 define it as dψ_roll/dt = 0; we take the crossing from positive to negative, i.e.
-//! the leftmost point of each sway (ψ_roll > 0 there), one per step cycle. (Sec. II's ψ_roll = 0 would make the
-//! stepping reward of eq. 10 a constant at the section.)
+//! and 8 define it as dψ_roll/dt = 0, with ψ_roll > 0, one per step cycle. Which rate is
+//! [`SectionRate`]: stepping takes the pendulum's turning point over the stance foot (its
+//! rate about the pivot crosses from − to +, ψ_roll at its minimum); walking keeps the maximum
+//! of the filtered ψ_roll (+ to −). (Sec. II's ψ_roll = 0 would make the stepping reward of
+//! eq. 10 a constant at the section.)
 
 use crate::oscillator::{robot_phase, simplified_cop, Oscillators, RateFilter};
-use crate::params::{ServoParams, Task};
+use crate::params::{SectionRate, ServoParams, Task};
 use crate::pattern::{
     add_ankle_strategy, add_torso_balance, desired_angles, pd_torque, Amplitudes,
 };
@@ -36,6 +38,17 @@ pub fn pendulum_angles(s: &SensorState) -> (f64, f64) {
         (s.com[1] - s.cop[1]).atan2(dz),
         (s.com[0] - s.cop[0]).atan2(dz),
     )
+}
+
+/// dψ_roll/dt about the pendulum's current pivot, rad/s: the rate of atan2(y_com − y_cop,
+/// z_com) with the COP held where it is, (ẏ z − Δy ż)/(z² + Δy²), from the filtered COM
+/// velocity (`com_dy`, `com_dz`, m/s). Zero where the COM's lateral sway turns; a COP jump
+/// from foot to foot does not move it ([`SectionRate::Pivot`]).
+#[inline]
+pub fn pivot_roll_rate(s: &SensorState, com_dy: f64, com_dz: f64) -> f64 {
+    let z = s.com[2].max(1e-3);
+    let dy = s.com[1] - s.cop[1];
+    (com_dy * z - dy * com_dz) / (z * z + dy * dy)
 }
 
 /// dψ_pitch/dt about the pendulum's current pivot, rad/s: the rate of atan2(x_com − x_cop, z_com)
@@ -87,6 +100,8 @@ pub struct Servo {
     /// Filtered COM velocity, forward (x) and vertical (z), m/s: dψ_pitch/dt about the pivot.
     com_x_rate: RateFilter,
     com_z_rate: RateFilter,
+    /// Filtered COM lateral velocity, m/s: dψ_roll/dt about the pivot.
+    com_y_rate: RateFilter,
     /// Time since start or the last reset, s.
     t: f64,
     tick: u64,
@@ -98,6 +113,9 @@ pub struct Servo {
     last_section_t: f64,
     prev_roll_rate: f64,
     fall_reported: bool,
+    /// The left foot has carried more of the load than the right since the last section (the
+    /// turning-point section waits for it: one section per weight shift, [`SectionRate::Pivot`]).
+    shifted: bool,
     safe: bool,
     safe_entries: u64,
 }
@@ -111,6 +129,7 @@ impl Servo {
             roll_rate: RateFilter::new(p.rate_filter_hz, p.dt),
             com_x_rate: RateFilter::new(p.rate_filter_hz, p.dt),
             com_z_rate: RateFilter::new(p.rate_filter_hz, p.dt),
+            com_y_rate: RateFilter::new(p.rate_filter_hz, p.dt),
             t: 0.0,
             tick: 0,
             last_sensor: None,
@@ -121,6 +140,7 @@ impl Servo {
             last_section_t: f64::NEG_INFINITY,
             prev_roll_rate: 0.0,
             fall_reported: false,
+            shifted: true,
             safe: false,
             safe_entries: 0,
             p,
@@ -211,11 +231,13 @@ impl Servo {
         self.roll_rate.reset();
         self.com_x_rate.reset();
         self.com_z_rate.reset();
+        self.com_y_rate.reset();
         self.t = 0.0;
         self.section_index = 0;
         self.last_section_t = f64::NEG_INFINITY;
         self.prev_roll_rate = 0.0;
         self.fall_reported = false;
+        self.shifted = true;
         self.policy = None;
     }
 
@@ -281,12 +303,14 @@ impl Servo {
 
         // Pendulum state.
         let (psi_roll, psi_pitch) = pendulum_angles(&s);
-        let roll_rate = self.roll_rate.update(psi_roll);
-        let pitch_rate = pivot_pitch_rate(
-            &s,
-            self.com_x_rate.update(s.com[0]),
-            self.com_z_rate.update(s.com[2]),
-        );
+        let filtered_roll_rate = self.roll_rate.update(psi_roll);
+        let com_dz = self.com_z_rate.update(s.com[2]);
+        let com_dy = self.com_y_rate.update(s.com[1]);
+        let roll_rate = match self.p.section_rate {
+            SectionRate::Filtered => filtered_roll_rate,
+            SectionRate::Pivot => pivot_roll_rate(&s, com_dy, com_dz),
+        };
+        let pitch_rate = pivot_pitch_rate(&s, self.com_x_rate.update(s.com[0]), com_dz);
 
         let (amp, policy_active) = self.amplitudes();
         let mut desired = desired_angles(&self.p, &amp, &self.osc.phase);
@@ -324,14 +348,27 @@ impl Servo {
 
         // Poincaré section: dψ_roll/dt crossing from + to −, after the ramp-in.
         let fallen = s.flags & sensor_flags::FALLEN != 0;
-        let crossed = self.prev_roll_rate > 0.0
-            && roll_rate <= 0.0
+        let turned = match self.p.section_rate {
+            // A maximum of the filtered ψ_roll: in practice the peak just after the COP has
+            // jumped to the new stance foot.
+            SectionRate::Filtered => self.prev_roll_rate > 0.0 && roll_rate <= 0.0,
+            // The pendulum's turning point over the (right) stance foot: the COM's sway stops
+            // nearest above its pivot, ψ_roll at its minimum. Only once the left foot has
+            // carried the load since the last section: a wobble within one stance turns the
+            // pendulum again, a step cycle shifts the weight.
+            SectionRate::Pivot => {
+                self.shifted |= s.foot_force[1] > s.foot_force[0];
+                self.shifted && self.prev_roll_rate < 0.0 && roll_rate >= 0.0
+            }
+        };
+        let crossed = turned
             && psi_roll > 0.0
             && self.t >= self.p.ramp_s
             && self.t - self.last_section_t >= self.p.section_refractory_s;
         self.prev_roll_rate = roll_rate;
         if (crossed && !fallen) || (fallen && !self.fall_reported) {
             self.fall_reported |= fallen;
+            self.shifted = false;
             self.last_section_t = self.t;
             let mut sec = SectionSample::default();
             sec.header.tick = s.header.tick;
@@ -384,6 +421,24 @@ mod tests {
         let after = pivot_pitch_rate(&state(com, [0.1, 0.0]), vx, vz);
         assert!((after - r).abs() < 0.05, "{r} -> {after}");
         assert!(after > 0.3 && after < 0.5, "{after}");
+    }
+
+    #[test]
+    fn the_roll_rate_about_the_pivot_is_the_lateral_rotation_and_ignores_a_cop_jump() {
+        // COM 0.5 m up, 0.04 m left of the COP, moving right at 0.1 m/s and up at 0.02 m/s.
+        let (com, cop) = ([0.0, 0.04, 0.5], [0.0, 0.0]);
+        let (vy, vz, h) = (-0.1, 0.02, 1e-6);
+        let angle = |t: f64| (com[1] + vy * t - cop[1]).atan2(com[2] + vz * t);
+        let fd = (angle(h) - angle(-h)) / (2.0 * h);
+        let r = pivot_roll_rate(&state(com, cop), vy, vz);
+        assert!((r - fd).abs() < 1e-6, "{r} vs {fd}");
+        assert!(r < 0.0, "moving towards the pivot: ψ_roll falls");
+        // A COP jump of 0.1 m to the other foot keeps the rate's sign and size; a COM at rest
+        // laterally (the sway's turning point) gives a rate near zero wherever the COP is.
+        let after = pivot_roll_rate(&state(com, [0.0, -0.1]), vy, vz);
+        assert!(after < 0.0 && (after - r).abs() < 0.05, "{r} -> {after}");
+        let turning = pivot_roll_rate(&state(com, [0.0, -0.1]), 0.0, 0.0);
+        assert!(turning.abs() < 1e-12, "{turning}");
     }
 
     #[test]

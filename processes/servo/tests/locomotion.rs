@@ -58,8 +58,26 @@ fn stepping_in_place_for_30_s_one_section_per_step() {
         mean > 0.6 * nominal_period && mean < 1.4 * nominal_period,
         "period {mean} vs 2π/ω_c {nominal_period}"
     );
-    // Every section is a left extreme of the sway.
+    // Every section lies on the same side (the COM left of the COP) and at the pendulum's
+    // turning point: the COM's lateral velocity there is a small part of its peak (after the
+    // first two cycles, while the sway still builds up).
     assert!(secs.iter().all(|s| s.psi_roll > 0.0));
+    let peak = states[3000..]
+        .iter()
+        .map(|s| s.com_vel[1].abs())
+        .fold(0.0, f64::max);
+    for sec in secs.iter().filter(|s| s.time_s > 6.0) {
+        let at = states
+            .iter()
+            .find(|s| s.time_s == sec.time_s)
+            .expect("the section's own state");
+        assert!(
+            at.com_vel[1].abs() < 0.2 * peak,
+            "section at {:.2} s: lateral COM velocity {:.3} m/s, peak {peak:.3}",
+            sec.time_s,
+            at.com_vel[1]
+        );
+    }
     // The section's x^f is the state at that tick.
     let last = secs.last().unwrap();
     assert_eq!(last.xf.len(), 26);

@@ -5,6 +5,7 @@
 
 use crate::plots::{line_plot, Series};
 use anyhow::{bail, Context, Result};
+use cb_learner::learner::Transition;
 use cb_learner::{FeatureKind, LearnTask, Learner, LearnerConfig};
 use cb_servo::{Servo, ServoParams};
 use cb_shm_types::{PolicyCommand, SectionSample, STATE_DIM, STATE_NAMES};
@@ -40,6 +41,9 @@ pub struct RunResult {
     pub sigma: Vec<f64>,
     /// (feature, ψ_roll) of the exploration data (1-D features only).
     pub feature_vs_roll: Vec<(f64, f64)>,
+    /// The exploration data, each transition with its feature x = Bᵀx^f(k) (empty where
+    /// no projection was fitted).
+    pub explored: Vec<(Transition, Vec<f64>)>,
     /// The fitted B, column-major [`STATE_DIM`] × d, acting on the standardised x^f (each
     /// loading per exploration standard deviation of its state component).
     pub projection: Vec<f64>,
@@ -215,6 +219,14 @@ pub fn one_run(
         .as_ref()
         .map(|p| p.b.clone())
         .unwrap_or_default();
+    let explored = learner
+        .explored
+        .iter()
+        .map(|t| {
+            let x = learner.projection.as_ref().map(|p| p.feature(&t.xf));
+            (t.clone(), x.unwrap_or_default())
+        })
+        .collect();
     let predictability = learner.predictability().ok();
     let eval_seed = seed.wrapping_add(77);
     let (before, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
@@ -243,6 +255,7 @@ pub fn one_run(
         mean_u,
         sigma,
         feature_vs_roll,
+        explored,
         projection,
         before,
         after,
@@ -467,6 +480,25 @@ fn write_outputs(
         }
     }
     std::fs::write(out.join("projection.csv"), csv)?;
+    // The exploration data: where in its trial each transition lies, what it did and what
+    // came of it, and the feature the run fitted on it.
+    let mut csv = String::from("features,run,section,u_deg,psi_roll_deg,y_next,feature\n");
+    for r in results {
+        for (t, x) in &r.explored {
+            let x: Vec<String> = x.iter().map(f64::to_string).collect();
+            csv.push_str(&format!(
+                "{},{},{},{},{},{},{}\n",
+                format!("{:?}", r.features).to_lowercase(),
+                r.run,
+                t.section,
+                t.u,
+                t.psi_roll.to_degrees(),
+                t.y,
+                x.join(" ")
+            ));
+        }
+    }
+    std::fs::write(out.join("exploration.csv"), csv)?;
     let per_kind = |pick: fn(&RunResult) -> &[f64]| {
         let mut series = Vec::new();
         for (kind, name, color) in [
