@@ -2,7 +2,8 @@
 //! `cb experiment`): for each section, its time, the interval since the last one, ψ_roll, the
 //! COM's lateral velocity and the feet's forces. `TRACE=1` also prints ψ_roll, its rate and
 //! the COP every 10 ms. `SD=0.5` sets A_step at each section to a draw from N(0°, 0.5°), as
-//! the stepping learner's exploration does.
+//! the stepping learner's exploration does; `DRAWS=N` stops after N draws (the nominal
+//! amplitude then applies again, as after a learner's death).
 //! `cargo run --release -p cb-cli --example sectiontrace -- SEED SECONDS` (`PARAMS=FILE` and
 //! the other overrides of `common::servo_params_from_env`).
 mod common;
@@ -30,6 +31,10 @@ fn main() -> anyhow::Result<()> {
         .unwrap_or(0.0);
     let normal = Normal::new(0.0, sd)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut draws_left: u64 = std::env::var("DRAWS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(u64::MAX);
     for k in 0..steps {
         let out = servo.step(Some(&s));
         let o = &out.oscillator;
@@ -53,7 +58,8 @@ fn main() -> anyhow::Result<()> {
                 if sec.fallen != 0 { " FELL" } else { "" }
             );
             last = sec.time_s;
-            if sd > 0.0 {
+            if sd > 0.0 && draws_left > 0 {
+                draws_left -= 1;
                 let u: f64 = normal.sample(&mut rng);
                 let mut c = PolicyCommand::default();
                 c.section_index = sec.section_index;
