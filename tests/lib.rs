@@ -74,6 +74,15 @@ pub fn read_json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&txt).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
 }
 
+/// The rows of a CSV file without its header line, each split at the commas.
+pub fn read_csv_rows(p: &Path) -> Vec<Vec<String>> {
+    let txt = std::fs::read_to_string(p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    txt.lines()
+        .skip(1)
+        .map(|l| l.split(',').map(str::to_owned).collect())
+        .collect()
+}
+
 /// Writes a launch file for the ping pair into `dir` and returns its path.
 pub fn ping_launch(dir: &Path, group: &str, mode: &str, ticker_args: &[&str]) -> PathBuf {
     let args = ticker_args

@@ -338,15 +338,10 @@ fn experiment_learner_settings_are_applied_and_a_bad_file_is_refused_before_any_
         assert!((0.5..=2.0).contains(&r[3]), "σ {}: {csv}", r[3]);
     }
     // projection.csv: the run's 26 × 3 B, named, with orthonormal columns (the random B).
-    let csv = std::fs::read_to_string(out.join("projection.csv")).unwrap();
-    let rows: Vec<Vec<&str>> = csv
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').collect())
-        .collect();
-    assert_eq!(rows.len(), 26 * 3, "{csv}");
-    assert_eq!(rows[0][..4], ["random", "0", "0", "base_roll"], "{csv}");
-    assert_eq!(rows[25][3], "l_ankle_roll_rate", "{csv}");
+    let rows = read_csv_rows(&out.join("projection.csv"));
+    assert_eq!(rows.len(), 26 * 3, "{rows:?}");
+    assert_eq!(rows[0][..4], ["random", "0", "0", "base_roll"], "{rows:?}");
+    assert_eq!(rows[25][3], "l_ankle_roll_rate", "{rows:?}");
     for c in 0..3 {
         let col: Vec<f64> = rows[c * 26..(c + 1) * 26]
             .iter()
@@ -357,19 +352,14 @@ fn experiment_learner_settings_are_applied_and_a_bad_file_is_refused_before_any_
     }
     // exploration.csv: the 20 exploration transitions, each inside its trial (sections 1–19
     // of 20), with the amplitude drawn over the range and a 3-D feature.
-    let csv = std::fs::read_to_string(out.join("exploration.csv")).unwrap();
-    let rows: Vec<Vec<&str>> = csv
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').collect())
-        .collect();
-    assert_eq!(rows.len(), 20, "{csv}");
+    let rows = read_csv_rows(&out.join("exploration.csv"));
+    assert_eq!(rows.len(), 20, "{rows:?}");
     for r in &rows {
-        assert_eq!(r[..2], ["random", "0"], "{csv}");
+        assert_eq!(r[..2], ["random", "0"], "{r:?}");
         let section: usize = r[2].parse().unwrap();
-        assert!((1..20).contains(&section), "section {section}: {csv}");
+        assert!((1..20).contains(&section), "section {section}: {r:?}");
         let u: f64 = r[3].parse().unwrap();
-        assert!((0.0..=3.0).contains(&u), "u {u}: {csv}");
-        assert_eq!(r[6].split(' ').count(), 3, "{csv}");
+        assert!((0.0..=3.0).contains(&u), "u {u}: {r:?}");
+        assert_eq!(r[6].split(' ').count(), 3, "{r:?}");
     }
 }
