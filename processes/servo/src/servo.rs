@@ -346,7 +346,7 @@ impl Servo {
         o.a_walk = amp.walk;
         o.policy_active = u32::from(policy_active);
 
-        // Poincaré section: dψ_roll/dt crossing from + to −, after the ramp-in.
+        // Poincaré section: a zero of dψ_roll/dt with ψ_roll > 0, after the ramp-in.
         let fallen = s.flags & sensor_flags::FALLEN != 0;
         let turned = match self.p.section_rate {
             // A maximum of the filtered ψ_roll: in practice the peak just after the COP has
@@ -354,8 +354,8 @@ impl Servo {
             SectionRate::Filtered => self.prev_roll_rate > 0.0 && roll_rate <= 0.0,
             // The pendulum's turning point over the (right) stance foot: the COM's sway stops
             // nearest above its pivot, ψ_roll at its minimum. Only once the left foot has
-            // carried the load since the last section: a wobble within one stance turns the
-            // pendulum again, a step cycle shifts the weight.
+            // carried the load since the last section: one section per step cycle by
+            // construction, whatever the pendulum does within one stance.
             SectionRate::Pivot => {
                 self.shifted |= s.foot_force[1] > s.foot_force[0];
                 self.shifted && self.prev_roll_rate < 0.0 && roll_rate >= 0.0
