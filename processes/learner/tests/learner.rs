@@ -204,7 +204,7 @@ fn exploration_draws_about_the_initial_amplitude_or_over_the_whole_range() {
         let span = u.iter().fold(0f64, |m, v| m.max(v.abs()));
         (mean, sd, span, n)
     };
-    // The stepping default: N(u_init = 0°, 0.5°).
+    // A Gaussian draw, N(u_init = 0°, 0.5°) (the stepping default is 0.25°).
     let (mean, sd, span, n) = amplitudes(0.5);
     assert!(n > 250.0, "{n} exploration answers");
     assert!(

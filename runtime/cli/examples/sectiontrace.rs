@@ -1,11 +1,12 @@
-//! Poincaré sections of a nominal stepping trial from a perturbed reset (0.01 rad, as
+//! Poincaré sections of a trial from a perturbed reset (0.01 rad, as
 //! `cb experiment`): for each section, its time, the interval since the last one, ψ_roll, the
 //! COM's lateral velocity and the feet's forces. `TRACE=1` also prints ψ_roll, its rate and
 //! the COP every 10 ms. `SD=0.5` sets A_step at each section to a draw from N(0°, 0.5°), as
-//! the stepping learner's exploration does; `DRAWS=N` stops after N draws (the nominal
+//! the stepping learner's exploration does with `explore_sd_deg = 0.5`; `DRAWS=N` stops after N draws (the nominal
 //! amplitude then applies again, as after a learner's death).
-//! `cargo run --release -p cb-cli --example sectiontrace -- SEED SECONDS` (`PARAMS=FILE` and
-//! the other overrides of `common::servo_params_from_env`).
+//! `PARAMS=assets/params/stepping.toml cargo run --release -p cb-cli --example sectiontrace --
+//! SEED SECONDS` (without `PARAMS` the walking defaults, as in the other probes; the other
+//! overrides of `common::servo_params_from_env` apply too).
 mod common;
 
 use cb_servo::Servo;
