@@ -60,12 +60,15 @@ fn a_learner_killed_mid_run_leaves_the_servo_stepping_on_the_nominal_amplitude()
     use std::time::{Duration, Instant};
     let dir = temp_dir("learnerkill");
     let group = unique_group("learnerkill");
-    // The learner explores on its defaults and is killed mid-exploration, after an answer
-    // between 0.5° below the nominal amplitude and the nominal one. Not above: one step of
-    // +0.55° right after the ramp-in topples this gait on its own, kill or no kill, and +0.4°
-    // disturbs it for many steps (`sectiontrace` with `DRAWS=1`, docs/LEARNING.md).
+    // The learner explores uniformly over ±3° (`explore_sd_deg = 0`) and is killed after an
+    // answer within 0.5° of the nominal amplitude. On the N(0°, 0.25°) default that answer is
+    // the first one, right after the ramp-in, where a single step of +0.55° topples this gait
+    // with no kill at all (`sectiontrace` with `DRAWS=1`, docs/LEARNING.md); the test failed
+    // there 2 of 3 times locally, and once in CI also when killing only after answers at or
+    // below the nominal amplitude (perhaps the learner answered once more before the kill
+    // landed; not confirmed). With the uniform draws it passed every run.
     let settings = dir.join("learner.toml");
-    std::fs::write(&settings, "# the stepping defaults\n").unwrap();
+    std::fs::write(&settings, "explore_sd_deg = 0.0\n").unwrap();
     let lf = dir.join("kill.toml");
     std::fs::write(
         &lf,
@@ -139,10 +142,8 @@ optional = true
         }
         if let (None, Some(n)) = (kill_tick, nominal) {
             while let Ok(Some(p)) = policy.receive() {
-                // Mid-run (exploring): kill it after an answer just below the nominal
-                // amplitude.
-                let below = n - p.a_step;
-                if (0.0..0.5f64.to_radians()).contains(&below) && p.request_reset == 0 {
+                // Mid-run (exploring): kill it after an answer near the nominal amplitude.
+                if (p.a_step - n).abs() < 0.5f64.to_radians() && p.request_reset == 0 {
                     // SAFETY: plain kill of the learner child.
                     assert_eq!(unsafe { libc::kill(learner_pid, libc::SIGKILL) }, 0);
                     kill_tick = Some(p.header.tick);
