@@ -46,9 +46,16 @@ pub fn pendulum_angles(s: &SensorState) -> (f64, f64) {
 /// from foot to foot does not move it ([`SectionRate::Pivot`]).
 #[inline]
 pub fn pivot_roll_rate(s: &SensorState, com_dy: f64, com_dz: f64) -> f64 {
+    pivot_rate(s, 1, com_dy, com_dz)
+}
+
+/// The rate of atan2(com[axis] − cop[axis], z_com) with the COP held, rad/s, from the COM's
+/// velocity along `axis` (`v`) and up (`vz`), m/s: (v z − Δ vz)/(z² + Δ²).
+#[inline]
+fn pivot_rate(s: &SensorState, axis: usize, v: f64, vz: f64) -> f64 {
     let z = s.com[2].max(1e-3);
-    let dy = s.com[1] - s.cop[1];
-    (com_dy * z - dy * com_dz) / (z * z + dy * dy)
+    let d = s.com[axis] - s.cop[axis];
+    (v * z - d * vz) / (z * z + d * d)
 }
 
 /// dψ_pitch/dt about the pendulum's current pivot, rad/s: the rate of atan2(x_com − x_cop, z_com)
@@ -61,9 +68,7 @@ pub fn pivot_roll_rate(s: &SensorState, com_dy: f64, com_dz: f64) -> f64 {
 /// pendulum's angular velocity is its rotation about the pivot; a pivot switch is not one.
 #[inline]
 pub fn pivot_pitch_rate(s: &SensorState, com_dx: f64, com_dz: f64) -> f64 {
-    let z = s.com[2].max(1e-3);
-    let dx = s.com[0] - s.cop[0];
-    (com_dx * z - dx * com_dz) / (z * z + dx * dx)
+    pivot_rate(s, 0, com_dx, com_dz)
 }
 
 /// The full state x^f of a sensor sample: base roll, pitch, yaw, 10 joint angles, then the 13

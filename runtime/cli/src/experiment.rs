@@ -39,8 +39,6 @@ pub struct RunResult {
     pub mean_u: Vec<f64>,
     /// The policy's σ at the end of each learning trial, degrees.
     pub sigma: Vec<f64>,
-    /// (feature, ψ_roll) of the exploration data (1-D features only).
-    pub feature_vs_roll: Vec<(f64, f64)>,
     /// The exploration data, each transition with its feature x = Bᵀx^f(k) (empty where
     /// no projection was fitted).
     pub explored: Vec<(Transition, Vec<f64>)>,
@@ -61,6 +59,19 @@ pub struct RunResult {
     pub timeouts: u64,
     /// Cross-validated R² of y(k+1) from the exploration data (None where it failed).
     pub predictability: Option<cb_learner::learner::Predictability>,
+}
+
+impl RunResult {
+    /// (feature, ψ_roll) of the exploration data, for 1-D features only (empty otherwise).
+    pub fn feature_vs_roll(&self) -> Vec<(f64, f64)> {
+        self.explored
+            .iter()
+            .filter_map(|(t, x)| match x[..] {
+                [f] => Some((f, t.psi_roll)),
+                _ => None,
+            })
+            .collect()
+    }
 }
 
 /// The task's built-in servo parameters.
@@ -200,20 +211,6 @@ pub fn one_run(
         }
         s = sim.step(&out.command.torque);
     }
-    let feature_vs_roll = if learner.cfg.dim() == 1 {
-        learner
-            .explored
-            .iter()
-            .filter_map(|t| {
-                learner
-                    .projection
-                    .as_ref()
-                    .map(|p| (p.feature(&t.xf)[0], t.psi_roll))
-            })
-            .collect()
-    } else {
-        Vec::new()
-    };
     let projection = learner
         .projection
         .as_ref()
@@ -254,7 +251,6 @@ pub fn one_run(
         returns: learner.returns,
         mean_u,
         sigma,
-        feature_vs_roll,
         explored,
         projection,
         before,
@@ -601,8 +597,10 @@ fn write_outputs(
     if task == LearnTask::Stepping {
         let corrs: Vec<f64> = results
             .iter()
-            .filter(|r| r.features == FeatureKind::Kdr && !r.feature_vs_roll.is_empty())
-            .map(|r| corr(&r.feature_vs_roll).abs())
+            .filter(|r| r.features == FeatureKind::Kdr)
+            .map(RunResult::feature_vs_roll)
+            .filter(|v| !v.is_empty())
+            .map(|v| corr(&v).abs())
             .collect();
         let (cm, _) = mean_std(&corrs);
         summary["kdr_feature_corr_roll"] = json!(if corrs.is_empty() { None } else { Some(cm) });
@@ -612,23 +610,17 @@ fn write_outputs(
             .filter(|r| r.features == FeatureKind::Kdr && r.projection.len() == STATE_DIM)
             .map(|r| top_states(&r.projection, 3))
             .collect::<Vec<_>>());
-        if !show.feature_vs_roll.is_empty() {
+        let show_fr = show.feature_vs_roll();
+        if !show_fr.is_empty() {
             let mut c = String::from("feature,psi_roll_deg\n");
-            for (f, p) in &show.feature_vs_roll {
+            for (f, p) in &show_fr {
                 c.push_str(&format!("{f},{}\n", p.to_degrees()));
             }
             std::fs::write(out.join("feature_vs_roll.csv"), c)?;
-            let pts: Vec<(f64, f64)> = show
-                .feature_vs_roll
-                .iter()
-                .map(|(f, p)| (*f, p.to_degrees()))
-                .collect();
+            let pts: Vec<(f64, f64)> = show_fr.iter().map(|(f, p)| (*f, p.to_degrees())).collect();
             line_plot(
                 &out.join("feature_vs_roll.png"),
-                &format!(
-                    "Fig. 4: KDR feature vs ψ_roll (r = {:.2})",
-                    corr(&show.feature_vs_roll)
-                ),
+                &format!("Fig. 4: KDR feature vs ψ_roll (r = {:.2})", corr(&show_fr)),
                 "feature x = Bᵀx^f",
                 "ψ_roll (deg)",
                 &[Series {
