@@ -38,6 +38,17 @@ pub struct AcConfig {
     pub grid: usize,
     /// NGnet grid span (standardised feature units).
     pub grid_span: f64,
+    /// The actor's and σ's updates see the TD error clipped to ±this (scaled reward units);
+    /// `None` leaves it unclipped. The critic always learns from the full TD error. Chosen
+    /// here (session 9, docs/LEARNING.md): a fall's TD error is ~10⁴ times a section's roll
+    /// error, and unclipped it moves the policy mean by ~13° in one step.
+    #[serde(default)]
+    pub actor_delta_clip: Option<f64>,
+    /// Keeps the actor's weights, and with them the policy mean, inside `u_range` (the
+    /// NGnet's output is a convex combination of its weights). Chosen here (session 9): a
+    /// mean far outside the range is one the clipped actions cannot tell apart.
+    #[serde(default)]
+    pub bound_mean: bool,
 }
 
 impl Default for AcConfig {
@@ -57,6 +68,8 @@ impl Default for AcConfig {
             u_init: 0.0,
             grid: 7,
             grid_span: 2.5,
+            actor_delta_clip: None,
+            bound_mean: false,
         }
     }
 }
@@ -143,13 +156,20 @@ impl ActorCritic {
             self.e_actor[i] = gl * self.e_actor[i] + dlog_mu * b[i];
         }
         self.e_sigma = gl * self.e_sigma + dlog_sigma;
+        let delta_a = match c.actor_delta_clip {
+            Some(m) => delta.clamp(-m, m),
+            None => delta,
+        };
+        let [ulo, uhi] = c.u_range;
         for i in 0..b.len() {
             self.critic.weights[i] += c.alpha_critic * delta * self.e_critic[i];
             // The actor step is scaled by σ² (the natural scale of a Gaussian mean's gradient).
-            self.actor.weights[i] += c.alpha_actor * sigma * sigma * delta * self.e_actor[i];
+            let w =
+                self.actor.weights[i] + c.alpha_actor * sigma * sigma * delta_a * self.e_actor[i];
+            self.actor.weights[i] = if c.bound_mean { w.clamp(ulo, uhi) } else { w };
         }
         self.theta_sigma =
-            (self.theta_sigma + c.alpha_sigma * delta * self.e_sigma).clamp(-8.0, 8.0);
+            (self.theta_sigma + c.alpha_sigma * delta_a * self.e_sigma).clamp(-8.0, 8.0);
         if terminal {
             self.end_trial();
         }
@@ -218,5 +238,49 @@ mod tests {
             "mean squared policy error {before} -> {after}"
         );
         assert!(ac.sigma() < 1.0, "σ did not shrink: {}", ac.sigma());
+    }
+
+    #[test]
+    fn a_clipped_td_error_and_a_bounded_mean_limit_one_penalty_step() {
+        // One action 1σ above the mean, then a penalty of −100 (a scaled fall): unclipped,
+        // the weight of the unit at x = 0 falls by α·σ²·δ·b·(u−μ)/σ² = 0.1·100·b = 10·b
+        // units (b ≈ 0.4), below the range's bottom of −3.
+        let run = |clip: Option<f64>, bound: bool| {
+            let cfg = AcConfig {
+                actor_delta_clip: clip,
+                bound_mean: bound,
+                ..Default::default()
+            };
+            let mut ac = ActorCritic::new(1, cfg);
+            // The unit nearest x = 0 carries most of the basis.
+            let mut b = vec![0.0; ac.critic.units()];
+            ac.critic.basis(&[0.0], &mut b);
+            ac.pending = Some((b, 1.0, 0.0, 1.0));
+            let delta = ac.learn(-100.0, &[0.0], true);
+            let lo = ac
+                .actor
+                .weights
+                .iter()
+                .cloned()
+                .fold(f64::INFINITY, f64::min);
+            (delta, lo)
+        };
+        let (delta, lo_free) = run(None, false);
+        assert!(
+            delta < -99.0,
+            "the critic's TD error is the full penalty: {delta}"
+        );
+        assert!(
+            lo_free < -3.5,
+            "unclipped, a weight falls below the range: {lo_free}"
+        );
+        let (delta, lo_clip) = run(Some(1.0), false);
+        assert!(
+            delta < -99.0,
+            "clipping leaves the critic's TD error whole: {delta}"
+        );
+        assert!((-0.5..0.0).contains(&lo_clip), "clipped step: {lo_clip}");
+        let (_, lo_bound) = run(None, true);
+        assert!((lo_bound + 3.0).abs() < 1e-12, "bounded mean: {lo_bound}");
     }
 }

@@ -76,10 +76,16 @@ impl LearnerConfig {
     /// Defaults for `task` with `features`.
     pub fn new(task: LearnTask, features: FeatureKind, seed: u64) -> Self {
         let ac = match task {
+            // Stepping (chosen here, session 9, docs/LEARNING.md): the actor sees the TD error
+            // clipped to ±5 and its mean is held inside the range. Unclipped, the first fall
+            // (−1 × reward scale) moved the mean ~13° below the range's bottom, and the roll
+            // rewards could not bring it back: both kinds of feature ended at the bottom.
             LearnTask::Stepping => AcConfig {
                 u_range: [-3.0, 3.0],
                 u_init: 0.0,
                 sigma_init: 1.0,
+                actor_delta_clip: Some(5.0),
+                bound_mean: true,
                 ..Default::default()
             },
             // Walking (chosen here, session 6, docs/LEARNING.md): the reward's slope with the
@@ -113,8 +119,10 @@ impl LearnerConfig {
             sections_per_trial: 20,
             psi_d_deg: 2.0,
             kdr_sigma: 0.75,
+            // Stepping: 1000 (session 9; 100 before) puts a section's roll error of a few
+            // degrees at a TD error of ~0.1–1, within the actor's clip of 5.
             reward_scale: match task {
-                LearnTask::Stepping => 100.0,
+                LearnTask::Stepping => 1000.0,
                 LearnTask::Walking => 300.0,
             },
             ac,
@@ -164,6 +172,11 @@ impl LearnerConfig {
         let sigma_ok = slo.is_finite() && shi.is_finite() && 0.0 < slo && slo < shi;
         if !(sigma_ok && (slo..=shi).contains(&a.sigma_init)) {
             return bad("sigma_range must be positive and increasing, with sigma_init inside it");
+        }
+        if a.actor_delta_clip
+            .is_some_and(|m| !(m.is_finite() && m > 0.0))
+        {
+            return bad("ac.actor_delta_clip must be finite and positive when given");
         }
         if !(self.explore_sd_deg.is_finite() && self.explore_sd_deg >= 0.0) {
             return bad("explore_sd_deg must be finite and non-negative");

@@ -125,16 +125,24 @@ fn predictability_credits_the_state_column_the_next_target_depends_on() {
 fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
     let base = LearnerConfig::new(LearnTask::Walking, FeatureKind::Kdr, 4);
     let c = base
-        .with_overrides("reward_scale = 50.0\n[ac]\nalpha_actor = 0.25\nu_range = [1.0, 12.0]\n")
+        .with_overrides(
+            "reward_scale = 50.0\n[ac]\nalpha_actor = 0.25\nu_range = [1.0, 12.0]\nactor_delta_clip = 2.0\n",
+        )
         .unwrap();
     assert_eq!(c.reward_scale, 50.0);
     assert_eq!(c.ac.alpha_actor, 0.25);
     assert_eq!(c.ac.u_range, [1.0, 12.0]);
+    // Walking's default is no clip; the override sets one.
+    assert_eq!(
+        (base.ac.actor_delta_clip, c.ac.actor_delta_clip),
+        (None, Some(2.0))
+    );
     // Everything else as it was.
     let mut back = c.clone();
     back.reward_scale = base.reward_scale;
     back.ac.alpha_actor = base.ac.alpha_actor;
     back.ac.u_range = base.ac.u_range;
+    back.ac.actor_delta_clip = base.ac.actor_delta_clip;
     assert_eq!(back, base);
     assert_eq!(base.with_overrides("").unwrap(), base);
     for (bad, says) in [
@@ -148,6 +156,7 @@ fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
         ("[ac]\ngamma = 1.5", "gamma"),
         ("reward_scale = nan", "learner settings"),
         ("explore_sd_deg = -1.0", "explore_sd_deg"),
+        ("[ac]\nactor_delta_clip = 0.0", "actor_delta_clip"),
         ("this is = = not toml", "learner settings"),
     ] {
         let e = base.with_overrides(bad).unwrap_err().to_string();
