@@ -208,7 +208,12 @@ fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_brid
     use rand::{Rng, SeedableRng};
     let dir = temp_dir("hwfuzz");
     let group = unique_group("hwfuzz");
-    let (robot_port, bridge_port) = free_udp_ports();
+    // The test is the robot: it owns the robot's address, bound here first (a port only
+    // looked up free can be taken by a parallel test before it is bound again). A second
+    // socket is a stranger.
+    let robot = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let robot_port = robot.local_addr().unwrap().port();
+    let (bridge_port, _) = free_udp_ports();
     let lf = hw_launch(
         &dir,
         &group,
@@ -219,8 +224,6 @@ fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_brid
     );
     let out = dir.join("run");
     let state_dir = dir.join("state");
-    // The test is the robot: it owns the robot's address. A second socket is a stranger.
-    let robot = UdpSocket::bind(("127.0.0.1", robot_port)).unwrap();
     let stranger = UdpSocket::bind("127.0.0.1:0").unwrap();
     let bridge = format!("127.0.0.1:{bridge_port}");
     let mut sup = cb(&[

@@ -364,3 +364,41 @@ fn experiment_learner_settings_are_applied_and_a_bad_file_is_refused_before_any_
         assert_eq!(r[6].split(' ').count(), 3, "{r:?}");
     }
 }
+
+#[test]
+fn a_stepping_experiment_writes_the_learned_policy_over_its_exploration_states() {
+    let dir = temp_dir("policycsv");
+    let settings = dir.join("short.toml");
+    std::fs::write(&settings, "n_explore = 20\n").unwrap();
+    let out = dir.join("out");
+    let o = run(cb(&[
+        "experiment",
+        "stepping",
+        "--features",
+        "kdr",
+        "--runs",
+        "1",
+        "--trials",
+        "2",
+        "--jobs",
+        "1",
+        "--learner",
+        settings.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // One row per exploration transition, at that transition's ψ_roll, with the learned mean
+    // inside the stepping range of ±3°.
+    let explored = read_csv_rows(&out.join("exploration.csv"));
+    let policy = read_csv_rows(&out.join("policy.csv"));
+    assert_eq!(explored.len(), 20, "{explored:?}");
+    assert_eq!(policy.len(), explored.len(), "{policy:?}");
+    for (p, e) in policy.iter().zip(&explored) {
+        assert_eq!(p[..2], ["kdr", "0"], "{p:?}");
+        assert_eq!(p[2], e[4], "ψ_roll of {p:?} against {e:?}");
+        let mu: f64 = p[3].parse().unwrap();
+        assert!((-3.0..=3.0).contains(&mu), "μ {mu}: {p:?}");
+    }
+    assert!(out.join("policy.png").exists());
+}

@@ -59,6 +59,10 @@ pub struct RunResult {
     pub timeouts: u64,
     /// Cross-validated R² of y(k+1) from the exploration data (None where it failed).
     pub predictability: Option<cb_learner::learner::Predictability>,
+    /// The learned policy over the exploration's states: (ψ_roll(k), μ(x(k))) in degrees,
+    /// μ the final policy mean (the greedy amplitude) at each transition's feature; empty
+    /// where learning never started.
+    pub policy: Vec<(f64, f64)>,
 }
 
 impl RunResult {
@@ -216,7 +220,7 @@ pub fn one_run(
         .as_ref()
         .map(|p| p.b.clone())
         .unwrap_or_default();
-    let explored = learner
+    let explored: Vec<(Transition, Vec<f64>)> = learner
         .explored
         .iter()
         .map(|t| {
@@ -225,6 +229,14 @@ pub fn one_run(
         })
         .collect();
     let predictability = learner.predictability().ok();
+    let policy = match learner.ac.as_ref() {
+        Some(ac) => explored
+            .iter()
+            .filter(|(_, x)| !x.is_empty())
+            .map(|(t, x)| (t.psi_roll.to_degrees(), ac.mean(x)))
+            .collect(),
+        None => Vec::new(),
+    };
     let eval_seed = seed.wrapping_add(77);
     let (before, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
     let (after, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
@@ -260,6 +272,7 @@ pub fn one_run(
         walk_speed_nominal,
         timeouts,
         predictability,
+        policy,
     })
 }
 
@@ -298,6 +311,21 @@ fn corr(v: &[(f64, f64)]) -> f64 {
     let a = nalgebra::DVector::from_iterator(v.len(), v.iter().map(|p| p.0));
     let b = nalgebra::DVector::from_iterator(v.len(), v.iter().map(|p| p.1));
     cb_kdr::correlation(&a, &b)
+}
+
+/// Least-squares slope dy/dx of the points `v` (0 where x does not vary).
+fn slope(v: &[(f64, f64)]) -> f64 {
+    let n = v.len().max(1) as f64;
+    let (mx, my) = v
+        .iter()
+        .fold((0.0, 0.0), |(a, b), p| (a + p.0 / n, b + p.1 / n));
+    let sxy: f64 = v.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = v.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    if sxx > 0.0 {
+        sxy / sxx
+    } else {
+        0.0
+    }
 }
 
 /// Curves of mean ± std over runs for one feature kind, of the per-trial series `pick` (the
@@ -610,6 +638,56 @@ fn write_outputs(
             .filter(|r| r.features == FeatureKind::Kdr && r.projection.len() == STATE_DIM)
             .map(|r| top_states(&r.projection, 3))
             .collect::<Vec<_>>());
+        // The learned policies over the exploration's states: does the amplitude depend on
+        // the roll angle?
+        let mut c = String::from("features,run,psi_roll_deg,mu_deg\n");
+        for r in results {
+            for (p, m) in &r.policy {
+                let kind = format!("{:?}", r.features).to_lowercase();
+                c.push_str(&format!("{kind},{},{p},{m}\n", r.run));
+            }
+        }
+        std::fs::write(out.join("policy.csv"), c)?;
+        // How strongly each learned policy's amplitude follows the roll angle, deg per deg.
+        for (kind, key) in [
+            (FeatureKind::Kdr, "policy_roll_slope_kdr_runs"),
+            (FeatureKind::Random, "policy_roll_slope_random_runs"),
+        ] {
+            let slopes: Vec<f64> = results
+                .iter()
+                .filter(|r| r.features == kind && !r.policy.is_empty())
+                .map(|r| slope(&r.policy))
+                .collect();
+            summary[key] = json!(slopes);
+        }
+        let series: Vec<Series> = [
+            (FeatureKind::Kdr, "KDR feature, all runs", BLUE),
+            (FeatureKind::Random, "random feature, all runs", RED),
+        ]
+        .into_iter()
+        .map(|(kind, name, color)| Series {
+            name,
+            points: results
+                .iter()
+                .filter(|r| r.features == kind)
+                .flat_map(|r| r.policy.iter().copied())
+                .collect(),
+            band: None,
+            color,
+            scatter: true,
+        })
+        .filter(|s| !s.points.is_empty())
+        .collect();
+        if !series.is_empty() {
+            line_plot(
+                &out.join("policy.png"),
+                "learned policy mean over the exploration states",
+                "ψ_roll(k) (deg)",
+                "μ = A_step (deg)",
+                &series,
+                None,
+            )?;
+        }
         let show_fr = show.feature_vs_roll();
         if !show_fr.is_empty() {
             let mut c = String::from("feature,psi_roll_deg\n");
@@ -749,6 +827,22 @@ fn write_outputs(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_policy_slope_is_the_least_squares_fit_of_its_points() {
+        // y = −0.3·x + 1 with symmetric noise of ±0.1 about it: the fit recovers −0.3.
+        let v: Vec<(f64, f64)> = (0..40)
+            .map(|k| {
+                let x = 2.0 + 0.15 * k as f64;
+                (x, -0.3 * x + 1.0 + if k % 2 == 0 { 0.1 } else { -0.1 })
+            })
+            .collect();
+        assert!((slope(&v) + 0.3).abs() < 0.01, "{}", slope(&v));
+        // A policy that ignores the state has slope 0; so does a single state.
+        let flat: Vec<(f64, f64)> = (0..10).map(|k| (k as f64, -1.2)).collect();
+        assert_eq!(slope(&flat), 0.0);
+        assert_eq!(slope(&[(4.0, -1.0), (4.0, -2.0)]), 0.0);
+    }
 
     #[test]
     fn a_walk_that_falls_counts_its_distance_over_the_whole_20_s() {
