@@ -305,22 +305,7 @@ fn experiment_learner_settings_are_applied_and_a_bad_file_is_refused_before_any_
     )
     .unwrap();
     let out = dir.join("out");
-    let o = run(cb(&[
-        "experiment",
-        "walking",
-        "--features",
-        "random",
-        "--runs",
-        "1",
-        "--trials",
-        "2",
-        "--jobs",
-        "1",
-        "--learner",
-        good.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]));
+    let o = short_experiment("walking", "random", &good, &out);
     assert!(o.status.success());
     let csv = std::fs::read_to_string(out.join("learning_curves.csv")).unwrap();
     let rows: Vec<Vec<f64>> = csv
@@ -371,22 +356,7 @@ fn a_stepping_experiment_writes_the_learned_policy_over_its_exploration_states()
     let settings = dir.join("short.toml");
     std::fs::write(&settings, "n_explore = 20\n").unwrap();
     let out = dir.join("out");
-    let o = run(cb(&[
-        "experiment",
-        "stepping",
-        "--features",
-        "kdr",
-        "--runs",
-        "1",
-        "--trials",
-        "2",
-        "--jobs",
-        "1",
-        "--learner",
-        settings.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]));
+    let o = short_experiment("stepping", "kdr", &settings, &out);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     // One row per exploration transition, at that transition's ψ_roll, with the learned mean
     // inside the stepping range of ±3°.
@@ -401,4 +371,30 @@ fn a_stepping_experiment_writes_the_learned_policy_over_its_exploration_states()
         assert!((-3.0..=3.0).contains(&mu), "μ {mu}: {p:?}");
     }
     assert!(out.join("policy.png").exists());
+}
+
+/// `cb experiment TASK --features FEATURES` for one run of 2 trials on one job, with the
+/// learner settings in `learner`, into `out`.
+fn short_experiment(
+    task: &str,
+    features: &str,
+    learner: &std::path::Path,
+    out: &std::path::Path,
+) -> std::process::Output {
+    run(cb(&[
+        "experiment",
+        task,
+        "--features",
+        features,
+        "--runs",
+        "1",
+        "--trials",
+        "2",
+        "--jobs",
+        "1",
+        "--learner",
+        learner.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]))
 }
