@@ -1,10 +1,12 @@
 //! Actor-critic policy gradient with eligibility traces (Kimura & Kobayashi, ICML 1998; the
-//! paper's ref. [12]), one step per Poincaré section.
+//! paper's ref. \[12\]), one step per Poincaré section.
 //!
 //! * Critic: V(x) = NGnet_v(x), TD(λ): δ = r + γV(x') − V(x); e_v ← γλe_v + ∇V(x);
 //!   w_v ← w_v + α_v δ e_v.
 //! * Actor: Gaussian π(u|x) = N(μ(x), σ²), μ = NGnet_μ(x), σ = σ_min + (σ_max − σ_min)·sig(θ_σ);
 //!   e_a ← γλe_a + ∇ log π(u|x); θ ← θ + α_a δ e_a.
+//! * Optionally ([`AcConfig::actor_delta_clip`], [`AcConfig::bound_mean`]) the actor's and σ's
+//!   steps see δ clipped to ±δ_max, and the actor's weights stay inside the action range.
 //!
 //! Units: u in the caller's units (the learner uses degrees of amplitude).
 
@@ -252,7 +254,7 @@ mod tests {
                 ..Default::default()
             };
             let mut ac = ActorCritic::new(1, cfg);
-            // The unit nearest x = 0 carries most of the basis.
+            // The basis at x = 0 (its nearest unit's share is about 0.4).
             let mut b = vec![0.0; ac.critic.units()];
             ac.critic.basis(&[0.0], &mut b);
             ac.pending = Some((b, 1.0, 0.0, 1.0));

@@ -1,4 +1,4 @@
-//! Normalized Gaussian network (Moody & Darken 1989; the paper's ref. [13]).
+//! Normalized Gaussian network (Moody & Darken 1989; the paper's ref. \[13\]).
 //!
 //! f(x) = Σ_i w_i b_i(x), b_i(x) = a_i(x) / Σ_j a_j(x), a_i(x) = exp(−½ Σ_k ((x_k − c_ik)/s_k)²),
 //! with centres on a regular grid over the (standardised) feature range. The basis is a
