@@ -64,6 +64,9 @@ pub struct LearnerConfig {
     pub psi_d_deg: f64,
     /// Kernel width s of eq. 8 for KDR (paper: 0.75).
     pub kdr_sigma: f64,
+    /// KDR's regularisation ε (eq. 6; the paper gives none; `cb_kdr::KdrOptions::eps`).
+    #[serde(default = "default_kdr_eps")]
+    pub kdr_eps: f64,
     /// Scale of the rewards inside the TD updates.
     pub reward_scale: f64,
     /// Actor-critic settings (u in degrees).
@@ -119,6 +122,7 @@ impl LearnerConfig {
             sections_per_trial: 20,
             psi_d_deg: 2.0,
             kdr_sigma: 0.75,
+            kdr_eps: default_kdr_eps(),
             // Stepping: 1000 (session 9; 100 before) puts a section's roll error of a few
             // degrees at a TD error of ~0.1–1, within the actor's clip of 5.
             reward_scale: match task {
@@ -153,12 +157,13 @@ impl LearnerConfig {
         let pos = [
             self.reward_scale,
             self.kdr_sigma,
+            self.kdr_eps,
             a.alpha_critic,
             a.alpha_actor,
             a.grid_span,
         ];
         if pos.iter().any(|v| !v.is_finite() || *v <= 0.0) {
-            return bad("reward_scale, kdr_sigma, alpha_critic, alpha_actor and grid_span must be finite and positive");
+            return bad("reward_scale, kdr_sigma, kdr_eps, alpha_critic, alpha_actor and grid_span must be finite and positive");
         }
         let unit = [a.gamma, a.lambda];
         if unit.iter().any(|v| !(0.0..=1.0).contains(v)) || !a.alpha_sigma.is_finite() {
@@ -194,6 +199,11 @@ impl LearnerConfig {
             LearnTask::Walking => 3,
         }
     }
+}
+
+/// KDR's ε unless set: `cb_kdr::KdrOptions`'s default, 10⁻³ (chosen there).
+fn default_kdr_eps() -> f64 {
+    KdrOptions::default().eps
 }
 
 /// Puts `over` onto `base` key by key (objects merged recursively); a key `base` does not
@@ -642,6 +652,7 @@ pub fn fit_projection(
                 dim: d,
                 sigma_x: Some(cfg.kdr_sigma),
                 sigma_y: Some(cfg.kdr_sigma),
+                eps: cfg.kdr_eps,
                 seed: cfg.seed,
                 ..Default::default()
             };

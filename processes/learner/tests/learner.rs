@@ -157,6 +157,7 @@ fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
         ("reward_scale = nan", "learner settings"),
         ("explore_sd_deg = -1.0", "explore_sd_deg"),
         ("[ac]\nactor_delta_clip = 0.0", "actor_delta_clip"),
+        ("kdr_eps = 0.0", "kdr_eps"),
         ("this is = = not toml", "learner settings"),
     ] {
         let e = base.with_overrides(bad).unwrap_err().to_string();
