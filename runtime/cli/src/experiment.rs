@@ -229,10 +229,10 @@ pub fn one_run(
         })
         .collect();
     let predictability = learner.predictability().ok();
+    // Learning starts only after the projection is fitted, so every x is there.
     let policy = match learner.ac.as_ref() {
         Some(ac) => explored
             .iter()
-            .filter(|(_, x)| !x.is_empty())
             .map(|(t, x)| (t.psi_roll.to_degrees(), ac.mean(x)))
             .collect(),
         None => Vec::new(),
@@ -311,6 +311,14 @@ fn corr(v: &[(f64, f64)]) -> f64 {
     let a = nalgebra::DVector::from_iterator(v.len(), v.iter().map(|p| p.0));
     let b = nalgebra::DVector::from_iterator(v.len(), v.iter().map(|p| p.1));
     cb_kdr::correlation(&a, &b)
+}
+
+/// The feature kind as the CSVs and progress bars name it: "kdr" or "random".
+fn kind_name(kind: FeatureKind) -> &'static str {
+    match kind {
+        FeatureKind::Kdr => "kdr",
+        FeatureKind::Random => "random",
+    }
 }
 
 /// Least-squares slope dy/dx of the points `v` (0 where x does not vary).
@@ -434,7 +442,7 @@ pub fn run(
                 let Some((kind, r)) = next else { break };
                 let bar = mp.add(ProgressBar::new(1));
                 bar.set_style(style.clone());
-                bar.set_prefix(format!("{:?} run {r}", kind).to_lowercase());
+                bar.set_prefix(format!("{} run {r}", kind_name(kind)));
                 let run_seed = seed.wrapping_mul(1000).wrapping_add(r as u64);
                 match one_run(
                     task,
@@ -496,7 +504,7 @@ fn write_outputs(
             let (c, i) = (k / STATE_DIM, k % STATE_DIM);
             csv.push_str(&format!(
                 "{},{},{},{},{b}\n",
-                format!("{:?}", r.features).to_lowercase(),
+                kind_name(r.features),
                 r.run,
                 c,
                 STATE_NAMES[i]
@@ -512,7 +520,7 @@ fn write_outputs(
             let x: Vec<String> = x.iter().map(f64::to_string).collect();
             csv.push_str(&format!(
                 "{},{},{},{},{},{},{}\n",
-                format!("{:?}", r.features).to_lowercase(),
+                kind_name(r.features),
                 r.run,
                 t.section,
                 t.u,
@@ -642,8 +650,8 @@ fn write_outputs(
         // the roll angle?
         let mut c = String::from("features,run,psi_roll_deg,mu_deg\n");
         for r in results {
+            let kind = kind_name(r.features);
             for (p, m) in &r.policy {
-                let kind = format!("{:?}", r.features).to_lowercase();
                 c.push_str(&format!("{kind},{},{p},{m}\n", r.run));
             }
         }
