@@ -347,7 +347,22 @@ fn experiment_learner_settings_are_applied_and_a_bad_file_is_refused_before_any_
         let u: f64 = r[3].parse().unwrap();
         assert!((0.0..=3.0).contains(&u), "u {u}: {r:?}");
         assert_eq!(r[6].split(' ').count(), 3, "{r:?}");
+        // Then the whole state x^f(k), 26 columns, every one a finite number.
+        assert_eq!(r.len(), 7 + 26, "{r:?}");
+        assert!(
+            r[7..]
+                .iter()
+                .all(|v| v.parse::<f64>().is_ok_and(f64::is_finite)),
+            "{r:?}"
+        );
     }
+    let header = std::fs::read_to_string(out.join("exploration.csv")).unwrap();
+    let header = header.lines().next().unwrap();
+    let names = cb_shm_types::STATE_NAMES.join(",");
+    assert_eq!(
+        header,
+        format!("features,run,section,u_deg,psi_roll_deg,y_next,feature,{names}")
+    );
 }
 
 #[test]
@@ -365,6 +380,9 @@ fn a_stepping_experiment_writes_the_learned_policy_over_its_exploration_states()
     assert_eq!(explored.len(), 20, "{explored:?}");
     assert_eq!(policy.len(), explored.len(), "{policy:?}");
     for (p, e) in policy.iter().zip(&explored) {
+        // Stepping's samples skip each trial's three start-up sections.
+        let section: usize = e[2].parse().unwrap();
+        assert!((4..20).contains(&section), "section {section}: {e:?}");
         assert_eq!(p[..2], ["kdr", "0"], "{p:?}");
         assert_eq!(p[2], e[4], "ψ_roll of {p:?} against {e:?}");
         let mu: f64 = p[3].parse().unwrap();

@@ -121,6 +121,10 @@ pub struct KdrOptions {
     pub eps: f64,
     /// Random restarts (besides the gKDR start).
     pub restarts: usize,
+    /// How many starts, the best by J after the first (widest) annealing stage, go on through
+    /// the later stages; the best of them by the final J is the answer (1: only the best;
+    /// at least 1). The wide stage's ranking can differ from the final one.
+    pub finalists: usize,
     /// Seed of the random starts.
     pub seed: u64,
     /// Standardise inputs.
@@ -149,6 +153,7 @@ impl Default for KdrOptions {
             sigma_y: None,
             eps: 1e-3,
             restarts: 2,
+            finalists: 1,
             seed: 0,
             standardize: true,
             max_iter: 60,
@@ -906,8 +911,9 @@ pub fn fit(
         sigma_x * opts.anneal_start.max(1.0).powf(1.0 - frac)
     };
     // Early (wide) stages only find the basin: a third of the iterations each. Every start
-    // runs the first stage; only the best of them goes on through the narrower ones (the
-    // wide objective is smooth enough to rank the starts, and the later stages cost the most).
+    // runs the first stage; only the `finalists` best of them go on through the narrower ones
+    // (the later stages cost the most; the wide objective usually ranks the starts as the
+    // final one does, but not always: docs/KDR.md).
     let early_iter = (opts.max_iter / 3).max(1);
     let run = |b: DMatrix<f64>, st: usize| {
         let s = width(st);
@@ -929,20 +935,23 @@ pub fn fit(
         }
     };
     let mut total_iters = 0;
-    let mut first: Option<(DMatrix<f64>, f64, Vec<f64>)> = None;
+    let mut first: Vec<(DMatrix<f64>, f64, Vec<f64>)> = Vec::with_capacity(starts.len());
     for b0 in starts {
         let (bn, j, trace, it) = run(b0, 0);
         total_iters += it;
-        if first.as_ref().is_none_or(|(_, bj, _)| j < *bj) {
-            first = Some((bn, j, trace));
-        }
+        first.push((bn, j, trace));
     }
-    let mut best = first;
-    for st in 1..stages {
-        if let Some((b, _, _)) = best.take() {
-            let (bn, j, trace, it) = run(b, st);
+    first.sort_by(|a, b| a.1.total_cmp(&b.1));
+    first.truncate(opts.finalists.max(1));
+    let mut best: Option<(DMatrix<f64>, f64, Vec<f64>)> = None;
+    for mut cand in first {
+        for st in 1..stages {
+            let (bn, j, trace, it) = run(cand.0, st);
             total_iters += it;
-            best = Some((bn, j, trace));
+            cand = (bn, j, trace);
+        }
+        if best.as_ref().is_none_or(|(_, bj, _)| cand.1 < *bj) {
+            best = Some(cand);
         }
     }
     let (b, objective, trace) = best.ok_or_else(|| KdrError::BadOption("no start".into()))?;

@@ -262,3 +262,36 @@ fn the_low_rank_route_agrees_with_the_exact_one() {
     );
     assert!((e1 - e2).abs() < 0.05, "exact {e1} vs low-rank {e2}");
 }
+
+#[test]
+fn more_finalists_never_end_at_a_worse_objective() {
+    // d = 1 on a two-direction response: several local minima, so the starts end apart.
+    for seed in 0..4 {
+        let (x, y, _) = synthetic(100, 8, 2, 20 + seed, li_example);
+        let fit_with = |finalists: usize| {
+            let opts = KdrOptions {
+                dim: 1,
+                sigma_x: Some(0.75),
+                sigma_y: Some(0.75),
+                restarts: 3,
+                finalists,
+                seed,
+                ..Default::default()
+            };
+            fit(&x, &y, None, &opts).unwrap()
+        };
+        let (one, all) = (fit_with(1), fit_with(4));
+        assert!(
+            all.objective <= one.objective + 1e-9,
+            "seed {seed}: J {} with every start finishing, {} with the best one",
+            all.objective,
+            one.objective
+        );
+        assert!(
+            all.iterations > one.iterations,
+            "seed {seed}: the finalists did not run"
+        );
+        // Zero finalists mean one.
+        assert_eq!(fit_with(0).objective, one.objective);
+    }
+}

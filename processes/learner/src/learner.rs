@@ -58,6 +58,12 @@ pub struct LearnerConfig {
     /// initial policy's perturbations; chosen here, docs/LEARNING.md).
     #[serde(default)]
     pub explore_sd_deg: f64,
+    /// Sections at the start of each trial that give no exploration sample: the gait's start-up
+    /// from the reset, before it settles on its cycle (the state there does not follow the
+    /// Poincaré map of the periodic gait). The exploration still perturbs their amplitudes.
+    /// Chosen here (docs/LEARNING.md, session 10).
+    #[serde(default)]
+    pub explore_skip_sections: usize,
     /// Sections per trial at most.
     pub sections_per_trial: usize,
     /// ψ_d of eq. 10, degrees (paper: 2.0).
@@ -67,6 +73,10 @@ pub struct LearnerConfig {
     /// KDR's regularisation ε (eq. 6; the paper gives none; `cb_kdr::KdrOptions::eps`).
     #[serde(default = "default_kdr_eps")]
     pub kdr_eps: f64,
+    /// Whether KDR conditions on the action: Z = [Bᵀx, u(k)] in eq. 6 (true, chosen here) or
+    /// Z = Bᵀx alone, the paper's formulation (false).
+    #[serde(default = "default_true")]
+    pub kdr_with_action: bool,
     /// Scale of the rewards inside the TD updates.
     pub reward_scale: f64,
     /// Actor-critic settings (u in degrees).
@@ -119,10 +129,23 @@ impl LearnerConfig {
                 LearnTask::Stepping => 0.25,
                 LearnTask::Walking => 0.0,
             },
+            // The first sections of a trial are the gait's start-up from the reset, where the
+            // state does not follow the periodic gait's Poincaré map (session 10,
+            // docs/LEARNING.md; `sectiontrace`). Stepping: the COM still moves sideways at
+            // the section (≥ 0.1 m/s in section 1 of 6 resets of 6, in section 2 of 4, in
+            // section 3 of 3, in sections 4–5 of 1; under 0.012 m/s on the cycle), so they
+            // are not the turning point the section stands for. Walking: sections 1–7 come
+            // before A_walk's ramp-in ends (4 s in place, 6 s ramp; a section every ~1.17 s,
+            // the 7th at 9.0–9.3 s). Chosen here.
+            explore_skip_sections: match task {
+                LearnTask::Stepping => 3,
+                LearnTask::Walking => 7,
+            },
             sections_per_trial: 20,
             psi_d_deg: 2.0,
             kdr_sigma: 0.75,
             kdr_eps: default_kdr_eps(),
+            kdr_with_action: true,
             // Stepping: 1000 (session 9; 100 before) puts a section's roll error of a few
             // degrees at a TD error of ~0.1–1, within the actor's clip of 5.
             reward_scale: match task {
@@ -189,6 +212,9 @@ impl LearnerConfig {
         if self.n_explore < 10 || self.sections_per_trial < 2 || a.grid < 2 {
             return bad("n_explore ≥ 10, sections_per_trial ≥ 2 and grid ≥ 2 are needed");
         }
+        if self.explore_skip_sections + 2 > self.sections_per_trial {
+            return bad("explore_skip_sections must leave a transition in each trial: at most sections_per_trial − 2");
+        }
         Ok(())
     }
 
@@ -201,9 +227,26 @@ impl LearnerConfig {
     }
 }
 
+/// KDR's random starts besides the gKDR one: 10 (the fit's default is 2). With 2, one
+/// stepping fit in ten (seed 2, run 5) ended with all three starts in a minimum of J = 70.7
+/// with |corr(x, ψ_roll)| 0.31; 5 or more random starts reach J = 45.2 and 0.98 there, and the
+/// other nine fits are unchanged (`kdrrefit` example; docs/LEARNING.md, session 10). Chosen
+/// here; the extra starts run only the first, widest annealing stage (20 iterations each).
+const KDR_RESTARTS: usize = 10;
+
+/// How many of KDR's starts, the best after its widest annealing stage, go on through the
+/// later stages (the fit's default is 1): 3 (chosen here). The wide stage's ranking is not
+/// always the final one; it changes J in the fourth digit on this data.
+const KDR_FINALISTS: usize = 3;
+
 /// KDR's ε unless set: `cb_kdr::KdrOptions`'s default, 10⁻³ (chosen there).
 fn default_kdr_eps() -> f64 {
     KdrOptions::default().eps
+}
+
+/// `true`, for serde defaults.
+fn default_true() -> bool {
+    true
 }
 
 /// Puts `over` onto `base` key by key (objects merged recursively); a key `base` does not
@@ -493,7 +536,7 @@ impl Learner {
         if self.ac.is_none() {
             // Exploration.
             if let Some((xf, u, psi, section)) = self.prev.take() {
-                if !fallen {
+                if !fallen && section > self.cfg.explore_skip_sections {
                     self.explored.push(Transition {
                         xf,
                         u,
@@ -653,10 +696,12 @@ pub fn fit_projection(
                 sigma_x: Some(cfg.kdr_sigma),
                 sigma_y: Some(cfg.kdr_sigma),
                 eps: cfg.kdr_eps,
+                restarts: KDR_RESTARTS,
+                finalists: KDR_FINALISTS,
                 seed: cfg.seed,
                 ..Default::default()
             };
-            fit(&xl, &y, Some(&u), &opts)?.b
+            fit(&xl, &y, cfg.kdr_with_action.then_some(&u), &opts)?.b
         }
         FeatureKind::Random => random_projection(live.len(), d, cfg.seed.wrapping_add(1000)),
     };

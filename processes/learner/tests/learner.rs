@@ -158,11 +158,43 @@ fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
         ("explore_sd_deg = -1.0", "explore_sd_deg"),
         ("[ac]\nactor_delta_clip = 0.0", "actor_delta_clip"),
         ("kdr_eps = 0.0", "kdr_eps"),
+        ("explore_skip_sections = 19", "explore_skip_sections"),
         ("this is = = not toml", "learner settings"),
     ] {
         let e = base.with_overrides(bad).unwrap_err().to_string();
         assert!(e.contains(says), "{bad:?} gave {e:?}");
     }
+}
+
+#[test]
+fn exploration_samples_skip_each_trials_start_up_sections() {
+    // Section index within its trial of every exploration sample, with `skip` start-up
+    // sections left out.
+    let sections = |skip: usize| {
+        let mut cfg = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Random, 6);
+        cfg.n_explore = 40;
+        cfg.sections_per_trial = 8;
+        cfg.explore_skip_sections = skip;
+        cfg.validate().unwrap();
+        let mut l = Learner::new(cfg);
+        let mut k = 0;
+        while l.ac.is_none() {
+            drive(&mut l, 1, k);
+            k += 1;
+        }
+        assert_eq!(l.explored.len(), 40);
+        l.explored.iter().map(|t| t.section).collect::<Vec<_>>()
+    };
+    let all = sections(0);
+    assert_eq!(all.iter().min(), Some(&1), "{all:?}");
+    let settled = sections(3);
+    assert!(settled.iter().all(|&s| (4..8).contains(&s)), "{settled:?}");
+    // Each trial of 8 sections gives transitions from sections 4–7 only: 4 a trial.
+    assert_eq!(settled.iter().filter(|&&s| s == 4).count(), 10);
+    assert_eq!(
+        LearnerConfig::new(LearnTask::Stepping, FeatureKind::Kdr, 1).explore_skip_sections,
+        3
+    );
 }
 
 #[test]

@@ -513,20 +513,26 @@ fn write_outputs(
     }
     std::fs::write(out.join("projection.csv"), csv)?;
     // The exploration data: where in its trial each transition lies, what it did and what
-    // came of it, and the feature the run fitted on it.
-    let mut csv = String::from("features,run,section,u_deg,psi_roll_deg,y_next,feature\n");
+    // came of it, the feature the run fitted on it, and the whole state x^f(k) (one column per
+    // `STATE_NAMES` entry, rad and rad/s), so the fit can be redone elsewhere.
+    let mut csv = format!(
+        "features,run,section,u_deg,psi_roll_deg,y_next,feature,{}\n",
+        STATE_NAMES.join(",")
+    );
     for r in results {
         for (t, x) in &r.explored {
             let x: Vec<String> = x.iter().map(f64::to_string).collect();
+            let xf: Vec<String> = t.xf.iter().map(f64::to_string).collect();
             csv.push_str(&format!(
-                "{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{}\n",
                 kind_name(r.features),
                 r.run,
                 t.section,
                 t.u,
                 t.psi_roll.to_degrees(),
                 t.y,
-                x.join(" ")
+                x.join(" "),
+                xf.join(",")
             ));
         }
     }

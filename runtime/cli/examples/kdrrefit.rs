@@ -1,0 +1,112 @@
+//! Refits one run's stepping KDR feature from `exploration.csv` (written by `cb experiment`,
+//! with the whole state x^f per transition) and compares, by the objective of eq. 6 at the
+//! learner's settings (s = 0.75, ε = 10⁻³, u(k) passed through), the direction the learner's
+//! fit found (the `feature` column, rebuilt by least squares on the standardised state), a
+//! refit with many random starts, and the direction that best reproduces ψ_roll(k) linearly.
+//! A lower J is a better fit; if the ψ_roll direction has the lower J, the optimiser missed it.
+//! `cargo run --release -p cb-cli --example kdrrefit -- DIR/exploration.csv RUN [RESTARTS] [SEED]` (SEED: the run's
+//! learner seed, `--seed S` of the experiment × 1000 + RUN)
+use anyhow::{bail, Context};
+use cb_kdr::{fit, KdrOptions, Objective, Standardizer};
+use nalgebra::{DMatrix, DVector};
+
+fn main() -> anyhow::Result<()> {
+    let mut args = std::env::args().skip(1);
+    let path = args
+        .next()
+        .context("usage: kdrrefit exploration.csv RUN [RESTARTS] [SEED]")?;
+    let run: String = args.next().unwrap_or_else(|| "0".into());
+    let restarts: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(20);
+    // The seed `cb experiment --seed S` gives run R's learner: S·1000 + R.
+    let learner_seed: u64 = args.next().and_then(|a| a.parse().ok()).unwrap_or(1000);
+    let txt = std::fs::read_to_string(&path).with_context(|| path.clone())?;
+    let mut lines = txt.lines();
+    let header: Vec<&str> = lines.next().context("empty file")?.split(',').collect();
+    if header.len() < 8 {
+        bail!("{path} has no state columns (written before session 10?)");
+    }
+    let mut xs = Vec::new();
+    let (mut u, mut y, mut psi, mut feat) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for l in lines {
+        let c: Vec<&str> = l.split(',').collect();
+        if c[0] != "kdr" || c[1] != run {
+            continue;
+        }
+        u.push(c[3].parse::<f64>()?);
+        psi.push(c[4].parse::<f64>()?);
+        y.push(c[5].parse::<f64>()?);
+        feat.push(c[6].parse::<f64>()?);
+        xs.push(
+            c[7..]
+                .iter()
+                .map(|v| v.parse::<f64>())
+                .collect::<Result<Vec<_>, _>>()?,
+        );
+    }
+    let n = xs.len();
+    if n < 10 {
+        bail!("run {run}: {n} KDR rows");
+    }
+    // The learner's live columns: those that moved.
+    let m_all = xs[0].len();
+    let live: Vec<usize> = (0..m_all)
+        .filter(|&c| {
+            let mean = xs.iter().map(|r| r[c]).sum::<f64>() / n as f64;
+            xs.iter().map(|r| (r[c] - mean).powi(2)).sum::<f64>() / n as f64 > 1e-16
+        })
+        .collect();
+    let x = DMatrix::from_fn(n, live.len(), |r, c| xs[r][live[c]]);
+    let um = DMatrix::from_fn(n, 1, |r, _| u[r]);
+    let ym = DMatrix::from_fn(n, 1, |r, _| y[r]);
+    let xm = Standardizer::fit(&x, "x", true)?.apply(&x);
+    let us = Standardizer::fit(&um, "u", true)?.apply(&um);
+    let ys = Standardizer::fit(&ym, "y", true)?.apply(&ym);
+    let obj = Objective::new(xm.clone(), Some(&us), &ys, 0.75, 0.75, 1e-3);
+    // A unit direction b whose projection xm·b best matches the target t (least squares).
+    let direction = |t: &[f64]| -> DMatrix<f64> {
+        let tv = DVector::from_column_slice(t);
+        let mean = tv.mean();
+        let tv = tv.add_scalar(-mean);
+        let svd = xm.clone().svd(true, true);
+        let b = svd.solve(&tv, 1e-9).expect("svd solve");
+        let b = b.normalize();
+        DMatrix::from_column_slice(b.len(), 1, b.as_slice())
+    };
+    let corr = |b: &DMatrix<f64>| {
+        let z: Vec<f64> = (xm.clone() * b).column(0).iter().copied().collect();
+        cb_kdr::correlation(&DVector::from_vec(z), &DVector::from_column_slice(&psi))
+    };
+    let b_learner = direction(&feat);
+    let b_roll = direction(&psi);
+    println!(
+        "run {run}: {n} transitions, {} live state columns",
+        live.len()
+    );
+    for (name, b) in [("learner's fit", &b_learner), ("ψ_roll direction", &b_roll)] {
+        println!(
+            "{name:>28}: J = {:.5}, corr(feature, ψ_roll) = {:+.3}",
+            obj.value(b),
+            corr(b)
+        );
+    }
+    for (r, finalists) in [(2, 1), (2, 3), (5, 1), (10, 1), (10, 3), (restarts, 1)] {
+        let seed = learner_seed;
+        let opts = KdrOptions {
+            dim: 1,
+            sigma_x: Some(0.75),
+            sigma_y: Some(0.75),
+            restarts: r,
+            finalists,
+            seed,
+            ..Default::default()
+        };
+        let f = fit(&x, &ym, Some(&um), &opts)?;
+        println!(
+            "{:>28}: J = {:.5}, corr(feature, ψ_roll) = {:+.3}",
+            format!("{r} restarts, {finalists} finalists"),
+            obj.value(&f.b),
+            corr(&f.b)
+        );
+    }
+    Ok(())
+}
