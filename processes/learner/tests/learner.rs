@@ -145,6 +145,17 @@ fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
     back.ac.actor_delta_clip = base.ac.actor_delta_clip;
     assert_eq!(back, base);
     assert_eq!(base.with_overrides("").unwrap(), base);
+    // KDR conditions on the action unless told otherwise; the paper's form is one key away.
+    assert!(base.kdr_with_action);
+    let plain = base.with_overrides("kdr_with_action = false").unwrap();
+    assert!(!plain.kdr_with_action);
+    assert_eq!(
+        LearnerConfig {
+            kdr_with_action: true,
+            ..plain
+        },
+        base
+    );
     for (bad, says) in [
         ("rewrd_scale = 1.0", "unknown setting `rewrd_scale`"),
         ("[ac]\nalpha = 1.0", "unknown setting `ac.alpha`"),
