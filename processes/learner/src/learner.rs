@@ -236,7 +236,7 @@ const KDR_RESTARTS: usize = 10;
 
 /// How many of KDR's starts, the best after its widest annealing stage, go on through the
 /// later stages (the fit's default is 1): 3 (chosen here). The wide stage's ranking is not
-/// always the final one; it changes J in the fourth digit on this data.
+/// always the final one; on the stepping data it lowered J by ~10⁻⁵ of its value.
 const KDR_FINALISTS: usize = 3;
 
 /// KDR's ε unless set: `cb_kdr::KdrOptions`'s default, 10⁻³ (chosen there).
