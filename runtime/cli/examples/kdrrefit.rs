@@ -1,6 +1,6 @@
 //! Refits one run's stepping KDR feature from `exploration.csv` (written by `cb experiment`,
 //! with the whole state x^f per transition) and compares, by the objective of eq. 6 at the
-//! learner's settings (s = 0.75, ε = 10⁻³, u(k) passed through), the direction the learner's
+//! learner's settings (its defaults: s = 0.75, ε = 10⁻³; u(k) passed through), the direction the learner's
 //! fit found (the `feature` column, rebuilt by least squares on the standardised state), a
 //! refit with many random starts, and the direction that best reproduces ψ_roll(k) linearly.
 //! A lower J is a better fit; if the ψ_roll direction has the lower J, the optimiser missed it.
@@ -8,6 +8,7 @@
 //! learner seed, `--seed S` of the experiment × 1000 + RUN)
 use anyhow::{bail, Context};
 use cb_kdr::{fit, KdrOptions, Objective, Standardizer};
+use cb_learner::{FeatureKind, LearnTask, LearnerConfig};
 use nalgebra::{DMatrix, DVector};
 
 fn main() -> anyhow::Result<()> {
@@ -61,7 +62,10 @@ fn main() -> anyhow::Result<()> {
     let xm = Standardizer::fit(&x, "x", true)?.apply(&x);
     let us = Standardizer::fit(&um, "u", true)?.apply(&um);
     let ys = Standardizer::fit(&ym, "y", true)?.apply(&ym);
-    let obj = Objective::new(xm.clone(), Some(&us), &ys, 0.75, 0.75, 1e-3);
+    // The stepping learner's kernel width and ε, from its own defaults.
+    let cfg = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Kdr, learner_seed);
+    let (s, eps) = (cfg.kdr_sigma, cfg.kdr_eps);
+    let obj = Objective::new(xm.clone(), Some(&us), &ys, s, s, eps);
     // A unit direction b whose projection xm·b best matches the target t (least squares).
     let direction = |t: &[f64]| -> DMatrix<f64> {
         let tv = DVector::from_column_slice(t);
@@ -93,8 +97,9 @@ fn main() -> anyhow::Result<()> {
         let seed = learner_seed;
         let opts = KdrOptions {
             dim: 1,
-            sigma_x: Some(0.75),
-            sigma_y: Some(0.75),
+            sigma_x: Some(s),
+            sigma_y: Some(s),
+            eps,
             restarts: r,
             finalists,
             seed,
