@@ -470,6 +470,50 @@ impl Learner {
         }
     }
 
+    /// The actor-critic at the start of learning. The critic starts at the value of the
+    /// exploration phase's mean reward, not at 0: a critic that starts far below the returns
+    /// gives TD errors of one sign for tens of trials, and the actor's and σ's steps follow
+    /// their noise.
+    fn initial_actor_critic(&self) -> ActorCritic {
+        let mut ac = ActorCritic::new(self.cfg.dim(), self.cfg.ac.clone());
+        let n = self.explored.len().max(1) as f64;
+        let r_mean = self
+            .explored
+            .iter()
+            .map(|t| self.reward_of_target(t.y))
+            .sum::<f64>()
+            / n;
+        let v0 = self.cfg.reward_scale * r_mean / (1.0 - self.cfg.ac.gamma).max(1e-3);
+        ac.critic.weights.fill(v0);
+        ac
+    }
+
+    /// Whether the learner stands between its exploration and its first learning section:
+    /// the features are fitted and the actor-critic has not yet learned.
+    pub fn at_learning_start(&self) -> bool {
+        self.ac.is_some() && self.trial == 0 && self.section_in_trial == 0 && self.prev.is_none()
+    }
+
+    /// Puts the learner on another kind of feature, fitted on the same exploration data, with
+    /// the actor-critic back at its start: the learner is then exactly the one a run on
+    /// `features` would have reached at the end of the same exploration (the exploration does
+    /// not depend on the feature kind). Lets a comparison of feature kinds explore once and
+    /// give both kinds the very same data (`cb experiment`). Refused, with
+    /// [`LearnerError::State`], anywhere but [at the learning start](Self::at_learning_start).
+    pub fn switch_features(&mut self, features: FeatureKind) -> Result<(), LearnerError> {
+        if !self.at_learning_start() {
+            return Err(LearnerError::State(
+                "the feature kind can change only between the exploration and the first learning section".into(),
+            ));
+        }
+        if self.cfg.features != features {
+            self.cfg.features = features;
+            self.fit_features()?;
+        }
+        self.ac = Some(self.initial_actor_critic());
+        Ok(())
+    }
+
     /// Fits the projection from the exploration data.
     pub fn fit_features(&mut self) -> Result<(), LearnerError> {
         self.projection = Some(fit_projection(&self.cfg, &self.explored)?);
@@ -548,20 +592,7 @@ impl Learner {
             }
             if self.explored.len() >= self.cfg.n_explore {
                 self.fit_features()?;
-                let mut ac = ActorCritic::new(self.cfg.dim(), self.cfg.ac.clone());
-                // The critic starts at the value of the exploration phase's mean reward, not
-                // at 0: a critic that starts far below the returns gives TD errors of one sign
-                // for tens of trials, and the actor's and σ's steps follow their noise.
-                let n = self.explored.len().max(1) as f64;
-                let r_mean = self
-                    .explored
-                    .iter()
-                    .map(|t| self.reward_of_target(t.y))
-                    .sum::<f64>()
-                    / n;
-                let v0 = self.cfg.reward_scale * r_mean / (1.0 - self.cfg.ac.gamma).max(1e-3);
-                ac.critic.weights.fill(v0);
-                self.ac = Some(ac);
+                self.ac = Some(self.initial_actor_critic());
                 self.section_in_trial = 0;
                 self.trial_return = 0.0;
                 return Ok(Decision {

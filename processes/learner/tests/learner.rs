@@ -273,3 +273,53 @@ fn exploration_draws_about_the_initial_amplitude_or_over_the_whole_range() {
     );
     assert!(span > 2.8 && span <= 3.0, "{span}");
 }
+
+#[test]
+fn switching_features_at_the_learning_start_equals_a_run_on_those_features() {
+    let cfg = |kind| {
+        let mut c = LearnerConfig::new(LearnTask::Stepping, kind, 4);
+        c.n_explore = 40;
+        c.sections_per_trial = 8;
+        c
+    };
+    let mut a = Learner::new(cfg(FeatureKind::Kdr));
+    let mut b = Learner::new(cfg(FeatureKind::Random));
+    // Both explore on the same plant; the exploration does not depend on the kind.
+    let (mut k, mut u) = (0u64, 0.0);
+    while !a.at_learning_start() {
+        let psi = 7.4 + 1.8 * u + ((k as f64) * 1.3).sin() * 0.2;
+        let da = a.on_section(&section(k, psi, false)).unwrap();
+        let db = b.on_section(&section(k, psi, false)).unwrap();
+        assert_eq!(
+            da.u_deg, db.u_deg,
+            "the exploration depends on the feature kind"
+        );
+        assert!(
+            !a.at_learning_start() || da.reset,
+            "learning starts with a reset"
+        );
+        u = if da.reset { 0.0 } else { da.u_deg };
+        k += 1;
+        assert!(k < 1000, "the exploration never ended");
+    }
+    assert!(b.at_learning_start());
+    assert_ne!(
+        a.projection, b.projection,
+        "KDR and random fitted the same B"
+    );
+    a.switch_features(FeatureKind::Random).unwrap();
+    assert_eq!(a.cfg.features, FeatureKind::Random);
+    assert_eq!(
+        serde_json::to_string(&a).unwrap(),
+        serde_json::to_string(&b).unwrap(),
+        "the switched learner differs from one that ran on random features"
+    );
+    let ca = drive(&mut a, 50, k);
+    let cb = drive(&mut b, 50, k);
+    assert_eq!(ca, cb, "the switched learner diverged");
+    // Once learning has begun, the kind is fixed.
+    assert!(!a.at_learning_start());
+    let e = a.switch_features(FeatureKind::Kdr).unwrap_err();
+    assert!(e.to_string().contains("only between"), "{e}");
+    assert_eq!(a.cfg.features, FeatureKind::Random);
+}

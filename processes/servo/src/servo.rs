@@ -230,7 +230,12 @@ impl Servo {
         )
     }
 
-    fn restart(&mut self) {
+    /// Starts the gait over from its reset posture, as the servo does by itself when the
+    /// sensor's `reset_count` changes: oscillators, filters, the section count and the
+    /// policy command go back to their initial state (the tick counter, the stale-data
+    /// watch and its counters do not). For a driver that hands the servo a new simulation
+    /// (`cb experiment`).
+    pub fn restart(&mut self) {
         self.osc.reset();
         self.cop_rate.reset();
         self.roll_rate.reset();

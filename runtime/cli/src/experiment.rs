@@ -153,41 +153,140 @@ fn evaluate(
     Ok((out_secs, trace, fell))
 }
 
-/// One learning run: exploration, feature fit, `trials` learning trials, evaluations.
-#[allow(clippy::too_many_arguments)]
-pub fn one_run(
+/// A run at the end of its exploration, just before the reset that starts its learning
+/// trials: what a learning run on any feature kind continues from. Nothing in it depends on
+/// the feature kind but the learner's fitted features, which
+/// [`Learner::switch_features`] replaces, so the KDR and the random learner of one run index
+/// learn from the very same exploration (and the same nominal evaluations).
+#[derive(Debug, Clone)]
+pub struct Explored {
+    /// The learner at its learning start ([`Learner::at_learning_start`]).
+    pub learner: Learner,
+    /// The servo as the exploration left it.
+    servo: Servo,
+    /// The run's seed (the sim's reset seeds follow from it).
+    seed: u64,
+    /// Sim resets so far.
+    resets: u64,
+    /// Abandoned exploration trials (no section for 10 s).
+    timeouts: u64,
+    /// Evaluation sections with the initial (nominal) policy.
+    before: Vec<SectionSample>,
+    /// Speed over the first 20 s of the nominal policy, m/s (walking; 0 for stepping).
+    walk_speed_nominal: f64,
+}
+
+/// The sim's reset seed for the `resets`-th reset of the run seeded `seed` (0: the first
+/// start).
+fn reset_seed(seed: u64, resets: u64) -> u64 {
+    seed.wrapping_mul(1_000_003).wrapping_add(resets)
+}
+
+/// The exploration of one run: sections under perturbed amplitudes until the learner has its
+/// samples and has fitted its `features`; then the nominal policy's evaluations.
+pub fn explore(
     task: LearnTask,
     params: &ServoParams,
     learner_overrides: Option<&str>,
     features: FeatureKind,
-    run: usize,
     seed: u64,
-    trials: usize,
     bar: &ProgressBar,
-) -> Result<RunResult> {
+) -> Result<Explored> {
     let mut cfg = LearnerConfig::new(task, features, seed);
     if let Some(o) = learner_overrides {
         cfg = cfg.with_overrides(o)?;
     }
     let mut learner = Learner::new(cfg);
-    let (mut u_sum, mut u_n, mut mean_u, mut sigma) = (0.0, 0usize, Vec::new(), Vec::new());
     let mut sim = Sim::default_robot()?;
     let mut servo = Servo::new(params.clone());
-    let mut s = sim.reset(PERTURBATION, seed.wrapping_mul(1_000_003))?;
-    let mut resets = 0u64;
+    let mut s = sim.reset(PERTURBATION, reset_seed(seed, 0))?;
+    let (mut resets, mut timeouts, mut last_section_t) = (0u64, 0u64, 0.0);
+    bar.set_length(learner.cfg.n_explore as u64);
+    loop {
+        let out = servo.step(Some(&s));
+        let mut reset = false;
+        if let Some(sec) = out.section {
+            last_section_t = s.time_s;
+            let d = learner.on_section(&sec)?;
+            bar.set_position(learner.explored.len() as u64);
+            if learner.at_learning_start() {
+                break;
+            }
+            reset = d.reset;
+            if !reset {
+                servo.set_policy(policy_cmd(task, d.u_deg, sec.section_index));
+            }
+        } else if s.time_s - last_section_t > NO_SECTION_TIMEOUT_S {
+            timeouts += 1;
+            reset = true;
+        }
+        if reset {
+            resets += 1;
+            s = sim.reset(PERTURBATION, reset_seed(seed, resets))?;
+            last_section_t = 0.0;
+            continue;
+        }
+        s = sim.step(&out.command.torque);
+    }
+    let eval_seed = seed.wrapping_add(77);
+    let (before, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
+    let walk_speed_nominal = if task == LearnTask::Walking {
+        let (_, nominal, _) =
+            evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|_| None)?;
+        walk_speed(&nominal)
+    } else {
+        0.0
+    };
+    bar.finish_with_message("explored");
+    Ok(Explored {
+        learner,
+        servo,
+        seed,
+        resets,
+        timeouts,
+        before,
+        walk_speed_nominal,
+    })
+}
+
+/// The learning part of one run: from the end of its exploration `explored`, on `features`,
+/// `trials` learning trials, then the learned policy's evaluations.
+pub fn learn(
+    task: LearnTask,
+    params: &ServoParams,
+    explored: Explored,
+    features: FeatureKind,
+    run: usize,
+    trials: usize,
+    bar: &ProgressBar,
+) -> Result<RunResult> {
+    let Explored {
+        mut learner,
+        mut servo,
+        seed,
+        mut resets,
+        mut timeouts,
+        before,
+        walk_speed_nominal,
+    } = explored;
+    learner.switch_features(features)?;
+    let (mut u_sum, mut u_n, mut mean_u, mut sigma) = (0.0, 0usize, Vec::new(), Vec::new());
+    // The reset the exploration's last section asked for, on a new simulation (a reset
+    // rebuilds the world whole, so this is the state the exploring one would have reached).
+    let mut sim = Sim::default_robot()?;
+    resets += 1;
+    let mut s = sim.reset(PERTURBATION, reset_seed(seed, resets))?;
+    servo.restart();
     let mut last_section_t = 0.0;
-    let mut timeouts = 0;
-    bar.set_length((learner.cfg.n_explore + trials) as u64);
+    bar.set_length(trials as u64);
     while learner.returns.len() < trials {
         let out = servo.step(Some(&s));
         let mut reset = false;
         if let Some(sec) = out.section {
             last_section_t = s.time_s;
             let d = learner.on_section(&sec)?;
-            if d.exploring {
-                bar.set_position(learner.explored.len() as u64);
-            } else if let Some(ret) = d.trial_return {
-                bar.set_position((learner.cfg.n_explore + learner.returns.len()) as u64);
+            if let Some(ret) = d.trial_return {
+                bar.set_position(learner.returns.len() as u64);
                 bar.set_message(format!("return {ret:+.4}"));
                 mean_u.push(u_sum / u_n.max(1) as f64);
                 sigma.push(d.sigma);
@@ -206,10 +305,7 @@ pub fn one_run(
         }
         if reset {
             resets += 1;
-            s = sim.reset(
-                PERTURBATION,
-                seed.wrapping_mul(1_000_003).wrapping_add(resets),
-            )?;
+            s = sim.reset(PERTURBATION, reset_seed(seed, resets))?;
             last_section_t = 0.0;
             continue;
         }
@@ -238,20 +334,17 @@ pub fn one_run(
         None => Vec::new(),
     };
     let eval_seed = seed.wrapping_add(77);
-    let (before, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
     let (after, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
         learner.greedy(sec)
     })?;
-    let (walk_trace, walk_fell, walk_speed_nominal) = if task == LearnTask::Walking {
+    let (walk_trace, walk_fell) = if task == LearnTask::Walking {
         let (_, trace, fell) =
             evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|sec| {
                 learner.greedy(sec)
             })?;
-        let (_, nominal, _) =
-            evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|_| None)?;
-        (trace, fell, walk_speed(&nominal))
+        (trace, fell)
     } else {
-        (Vec::new(), false, 0.0)
+        (Vec::new(), false)
     };
     bar.finish_with_message(format!(
         "done, final return {:+.4}",
@@ -274,6 +367,46 @@ pub fn one_run(
         predictability,
         policy,
     })
+}
+
+/// `f` over `items` on `jobs` threads, in the items' order; every failure is reported, each
+/// under the name `name` gives its item.
+fn par_map<T: Sync, R: Send>(
+    items: &[T],
+    jobs: usize,
+    name: impl Fn(&T) -> String + Sync,
+    f: impl Fn(&T) -> Result<R> + Sync,
+) -> Result<Vec<R>> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    let errors = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|sc| {
+        for _ in 0..jobs.max(1) {
+            sc.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(item) = items.get(i) else { break };
+                match f(item) {
+                    Ok(r) => {
+                        if let Ok(mut v) = results.lock() {
+                            v.push((i, r));
+                        }
+                    }
+                    Err(e) => {
+                        if let Ok(mut v) = errors.lock() {
+                            v.push(format!("{}: {e:#}", name(item)));
+                        }
+                    }
+                }
+            });
+        }
+    });
+    let errors = errors.into_inner().unwrap_or_default();
+    if !errors.is_empty() {
+        bail!("{} run(s) failed:\n{}", errors.len(), errors.join("\n"));
+    }
+    let mut results = results.into_inner().unwrap_or_default();
+    results.sort_by_key(|(i, _)| *i);
+    Ok(results.into_iter().map(|(_, r)| r).collect())
 }
 
 /// The `n` state components with the largest |loading| in a 1-D projection, as
@@ -422,58 +555,50 @@ pub fn run(
         bail!("--runs and --trials must be at least 1");
     }
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let mut jobs_list = Vec::new();
-    for &k in &kinds {
-        for r in 0..runs {
-            jobs_list.push((k, r));
-        }
-    }
     let mp = MultiProgress::new();
-    let style = ProgressStyle::with_template("{prefix:>12} [{bar:30}] {pos}/{len} {msg}")
+    let style = ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} {msg}")
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> ");
-    let queue = std::sync::Mutex::new(jobs_list.into_iter());
-    let results = std::sync::Mutex::new(Vec::new());
-    let errors = std::sync::Mutex::new(Vec::new());
-    std::thread::scope(|sc| {
-        for _ in 0..jobs.max(1) {
-            sc.spawn(|| loop {
-                let next = queue.lock().ok().and_then(|mut q| q.next());
-                let Some((kind, r)) = next else { break };
-                let bar = mp.add(ProgressBar::new(1));
-                bar.set_style(style.clone());
-                bar.set_prefix(format!("{} run {r}", kind_name(kind)));
-                let run_seed = seed.wrapping_mul(1000).wrapping_add(r as u64);
-                match one_run(
-                    task,
-                    &servo_params,
-                    overrides.as_deref(),
-                    kind,
-                    r,
-                    run_seed,
-                    trials,
-                    &bar,
-                ) {
-                    Ok(res) => {
-                        if let Ok(mut v) = results.lock() {
-                            v.push(res);
-                        }
-                    }
-                    Err(e) => {
-                        if let Ok(mut v) = errors.lock() {
-                            v.push(format!("{kind:?} run {r}: {e:#}"));
-                        }
-                    }
-                }
-            });
+    let bar = |prefix: String| {
+        let b = mp.add(ProgressBar::new(1));
+        b.set_style(style.clone());
+        b.set_prefix(prefix);
+        b
+    };
+    let run_seed = |r: usize| seed.wrapping_mul(1000).wrapping_add(r as u64);
+    // Each run index explores once; its learners of every feature kind go on from there.
+    let run_ids: Vec<usize> = (0..runs).collect();
+    let explored = par_map(
+        &run_ids,
+        jobs,
+        |r| format!("exploration of run {r}"),
+        |&r| {
+            let b = bar(format!("explore run {r}"));
+            explore(
+                task,
+                &servo_params,
+                overrides.as_deref(),
+                kinds[0],
+                run_seed(r),
+                &b,
+            )
+        },
+    )?;
+    let mut learners = Vec::new();
+    for &k in &kinds {
+        for r in 0..runs {
+            learners.push((k, r));
         }
-    });
-    let errors = errors.into_inner().unwrap_or_default();
-    if !errors.is_empty() {
-        bail!("{} run(s) failed:\n{}", errors.len(), errors.join("\n"));
     }
-    let mut results = results.into_inner().unwrap_or_default();
-    results.sort_by_key(|r| (r.features as u8, r.run));
+    let results = par_map(
+        &learners,
+        jobs,
+        |(k, r)| format!("{k:?} run {r}"),
+        |&(k, r)| {
+            let b = bar(format!("{} run {r}", kind_name(k)));
+            learn(task, &servo_params, explored[r].clone(), k, r, trials, &b)
+        },
+    )?;
     write_outputs(task, &results, trials, &out, t0.elapsed().as_secs_f64())
 }
 
