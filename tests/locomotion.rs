@@ -391,6 +391,52 @@ fn a_stepping_experiment_writes_the_learned_policy_over_its_exploration_states()
     assert!(out.join("policy.png").exists());
 }
 
+#[test]
+fn an_experiment_of_both_kinds_learns_exactly_as_one_experiment_of_each() {
+    // `--features both` explores once per run index and gives that exploration to both
+    // learners; each must come out as it does when its kind runs alone.
+    let dir = temp_dir("bothkinds");
+    let settings = dir.join("short.toml");
+    std::fs::write(&settings, "n_explore = 20\n").unwrap();
+    let mut outputs = Vec::new();
+    for kinds in ["both", "kdr", "random"] {
+        let out = dir.join(kinds);
+        let o = short_experiment("stepping", kinds, &settings, &out);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let curves = read_csv_rows(&out.join("learning_curves.csv"));
+        let explored = read_csv_rows(&out.join("exploration.csv"));
+        outputs.push((curves, explored));
+    }
+    let (both, alone) = (&outputs[0], [&outputs[1], &outputs[2]]);
+    for (kind, single) in ["kdr", "random"].iter().zip(alone) {
+        let of_kind = |rows: &Vec<Vec<String>>| -> Vec<Vec<String>> {
+            rows.iter().filter(|r| r[0] == *kind).cloned().collect()
+        };
+        let curves = of_kind(&both.0);
+        assert_eq!(curves.len(), 2, "{kind}: {curves:?}");
+        assert_eq!(
+            curves, single.0,
+            "{kind}'s learning differs with both kinds"
+        );
+        assert_eq!(
+            of_kind(&both.1),
+            single.1,
+            "{kind}'s exploration or feature differs"
+        );
+    }
+    // The two kinds share the exploration's transitions but not the feature fitted on them.
+    let (k, r): (Vec<_>, Vec<_>) = both.1.iter().partition(|r| r[0] == "kdr");
+    assert_eq!(k.len(), r.len());
+    for (a, b) in k.iter().zip(&r) {
+        assert_eq!(a[1..6], b[1..6], "transition {a:?} against {b:?}");
+        assert_eq!(a[7..], b[7..]);
+    }
+    assert!(
+        k.iter().zip(&r).any(|(a, b)| a[6] != b[6]),
+        "the same feature for both kinds"
+    );
+}
+
 /// `cb experiment TASK --features FEATURES` for one run of 2 trials on one job, with the
 /// learner settings in `learner`, into `out`.
 fn short_experiment(

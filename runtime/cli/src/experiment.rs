@@ -237,7 +237,7 @@ pub fn explore(
     } else {
         0.0
     };
-    bar.finish_with_message("explored");
+    bar.finish_and_clear();
     Ok(Explored {
         learner,
         servo,
