@@ -6,9 +6,9 @@
 use crate::plots::{line_plot, Series};
 use anyhow::{bail, Context, Result};
 use cb_learner::learner::Transition;
-use cb_learner::{FeatureKind, LearnTask, Learner, LearnerConfig};
+use cb_learner::{Decision, FeatureKind, LearnTask, Learner, LearnerConfig};
 use cb_servo::{Servo, ServoParams};
-use cb_shm_types::{PolicyCommand, SectionSample, STATE_DIM, STATE_NAMES};
+use cb_shm_types::{PolicyCommand, SectionSample, SensorState, STATE_DIM, STATE_NAMES};
 use cb_sim::Sim;
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 use plotters::style::RGBColor;
@@ -182,6 +182,85 @@ fn reset_seed(seed: u64, resets: u64) -> u64 {
     seed.wrapping_mul(1_000_003).wrapping_add(resets)
 }
 
+/// The lockstep loop of one run: the sim and the servo, with the learner choosing the
+/// amplitude at each section and asking for resets; a trial with no section for
+/// [`NO_SECTION_TIMEOUT_S`] of robot time is abandoned and the robot reset.
+struct Rollout {
+    task: LearnTask,
+    sim: Sim,
+    servo: Servo,
+    /// The latest sensor state.
+    s: SensorState,
+    /// The run's seed (the sim's reset seeds follow from it).
+    seed: u64,
+    /// Sim resets so far.
+    resets: u64,
+    /// Abandoned trials so far.
+    timeouts: u64,
+    /// Robot time of the latest section, s.
+    last_section_t: f64,
+}
+
+impl Rollout {
+    /// A rollout on `sim` and `servo`, the sim reset with the seed of the run's reset number
+    /// `resets` (0: the run's first start).
+    fn start(task: LearnTask, mut sim: Sim, servo: Servo, seed: u64, resets: u64) -> Result<Self> {
+        let s = sim.reset(PERTURBATION, reset_seed(seed, resets))?;
+        Ok(Self {
+            task,
+            sim,
+            servo,
+            s,
+            seed,
+            resets,
+            timeouts: 0,
+            last_section_t: 0.0,
+        })
+    }
+
+    fn reset(&mut self) -> Result<()> {
+        self.resets += 1;
+        self.s = self
+            .sim
+            .reset(PERTURBATION, reset_seed(self.seed, self.resets))?;
+        self.last_section_t = 0.0;
+        Ok(())
+    }
+
+    /// Steps until `stop`, called with the learner's decision at each section, returns true;
+    /// the rollout then stands just after that decision, before acting on it.
+    fn run(
+        &mut self,
+        learner: &mut Learner,
+        mut stop: impl FnMut(&Learner, &Decision) -> bool,
+    ) -> Result<()> {
+        loop {
+            let out = self.servo.step(Some(&self.s));
+            let mut reset = false;
+            if let Some(sec) = out.section {
+                self.last_section_t = self.s.time_s;
+                let d = learner.on_section(&sec)?;
+                if stop(learner, &d) {
+                    return Ok(());
+                }
+                reset = d.reset;
+                if !reset {
+                    let cmd = policy_cmd(self.task, d.u_deg, sec.section_index);
+                    self.servo.set_policy(cmd);
+                }
+            } else if self.s.time_s - self.last_section_t > NO_SECTION_TIMEOUT_S {
+                self.timeouts += 1;
+                reset = true;
+            }
+            if reset {
+                self.reset()?;
+                continue;
+            }
+            self.s = self.sim.step(&out.command.torque);
+        }
+    }
+}
+
 /// The exploration of one run: sections under perturbed amplitudes until the learner has its
 /// samples and has fitted its `features`; then the nominal policy's evaluations.
 pub fn explore(
@@ -197,37 +276,13 @@ pub fn explore(
         cfg = cfg.with_overrides(o)?;
     }
     let mut learner = Learner::new(cfg);
-    let mut sim = Sim::default_robot()?;
-    let mut servo = Servo::new(params.clone());
-    let mut s = sim.reset(PERTURBATION, reset_seed(seed, 0))?;
-    let (mut resets, mut timeouts, mut last_section_t) = (0u64, 0u64, 0.0);
     bar.set_length(learner.cfg.n_explore as u64);
-    loop {
-        let out = servo.step(Some(&s));
-        let mut reset = false;
-        if let Some(sec) = out.section {
-            last_section_t = s.time_s;
-            let d = learner.on_section(&sec)?;
-            bar.set_position(learner.explored.len() as u64);
-            if learner.at_learning_start() {
-                break;
-            }
-            reset = d.reset;
-            if !reset {
-                servo.set_policy(policy_cmd(task, d.u_deg, sec.section_index));
-            }
-        } else if s.time_s - last_section_t > NO_SECTION_TIMEOUT_S {
-            timeouts += 1;
-            reset = true;
-        }
-        if reset {
-            resets += 1;
-            s = sim.reset(PERTURBATION, reset_seed(seed, resets))?;
-            last_section_t = 0.0;
-            continue;
-        }
-        s = sim.step(&out.command.torque);
-    }
+    let servo = Servo::new(params.clone());
+    let mut roll = Rollout::start(task, Sim::default_robot()?, servo, seed, 0)?;
+    roll.run(&mut learner, |l, _| {
+        bar.set_position(l.explored.len() as u64);
+        l.at_learning_start()
+    })?;
     let eval_seed = seed.wrapping_add(77);
     let (before, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
     let walk_speed_nominal = if task == LearnTask::Walking {
@@ -240,10 +295,10 @@ pub fn explore(
     bar.finish_and_clear();
     Ok(Explored {
         learner,
-        servo,
+        servo: roll.servo,
         seed,
-        resets,
-        timeouts,
+        resets: roll.resets,
+        timeouts: roll.timeouts,
         before,
         walk_speed_nominal,
     })
@@ -264,29 +319,23 @@ pub fn learn(
         mut learner,
         mut servo,
         seed,
-        mut resets,
-        mut timeouts,
+        resets,
+        timeouts,
         before,
         walk_speed_nominal,
     } = explored;
     learner.switch_features(features)?;
-    let (mut u_sum, mut u_n, mut mean_u, mut sigma) = (0.0, 0usize, Vec::new(), Vec::new());
     // The reset the exploration's last section asked for, on a new simulation (a reset
     // rebuilds the world whole, so this is the state the exploring one would have reached).
-    let mut sim = Sim::default_robot()?;
-    resets += 1;
-    let mut s = sim.reset(PERTURBATION, reset_seed(seed, resets))?;
     servo.restart();
-    let mut last_section_t = 0.0;
+    let mut roll = Rollout::start(task, Sim::default_robot()?, servo, seed, resets + 1)?;
+    roll.timeouts = timeouts;
+    let (mut u_sum, mut u_n, mut mean_u, mut sigma) = (0.0, 0usize, Vec::new(), Vec::new());
     bar.set_length(trials as u64);
-    while learner.returns.len() < trials {
-        let out = servo.step(Some(&s));
-        let mut reset = false;
-        if let Some(sec) = out.section {
-            last_section_t = s.time_s;
-            let d = learner.on_section(&sec)?;
+    if trials > 0 {
+        roll.run(&mut learner, |l, d| {
             if let Some(ret) = d.trial_return {
-                bar.set_position(learner.returns.len() as u64);
+                bar.set_position(l.returns.len() as u64);
                 bar.set_message(format!("return {ret:+.4}"));
                 mean_u.push(u_sum / u_n.max(1) as f64);
                 sigma.push(d.sigma);
@@ -295,22 +344,10 @@ pub fn learn(
                 u_sum += d.u_deg;
                 u_n += 1;
             }
-            reset = d.reset;
-            if !reset {
-                servo.set_policy(policy_cmd(task, d.u_deg, sec.section_index));
-            }
-        } else if s.time_s - last_section_t > NO_SECTION_TIMEOUT_S {
-            timeouts += 1;
-            reset = true;
-        }
-        if reset {
-            resets += 1;
-            s = sim.reset(PERTURBATION, reset_seed(seed, resets))?;
-            last_section_t = 0.0;
-            continue;
-        }
-        s = sim.step(&out.command.torque);
+            l.returns.len() >= trials
+        })?;
     }
+    let timeouts = roll.timeouts;
     let projection = learner
         .projection
         .as_ref()
