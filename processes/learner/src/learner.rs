@@ -491,7 +491,7 @@ impl Learner {
     /// Whether the learner stands between its exploration and its first learning section:
     /// the features are fitted and the actor-critic has not yet learned.
     pub fn at_learning_start(&self) -> bool {
-        self.ac.is_some() && self.trial == 0 && self.section_in_trial == 0 && self.prev.is_none()
+        self.ac.is_some() && self.trial == 0 && self.section_in_trial == 0
     }
 
     /// Puts the learner on another kind of feature, fitted on the same exploration data, with

@@ -182,6 +182,12 @@ fn reset_seed(seed: u64, resets: u64) -> u64 {
     seed.wrapping_mul(1_000_003).wrapping_add(resets)
 }
 
+/// The reset seed of the before/after evaluations of the run seeded `seed`: the nominal and
+/// the learned policy start from the same state (Figs. 5, 8, 9).
+fn eval_seed(seed: u64) -> u64 {
+    seed.wrapping_add(77)
+}
+
 /// The lockstep loop of one run: the sim and the servo, with the learner choosing the
 /// amplitude at each section and asking for resets; a trial with no section for
 /// [`NO_SECTION_TIMEOUT_S`] of robot time is abandoned and the robot reset.
@@ -283,7 +289,7 @@ pub fn explore(
         bar.set_position(l.explored.len() as u64);
         l.at_learning_start()
     })?;
-    let eval_seed = seed.wrapping_add(77);
+    let eval_seed = eval_seed(seed);
     let (before, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
     let walk_speed_nominal = if task == LearnTask::Walking {
         let (_, nominal, _) =
@@ -370,7 +376,7 @@ pub fn learn(
             .collect(),
         None => Vec::new(),
     };
-    let eval_seed = seed.wrapping_add(77);
+    let eval_seed = eval_seed(seed);
     let (after, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
         learner.greedy(sec)
     })?;
