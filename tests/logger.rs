@@ -460,3 +460,115 @@ fn an_unwritable_path_or_a_full_disk_stops_the_logger_not_the_group() {
     // The ticker's echoes kept coming: nothing stopped the pair.
     assert!(shm_files(&format!("cb_{group}_")).is_empty());
 }
+
+/// Runs `assets/launch/stepping-logged.toml` (lockstep, full speed) for `robot_s` of robot
+/// time, stopping the logger member (SIGSTOP) for `stopped` a second into the run. Returns the
+/// supervisor's stderr (the members' lines) and `cb log info --json` of the file.
+fn logged_run_with_a_stopped_logger(
+    tag: &str,
+    robot_s: f64,
+    stopped: Duration,
+) -> (String, serde_json::Value) {
+    let dir = temp_dir(tag);
+    let group = unique_group(tag);
+    let out = dir.join("run");
+    let state_dir = dir.join("state");
+    let sup = cb(&[
+        "launch",
+        "assets/launch/stepping-logged.toml",
+        "--duration",
+        &robot_s.to_string(),
+        "--group",
+        &group,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .stdout(Stdio::piped())
+    .stderr(Stdio::piped())
+    .spawn()
+    .unwrap();
+    let logger = pid_of(
+        &member_pids(&state_dir, &group, 3, Duration::from_secs(20)),
+        "logger",
+    );
+    std::thread::sleep(Duration::from_secs(1));
+    // SAFETY: plain kill(2) on a member of our own group.
+    assert_eq!(unsafe { libc::kill(logger, libc::SIGSTOP) }, 0);
+    std::thread::sleep(stopped);
+    // SAFETY: as above.
+    assert_eq!(unsafe { libc::kill(logger, libc::SIGCONT) }, 0);
+    let o = sup.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    eprintln!("{stderr}");
+    assert!(o.status.success(), "cb launch failed");
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["status"], "ok", "{s}");
+    assert!(
+        (s["sim_seconds"].as_f64().unwrap_or(0.0) - robot_s).abs() < 0.01,
+        "the run did not reach its robot time: {s}"
+    );
+    let file = out.join("log.mcap");
+    let info = cb(&["log", "info", file.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    assert_eq!(info["finished"], true);
+    assert!(shm_files(&format!("cb_{group}_")).is_empty());
+    (stderr, info)
+}
+
+/// The sim's closing pacing figures, from its line `[sim] paced by the recorders: waited at N
+/// ticks, T s in all; gave up on M`: (N, M); (0, 0) without the line.
+fn pacing_counts(stderr: &str) -> (u64, u64) {
+    let Some(line) = stderr
+        .lines()
+        .find(|l| l.contains("paced by the recorders"))
+    else {
+        return (0, 0);
+    };
+    let words: Vec<&str> = line.split_whitespace().collect();
+    let after = |w: &str| -> u64 {
+        let i = words.iter().position(|x| *x == w).expect(line);
+        words[i + 1].trim_end_matches(',').parse().expect(line)
+    };
+    (after("at"), after("on"))
+}
+
+#[test]
+fn a_lockstep_run_waits_for_a_stopped_logger_and_the_log_loses_nothing() {
+    // Stopped for 0.6 s, under the sim's 1 s stall limit: at any lockstep speed above 1.7x
+    // real time the sim gets more than 1024 ticks ahead and must wait for it.
+    let (stderr, info) =
+        logged_run_with_a_stopped_logger("logstop", 20.0, Duration::from_millis(600));
+    let (waits, given_up) = pacing_counts(&stderr);
+    assert!(waits > 0, "the sim never waited for the stopped logger");
+    assert_eq!(given_up, 0, "a logger stopped 0.6 s was given up");
+    assert_eq!(info["missed"], 0, "the logger lost samples: {info:#}");
+    assert!(
+        info["topics"]
+            .as_object()
+            .unwrap()
+            .iter()
+            .any(|(t, v)| t.ends_with("/sensor") && v["messages"].as_u64() >= Some(20_000)),
+        "{info:#}"
+    );
+}
+
+#[test]
+fn a_logger_silent_past_the_stall_limit_is_given_up_and_the_run_goes_on() {
+    let (stderr, info) =
+        logged_run_with_a_stopped_logger("loggone", 20.0, Duration::from_millis(2500));
+    assert!(
+        stderr.contains("no longer waited for"),
+        "the sim did not give the logger up"
+    );
+    let (waits, given_up) = pacing_counts(&stderr);
+    assert!(
+        waits > 0 && given_up >= 1,
+        "waits {waits}, given up {given_up}"
+    );
+    // The resumed logger records on and counts what it lost while stopped.
+    assert!(info["messages"].as_u64().unwrap_or(0) > 20_000, "{info:#}");
+}

@@ -8,6 +8,7 @@
 //! * [`launch`] and [`supervisor`]: the process group.
 //! * [`member`]: what a member reads from its supervisor, and its heartbeat.
 //! * [`lockstep`]: how a lockstep member waits for its input.
+//! * [`pacing`]: a lockstep clock master keeps within reach of the group's recorders.
 //! * [`robot`]: the ports of the member that stands for the robot (sim or hardware bridge).
 
 #![deny(missing_docs)]
@@ -19,6 +20,7 @@ pub mod launch;
 pub mod lockstep;
 pub mod member;
 pub mod monitor;
+pub mod pacing;
 pub mod periodic;
 pub mod report;
 pub mod robot;

@@ -229,6 +229,13 @@ describe!(EStop {
     reason: Name [] "",
 });
 
+describe!(RecorderProgress {
+    member: Name [] "",
+    pid: U32 [] "",
+    state: U32 [] "",
+    drained_tick: U64 [] "",
+});
+
 /// Calls macro `$m` with every payload type, comma separated: the one list code that must
 /// handle each payload (by type name, say) expands from, so a new payload is added once.
 #[macro_export]
@@ -244,7 +251,8 @@ macro_rules! for_each_payload {
             LoopStats,
             Heartbeat,
             SimControl,
-            EStop
+            EStop,
+            RecorderProgress
         )
     };
 }

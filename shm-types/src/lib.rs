@@ -413,6 +413,42 @@ pub struct EStop {
     pub reason: [u8; NAME_LEN],
 }
 
+/// Values of [`RecorderProgress::state`].
+pub mod recorder_state {
+    /// Recording: a lockstep clock master keeps within
+    /// [`RECORDER_MAX_LAG_TICKS`](crate::RECORDER_MAX_LAG_TICKS) of `tick`.
+    pub const RECORDING: u32 = 1;
+    /// Finished (or stopped): no longer waited for.
+    pub const FINISHED: u32 = 0;
+}
+
+/// How far, in ticks, a lockstep clock master may run ahead of the slowest live recorder's
+/// [`RecorderProgress::tick`] (chosen here: a quarter of a 1 kHz topic's 4096-sample buffer,
+/// so the three quarters left absorb the recorder's ~10 ms report period at any speed).
+pub const RECORDER_MAX_LAG_TICKS: u64 = 1024;
+
+/// A recorder's (the logger's) report of how far it has drained the group, about every 10 ms.
+///
+/// In lockstep, time is the simulation's to choose: the clock master (the sim) does not run
+/// more than [`RECORDER_MAX_LAG_TICKS`] ahead of a live recorder, so a logger starved of CPU
+/// slows the run instead of losing samples. In realtime nothing waits for it.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("cb.RecorderProgress.v1")]
+pub struct RecorderProgress {
+    /// Common header.
+    pub header: Header,
+    /// Recorder's node name, UTF-8, zero padded.
+    pub member: [u8; NAME_LEN],
+    /// Process id.
+    pub pid: u32,
+    /// [`recorder_state`] value.
+    pub state: u32,
+    /// Every sample published before the clock master's sensor state of this tick has been
+    /// taken out of the recorder's subscriptions (0 until the first one is seen).
+    pub drained_tick: u64,
+}
+
 /// Implemented by every payload: access to its header and an all-zero value.
 pub trait Payload: ZeroCopySend + Copy + core::fmt::Debug + 'static {
     /// Topic suffix of the service carrying this payload (`cb/<group>/<TOPIC>`).
@@ -524,9 +560,16 @@ payload!(
 );
 
 payload!(EStop, "estop", "cb.EStop.v1", buffer = 64, history = 1);
+payload!(
+    RecorderProgress,
+    "recorder",
+    "cb.RecorderProgress.v1",
+    buffer = 256,
+    history = 0
+);
 
 /// Type names of every payload, in one list (the logger and the layout test use it).
-pub const ALL_TYPE_NAMES: [&str; 10] = [
+pub const ALL_TYPE_NAMES: [&str; 11] = [
     SensorState::TYPE_NAME,
     JointCommand::TYPE_NAME,
     OscillatorState::TYPE_NAME,
@@ -537,6 +580,7 @@ pub const ALL_TYPE_NAMES: [&str; 10] = [
     Heartbeat::TYPE_NAME,
     SimControl::TYPE_NAME,
     EStop::TYPE_NAME,
+    RecorderProgress::TYPE_NAME,
 ];
 
 /// The iceoryx2 service name of `topic` in `group`: `cb/<group>/<topic>`.
@@ -583,6 +627,7 @@ assert_layout!(LoopStats, 24 + 32 + 24 + 32 + 32 + 8 + 8);
 assert_layout!(Heartbeat, 24 + 32 + 8 + 8);
 assert_layout!(SimControl, 24 + 8 + 8);
 assert_layout!(EStop, 24 + 8 + 32 + 32);
+assert_layout!(RecorderProgress, 24 + 32 + 8 + 8);
 
 #[cfg(test)]
 mod tests {
@@ -612,6 +657,7 @@ mod tests {
             assert_eq!(Heartbeat::type_name(), Heartbeat::TYPE_NAME);
             assert_eq!(SimControl::type_name(), SimControl::TYPE_NAME);
             assert_eq!(EStop::type_name(), EStop::TYPE_NAME);
+            assert_eq!(RecorderProgress::type_name(), RecorderProgress::TYPE_NAME);
         }
     }
 

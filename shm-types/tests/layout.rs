@@ -36,6 +36,7 @@ fn current() -> Vec<(&'static str, String)> {
         fingerprint!(Heartbeat; header, member, pid, state, progress),
         fingerprint!(SimControl; header, command, seed, perturbation),
         fingerprint!(EStop; header, engage, reserved, source, reason),
+        fingerprint!(RecorderProgress; header, member, pid, state, drained_tick),
     ]
 }
 
@@ -51,6 +52,7 @@ const RECORDED: &[(&str, &str)] = &[
     ("cb.Heartbeat.v1", "size=72;align=8;header@0;member@24;pid@56;state@60;progress@64"),
     ("cb.SimControl.v1", "size=40;align=8;header@0;command@24;seed@28;perturbation@32"),
     ("cb.EStop.v1", "size=96;align=8;header@0;engage@24;reserved@28;source@32;reason@64"),
+    ("cb.RecorderProgress.v1", "size=72;align=8;header@0;member@24;pid@56;state@60;drained_tick@64"),
 ];
 
 #[test]

@@ -22,6 +22,7 @@ pub use recorder::{RecordError, Recorder};
 pub use sink::{McapSink, RunInfo, SinkOptions, TopicCount};
 
 use cb_runtime::clock::{monotonic_ns, sleep_ns};
+use cb_runtime::pacing::ProgressReporter;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 
@@ -98,11 +99,17 @@ pub fn record(
         .duration_s
         .map(|d| t0 + (d * 1e9) as u64)
         .unwrap_or(u64::MAX);
+    // Lockstep clock masters pace themselves by this (`cb_runtime::pacing`): it says which
+    // tick every subscription had been drained past before the latest full poll.
+    let mut pacing = ProgressReporter::new(rec.context())?;
     let mut next_scan = t0 + RESCAN_NS;
     let mut next_progress = t0 + 1_000_000_000;
     let mut error = None;
     loop {
         let now = monotonic_ns();
+        // Everything published before this state is out of every subscription once the poll
+        // below has gone round them all.
+        let drained = rec.clock_tick();
         let step = rec
             .poll(&mut sink)
             .and_then(|_| sink.maybe_flush(now).map_err(RecordError::from));
@@ -110,6 +117,9 @@ pub fn record(
             error = Some(e);
             break;
         }
+        // A report that cannot be sent only costs pacing: the clock master gives this
+        // recorder up after `cb_runtime::pacing::STALL_NS`; the recording goes on.
+        let _ = pacing.report(drained);
         if now >= next_scan {
             next_scan = now + RESCAN_NS;
             rec.rescan()?;
@@ -127,6 +137,8 @@ pub fn record(
         }
         sleep_ns(POLL_NS);
     }
+    // Whatever ended the recording, no clock master waits for this recorder any more.
+    let _ = pacing.finish();
     let seconds = (monotonic_ns() - t0) as f64 * 1e-9;
     let messages = sink.messages();
     let path = sink.path().display().to_string();

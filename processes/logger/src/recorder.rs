@@ -3,7 +3,8 @@
 //!
 //! Joining is passive: the logger only adds subscribers (iceoryx2 publishers never wait for a
 //! subscriber, and services use safe overflow), so attaching or detaching it changes nothing
-//! for the members' loops except the CPU it takes.
+//! for a realtime group's loops except the CPU it takes. A lockstep sim paces itself by the
+//! logger's progress reports (`cb_runtime::pacing`), so a lockstep log loses nothing.
 
 use crate::sink::{McapSink, SinkError};
 use cb_runtime::ipc::{list_services, GroupContext, IpcError, ServiceInfo, Subscriber};
@@ -24,11 +25,15 @@ pub enum RecordError {
 
 trait Tap {
     fn drain(&mut self, sink: &mut McapSink) -> Result<u64, RecordError>;
+    /// The tick of the last sample drained, for the clock master's topic (sensor) only.
+    fn clock_tick(&self) -> Option<u64>;
 }
 
 struct TypedTap<T: Describe> {
     topic: String,
     sub: Subscriber<T>,
+    /// The last sample's tick, if this topic carries the clock master's state.
+    clock_tick: Option<u64>,
 }
 
 impl<T: Describe> Tap for TypedTap<T> {
@@ -36,9 +41,16 @@ impl<T: Describe> Tap for TypedTap<T> {
         let mut n = 0;
         while let Some((v, origin)) = self.sub.receive_with_origin()? {
             sink.write(&self.topic, T::TYPE_NAME, as_bytes(&v), origin)?;
+            if self.clock_tick.is_some() {
+                self.clock_tick = Some(v.header().tick);
+            }
             n += 1;
         }
         Ok(n)
+    }
+
+    fn clock_tick(&self) -> Option<u64> {
+        self.clock_tick
     }
 }
 
@@ -46,6 +58,7 @@ fn tap<T: Describe>(ctx: &GroupContext) -> Result<Box<dyn Tap>, IpcError> {
     Ok(Box::new(TypedTap::<T> {
         topic: ctx.service_name::<T>(),
         sub: ctx.subscriber::<T>(T::BUFFER)?,
+        clock_tick: (T::TYPE_NAME == SensorState::TYPE_NAME).then_some(0),
     }))
 }
 
@@ -143,6 +156,20 @@ impl Recorder {
             n += t.drain(sink)?;
         }
         Ok(n)
+    }
+
+    /// The tick of the last clock-master state (`sensor`) drained so far; 0 before the first.
+    pub fn clock_tick(&self) -> u64 {
+        self.taps
+            .iter()
+            .filter_map(|t| t.clock_tick())
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The group context the recorder joined with.
+    pub fn context(&self) -> &GroupContext {
+        &self.ctx
     }
 
     /// Services subscribed to.

@@ -2,7 +2,8 @@
 //!
 //! * lockstep: publishes the state of tick k, waits for the joint command of tick k (spin,
 //!   then yield, then nap; see `cb_runtime::lockstep`), steps, publishes tick k+1. Without a
-//!   servo it keeps re-publishing the current state every 100 ms: time stands still.
+//!   servo it keeps re-publishing the current state every 100 ms: time stands still. It does
+//!   not publish a tick far ahead of a live logger (`cb_runtime::pacing`).
 //! * realtime: a 1 kHz absolute-deadline loop; each cycle applies the newest command. When no
 //!   command came for [`HOLD_AFTER_TICKS`], the sim holds the robot passively (a stiff PD to the
 //!   initial posture, like a parked hydraulic robot's locked valves) and keeps publishing.
@@ -13,10 +14,12 @@
 use anyhow::{Context, Result};
 use cb_runtime::lockstep::{wait_for, WaitPolicy};
 use cb_runtime::member::Heartbeater;
+use cb_runtime::pacing::{PacingGate, STALL_NS};
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
 use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_shm_types::{
-    estop_command, member_state, sensor_flags, EStop, SensorState, SimControl, N_JOINTS,
+    decode_name, estop_command, member_state, sensor_flags, EStop, SensorState, SimControl,
+    N_JOINTS,
 };
 use cb_sim::{Sim, CMD_WAIT_NS, HOLD_AFTER_TICKS, RESEND_NS};
 use clap::Parser;
@@ -94,6 +97,8 @@ fn main() -> Result<()> {
     match env.mode {
         Mode::Lockstep => {
             let policy = WaitPolicy::from_env();
+            // Lockstep only: the recorders (loggers) keep up, however busy the machine.
+            let mut pacing = PacingGate::new(&ctx)?;
             let mut meter = CycleMeter::new();
             // Ticks are numbered across resets so every stream stays monotonic.
             sensor_pub.publish(flagged(state, estop), ticks)?;
@@ -128,8 +133,22 @@ fn main() -> Result<()> {
                             state = sim.step(&c.torque);
                         }
                         ticks += 1;
-                        sensor_pub.publish(flagged(state, estop), ticks)?;
                         meter.end();
+                        // Outside the meter: the cycle's cost is the sim's, not the logger's.
+                        if !pacing.wait(ticks, &policy, signals::terminate_requested)? {
+                            break;
+                        }
+                        if let Some(g) = pacing.take_given_up() {
+                            eprintln!(
+                                "[{}] recorder `{}` (pid {}) silent for {:.1} s at tick {}: no longer waited for",
+                                env.member,
+                                decode_name(&g.member),
+                                g.pid,
+                                STALL_NS as f64 * 1e-9,
+                                g.drained_tick
+                            );
+                        }
+                        sensor_pub.publish(flagged(state, estop), ticks)?;
                         if ticks.is_multiple_of(1000) {
                             stats_pub
                                 .publish(meter.stats(&env.member, command_sub.missed()), ticks)?;
@@ -147,6 +166,15 @@ fn main() -> Result<()> {
                 hb.beat(member_state::RUNNING, ticks, false)?;
             }
             stats_pub.publish(meter.stats(&env.member, command_sub.missed()), ticks)?;
+            if pacing.waits() > 0 || pacing.given_up_count() > 0 {
+                eprintln!(
+                    "[{}] paced by the recorders: waited at {} ticks, {:.3} s in all; gave up on {}",
+                    env.member,
+                    pacing.waits(),
+                    pacing.waited_ns() as f64 * 1e-9,
+                    pacing.given_up_count()
+                );
+            }
         }
         Mode::Realtime => {
             let mut lp = PeriodicLoop::new(1_000_000);

@@ -1,0 +1,238 @@
+//! Lockstep pacing by the recorders: a logger starved of CPU slows a lockstep run instead of
+//! losing samples.
+//!
+//! Every topic's subscription of a logger holds a fixed buffer (4096 samples of a 1 kHz
+//! topic) and publishers never wait for it (safe overflow). In realtime that is the right
+//! trade: the loop's timing comes first. In lockstep, time is the simulation's to choose, and
+//! a run at 5–10x real time on a small, busy machine can outrun the logger and lose samples
+//! from a log the user asked to be complete.
+//!
+//! So, in lockstep only:
+//! * each recorder reports with a [`ProgressReporter`] (topic `recorder`,
+//!   [`RecorderProgress`]), about every [`REPORT_INTERVAL_NS`], the clock master's tick up to
+//!   which it has emptied every subscription;
+//! * the clock master asks its [`PacingGate`] before it publishes a tick, and waits (yielding
+//!   the core to the recorder) while that tick is more than [`RECORDER_MAX_LAG_TICKS`] ahead of
+//!   a live recorder.
+//!
+//! A recorder that sends [`recorder_state::FINISHED`] is no longer waited for; one that has
+//! not reported for [`STALL_NS`] while the clock master waits on it (killed, stopped) is given
+//! up, and named by [`PacingGate::take_given_up`]. Nothing here allocates after construction.
+
+use crate::clock::monotonic_ns;
+use crate::ipc::{GroupContext, IpcError, Publisher, Subscriber};
+use cb_shm_types::{
+    encode_name, recorder_state, Payload, RecorderProgress, NAME_LEN, RECORDER_MAX_LAG_TICKS,
+};
+
+/// How often a recorder reports, ns (chosen here: 100 Hz puts at most ~100 ticks of a 10x
+/// lockstep run between the recorder's state and its report, far inside the lag allowed).
+pub const REPORT_INTERVAL_NS: u64 = 10_000_000;
+
+/// A recorder silent this long while the clock master waits on it is given up, ns (chosen
+/// here: 100 missed reports is a dead or stopped process, not a slow one).
+pub const STALL_NS: u64 = 1_000_000_000;
+
+/// Most recorders a [`PacingGate`] tracks at once (chosen here; more are not waited for).
+pub const MAX_RECORDERS: usize = 8;
+
+/// The recorder side: publishes how far this recorder has drained the group.
+pub struct ProgressReporter {
+    publisher: Publisher<RecorderProgress>,
+    report: RecorderProgress,
+    next_ns: u64,
+}
+
+impl ProgressReporter {
+    /// A reporter for the member behind `ctx`.
+    pub fn new(ctx: &GroupContext) -> Result<Self, IpcError> {
+        let mut report = RecorderProgress::default();
+        report.member = encode_name(ctx.member());
+        report.pid = std::process::id();
+        report.state = recorder_state::RECORDING;
+        Ok(Self {
+            publisher: ctx.publisher()?,
+            report,
+            next_ns: 0,
+        })
+    }
+
+    /// Reports `drained_tick` if [`REPORT_INTERVAL_NS`] has passed since the last report.
+    /// `drained_tick`: every sample published before the clock master's state of that tick is
+    /// out of this recorder's subscriptions. Cheap to call every poll.
+    pub fn report(&mut self, drained_tick: u64) -> Result<(), IpcError> {
+        let now = monotonic_ns();
+        if now >= self.next_ns {
+            self.next_ns = now + REPORT_INTERVAL_NS;
+            self.report.drained_tick = drained_tick;
+            self.publisher.publish(self.report, drained_tick)?;
+        }
+        Ok(())
+    }
+
+    /// Says this recorder is done: clock masters stop waiting for it.
+    pub fn finish(&mut self) -> Result<(), IpcError> {
+        self.report.state = recorder_state::FINISHED;
+        self.publisher
+            .publish(self.report, self.report.drained_tick)?;
+        Ok(())
+    }
+}
+
+/// One tracked recorder.
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    origin: u128,
+    drained_tick: u64,
+    /// When its last report came, ns (`CLOCK_MONOTONIC`).
+    heard_ns: u64,
+    member: [u8; NAME_LEN],
+    pid: u32,
+}
+
+/// A recorder the gate stopped waiting for: it was silent for [`STALL_NS`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GivenUp {
+    /// Its node name, UTF-8, zero padded.
+    pub member: [u8; NAME_LEN],
+    /// Its process id.
+    pub pid: u32,
+    /// The last tick it said it had drained.
+    pub drained_tick: u64,
+}
+
+/// The clock master's side: tells whether a tick may be published.
+pub struct PacingGate {
+    sub: Subscriber<RecorderProgress>,
+    slots: [Option<Slot>; MAX_RECORDERS],
+    given_up: Option<GivenUp>,
+    given_up_count: u64,
+    waits: u64,
+    waited_ns: u64,
+}
+
+impl PacingGate {
+    /// A gate subscribed to the recorders of the group behind `ctx`.
+    pub fn new(ctx: &GroupContext) -> Result<Self, IpcError> {
+        Ok(Self {
+            sub: ctx.subscriber(RecorderProgress::BUFFER)?,
+            slots: [None; MAX_RECORDERS],
+            given_up: None,
+            given_up_count: 0,
+            waits: 0,
+            waited_ns: 0,
+        })
+    }
+
+    /// Takes in the reports that came, then says whether `tick` may be published now: true
+    /// unless it is more than [`RECORDER_MAX_LAG_TICKS`] ahead of a live recorder. A recorder
+    /// silent for [`STALL_NS`] at that point is given up (see [`take_given_up`](Self::take_given_up)).
+    pub fn may_publish(&mut self, tick: u64) -> Result<bool, IpcError> {
+        let now = monotonic_ns();
+        self.take_reports(now)?;
+        let mut ok = true;
+        for slot in self.slots.iter_mut() {
+            let Some(s) = slot else { continue };
+            if tick <= s.drained_tick + RECORDER_MAX_LAG_TICKS {
+                continue;
+            }
+            if now.saturating_sub(s.heard_ns) > STALL_NS {
+                self.given_up = Some(GivenUp {
+                    member: s.member,
+                    pid: s.pid,
+                    drained_tick: s.drained_tick,
+                });
+                self.given_up_count += 1;
+                *slot = None;
+            } else {
+                ok = false;
+            }
+        }
+        Ok(ok)
+    }
+
+    /// Waits (spin, yield, nap by `policy`) until [`may_publish`](Self::may_publish) says
+    /// yes or `give_up` does; counts the waits. Returns false only for `give_up`.
+    pub fn wait(
+        &mut self,
+        tick: u64,
+        policy: &crate::lockstep::WaitPolicy,
+        mut give_up: impl FnMut() -> bool,
+    ) -> Result<bool, IpcError> {
+        if self.may_publish(tick)? {
+            return Ok(true);
+        }
+        self.waits += 1;
+        let t0 = monotonic_ns();
+        let mut error = None;
+        let done = crate::lockstep::wait_for(
+            policy,
+            || match self.may_publish(tick) {
+                Ok(true) => Some(()),
+                Ok(false) => None,
+                Err(e) => {
+                    error = Some(e);
+                    Some(())
+                }
+            },
+            |_| give_up(),
+        );
+        self.waited_ns += monotonic_ns() - t0;
+        match error {
+            Some(e) => Err(e),
+            None => Ok(done.is_some()),
+        }
+    }
+
+    /// The last recorder given up since the previous call, if any.
+    pub fn take_given_up(&mut self) -> Option<GivenUp> {
+        self.given_up.take()
+    }
+
+    /// Recorders given up so far.
+    pub fn given_up_count(&self) -> u64 {
+        self.given_up_count
+    }
+
+    /// Ticks at which the clock master had to wait for a recorder.
+    pub fn waits(&self) -> u64 {
+        self.waits
+    }
+
+    /// Wall time spent waiting for recorders, ns.
+    pub fn waited_ns(&self) -> u64 {
+        self.waited_ns
+    }
+
+    /// Recorders being waited for now.
+    pub fn live_recorders(&self) -> usize {
+        self.slots.iter().flatten().count()
+    }
+
+    fn take_reports(&mut self, now: u64) -> Result<(), IpcError> {
+        while let Some((r, origin)) = self.sub.receive_with_origin()? {
+            let at = self
+                .slots
+                .iter()
+                .position(|s| s.is_some_and(|s| s.origin == origin));
+            if r.state == recorder_state::FINISHED {
+                if let Some(i) = at {
+                    self.slots[i] = None;
+                }
+                continue;
+            }
+            let slot = Slot {
+                origin,
+                drained_tick: r.drained_tick,
+                heard_ns: now,
+                member: r.member,
+                pid: r.pid,
+            };
+            // A recorder beyond MAX_RECORDERS is not waited for.
+            if let Some(i) = at.or_else(|| self.slots.iter().position(Option::is_none)) {
+                self.slots[i] = Some(slot);
+            }
+        }
+        Ok(())
+    }
+}
