@@ -463,11 +463,13 @@ fn an_unwritable_path_or_a_full_disk_stops_the_logger_not_the_group() {
 
 /// Runs `assets/launch/stepping-logged.toml` (lockstep, full speed) for `robot_s` of robot
 /// time, stopping the logger member (SIGSTOP) for `stopped` a second into the run. Returns the
-/// supervisor's stderr (the members' lines) and `cb log info --json` of the file.
+/// supervisor's stderr (the members' lines) and `cb log info --json` of the file. `stall_ms`
+/// sets the sim's `CB_PACING_STALL_MS` (its default, 1 s, when `None`).
 fn logged_run_with_a_stopped_logger(
     tag: &str,
     robot_s: f64,
     stopped: Duration,
+    stall_ms: Option<u64>,
 ) -> (String, serde_json::Value) {
     let dir = temp_dir(tag);
     let group = unique_group(tag);
@@ -485,6 +487,7 @@ fn logged_run_with_a_stopped_logger(
         "--quiet",
     ])
     .env("CB_STATE_DIR", &state_dir)
+    .envs(stall_ms.map(|ms| ("CB_PACING_STALL_MS", ms.to_string())))
     .stdout(Stdio::piped())
     .stderr(Stdio::piped())
     .spawn()
@@ -538,13 +541,17 @@ fn pacing_counts(stderr: &str) -> (u64, u64) {
 
 #[test]
 fn a_lockstep_run_waits_for_a_stopped_logger_and_the_log_loses_nothing() {
-    // Stopped for 0.6 s, under the sim's 1 s stall limit: at any lockstep speed above 1.7x
-    // real time the sim gets more than 1024 ticks ahead and must wait for it.
+    // Stopped for 3 s with a 60 s stall limit: at any lockstep speed above 0.35x real time the
+    // sim gets more than 1024 ticks ahead of it and must wait; without pacing the 4096-sample
+    // buffers would overflow at any speed above 1.4x.
     let (stderr, info) =
-        logged_run_with_a_stopped_logger("logstop", 20.0, Duration::from_millis(600));
+        logged_run_with_a_stopped_logger("logstop", 20.0, Duration::from_secs(3), Some(60_000));
     let (waits, given_up) = pacing_counts(&stderr);
     assert!(waits > 0, "the sim never waited for the stopped logger");
-    assert_eq!(given_up, 0, "a logger stopped 0.6 s was given up");
+    assert_eq!(
+        given_up, 0,
+        "a logger stopped 3 s was given up under a 60 s limit"
+    );
     assert_eq!(info["missed"], 0, "the logger lost samples: {info:#}");
     assert!(
         info["topics"]
@@ -558,8 +565,9 @@ fn a_lockstep_run_waits_for_a_stopped_logger_and_the_log_loses_nothing() {
 
 #[test]
 fn a_logger_silent_past_the_stall_limit_is_given_up_and_the_run_goes_on() {
+    // The default stall limit, 1 s; stopped for 3 s.
     let (stderr, info) =
-        logged_run_with_a_stopped_logger("loggone", 20.0, Duration::from_millis(2500));
+        logged_run_with_a_stopped_logger("loggone", 20.0, Duration::from_secs(3), None);
     assert!(
         stderr.contains("no longer waited for"),
         "the sim did not give the logger up"
@@ -571,4 +579,28 @@ fn a_logger_silent_past_the_stall_limit_is_given_up_and_the_run_goes_on() {
     );
     // The resumed logger records on and counts what it lost while stopped.
     assert!(info["messages"].as_u64().unwrap_or(0) > 20_000, "{info:#}");
+}
+
+#[test]
+fn a_malformed_stall_limit_is_a_clear_error_of_the_lockstep_sim() {
+    let group = unique_group("badstall");
+    let o = Command::new(bin("cb-sim"))
+        .env("CB_GROUP", &group)
+        .env("CB_MEMBER", "sim")
+        .env("CB_MODE", "lockstep")
+        .env("CB_DURATION_S", "0.01")
+        .env("CB_IOX_PREFIX", default_prefix(&group))
+        .env("CB_PACING_STALL_MS", "soon")
+        .output()
+        .expect("spawn cb-sim");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success(),
+        "cb-sim accepted CB_PACING_STALL_MS=soon"
+    );
+    assert!(
+        err.contains("CB_PACING_STALL_MS") && err.contains("soon") && !err.contains("panicked"),
+        "{err}"
+    );
+    assert!(shm_files(&format!("cb_{group}_")).is_empty());
 }

@@ -25,12 +25,31 @@ use cb_shm_types::{
     encode_name, recorder_state, Payload, RecorderProgress, NAME_LEN, RECORDER_MAX_LAG_TICKS,
 };
 
+/// `CB_PACING_STALL_MS` is not a positive whole number of ms.
+#[derive(Debug, thiserror::Error)]
+#[error("CB_PACING_STALL_MS: `{0}` is not a positive number of ms")]
+pub struct BadStallLimit(pub String);
+
+/// The stall limit for this process, ns: `CB_PACING_STALL_MS` (ms) when set, else
+/// [`STALL_NS`]. Read it before joining the group, so a bad value fails before any resource
+/// is made.
+pub fn stall_ns_from_env() -> Result<u64, BadStallLimit> {
+    match std::env::var("CB_PACING_STALL_MS") {
+        Err(_) => Ok(STALL_NS),
+        Ok(v) => match v.trim().parse::<u64>() {
+            Ok(ms) if ms > 0 => Ok(ms * 1_000_000),
+            _ => Err(BadStallLimit(v)),
+        },
+    }
+}
+
 /// How often a recorder reports, ns (chosen here: 100 Hz puts at most ~100 ticks of a 10x
 /// lockstep run between the recorder's state and its report, far inside the lag allowed).
 pub const REPORT_INTERVAL_NS: u64 = 10_000_000;
 
 /// A recorder silent this long while the clock master waits on it is given up, ns (chosen
-/// here: 100 missed reports is a dead or stopped process, not a slow one).
+/// here: 100 missed reports is a dead or stopped process, not a slow one). The environment
+/// variable `CB_PACING_STALL_MS` overrides it per member ([`stall_ns_from_env`]).
 pub const STALL_NS: u64 = 1_000_000_000;
 
 /// Most recorders a [`PacingGate`] tracks at once (chosen here; more are not waited for).
@@ -105,6 +124,7 @@ pub struct GivenUp {
 pub struct PacingGate {
     sub: Subscriber<RecorderProgress>,
     slots: [Option<Slot>; MAX_RECORDERS],
+    stall_ns: u64,
     given_up: Option<GivenUp>,
     given_up_count: u64,
     waits: u64,
@@ -117,6 +137,7 @@ impl PacingGate {
         Ok(Self {
             sub: ctx.subscriber(RecorderProgress::BUFFER)?,
             slots: [None; MAX_RECORDERS],
+            stall_ns: STALL_NS,
             given_up: None,
             given_up_count: 0,
             waits: 0,
@@ -124,9 +145,20 @@ impl PacingGate {
         })
     }
 
+    /// The same gate giving a silent recorder up after `stall_ns` instead of [`STALL_NS`].
+    pub fn with_stall_ns(mut self, stall_ns: u64) -> Self {
+        self.stall_ns = stall_ns;
+        self
+    }
+
+    /// The stall limit, ns.
+    pub fn stall_ns(&self) -> u64 {
+        self.stall_ns
+    }
+
     /// Takes in the reports that came, then says whether `tick` may be published now: true
     /// unless it is more than [`RECORDER_MAX_LAG_TICKS`] ahead of a live recorder. A recorder
-    /// silent for [`STALL_NS`] at that point is given up (see [`take_given_up`](Self::take_given_up)).
+    /// silent for the stall limit ([`STALL_NS`] by default) at that point is given up (see [`take_given_up`](Self::take_given_up)).
     pub fn may_publish(&mut self, tick: u64) -> Result<bool, IpcError> {
         let now = monotonic_ns();
         self.take_reports(now)?;
@@ -136,7 +168,7 @@ impl PacingGate {
             if tick <= s.drained_tick + RECORDER_MAX_LAG_TICKS {
                 continue;
             }
-            if now.saturating_sub(s.heard_ns) > STALL_NS {
+            if now.saturating_sub(s.heard_ns) > self.stall_ns {
                 self.given_up = Some(GivenUp {
                     member: s.member,
                     pid: s.pid,

@@ -14,7 +14,7 @@
 use anyhow::{Context, Result};
 use cb_runtime::lockstep::{wait_for, WaitPolicy};
 use cb_runtime::member::Heartbeater;
-use cb_runtime::pacing::{PacingGate, STALL_NS};
+use cb_runtime::pacing::{stall_ns_from_env, PacingGate};
 use cb_runtime::periodic::{CycleMeter, PeriodicLoop};
 use cb_runtime::{report, rt, signals, Histogram, MemberEnv, Mode};
 use cb_shm_types::{
@@ -60,6 +60,7 @@ fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("sim").map_err(anyhow::Error::msg)?;
+    let stall_ns = stall_ns_from_env()?;
     let mut sim = args.sim.build().context("building the simulation")?;
     let rt = rt::configure(env.rt);
     if let Some(w) = rt.warning_line() {
@@ -98,7 +99,7 @@ fn main() -> Result<()> {
         Mode::Lockstep => {
             let policy = WaitPolicy::from_env();
             // Lockstep only: the recorders (loggers) keep up, however busy the machine.
-            let mut pacing = PacingGate::new(&ctx)?;
+            let mut pacing = PacingGate::new(&ctx)?.with_stall_ns(stall_ns);
             let mut meter = CycleMeter::new();
             // Ticks are numbered across resets so every stream stays monotonic.
             sensor_pub.publish(flagged(state, estop), ticks)?;
@@ -144,7 +145,7 @@ fn main() -> Result<()> {
                                 env.member,
                                 decode_name(&g.member),
                                 g.pid,
-                                STALL_NS as f64 * 1e-9,
+                                pacing.stall_ns() as f64 * 1e-9,
                                 g.drained_tick
                             );
                         }
