@@ -274,21 +274,23 @@ mod tests {
     use super::*;
     use crate::ipc::default_prefix;
 
-    fn group(tag: &str) -> (String, String) {
+    /// A clock master's gate and a recorder's reporter in a group of their own (the contexts
+    /// are returned to keep the nodes alive).
+    fn gate_and_reporter(tag: &str) -> ([GroupContext; 2], PacingGate, ProgressReporter) {
         let g = format!("u{}{tag}", std::process::id());
         let p = default_prefix(&g);
-        (g, p)
+        let master = GroupContext::new(&g, "sim", &p).unwrap();
+        let recorder = GroupContext::new(&g, "logger", &p).unwrap();
+        let gate = PacingGate::new(&master).unwrap();
+        let rep = ProgressReporter::new(&recorder).unwrap();
+        ([master, recorder], gate, rep)
     }
 
     #[test]
     fn the_gate_holds_a_tick_too_far_ahead_of_a_live_recorder_and_frees_it_when_finished() {
-        let (g, p) = group("pace");
-        let master = GroupContext::new(&g, "sim", &p).unwrap();
-        let recorder = GroupContext::new(&g, "logger", &p).unwrap();
-        let mut gate = PacingGate::new(&master).unwrap();
-        // No recorder: every tick may go.
+        let (_ctx, mut gate, mut rep) = gate_and_reporter("pace");
+        // No report yet: every tick may go.
         assert!(gate.may_publish(1_000_000).unwrap());
-        let mut rep = ProgressReporter::new(&recorder).unwrap();
         rep.report(100).unwrap();
         assert!(gate.may_publish(100 + RECORDER_MAX_LAG_TICKS).unwrap());
         assert!(!gate.may_publish(101 + RECORDER_MAX_LAG_TICKS).unwrap());
@@ -307,25 +309,23 @@ mod tests {
 
     #[test]
     fn a_silent_recorder_is_given_up_after_the_stall_limit() {
-        let (g, p) = group("stall");
-        let master = GroupContext::new(&g, "sim", &p).unwrap();
-        let recorder = GroupContext::new(&g, "logger", &p).unwrap();
-        let mut gate = PacingGate::new(&master).unwrap();
-        let mut rep = ProgressReporter::new(&recorder).unwrap();
+        let (_ctx, gate, mut rep) = gate_and_reporter("stall");
+        let stall_ns = STALL_NS / 10;
+        let mut gate = gate.with_stall_ns(stall_ns);
         rep.report(7).unwrap();
         let tick = 8 + RECORDER_MAX_LAG_TICKS;
         let policy = crate::lockstep::WaitPolicy::default();
         let t0 = monotonic_ns();
         assert!(gate.wait(tick, &policy, || false).unwrap());
         let waited = monotonic_ns() - t0;
-        assert!(waited >= STALL_NS, "given up after {waited} ns");
+        assert!(waited >= stall_ns, "given up after {waited} ns");
         let g = gate.take_given_up().expect("named");
         assert_eq!(cb_shm_types::decode_name(&g.member), "logger");
         assert_eq!((g.pid, g.drained_tick), (std::process::id(), 7));
         assert_eq!(gate.given_up_count(), 1);
         assert_eq!(gate.waits(), 1);
         // The report was taken in just before the wait began.
-        assert!(gate.waited_ns() + 1_000_000 >= STALL_NS);
+        assert!(gate.waited_ns() + 1_000_000 >= stall_ns);
         assert!(gate.take_given_up().is_none());
     }
 }
