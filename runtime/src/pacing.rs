@@ -7,17 +7,19 @@
 //! a run at 5–10x real time on a small, busy machine can outrun the logger and lose samples
 //! from a log the user asked to be complete.
 //!
-//! So, in lockstep only:
+//! So:
 //! * each recorder reports with a [`ProgressReporter`] (topic `recorder`,
 //!   [`RecorderProgress`]), about every [`REPORT_INTERVAL_NS`], the clock master's tick up to
-//!   which it has emptied every subscription;
-//! * the clock master asks its [`PacingGate`] before it publishes a tick, and waits (yielding
-//!   the core to the recorder) while that tick is more than [`RECORDER_MAX_LAG_TICKS`] ahead of
-//!   a live recorder.
+//!   which it has emptied every subscription (always: it costs little, and the log then shows
+//!   the recorder's lag);
+//! * in lockstep only, the clock master asks its [`PacingGate`] before it publishes a tick, and
+//!   waits (yielding the core to the recorder) while that tick is more than
+//!   [`RECORDER_MAX_LAG_TICKS`] ahead of a live recorder.
 //!
 //! A recorder that sends [`recorder_state::FINISHED`] is no longer waited for; one that has
-//! not reported for [`STALL_NS`] while the clock master waits on it (killed, stopped) is given
-//! up, and named by [`PacingGate::take_given_up`]. Nothing here allocates after construction.
+//! not reported for the stall limit ([`STALL_NS`] unless set) while the clock master waits on
+//! it (killed, stopped) is given up, and named by [`PacingGate::take_given_up`]. Nothing here
+//! allocates after construction.
 
 use crate::clock::monotonic_ns;
 use crate::ipc::{GroupContext, IpcError, Publisher, Subscriber};
@@ -109,7 +111,7 @@ struct Slot {
     pid: u32,
 }
 
-/// A recorder the gate stopped waiting for: it was silent for [`STALL_NS`].
+/// A recorder the gate stopped waiting for: it was silent for the gate's stall limit.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct GivenUp {
     /// Its node name, UTF-8, zero padded.
