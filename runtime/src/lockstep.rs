@@ -6,7 +6,7 @@
 
 use crate::clock::{monotonic_ns, sleep_ns};
 
-/// The phases of a [`Waiter`], in ns since the wait began.
+/// The phases of a [`wait_for`], in ns since the wait began.
 #[derive(Debug, Clone, Copy)]
 pub struct WaitPolicy {
     /// Busy-spin this long (ns).

@@ -1,6 +1,6 @@
 //! Field tables: what each payload holds, where, and in which unit.
 //!
-//! A payload's [`Describe::FIELDS`] lists every field after the [`Header`](crate::Header) with
+//! A payload's [`Describe::FIELDS`] lists every field after the [`Header`] with
 //! its byte offset (from `offset_of!`, so it cannot drift from the struct), scalar type, array
 //! shape and unit. The logger turns these tables into self-describing schemas (JSON Schema) and
 //! encodes samples from them with no per-type code; the layout test checks that the fields tile

@@ -64,7 +64,7 @@ joint_and_state_names!(
     "l_ankle_roll",
 );
 
-/// Index of a joint in [`JOINT_NAMES`] order, for one leg (add [`LEFT_OFFSET`] for the left).
+/// Index of a joint in [`JOINT_NAMES`] order, for one leg (add [`LEFT_OFFSET`](joint::LEFT_OFFSET) for the left).
 pub mod joint {
     /// Hip roll.
     pub const HIP_ROLL: usize = 0;
@@ -423,7 +423,7 @@ pub mod recorder_state {
 }
 
 /// How far, in ticks, a lockstep clock master may run ahead of the slowest live recorder's
-/// [`RecorderProgress::tick`] (chosen here: a quarter of a 1 kHz topic's 4096-sample buffer,
+/// [`RecorderProgress::drained_tick`] (chosen here: a quarter of a 1 kHz topic's 4096-sample buffer,
 /// so the three quarters left absorb the recorder's ~10 ms report period at any speed).
 pub const RECORDER_MAX_LAG_TICKS: u64 = 1024;
 

@@ -69,7 +69,7 @@ impl RateFilter {
     }
 }
 
-/// The simplified COP detection of the paper's ref. [8]: the normalised lateral load balance
+/// The simplified COP detection of the paper's ref. \[8\]: the normalised lateral load balance
 /// y = (F_left − F_right)/(F_left + F_right), in [−1, 1] (positive: weight on the left foot).
 #[inline]
 pub fn simplified_cop(f_right: f64, f_left: f64) -> f64 {
