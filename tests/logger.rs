@@ -237,32 +237,11 @@ fn every_logged_message_decodes_to_the_value_published() {
 
 #[test]
 fn a_lockstep_group_at_full_speed_is_logged_without_a_gap() {
-    let dir = temp_dir("logls");
-    let group = unique_group("logls");
-    let out = dir.join("run");
-    let o = run(cb(&[
-        "launch",
-        "assets/launch/stepping-logged.toml",
-        "--duration",
-        "60",
-        "--group",
-        &group,
-        "--out",
-        out.to_str().unwrap(),
-        "--quiet",
-    ]));
-    assert!(o.status.success(), "cb launch failed");
-    let s = read_json(&out.join("summary.json"));
-    assert_eq!(s["status"], "ok");
-    let file = out.join("log.mcap");
-    let info = cb(&["log", "info", file.to_str().unwrap(), "--json"])
-        .output()
-        .unwrap();
-    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let run = logged_lockstep_run("logls", 60.0, None, None);
+    let (group, file, info) = (&run.group, &run.file, &run.info);
     eprintln!("{info:#}");
-    assert_eq!(info["finished"], true);
     assert_eq!(info["missed"], 0, "the logger lost samples");
-    let buf = std::fs::read(&file).unwrap();
+    let buf = std::fs::read(file).unwrap();
     let mut counts = BTreeMap::new();
     for topic in ["sensor", "command", "oscillator"] {
         let msgs = messages_of(&buf, &format!("cb/{group}/{topic}"));
@@ -285,7 +264,6 @@ fn a_lockstep_group_at_full_speed_is_logged_without_a_gap() {
     // 60 s of robot time at 1 kHz: every tick's state and command.
     assert!(counts["sensor"].1 >= 60_000, "{counts:?}");
     assert!(counts["command"].0 >= 60_000, "{counts:?}");
-    assert!(shm_files(&format!("cb_{group}_")).is_empty());
 }
 
 #[test]
@@ -461,16 +439,28 @@ fn an_unwritable_path_or_a_full_disk_stops_the_logger_not_the_group() {
     assert!(shm_files(&format!("cb_{group}_")).is_empty());
 }
 
+/// A finished run of `assets/launch/stepping-logged.toml`.
+struct LoggedRun {
+    /// Its group.
+    group: String,
+    /// The supervisor's stderr (the members' lines).
+    stderr: String,
+    /// The log file.
+    file: std::path::PathBuf,
+    /// `cb log info --json` of the file.
+    info: serde_json::Value,
+}
+
 /// Runs `assets/launch/stepping-logged.toml` (lockstep, full speed) for `robot_s` of robot
-/// time, stopping the logger member (SIGSTOP) for `stopped` a second into the run. Returns the
-/// supervisor's stderr (the members' lines) and `cb log info --json` of the file. `stall_ms`
-/// sets the sim's `CB_PACING_STALL_MS` (its default, 1 s, when `None`).
-fn logged_run_with_a_stopped_logger(
+/// time; with `stopped`, the logger member is stopped (SIGSTOP) that long a second into the
+/// run. `stall_ms` sets the sim's `CB_PACING_STALL_MS` (its default, 1 s, when `None`). Checks
+/// that the run ended ok at its robot time with a finished file and no shared memory left.
+fn logged_lockstep_run(
     tag: &str,
     robot_s: f64,
-    stopped: Duration,
+    stopped: Option<Duration>,
     stall_ms: Option<u64>,
-) -> (String, serde_json::Value) {
+) -> LoggedRun {
     let dir = temp_dir(tag);
     let group = unique_group(tag);
     let out = dir.join("run");
@@ -492,16 +482,18 @@ fn logged_run_with_a_stopped_logger(
     .stderr(Stdio::piped())
     .spawn()
     .unwrap();
-    let logger = pid_of(
-        &member_pids(&state_dir, &group, 3, Duration::from_secs(20)),
-        "logger",
-    );
-    std::thread::sleep(Duration::from_secs(1));
-    // SAFETY: plain kill(2) on a member of our own group.
-    assert_eq!(unsafe { libc::kill(logger, libc::SIGSTOP) }, 0);
-    std::thread::sleep(stopped);
-    // SAFETY: as above.
-    assert_eq!(unsafe { libc::kill(logger, libc::SIGCONT) }, 0);
+    if let Some(stopped) = stopped {
+        let logger = pid_of(
+            &member_pids(&state_dir, &group, 3, Duration::from_secs(20)),
+            "logger",
+        );
+        std::thread::sleep(Duration::from_secs(1));
+        // SAFETY: plain kill(2) on a member of our own group.
+        assert_eq!(unsafe { libc::kill(logger, libc::SIGSTOP) }, 0);
+        std::thread::sleep(stopped);
+        // SAFETY: as above.
+        assert_eq!(unsafe { libc::kill(logger, libc::SIGCONT) }, 0);
+    }
     let o = sup.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
     eprintln!("{stderr}");
@@ -519,7 +511,12 @@ fn logged_run_with_a_stopped_logger(
     let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
     assert_eq!(info["finished"], true);
     assert!(shm_files(&format!("cb_{group}_")).is_empty());
-    (stderr, info)
+    LoggedRun {
+        group,
+        stderr,
+        file,
+        info,
+    }
 }
 
 /// The sim's closing pacing figures, from its line `[sim] paced by the recorders: waited at N
@@ -544,8 +541,8 @@ fn a_lockstep_run_waits_for_a_stopped_logger_and_the_log_loses_nothing() {
     // Stopped for 3 s with a 60 s stall limit: at any lockstep speed above 0.35x real time the
     // sim gets more than 1024 ticks ahead of it and must wait; without pacing the 4096-sample
     // buffers would overflow at any speed above 1.4x.
-    let (stderr, info) =
-        logged_run_with_a_stopped_logger("logstop", 20.0, Duration::from_secs(3), Some(60_000));
+    let LoggedRun { stderr, info, .. } =
+        logged_lockstep_run("logstop", 20.0, Some(Duration::from_secs(3)), Some(60_000));
     let (waits, given_up) = pacing_counts(&stderr);
     assert!(waits > 0, "the sim never waited for the stopped logger");
     assert_eq!(
@@ -566,8 +563,8 @@ fn a_lockstep_run_waits_for_a_stopped_logger_and_the_log_loses_nothing() {
 #[test]
 fn a_logger_silent_past_the_stall_limit_is_given_up_and_the_run_goes_on() {
     // The default stall limit, 1 s; stopped for 3 s.
-    let (stderr, info) =
-        logged_run_with_a_stopped_logger("loggone", 20.0, Duration::from_secs(3), None);
+    let LoggedRun { stderr, info, .. } =
+        logged_lockstep_run("loggone", 20.0, Some(Duration::from_secs(3)), None);
     assert!(
         stderr.contains("no longer waited for"),
         "the sim did not give the logger up"

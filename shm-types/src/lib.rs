@@ -416,7 +416,7 @@ pub struct EStop {
 /// Values of [`RecorderProgress::state`].
 pub mod recorder_state {
     /// Recording: a lockstep clock master keeps within
-    /// [`RECORDER_MAX_LAG_TICKS`](crate::RECORDER_MAX_LAG_TICKS) of `tick`.
+    /// [`RECORDER_MAX_LAG_TICKS`](crate::RECORDER_MAX_LAG_TICKS) of its `drained_tick`.
     pub const RECORDING: u32 = 1;
     /// Finished (or stopped): no longer waited for.
     pub const FINISHED: u32 = 0;

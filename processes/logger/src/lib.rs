@@ -118,7 +118,7 @@ pub fn record(
             break;
         }
         // A report that cannot be sent only costs pacing: the clock master gives this
-        // recorder up after `cb_runtime::pacing::STALL_NS`; the recording goes on.
+        // recorder up after its stall limit; the recording goes on.
         let _ = pacing.report(drained);
         if now >= next_scan {
             next_scan = now + RESCAN_NS;
