@@ -10,21 +10,29 @@
 //! * [`lockstep`]: how a lockstep member waits for its input.
 //! * [`pacing`]: a lockstep clock master keeps within reach of the group's recorders.
 //! * [`robot`]: the ports of the member that stands for the robot (sim or hardware bridge).
+//! * [`node`]: a member's behaviour as a node with typed ports, stepping on a bus.
+//! * [`runner`]: a node as a member process (realtime or lockstep, over iceoryx2).
+//! * [`inprocess`]: every node of a group in one process, and a bus that replays a record.
+//! * [`seed`]: the seeds every member derives from the group seed.
 
 #![deny(missing_docs)]
 
 pub mod clock;
 pub mod histogram;
+pub mod inprocess;
 pub mod ipc;
 pub mod launch;
 pub mod lockstep;
 pub mod member;
 pub mod monitor;
+pub mod node;
 pub mod pacing;
 pub mod periodic;
 pub mod report;
 pub mod robot;
 pub mod rt;
+pub mod runner;
+pub mod seed;
 pub mod signals;
 pub mod supervisor;
 
@@ -32,4 +40,5 @@ pub use histogram::Histogram;
 pub use ipc::{GroupContext, IpcError, Publisher, Subscriber};
 pub use launch::{LaunchFile, Mode};
 pub use member::{Heartbeater, MemberEnv};
+pub use node::{Activity, Bus, Node, NodeError, Ports, StepContext, Timing};
 pub use periodic::PeriodicLoop;

@@ -14,6 +14,8 @@
 //! | `CB_CPU` | CPU to pin the hard loop to |
 //! | `CB_OUT` | the run folder, where members may write reports |
 //! | `CB_LAUNCH` | path of the launch file the group was started from |
+//! | `CB_SEED` | the group seed every member derives its seeds from ([`crate::seed`]) |
+//! | `CB_TRIALS` | learning trials, over a learner's own `--trials` (`cb launch --trials`) |
 
 use crate::clock::monotonic_ns;
 use crate::ipc::{default_prefix, GroupContext, IpcError, Publisher};
@@ -39,6 +41,10 @@ pub struct MemberEnv {
     pub rt: RtRequest,
     /// Run folder.
     pub out: Option<PathBuf>,
+    /// The group seed ([`crate::seed`]).
+    pub seed: u64,
+    /// Learning trials asked of the group, if any.
+    pub trials: Option<u64>,
 }
 
 impl MemberEnv {
@@ -80,6 +86,21 @@ impl MemberEnv {
                     .map_err(|_| format!("CB_CPU: `{s}` is not a CPU index"))?,
             ),
         };
+        let seed = match var("CB_SEED") {
+            None => crate::seed::DEFAULT_GROUP_SEED,
+            Some(s) => s
+                .parse::<u64>()
+                .map_err(|_| format!("CB_SEED: `{s}` is not a whole number"))?,
+        };
+        let trials = match var("CB_TRIALS") {
+            None => None,
+            Some(s) => Some(
+                s.parse::<u64>()
+                    .ok()
+                    .filter(|t| *t > 0)
+                    .ok_or_else(|| format!("CB_TRIALS: `{s}` is not a positive whole number"))?,
+            ),
+        };
         Ok(Self {
             group,
             member,
@@ -99,6 +120,8 @@ impl MemberEnv {
                 lock_memory: priority.is_some(),
             },
             out: var("CB_OUT").map(PathBuf::from),
+            seed,
+            trials,
         })
     }
 

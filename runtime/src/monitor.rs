@@ -1,16 +1,23 @@
 //! The supervisor's view of a locomotion run: robot time, falls, sections, forward speed.
 //!
 //! It reads the sensor and section topics like any other subscriber (it is never in the data
-//! path) and turns them into the figures of `summary.json`.
+//! path) and turns them into the figures of `summary.json`. It is a [`Node`]: the supervisor
+//! steps it over iceoryx2, the in-process runner beside the group's members.
 
-use crate::ipc::{GroupContext, IpcError, Subscriber};
+use crate::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
 use cb_shm_types::{sensor_flags, SectionSample, SensorState};
 use serde_json::{json, Value};
+use std::any::Any;
+
+/// Queue length of the monitor's sensor input, samples (chosen here: 4 s at 1 kHz, so a
+/// supervisor busy for a moment loses nothing).
+pub const SENSOR_DEPTH: usize = 4096;
+/// Queue length of the monitor's section input, samples (chosen here).
+pub const SECTION_DEPTH: usize = 256;
 
 /// Watches a run's sensor and section streams.
+#[derive(Debug, Clone)]
 pub struct RunMonitor {
-    sensor: Subscriber<SensorState>,
-    section: Subscriber<SectionSample>,
     print_sections: bool,
     first: Option<SensorState>,
     last: Option<SensorState>,
@@ -26,10 +33,8 @@ pub struct RunMonitor {
 
 impl RunMonitor {
     /// Subscribes to the group behind `ctx`; `print_sections` prints a line per section.
-    pub fn new(ctx: &GroupContext, print_sections: bool) -> Result<Self, IpcError> {
-        Ok(Self {
-            sensor: ctx.subscriber(SensorState::BUFFER_FOR_MONITOR)?,
-            section: ctx.subscriber(256)?,
+    pub fn new(print_sections: bool) -> Self {
+        Self {
             print_sections,
             first: None,
             last: None,
@@ -41,7 +46,7 @@ impl RunMonitor {
             trial_start: None,
             distance_m: 0.0,
             walked_s: 0.0,
-        })
+        }
     }
 
     fn close_trial(&mut self) {
@@ -52,8 +57,10 @@ impl RunMonitor {
     }
 
     /// Drains both topics.
-    pub fn poll(&mut self) {
-        while let Ok(Some(s)) = self.sensor.receive() {
+    pub fn poll(&mut self, bus: &mut dyn Bus) -> bool {
+        let mut any = false;
+        while let Ok(Some(s)) = bus.receive::<SensorState>() {
+            any = true;
             if self.first.is_none() {
                 self.first = Some(s);
                 self.trial_start = Some(s);
@@ -73,7 +80,8 @@ impl RunMonitor {
             self.was_fallen = fallen;
             self.last = Some(s);
         }
-        while let Ok(Some(s)) = self.section.receive() {
+        while let Ok(Some(s)) = bus.receive::<SectionSample>() {
+            any = true;
             self.sections += 1;
             self.psi_roll.push(s.psi_roll);
             if self.print_sections {
@@ -87,11 +95,12 @@ impl RunMonitor {
                 );
             }
         }
+        any
     }
 
     /// The run's figures: `sim_seconds`, `falls`, `sections`, `avg_forward_speed_mps`,
     /// `psi_roll_deg_mean`, `psi_roll_deg_std`, `sensor_missed`.
-    pub fn to_json(&mut self) -> Value {
+    pub fn to_json(&mut self, bus: &dyn Bus) -> Value {
         self.close_trial();
         self.trial_start = self.last;
         // Ticks run on across resets (1 tick = 1 ms of robot time); time_s restarts at each.
@@ -127,16 +136,35 @@ impl RunMonitor {
             "forward_distance_m": self.distance_m,
             "psi_roll_deg_mean": mean.to_degrees(),
             "psi_roll_deg_std": std.to_degrees(),
-            "sensor_missed": self.sensor.missed(),
-            "section_missed": self.section.missed(),
+            "sensor_missed": bus.missed::<SensorState>(),
+            "section_missed": bus.missed::<SectionSample>(),
         })
     }
 }
 
-/// Buffer sizes the monitor asks for.
-trait MonitorBuffer {
-    const BUFFER_FOR_MONITOR: usize;
-}
-impl MonitorBuffer for SensorState {
-    const BUFFER_FOR_MONITOR: usize = 4096;
+impl Node for RunMonitor {
+    fn ports(&self) -> Ports {
+        Ports::new()
+            .input::<SensorState>(SENSOR_DEPTH)
+            .input::<SectionSample>(SECTION_DEPTH)
+    }
+
+    fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        Ok(if self.poll(bus) {
+            Activity::Active
+        } else {
+            Activity::Idle
+        })
+    }
+
+    fn fork(&self) -> Option<Box<dyn Node>> {
+        Some(Box::new(self.clone()))
+    }
+
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
 }

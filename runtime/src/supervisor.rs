@@ -9,6 +9,7 @@ use crate::clock::{monotonic_ns, sleep_ns};
 use crate::ipc::{default_prefix, group_config, GroupContext, IpcError, Subscriber};
 use crate::launch::{LaunchError, LaunchFile, Mode, RestartPolicy};
 use crate::monitor::RunMonitor;
+use crate::node::Node as _;
 use crate::signals;
 use cb_shm_types::{decode_name, Heartbeat, LoopStats};
 use iceoryx2::prelude::*;
@@ -83,6 +84,10 @@ pub struct RunOptions {
     pub prefix: Option<String>,
     /// Print one line per Poincaré section.
     pub print_sections: bool,
+    /// The group seed (`CB_SEED`); `None`: the members' default.
+    pub seed: Option<u64>,
+    /// Learning trials (`CB_TRIALS`), over the learner's own.
+    pub trials: Option<u64>,
 }
 
 /// One life-cycle event, for the summary.
@@ -299,6 +304,12 @@ impl Supervisor {
         if let Some(o) = &self.opts.out {
             cmd.env("CB_OUT", o);
         }
+        if let Some(seed) = self.opts.seed {
+            cmd.env("CB_SEED", seed.to_string());
+        }
+        if let Some(t) = self.opts.trials {
+            cmd.env("CB_TRIALS", t.to_string());
+        }
         cmd.envs(&spec.env);
         let child = cmd.spawn().map_err(|source| SupervisorError::Spawn {
             member: spec.name.0.clone(),
@@ -426,7 +437,13 @@ impl Supervisor {
         let ctx = GroupContext::new(&self.group, "supervisor", &self.prefix)?;
         let mut health = ctx.subscriber::<Heartbeat>(256)?;
         let mut stats = ctx.subscriber::<LoopStats>(256)?;
-        let mut monitor = RunMonitor::new(&ctx, self.opts.print_sections)?;
+        let mut monitor = RunMonitor::new(self.opts.print_sections);
+        let mut monitor_bus = crate::node::IoxBus::open(&ctx, &monitor.ports()).map_err(|e| {
+            SupervisorError::Startup {
+                member: "supervisor".into(),
+                reason: format!("the run monitor's ports: {e}"),
+            }
+        })?;
         let order = self
             .launch
             .start_order()
@@ -444,7 +461,7 @@ impl Supervisor {
             let t0 = monotonic_ns();
             loop {
                 self.drain_health(&mut health, &mut stats);
-                monitor.poll();
+                monitor.poll(&mut monitor_bus);
                 if self.members[i].first_beat {
                     break;
                 }
@@ -476,7 +493,7 @@ impl Supervisor {
                     }
                 }
                 if signals::terminate_requested() {
-                    return Ok(monitor.to_json());
+                    return Ok(monitor.to_json(&monitor_bus));
                 }
                 if monotonic_ns() - t0 > timeout_ns {
                     return Err(SupervisorError::Startup {
@@ -499,7 +516,7 @@ impl Supervisor {
         let run_t0 = monotonic_ns();
         loop {
             self.drain_health(&mut health, &mut stats);
-            monitor.poll();
+            monitor.poll(&mut monitor_bus);
             if signals::terminate_requested() {
                 self.event(
                     "group",
@@ -567,8 +584,8 @@ impl Supervisor {
         // Final drain: the last statistics the members published.
         sleep_ns(20_000_000);
         self.drain_health(&mut health, &mut stats);
-        monitor.poll();
-        Ok(monitor.to_json())
+        monitor.poll(&mut monitor_bus);
+        Ok(monitor.to_json(&monitor_bus))
     }
 
     fn stop_all(&mut self) {

@@ -252,10 +252,21 @@ pub struct SectionSample {
     pub base_pos: [f64; 3],
     /// Simulation ground truth base velocity, m/s.
     pub base_lin_vel: [f64; 3],
-    /// 1 when the robot has fallen (the trial ends).
+    /// How the trial stands ([`section_end`]): 0 going on, 1 the robot has fallen, 2 the gait
+    /// stalled (no section for the servo's timeout). Nonzero ends the trial.
     pub fallen: u32,
     /// The source's reset counter at the crossing (trial number).
     pub reset_count: u32,
+}
+
+/// Values of [`SectionSample::fallen`].
+pub mod section_end {
+    /// The trial goes on.
+    pub const NONE: u32 = 0;
+    /// The robot has fallen (the sample is sent at the fall, not at a crossing).
+    pub const FALLEN: u32 = 1;
+    /// No section was crossed for the servo's `no_section_timeout_s`: the gait stalled.
+    pub const STALLED: u32 = 2;
 }
 
 /// Amplitude modulation from the learner, applied by the servo from the next tick on.

@@ -5,11 +5,15 @@
 //! * [`ngnet`]: normalized Gaussian networks for the value function and the policy mean.
 //! * [`actor_critic`]: TD(λ) critic, Gaussian actor with eligibility traces.
 //! * [`learner`]: exploration, the feature fit (KDR or random), trials, rewards, checkpoints.
+//! * [`node`]: [`LearnerNode`], the learner as a node of the group: its answers, resets and
+//!   their seeds, run files; `main.rs` hands it to the runner.
 
 #![deny(missing_docs)]
 
 pub mod actor_critic;
 pub mod learner;
 pub mod ngnet;
+pub mod node;
 
 pub use learner::{Decision, FeatureKind, LearnTask, Learner, LearnerConfig};
+pub use node::{policy_command, LearnerArgs, LearnerNode, LearnerRun};

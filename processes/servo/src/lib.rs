@@ -2,16 +2,19 @@
 //! coupled phase oscillators (eq. 13), the stepping and walking patterns (eqs. 14–17), a PD
 //! joint servo, and Poincaré-section samples for the learner.
 //!
-//! [`Servo::step`] is the whole core: one call per 1 ms tick, no allocation, no IPC;
-//! `main.rs` wires it to the group's topics.
+//! [`Servo::step`] is the whole core: one call per 1 ms tick, no allocation, no IPC.
+//! [`ServoNode`] is the servo as a node of the group: its lockstep handshake with the learner
+//! and its realtime phase lock; `main.rs` hands it to the runner.
 
 #![deny(missing_docs)]
 
+pub mod node;
 pub mod oscillator;
 pub mod params;
 pub mod pattern;
 pub mod servo;
 
+pub use node::{ServoArgs, ServoNode};
 pub use params::{SectionRate, ServoParams, Task};
 pub use servo::{
     full_state, pendulum_angles, pivot_pitch_rate, pivot_roll_rate, Servo, ServoOutput,

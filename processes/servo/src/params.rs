@@ -107,6 +107,11 @@ pub struct ServoParams {
     pub policy_max_sections: u64,
     /// Safe mode after this many ticks without a fresh sensor sample.
     pub stale_limit_ticks: u64,
+    /// Robot time since the start (or the last section) after which a section sample marked
+    /// [`section_end::STALLED`](cb_shm_types::section_end::STALLED) reports a gait that no
+    /// longer crosses the section, s (chosen here: 10 s, seven step cycles; the learner ends
+    /// the trial on it).
+    pub no_section_timeout_s: f64,
     /// Control period, s.
     pub dt: f64,
 }
@@ -160,6 +165,7 @@ impl ServoParams {
             policy_max_age_ticks: 5000,
             policy_max_sections: 2,
             stale_limit_ticks: 5,
+            no_section_timeout_s: 10.0,
             dt: 1e-3,
         }
     }

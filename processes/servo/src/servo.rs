@@ -14,8 +14,8 @@ use crate::pattern::{
     add_ankle_strategy, add_torso_balance, desired_angles, pd_torque, Amplitudes,
 };
 use cb_shm_types::{
-    command_mode, sensor_flags, JointCommand, OscillatorState, PolicyCommand, SectionSample,
-    SensorState, N_JOINTS, STATE_DIM,
+    command_mode, section_end, sensor_flags, JointCommand, OscillatorState, PolicyCommand,
+    SectionSample, SensorState, N_JOINTS, STATE_DIM,
 };
 
 /// What one tick produces.
@@ -376,7 +376,11 @@ impl Servo {
             && self.t >= self.p.ramp_s
             && self.t - self.last_section_t >= self.p.section_refractory_s;
         self.prev_roll_rate = roll_rate;
-        if (crossed && !fallen) || (fallen && !self.fall_reported) {
+        // A gait that stops crossing the section (it stands still, or rocks below ψ_roll = 0)
+        // reports so once per timeout: the learner ends the trial on it.
+        let since = self.t - self.last_section_t.max(0.0);
+        let stalled = !crossed && !fallen && since > self.p.no_section_timeout_s;
+        if (crossed && !fallen) || (fallen && !self.fall_reported) || stalled {
             self.fall_reported |= fallen;
             self.shifted = false;
             self.last_section_t = self.t;
@@ -395,7 +399,13 @@ impl Servo {
             sec.psi_pitch_rate = pitch_rate;
             sec.base_pos = s.base_pos;
             sec.base_lin_vel = s.base_lin_vel;
-            sec.fallen = u32::from(fallen);
+            sec.fallen = if fallen {
+                section_end::FALLEN
+            } else if stalled {
+                section_end::STALLED
+            } else {
+                section_end::NONE
+            };
             sec.reset_count = s.reset_count;
             self.section_index += 1;
             out.section = Some(sec);

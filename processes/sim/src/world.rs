@@ -408,6 +408,20 @@ impl Sim {
         Ok(self.last)
     }
 
+    /// A copy of this simulation's counters (resets, rejected commands) on a world rebuilt at
+    /// rest: the copy equals the original once a [`reset`](Self::reset) has rebuilt both, and
+    /// not before. `cb experiment` forks a group where its learner has just asked for a reset,
+    /// so the fork goes on exactly as the original would.
+    pub fn fork_for_reset(&self) -> Result<Self, SimError> {
+        let mut fresh = Self::build(self.model.clone(), self.cfg.clone(), [0.0; N_JOINTS])?;
+        fresh.rejected = self.rejected;
+        fresh.reset_count = self.reset_count;
+        fresh.total_mass = self.total_mass;
+        fresh.last = self.last;
+        fresh.tick = self.tick;
+        Ok(fresh)
+    }
+
     /// Carries out a control request: a reset (its perturbation clamped to 0..0.2 rad, a
     /// non-finite one taken as 0) returns the new state; anything else is ignored (`None`).
     pub fn apply_control(&mut self, c: &SimControl) -> Result<Option<SensorState>, SimError> {

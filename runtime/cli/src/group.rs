@@ -8,34 +8,70 @@ use cb_shm_types::{decode_name, LoopStats};
 use serde_json::{json, Value};
 use std::path::PathBuf;
 
-pub fn launch(
-    file: PathBuf,
-    duration: Option<f64>,
-    mode: Option<Mode>,
-    group: Option<String>,
-    out: Option<PathBuf>,
-    quiet: bool,
-) -> Result<()> {
+/// What `cb launch` was asked.
+pub struct LaunchArgs {
+    pub file: PathBuf,
+    pub duration: Option<f64>,
+    pub mode: Option<Mode>,
+    pub group: Option<String>,
+    pub out: Option<PathBuf>,
+    pub quiet: bool,
+    pub seed: Option<u64>,
+    pub trials: Option<u64>,
+    pub in_process: bool,
+}
+
+pub fn launch(a: LaunchArgs) -> Result<()> {
+    let LaunchArgs {
+        file,
+        duration,
+        mode,
+        group,
+        out,
+        quiet,
+        seed,
+        trials,
+        in_process,
+    } = a;
     if let Some(d) = duration {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration {d}: must be a positive number of seconds");
         }
     }
-    let opts = RunOptions {
-        group,
-        mode,
-        duration_s: duration,
-        out: out.clone(),
-        prefix: None,
-        print_sections: !quiet,
+    if trials == Some(0) {
+        bail!("--trials must be at least 1");
+    }
+    let summary = if in_process {
+        if mode == Some(Mode::Realtime) {
+            bail!("--in-process runs in lockstep only: leave out --mode realtime");
+        }
+        let run = cb_group::members::GroupRun {
+            seed,
+            trials,
+            out: out.clone(),
+            duration_s: duration,
+            verbose: true,
+        };
+        cb_group::members::launch_in_process(&file, &run)
+            .with_context(|| format!("launching {} in this process", file.display()))?
+    } else {
+        let opts = RunOptions {
+            group,
+            mode,
+            duration_s: duration,
+            out: out.clone(),
+            prefix: None,
+            print_sections: !quiet,
+            seed,
+            trials,
+        };
+        supervisor::launch(&file, opts).with_context(|| format!("launching {}", file.display()))?
     };
-    let summary =
-        supervisor::launch(&file, opts).with_context(|| format!("launching {}", file.display()))?;
     print_summary(&summary);
     if let Some(o) = out {
         println!("summary: {}", o.join("summary.json").display());
         // The members wrote CSVs; the pictures are drawn here, once the run is over.
-        match crate::plots::run_folder(&o) {
+        match cb_group::plots::run_folder(&o) {
             Ok(files) => {
                 for f in files {
                     println!("plot: {}", f.display());

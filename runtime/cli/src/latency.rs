@@ -389,7 +389,7 @@ pub const PLOTTED: [&str; 6] = [
 /// x (log-log).
 pub fn write_plot(path: &Path, series: &[Series], shown: &[&str]) -> Result<()> {
     use plotters::prelude::*;
-    let text = crate::plots::init_font();
+    let text = cb_group::plots::init_font();
     let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
     root.fill(&WHITE)?;
     let colors = [RED, BLUE, BLACK, GREEN, MAGENTA, CYAN];

@@ -4,12 +4,10 @@ mod bench_hw;
 mod bench_ipc;
 mod bench_sim;
 mod estop;
-mod experiment;
 mod group;
 mod kdr_cmd;
 mod latency;
 mod log_cmd;
-mod plots;
 mod stats;
 
 use anyhow::Result;
@@ -44,6 +42,16 @@ enum Cmd {
         /// Do not print a line per Poincaré section.
         #[arg(long)]
         quiet: bool,
+        /// The group seed every member derives its seeds from [default: 1].
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Learning trials, over the learner's own `--trials`.
+        #[arg(long)]
+        trials: Option<u64>,
+        /// Run every member in this process, in lockstep, in start order (the same numerics
+        /// as the multi-process lockstep group).
+        #[arg(long)]
+        in_process: bool,
     },
     /// Members of running groups: pid, alive, restarts, loop statistics.
     Status {
@@ -320,7 +328,20 @@ fn main() -> Result<()> {
             group,
             out,
             quiet,
-        } => group::launch(file, duration, mode, group, out, quiet),
+            seed,
+            trials,
+            in_process,
+        } => group::launch(group::LaunchArgs {
+            file,
+            duration,
+            mode,
+            group,
+            out,
+            quiet,
+            seed,
+            trials,
+            in_process,
+        }),
         Cmd::Status { group, json } => group::status(group, json),
         Cmd::Stop { group } => group::stop(&group),
         Cmd::Estop {
@@ -398,8 +419,8 @@ fn main() -> Result<()> {
             params,
             learner,
             out,
-        } => experiment::run(
-            task, features, runs, trials, jobs, seed, params, learner, out,
+        } => cb_group::experiment::run(
+            &task, &features, runs, trials, jobs, seed, params, learner, out,
         ),
         Cmd::Kdr {
             x,

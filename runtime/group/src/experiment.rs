@@ -1,27 +1,52 @@
-//! `cb experiment stepping|walking`: the paper's learning experiments (Figs. 3–9), run with the
-//! very cores of the process group (cb-sim's `Sim`, cb-servo's `Servo`, cb-learner's `Learner`)
-//! composed in one process per run, in lockstep: numerics identical to the group's, and runs in
-//! parallel on `--jobs` threads.
+//! `cb experiment stepping|walking`: the paper's learning experiments (Figs. 3–9).
+//!
+//! Each run is the task's launch file ([`STEPPING_LAUNCH`], [`WALKING_LAUNCH`], embedded) in
+//! the in-process runner: the group's own nodes with the group's own seeds. Run r of
+//! `--seed S` is the group run of seed S + r, so run 0 of `cb experiment stepping --runs 1
+//! --features kdr --trials T --seed S` writes the same `sections.csv` and
+//! `learning_curve.csv` (into `runs/kdr-0/`) as `cb launch assets/launch/stepping.toml
+//! --trials T --seed S`. The experiment sets two things of its own over the file: the servo's
+//! parameters (the task's built-in ones, or `--params`) and the learner's feature kind and
+//! settings (`--features`, `--learner`).
+//!
+//! Each run index explores once: at its learning start the group is forked
+//! ([`InProcessGroup::fork`]) and every feature kind learns on from the same exploration.
+//! The before/after evaluations are small in-process groups of their own (the sim, the servo
+//! and a fixed policy). Runs go in parallel on `--jobs` threads.
 
+use crate::members::{self, GroupRun};
 use crate::plots::{line_plot, Series};
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use cb_learner::learner::Transition;
-use cb_learner::{Decision, FeatureKind, LearnTask, Learner, LearnerConfig};
-use cb_servo::{Servo, ServoParams};
-use cb_shm_types::{PolicyCommand, SectionSample, SensorState, STATE_DIM, STATE_NAMES};
-use cb_sim::Sim;
-use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
+use cb_learner::{
+    policy_command, FeatureKind, LearnTask, Learner, LearnerConfig, LearnerNode, LearnerRun,
+};
+use cb_runtime::inprocess::{InProcessGroup, RunEnd};
+use cb_runtime::launch::LaunchFile;
+use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
+use cb_runtime::seed::{self, Stream};
+use cb_servo::{ServoNode, ServoParams};
+use cb_shm_types::{
+    sensor_flags, PolicyCommand, SectionSample, SensorState, STATE_DIM, STATE_NAMES,
+};
+use cb_sim::{Sim, SimNode};
+use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use plotters::style::RGBColor;
 use serde_json::json;
+use std::any::Any;
 use std::path::{Path, PathBuf};
+use std::sync::Mutex;
 use std::time::Instant;
 
-/// Robot time without a section after which a trial is abandoned and the robot reset, s.
-const NO_SECTION_TIMEOUT_S: f64 = 10.0;
+/// The stepping experiment's group: the main job's launch file.
+pub const STEPPING_LAUNCH: &str = include_str!("../../../assets/launch/stepping.toml");
+/// The walking experiment's group.
+pub const WALKING_LAUNCH: &str = include_str!("../../../assets/launch/walking-learning.toml");
+
 /// Sections of the before/after evaluations (Figs. 5, 8).
 const EVAL_SECTIONS: usize = 20;
-/// Reset perturbation, rad.
-const PERTURBATION: f64 = 0.01;
+/// Longest before/after evaluation, s of robot time (chosen here: 20 sections take ~30 s).
+const EVAL_LIMIT_S: f64 = 120.0;
 
 const BLUE: RGBColor = RGBColor(31, 119, 180);
 const RED: RGBColor = RGBColor(214, 39, 40);
@@ -55,7 +80,7 @@ pub struct RunResult {
     pub walk_fell: bool,
     /// Speed over the first 20 s of the nominal policy from the same start, m/s (walking).
     pub walk_speed_nominal: f64,
-    /// Abandoned trials (no section for 10 s).
+    /// Trials ended because the gait stalled (no section for the servo's timeout).
     pub timeouts: u64,
     /// Cross-validated R² of y(k+1) from the exploration data (None where it failed).
     pub predictability: Option<cb_learner::learner::Predictability>,
@@ -86,16 +111,6 @@ pub fn default_params(task: LearnTask) -> ServoParams {
     }
 }
 
-fn policy_cmd(task: LearnTask, u_deg: f64, section: u64) -> PolicyCommand {
-    let mut c = PolicyCommand::default();
-    c.section_index = section;
-    match task {
-        LearnTask::Stepping => c.a_step = u_deg.to_radians(),
-        LearnTask::Walking => c.a_walk = u_deg.to_radians(),
-    }
-    c
-}
-
 /// Sections of an evaluation, its (t, x) trace, and whether it ended in a fall.
 type Evaluation = (Vec<SectionSample>, Vec<(f64, f64)>, bool);
 
@@ -103,6 +118,9 @@ type Evaluation = (Vec<SectionSample>, Vec<(f64, f64)>, bool);
 /// seconds"), s from the reset: 4 s of stepping in place and the 6 s ramp-in of A_walk are
 /// inside it (walk_start_s, walk_ramp_s of the walking parameters).
 const WALK_EVAL_S: f64 = 20.0;
+
+/// Ticks between two points of an evaluation's (t, x) trace (chosen here: 10 Hz).
+const TRACE_EVERY_TICKS: u64 = 100;
 
 /// How a figure reads a section: (column name, value, axis label, figure, file stem).
 type SectionView = (
@@ -113,8 +131,98 @@ type SectionView = (
     &'static str,
 );
 
-/// Runs `sections` sections (or `seconds` of robot time) from a reset, with `policy` choosing
-/// the amplitude at each section (None: nominal). Returns the sections, the (t, x) trace and
+/// The fixed policy of an evaluation: answers each section with the greedy amplitude of a
+/// learner (or, with none, leaves the servo on its nominal amplitude and is not waited for),
+/// records the sections and ends the evaluation after `sections` of them or at a fall.
+struct PolicyNode {
+    task: LearnTask,
+    greedy: Option<Learner>,
+    sections: usize,
+    seen: Vec<SectionSample>,
+    fell: bool,
+}
+
+impl Node for PolicyNode {
+    fn ports(&self) -> Ports {
+        let p = Ports::new().input::<SectionSample>(64);
+        if self.greedy.is_some() {
+            p.output::<PolicyCommand>()
+        } else {
+            p
+        }
+    }
+
+    fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        let Some(sec) = bus.receive::<SectionSample>()? else {
+            return Ok(Activity::Idle);
+        };
+        self.seen.push(sec);
+        self.fell |= sec.fallen != 0;
+        if sec.fallen != 0 || self.seen.len() >= self.sections {
+            return Ok(Activity::Done);
+        }
+        if let Some(l) = &self.greedy {
+            // A section without a feature (none fitted) keeps the nominal amplitude.
+            let u = l.greedy(&sec).unwrap_or(match self.task {
+                LearnTask::Stepping => 0.0,
+                LearnTask::Walking => l.cfg.ac.u_init,
+            });
+            bus.publish(
+                policy_command(self.task, u, sec.section_index),
+                sec.header.tick,
+            )?;
+        }
+        Ok(Activity::Active)
+    }
+
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
+}
+
+/// Records (t, x) of the base every [`TRACE_EVERY_TICKS`]; with `stop_at_fall`, ends the
+/// evaluation at a fall.
+struct TraceNode {
+    stop_at_fall: bool,
+    trace: Vec<(f64, f64)>,
+    fell: bool,
+}
+
+impl Node for TraceNode {
+    fn ports(&self) -> Ports {
+        Ports::new().input::<SensorState>(64)
+    }
+
+    fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        let Some(s) = bus.receive::<SensorState>()? else {
+            return Ok(Activity::Idle);
+        };
+        if s.header.tick.is_multiple_of(TRACE_EVERY_TICKS) {
+            self.trace.push((s.time_s, s.base_pos[0]));
+        }
+        if s.flags & sensor_flags::FALLEN != 0 {
+            self.fell = true;
+            if self.stop_at_fall {
+                return Ok(Activity::Done);
+            }
+        }
+        Ok(Activity::Active)
+    }
+
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
+}
+
+/// Runs `sections` sections (or `seconds` of robot time) from a reset seeded `seed`, with the
+/// greedy policy of `greedy` choosing the amplitude at each section (None: nominal), as a
+/// group of the sim, the servo and the policy. Returns the sections, the (t, x) trace and
 /// whether the robot fell (the trace ends at the fall).
 fn evaluate(
     task: LearnTask,
@@ -122,244 +230,252 @@ fn evaluate(
     seed: u64,
     sections: usize,
     seconds: f64,
-    policy: &dyn Fn(&SectionSample) -> Option<f64>,
+    greedy: Option<Learner>,
 ) -> Result<Evaluation> {
     let mut sim = Sim::default_robot()?;
-    let mut s = sim.reset(PERTURBATION, seed)?;
-    let mut servo = Servo::new(params.clone());
-    let (mut out_secs, mut trace, mut fell) = (Vec::new(), Vec::new(), false);
-    let ticks = (seconds * 1000.0) as u64;
-    for k in 0..ticks {
-        let out = servo.step(Some(&s));
-        if let Some(sec) = out.section {
-            out_secs.push(sec);
-            fell |= sec.fallen != 0;
-            if sec.fallen != 0 || out_secs.len() >= sections {
-                break;
-            }
-            if let Some(u) = policy(&sec) {
-                servo.set_policy(policy_cmd(task, u, sec.section_index));
-            }
-        }
-        s = sim.step(&out.command.torque);
-        if k % 100 == 0 {
-            trace.push((s.time_s, s.base_pos[0]));
-        }
-        if s.flags & cb_shm_types::sensor_flags::FALLEN != 0 && sections == usize::MAX {
-            fell = true;
-            break;
-        }
+    sim.reset(cb_learner::node::RESET_PERTURBATION, seed)?;
+    let mut g = InProcessGroup::new();
+    g.add("sim", Box::new(SimNode::new(sim, Some(seconds))), true)?;
+    g.add("servo", Box::new(ServoNode::new(params.clone(), 0)), false)?;
+    g.add(
+        "policy",
+        Box::new(PolicyNode {
+            task,
+            greedy,
+            sections,
+            seen: Vec::new(),
+            fell: false,
+        }),
+        true,
+    )?;
+    g.add(
+        "trace",
+        Box::new(TraceNode {
+            stop_at_fall: sections == usize::MAX,
+            trace: Vec::new(),
+            fell: false,
+        }),
+        true,
+    )?;
+    g.run()?;
+    let p = g
+        .node_mut::<PolicyNode>("policy")
+        .ok_or_else(|| anyhow!("evaluation: no policy"))?;
+    let (secs, pfell) = (std::mem::take(&mut p.seen), p.fell);
+    let t = g
+        .node_mut::<TraceNode>("trace")
+        .ok_or_else(|| anyhow!("evaluation: no trace"))?;
+    let fell = pfell || (t.stop_at_fall && t.fell);
+    Ok((secs, std::mem::take(&mut t.trace), fell))
+}
+
+/// The reset seed of the before/after evaluations of the group seeded `seed`: the nominal and
+/// the learned policy start from the same state (Figs. 5, 8, 9).
+fn eval_seed(seed: u64) -> u64 {
+    seed::derive(seed, Stream::Evaluation, 0)
+}
+
+/// What every run of an experiment shares.
+#[derive(Debug, Clone)]
+pub struct Setup {
+    /// The task.
+    pub task: LearnTask,
+    /// The servo's parameters.
+    pub params: ServoParams,
+    /// Learner settings over the task's defaults (TOML text).
+    pub overrides: Option<String>,
+    /// Learning trials per run.
+    pub trials: usize,
+    /// The first run's group seed.
+    pub seed: u64,
+    /// Output folder; each run's files go to `runs/<kind>-<r>/` in it.
+    pub out: PathBuf,
+}
+
+impl Setup {
+    /// The launch file of the task's group.
+    pub fn launch(&self) -> Result<LaunchFile> {
+        let (text, name) = match self.task {
+            LearnTask::Stepping => (STEPPING_LAUNCH, "assets/launch/stepping.toml"),
+            LearnTask::Walking => (WALKING_LAUNCH, "assets/launch/walking-learning.toml"),
+        };
+        Ok(LaunchFile::parse(text, Path::new(name))?)
     }
-    Ok((out_secs, trace, fell))
+
+    /// The group seed of run `r`.
+    pub fn run_seed(&self, r: usize) -> u64 {
+        self.seed.wrapping_add(r as u64)
+    }
+
+    /// The run folder of run `r` of `kind`.
+    pub fn run_dir(&self, kind: FeatureKind, r: usize) -> PathBuf {
+        self.out
+            .join("runs")
+            .join(format!("{}-{r}", kind_name(kind)))
+    }
+
+    /// Run `r`'s group on `kind`, built from the task's launch file with the experiment's
+    /// servo parameters and learner settings.
+    pub fn group(&self, r: usize, kind: FeatureKind) -> Result<InProcessGroup> {
+        let launch = self.launch()?;
+        let run = GroupRun {
+            seed: Some(self.run_seed(r)),
+            trials: Some(self.trials as u64),
+            out: Some(self.run_dir(kind, r)),
+            duration_s: None,
+            verbose: false,
+        };
+        let (mut g, _) = members::build_group(&launch, &run)?;
+        let mut servo = None;
+        let mut learner = None;
+        for m in &launch.members {
+            match m.binary.as_str() {
+                "cb-servo" => servo = Some(m.name.0.clone()),
+                "cb-learner" => learner = Some(m),
+                _ => {}
+            }
+        }
+        let servo = servo.ok_or_else(|| anyhow!("the task's launch file has no servo"))?;
+        let lm = learner.ok_or_else(|| anyhow!("the task's launch file has no learner"))?;
+        g.replace(&servo, Box::new(ServoNode::new(self.params.clone(), 0)))?;
+        let mut args = members::learner_args(lm)?;
+        args.features = kind_name(kind).into();
+        let cfg = args
+            .config(run.group_seed(), self.overrides.as_deref())
+            .map_err(|e| anyhow!("learner settings: {e}"))?;
+        // No checkpoint: an experiment starts every run afresh, whatever its folder holds.
+        let node = LearnerNode::new(
+            Learner::new(cfg),
+            LearnerRun {
+                group_seed: run.group_seed(),
+                trials: self.trials as u64,
+                perturbation: args.perturbation,
+                out: run.out.clone(),
+                checkpoint: None,
+                verbose: false,
+            },
+        )
+        .map_err(|e| anyhow!("{e}"))?;
+        g.replace(&lm.name.0, Box::new(node))?;
+        Ok(g)
+    }
 }
 
 /// A run at the end of its exploration, just before the reset that starts its learning
-/// trials: what a learning run on any feature kind continues from. Nothing in it depends on
-/// the feature kind but the learner's fitted features, which
-/// [`Learner::switch_features`] replaces, so the KDR and the random learner of one run index
-/// learn from the very same exploration (and the same nominal evaluations).
-#[derive(Debug, Clone)]
+/// trials: what a learning run on any feature kind continues from ([`InProcessGroup::fork`]).
+/// Nothing in it depends on the feature kind but the learner's fitted features, which
+/// [`LearnerNode::switch_features`] replaces, so every kind learns from the very same
+/// exploration (and the same nominal evaluations).
 pub struct Explored {
-    /// The learner at its learning start ([`Learner::at_learning_start`]).
-    pub learner: Learner,
-    /// The servo as the exploration left it.
-    servo: Servo,
-    /// The run's seed (the sim's reset seeds follow from it).
+    /// The group at its learning start.
+    group: Mutex<InProcessGroup>,
+    /// The run's group seed.
     seed: u64,
-    /// Sim resets so far.
-    resets: u64,
-    /// Abandoned exploration trials (no section for 10 s).
-    timeouts: u64,
     /// Evaluation sections with the initial (nominal) policy.
     before: Vec<SectionSample>,
     /// Speed over the first 20 s of the nominal policy, m/s (walking; 0 for stepping).
     walk_speed_nominal: f64,
 }
 
-/// The sim's reset seed for the `resets`-th reset of the run seeded `seed` (0: the first
-/// start).
-fn reset_seed(seed: u64, resets: u64) -> u64 {
-    seed.wrapping_mul(1_000_003).wrapping_add(resets)
+fn learner_of(g: &InProcessGroup) -> Option<&LearnerNode> {
+    g.find::<LearnerNode>()
 }
 
-/// The reset seed of the before/after evaluations of the run seeded `seed`: the nominal and
-/// the learned policy start from the same state (Figs. 5, 8, 9).
-fn eval_seed(seed: u64) -> u64 {
-    seed.wrapping_add(77)
-}
-
-/// The lockstep loop of one run: the sim and the servo, with the learner choosing the
-/// amplitude at each section and asking for resets; a trial with no section for
-/// [`NO_SECTION_TIMEOUT_S`] of robot time is abandoned and the robot reset.
-struct Rollout {
-    task: LearnTask,
-    sim: Sim,
-    servo: Servo,
-    /// The latest sensor state.
-    s: SensorState,
-    /// The run's seed (the sim's reset seeds follow from it).
-    seed: u64,
-    /// Sim resets so far.
-    resets: u64,
-    /// Abandoned trials so far.
-    timeouts: u64,
-    /// Robot time of the latest section, s.
-    last_section_t: f64,
-}
-
-impl Rollout {
-    /// A rollout on `sim` and `servo`, the sim reset with the seed of the run's reset number
-    /// `resets` (0: the run's first start).
-    fn start(task: LearnTask, mut sim: Sim, servo: Servo, seed: u64, resets: u64) -> Result<Self> {
-        let s = sim.reset(PERTURBATION, reset_seed(seed, resets))?;
-        Ok(Self {
-            task,
-            sim,
-            servo,
-            s,
-            seed,
-            resets,
-            timeouts: 0,
-            last_section_t: 0.0,
-        })
-    }
-
-    fn reset(&mut self) -> Result<()> {
-        self.resets += 1;
-        self.s = self
-            .sim
-            .reset(PERTURBATION, reset_seed(self.seed, self.resets))?;
-        self.last_section_t = 0.0;
-        Ok(())
-    }
-
-    /// Steps until `stop`, called with the learner's decision at each section, returns true;
-    /// the rollout then stands just after that decision, before acting on it.
-    fn run(
-        &mut self,
-        learner: &mut Learner,
-        mut stop: impl FnMut(&Learner, &Decision) -> bool,
-    ) -> Result<()> {
-        loop {
-            let out = self.servo.step(Some(&self.s));
-            let mut reset = false;
-            if let Some(sec) = out.section {
-                self.last_section_t = self.s.time_s;
-                let d = learner.on_section(&sec)?;
-                if stop(learner, &d) {
-                    return Ok(());
-                }
-                reset = d.reset;
-                if !reset {
-                    let cmd = policy_cmd(self.task, d.u_deg, sec.section_index);
-                    self.servo.set_policy(cmd);
-                }
-            } else if self.s.time_s - self.last_section_t > NO_SECTION_TIMEOUT_S {
-                self.timeouts += 1;
-                reset = true;
-            }
-            if reset {
-                self.reset()?;
-                continue;
-            }
-            self.s = self.sim.step(&out.command.torque);
-        }
-    }
-}
-
-/// The exploration of one run: sections under perturbed amplitudes until the learner has its
-/// samples and has fitted its `features`; then the nominal policy's evaluations.
+/// The exploration of run `r`: its group on `features` until the learner has its samples and
+/// has fitted its features; then the nominal policy's evaluations.
 pub fn explore(
-    task: LearnTask,
-    params: &ServoParams,
-    learner_overrides: Option<&str>,
+    setup: &Setup,
+    r: usize,
     features: FeatureKind,
-    seed: u64,
     bar: &ProgressBar,
 ) -> Result<Explored> {
-    let mut cfg = LearnerConfig::new(task, features, seed);
-    if let Some(o) = learner_overrides {
-        cfg = cfg.with_overrides(o)?;
-    }
-    let mut learner = Learner::new(cfg);
-    bar.set_length(learner.cfg.n_explore as u64);
-    let servo = Servo::new(params.clone());
-    let mut roll = Rollout::start(task, Sim::default_robot()?, servo, seed, 0)?;
-    roll.run(&mut learner, |l, _| {
-        bar.set_position(l.explored.len() as u64);
-        l.at_learning_start()
+    let mut g = setup.group(r, features)?;
+    let n = learner_of(&g).map_or(0, |l| l.learner().cfg.n_explore);
+    bar.set_length(n as u64);
+    let end = g.run_until(|g| {
+        learner_of(g).is_some_and(|l| {
+            bar.set_position(l.learner().explored.len() as u64);
+            l.learner().at_learning_start()
+        })
     })?;
-    let eval_seed = eval_seed(seed);
-    let (before, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|_| None)?;
+    if end != RunEnd::Stopped {
+        bail!("run {r}: the exploration ended before learning started ({end:?})");
+    }
+    let seed = setup.run_seed(r);
+    let task = setup.task;
+    let (before, _, _) = evaluate(
+        task,
+        &setup.params,
+        eval_seed(seed),
+        EVAL_SECTIONS,
+        EVAL_LIMIT_S,
+        None,
+    )?;
     let walk_speed_nominal = if task == LearnTask::Walking {
-        let (_, nominal, _) =
-            evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|_| None)?;
+        let (_, nominal, _) = evaluate(
+            task,
+            &setup.params,
+            eval_seed(seed),
+            usize::MAX,
+            WALK_EVAL_S,
+            None,
+        )?;
         walk_speed(&nominal)
     } else {
         0.0
     };
     bar.finish_and_clear();
     Ok(Explored {
-        learner,
-        servo: roll.servo,
+        group: Mutex::new(g),
         seed,
-        resets: roll.resets,
-        timeouts: roll.timeouts,
         before,
         walk_speed_nominal,
     })
 }
 
-/// The learning part of one run: from the end of its exploration `explored`, on `features`,
-/// `trials` learning trials, then the learned policy's evaluations.
+/// The learning part of run `r`: from the end of its exploration `explored`, on `features`,
+/// the setup's trials, then the learned policy's evaluations.
 pub fn learn(
-    task: LearnTask,
-    params: &ServoParams,
-    explored: Explored,
+    setup: &Setup,
+    explored: &Explored,
     features: FeatureKind,
-    run: usize,
-    trials: usize,
+    r: usize,
     bar: &ProgressBar,
 ) -> Result<RunResult> {
-    let Explored {
-        mut learner,
-        mut servo,
-        seed,
-        resets,
-        timeouts,
-        before,
-        walk_speed_nominal,
-    } = explored;
-    learner.switch_features(features)?;
-    // The reset the exploration's last section asked for, on a new simulation (a reset
-    // rebuilds the world whole, so this is the state the exploring one would have reached).
-    servo.restart();
-    let mut roll = Rollout::start(task, Sim::default_robot()?, servo, seed, resets + 1)?;
-    roll.timeouts = timeouts;
-    let (mut u_sum, mut u_n, mut mean_u, mut sigma) = (0.0, 0usize, Vec::new(), Vec::new());
-    bar.set_length(trials as u64);
-    if trials > 0 {
-        roll.run(&mut learner, |l, d| {
-            if let Some(ret) = d.trial_return {
-                bar.set_position(l.returns.len() as u64);
-                bar.set_message(format!("return {ret:+.4}"));
-                mean_u.push(u_sum / u_n.max(1) as f64);
-                sigma.push(d.sigma);
-                (u_sum, u_n) = (0.0, 0);
-            } else if !d.reset {
-                u_sum += d.u_deg;
-                u_n += 1;
+    let mut g = explored
+        .group
+        .lock()
+        .map_err(|_| anyhow!("run {r}: a learner of the same exploration failed"))?
+        .fork()?;
+    let dir = setup.run_dir(features, r);
+    g.find_mut::<LearnerNode>()
+        .ok_or_else(|| anyhow!("run {r}: no learner"))?
+        .switch_features(features, Some(dir))?;
+    bar.set_length(setup.trials as u64);
+    let end = g.run_until(|g| {
+        if let Some(l) = learner_of(g) {
+            let n = l.learner().returns.len();
+            if n as u64 != bar.position() {
+                bar.set_position(n as u64);
+                if let Some(ret) = l.learner().returns.last() {
+                    bar.set_message(format!("return {ret:+.4}"));
+                }
             }
-            l.returns.len() >= trials
-        })?;
+        }
+        false
+    })?;
+    if !matches!(end, RunEnd::Finished(_)) {
+        bail!("run {r}: the learning run ended before its trials ({end:?})");
     }
-    let timeouts = roll.timeouts;
+    g.finish()?;
+    let node = learner_of(&g).ok_or_else(|| anyhow!("run {r}: no learner"))?;
+    let learner = node.learner().clone();
     let projection = learner
         .projection
         .as_ref()
         .map(|p| p.b.clone())
         .unwrap_or_default();
-    let explored: Vec<(Transition, Vec<f64>)> = learner
+    let explored_data: Vec<(Transition, Vec<f64>)> = learner
         .explored
         .iter()
         .map(|t| {
@@ -367,24 +483,32 @@ pub fn learn(
             (t.clone(), x.unwrap_or_default())
         })
         .collect();
-    let predictability = learner.predictability().ok();
     // Learning starts only after the projection is fitted, so every x is there.
     let policy = match learner.ac.as_ref() {
-        Some(ac) => explored
+        Some(ac) => explored_data
             .iter()
             .map(|(t, x)| (t.psi_roll.to_degrees(), ac.mean(x)))
             .collect(),
         None => Vec::new(),
     };
-    let eval_seed = eval_seed(seed);
-    let (after, _, _) = evaluate(task, params, eval_seed, EVAL_SECTIONS, 120.0, &|sec| {
-        learner.greedy(sec)
-    })?;
+    let (task, seed) = (setup.task, explored.seed);
+    let (after, _, _) = evaluate(
+        task,
+        &setup.params,
+        eval_seed(seed),
+        EVAL_SECTIONS,
+        EVAL_LIMIT_S,
+        Some(learner.clone()),
+    )?;
     let (walk_trace, walk_fell) = if task == LearnTask::Walking {
-        let (_, trace, fell) =
-            evaluate(task, params, eval_seed, usize::MAX, WALK_EVAL_S, &|sec| {
-                learner.greedy(sec)
-            })?;
+        let (_, trace, fell) = evaluate(
+            task,
+            &setup.params,
+            eval_seed(seed),
+            usize::MAX,
+            WALK_EVAL_S,
+            Some(learner.clone()),
+        )?;
         (trace, fell)
     } else {
         (Vec::new(), false)
@@ -395,19 +519,19 @@ pub fn learn(
     ));
     Ok(RunResult {
         features,
-        run,
+        run: r,
+        mean_u: node.mean_u().to_vec(),
+        sigma: node.sigma().to_vec(),
+        timeouts: node.stalls(),
+        predictability: node.predictability(),
         returns: learner.returns,
-        mean_u,
-        sigma,
-        explored,
+        explored: explored_data,
         projection,
-        before,
+        before: explored.before.clone(),
         after,
         walk_trace,
         walk_fell,
-        walk_speed_nominal,
-        timeouts,
-        predictability,
+        walk_speed_nominal: explored.walk_speed_nominal,
         policy,
     })
 }
@@ -552,9 +676,11 @@ pub fn default_trials(task: LearnTask) -> usize {
 }
 
 #[allow(clippy::too_many_arguments)]
+/// `cb experiment TASK`: every run of `kinds`, then the figures and `summary.json` in
+/// `setup.out`.
 pub fn run(
-    task: String,
-    features: String,
+    task: &str,
+    features: &str,
     runs: usize,
     trials: Option<usize>,
     jobs: usize,
@@ -564,7 +690,7 @@ pub fn run(
     out: PathBuf,
 ) -> Result<()> {
     let t0 = Instant::now();
-    let task = match task.as_str() {
+    let task = match task {
         "stepping" => LearnTask::Stepping,
         "walking" => LearnTask::Walking,
         t => bail!("unknown experiment `{t}` (stepping or walking)"),
@@ -588,7 +714,7 @@ pub fn run(
         }
         None => None,
     };
-    let kinds: Vec<FeatureKind> = match features.as_str() {
+    let kinds: Vec<FeatureKind> = match features {
         "kdr" => vec![FeatureKind::Kdr],
         "random" => vec![FeatureKind::Random],
         "both" => vec![FeatureKind::Kdr, FeatureKind::Random],
@@ -598,7 +724,17 @@ pub fn run(
         bail!("--runs and --trials must be at least 1");
     }
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let mp = MultiProgress::new();
+    let setup = Setup {
+        task,
+        params: servo_params,
+        overrides,
+        trials,
+        seed,
+        out: out.clone(),
+    };
+    // The launch file and the settings are checked before any run starts.
+    setup.group(0, kinds[0]).map_err(|e| anyhow!("{e:#}"))?;
+    let mp = MultiProgress::with_draw_target(ProgressDrawTarget::stderr());
     let style = ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} {msg}")
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> ");
@@ -608,7 +744,6 @@ pub fn run(
         b.set_prefix(prefix);
         b
     };
-    let run_seed = |r: usize| seed.wrapping_mul(1000).wrapping_add(r as u64);
     // Each run index explores once; its learners of every feature kind go on from there.
     let run_ids: Vec<usize> = (0..runs).collect();
     let explored = par_map(
@@ -617,14 +752,7 @@ pub fn run(
         |r| format!("exploration of run {r}"),
         |&r| {
             let b = bar(format!("explore run {r}"));
-            explore(
-                task,
-                &servo_params,
-                overrides.as_deref(),
-                kinds[0],
-                run_seed(r),
-                &b,
-            )
+            explore(&setup, r, kinds[0], &b)
         },
     )?;
     let mut learners = Vec::new();
@@ -639,7 +767,7 @@ pub fn run(
         |(k, r)| format!("{k:?} run {r}"),
         |&(k, r)| {
             let b = bar(format!("{} run {r}", kind_name(k)));
-            learn(task, &servo_params, explored[r].clone(), k, r, trials, &b)
+            learn(&setup, &explored[r], k, r, &b)
         },
     )?;
     write_outputs(task, &results, trials, &out, t0.elapsed().as_secs_f64())

@@ -1,0 +1,501 @@
+//! [`LearnerNode`]: the learner as a node of the group.
+//!
+//! It answers each section sample with a policy command and its statistics; at a trial's end
+//! it also asks the sim for a reset, seeded from the group seed and the reset's number
+//! ([`reset_seed`]), and checkpoints atomically. Sections of a trial it asked to end that are
+//! still in flight are skipped. After `trials` learning trials it is done.
+//!
+//! Its run files (with a run folder): `sections.csv` (one row per section answered),
+//! `learning_curve.csv` (one row per learning trial), `learner.ckpt.json` and, at the end,
+//! `predictability.json`.
+
+use crate::learner::{Decision, Predictability};
+use crate::{FeatureKind, LearnTask, Learner, LearnerConfig};
+use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
+use cb_runtime::seed::{self, Stream};
+use cb_shm_types::{
+    section_end, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl,
+    MAX_FEATURE_DIM, STATE_DIM,
+};
+use std::any::Any;
+use std::path::{Path, PathBuf};
+
+/// Columns of `sections.csv`: one row per section the learner answered. `trial` counts from 0
+/// (the exploration phase holds trial 0's row numbers too), `psi_roll_deg` is ψ_roll at the
+/// section, `u_deg` the amplitude chosen for the next step, `feature*` the learner's input
+/// (NaN while exploring or beyond the feature dimension), `fallen` how the trial stands
+/// (`cb_shm_types::section_end`).
+pub const SECTIONS_HEADER: &str = "trial,phase,section_index,tick,time_s,psi_roll_deg,psi_pitch_rate,u_deg,reward,value,feature0,feature1,feature2,fallen";
+
+/// Standard deviation of the joint offsets of each reset, rad (chosen here: small against
+/// the gait's 5° amplitudes, large enough that no two trials start alike).
+pub const RESET_PERTURBATION: f64 = 0.01;
+
+/// Queue length of the section input, samples (chosen here).
+pub const SECTION_DEPTH: usize = 256;
+
+/// The seed of the sim's `n`-th reset (n from 1) in the group seeded `group`: what the learner
+/// sends with each reset it asks for.
+pub fn reset_seed(group: u64, n: u64) -> u32 {
+    seed::derive_u32(group, Stream::SimReset, n)
+}
+
+/// The policy command that sets `task`'s amplitude to `u_deg` (degrees) from the section
+/// `section` on.
+pub fn policy_command(task: LearnTask, u_deg: f64, section: u64) -> PolicyCommand {
+    let mut c = PolicyCommand::default();
+    c.section_index = section;
+    match task {
+        LearnTask::Stepping => c.a_step = u_deg.to_radians(),
+        LearnTask::Walking => c.a_walk = u_deg.to_radians(),
+    }
+    c
+}
+
+/// The learner's command line (`cb-learner`, and a launch file's `args` for it in one process).
+#[derive(Debug, Clone, clap::Args)]
+pub struct LearnerArgs {
+    /// `stepping` or `walking`.
+    #[arg(long, default_value = "stepping")]
+    pub task: String,
+    /// `kdr` or `random`.
+    #[arg(long, default_value = "kdr")]
+    pub features: String,
+    /// Seed of this learner's streams [default: the group seed, `cb launch --seed`].
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Checkpoint file (default: $CB_OUT/learner.ckpt.json, or none).
+    #[arg(long)]
+    pub checkpoint: Option<PathBuf>,
+    /// Stop after this many learning trials (0: run until stopped; `cb launch --trials`
+    /// overrides it).
+    #[arg(long, default_value_t = 0)]
+    pub trials: u64,
+    /// Reset perturbation, rad (standard deviation of the joint offsets).
+    #[arg(long, default_value_t = RESET_PERTURBATION)]
+    pub perturbation: f64,
+    /// Exploration samples before the feature is fitted (the paper's 200).
+    #[arg(long, default_value_t = 200)]
+    pub explore: usize,
+    /// Learner settings to put over the task's defaults (TOML, any subset of
+    /// `LearnerConfig`, as `cb experiment --learner`); ignored when resuming a checkpoint,
+    /// which carries its own.
+    #[arg(long)]
+    pub settings: Option<PathBuf>,
+}
+
+/// Errors of the learner's arguments.
+#[derive(Debug, thiserror::Error)]
+pub enum LearnerArgsError {
+    /// A value names nothing.
+    #[error("{0}")]
+    Value(String),
+    /// The settings file is bad.
+    #[error("learner settings {path}: {source}")]
+    Settings {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        source: crate::learner::LearnerError,
+    },
+    /// The checkpoint is unreadable.
+    #[error(transparent)]
+    Checkpoint(crate::learner::LearnerError),
+}
+
+impl LearnerArgs {
+    /// The task.
+    pub fn task(&self) -> Result<LearnTask, LearnerArgsError> {
+        match self.task.as_str() {
+            "stepping" => Ok(LearnTask::Stepping),
+            "walking" => Ok(LearnTask::Walking),
+            t => Err(LearnerArgsError::Value(format!(
+                "--task {t}: `stepping` or `walking`"
+            ))),
+        }
+    }
+
+    /// The feature kind.
+    pub fn features(&self) -> Result<FeatureKind, LearnerArgsError> {
+        match self.features.as_str() {
+            "kdr" => Ok(FeatureKind::Kdr),
+            "random" => Ok(FeatureKind::Random),
+            f => Err(LearnerArgsError::Value(format!(
+                "--features {f}: `kdr` or `random`"
+            ))),
+        }
+    }
+
+    /// The learner's configuration for the group seeded `group_seed`, with the settings
+    /// text `settings` (the file's, read by the caller) over the task's defaults.
+    pub fn config(
+        &self,
+        group_seed: u64,
+        settings: Option<&str>,
+    ) -> Result<LearnerConfig, LearnerArgsError> {
+        let seed = self.seed.unwrap_or(group_seed);
+        let mut cfg = LearnerConfig::new(
+            self.task()?,
+            self.features()?,
+            seed::derive(seed, Stream::Learner, 0),
+        );
+        cfg.n_explore = self.explore;
+        let path = self
+            .settings
+            .as_ref()
+            .map_or_else(|| "(given)".to_string(), |p| p.display().to_string());
+        if let Some(txt) = settings {
+            cfg = cfg
+                .with_overrides(txt)
+                .map_err(|source| LearnerArgsError::Settings {
+                    path: path.clone(),
+                    source,
+                })?;
+        }
+        cfg.validate()
+            .map_err(|source| LearnerArgsError::Settings { path, source })?;
+        Ok(cfg)
+    }
+}
+
+/// What a learner node is told beyond its [`LearnerConfig`].
+#[derive(Debug, Clone)]
+pub struct LearnerRun {
+    /// The group seed (resets derive their seeds from it).
+    pub group_seed: u64,
+    /// Learning trials before it is done (0: never).
+    pub trials: u64,
+    /// Reset perturbation, rad.
+    pub perturbation: f64,
+    /// Run folder for its files (see the module docs), if any.
+    pub out: Option<PathBuf>,
+    /// Checkpoint file, if any.
+    pub checkpoint: Option<PathBuf>,
+    /// Print a line per trial (and the exploration's progress) on stdout.
+    pub verbose: bool,
+}
+
+/// The learner as a node (see the module docs).
+#[derive(Debug, Clone)]
+pub struct LearnerNode {
+    learner: Learner,
+    run: LearnerRun,
+    /// After a reset request: the reset count of the trial it ended (its late sections are
+    /// skipped).
+    stale_reset: Option<u32>,
+    /// `sections.csv` rows not yet written (written at each trial's end and at the finish).
+    pending_rows: String,
+    /// `sections.csv` must be started anew (with its header) at the next write.
+    fresh_file: bool,
+    /// Mean commanded amplitude of each finished learning trial, degrees.
+    mean_u: Vec<f64>,
+    /// σ at the end of each finished learning trial, degrees.
+    sigma: Vec<f64>,
+    u_sum: f64,
+    u_n: usize,
+    resumed_at: Option<u64>,
+    predictability: Option<Predictability>,
+    stalls: u64,
+}
+
+impl LearnerNode {
+    /// A node around `learner`; resumed from the checkpoint of `run` where one exists.
+    pub fn new(learner: Learner, run: LearnerRun) -> Result<Self, LearnerArgsError> {
+        let (learner, resumed_at) = match &run.checkpoint {
+            Some(p) if p.is_file() => {
+                let l = Learner::load(p).map_err(LearnerArgsError::Checkpoint)?;
+                let t = l.trial;
+                (l, Some(t))
+            }
+            _ => (learner, None),
+        };
+        let resumed = resumed_at.is_some_and(|t| t > 0)
+            && run
+                .out
+                .as_ref()
+                .is_some_and(|o| o.join("sections.csv").is_file());
+        Ok(Self {
+            learner,
+            run,
+            stale_reset: None,
+            pending_rows: String::new(),
+            fresh_file: !resumed,
+            mean_u: Vec::new(),
+            sigma: Vec::new(),
+            u_sum: 0.0,
+            u_n: 0,
+            resumed_at,
+            predictability: None,
+            stalls: 0,
+        })
+    }
+
+    /// A node from a member's arguments, in the group seeded `group_seed`, with `trials`
+    /// over the arguments' own and the run folder `out`.
+    pub fn from_args(
+        args: &LearnerArgs,
+        group_seed: u64,
+        trials: Option<u64>,
+        out: Option<&Path>,
+    ) -> Result<Self, LearnerArgsError> {
+        let settings = match &args.settings {
+            Some(p) => Some(std::fs::read_to_string(p).map_err(|e| {
+                LearnerArgsError::Value(format!("learner settings {}: {e}", p.display()))
+            })?),
+            None => None,
+        };
+        let cfg = args.config(group_seed, settings.as_deref())?;
+        let run = LearnerRun {
+            group_seed,
+            trials: trials.unwrap_or(args.trials),
+            perturbation: args.perturbation,
+            out: out.map(Path::to_path_buf),
+            checkpoint: args
+                .checkpoint
+                .clone()
+                .or_else(|| out.map(|o| o.join("learner.ckpt.json"))),
+            verbose: true,
+        };
+        Self::new(Learner::new(cfg), run)
+    }
+
+    /// Whether it prints a line per trial on stdout.
+    pub fn set_verbose(&mut self, verbose: bool) {
+        self.run.verbose = verbose;
+    }
+
+    /// The learner.
+    pub fn learner(&self) -> &Learner {
+        &self.learner
+    }
+
+    /// The trial it resumed at from a checkpoint, if it did.
+    pub fn resumed_at(&self) -> Option<u64> {
+        self.resumed_at
+    }
+
+    /// Mean commanded amplitude of each finished learning trial, degrees.
+    pub fn mean_u(&self) -> &[f64] {
+        &self.mean_u
+    }
+
+    /// σ at the end of each finished learning trial, degrees.
+    pub fn sigma(&self) -> &[f64] {
+        &self.sigma
+    }
+
+    /// Trials ended because the gait stalled ([`section_end::STALLED`]).
+    pub fn stalls(&self) -> u64 {
+        self.stalls
+    }
+
+    /// The predictability computed at the finish (with a fitted projection).
+    pub fn predictability(&self) -> Option<Predictability> {
+        self.predictability
+    }
+
+    /// Puts the learner on another kind of feature at its learning start
+    /// ([`Learner::switch_features`]), its files in `out` from here on.
+    pub fn switch_features(
+        &mut self,
+        features: FeatureKind,
+        out: Option<PathBuf>,
+    ) -> Result<(), NodeError> {
+        self.learner
+            .switch_features(features)
+            .map_err(NodeError::other)?;
+        self.run.checkpoint = out.as_ref().map(|o| o.join("learner.ckpt.json"));
+        self.run.out = out;
+        Ok(())
+    }
+
+    fn row(&mut self, s: &SectionSample, d: &Decision) {
+        use std::fmt::Write;
+        let f = |k: usize| d.feature.get(k).copied().unwrap_or(f64::NAN);
+        let _ = writeln!(
+            self.pending_rows,
+            "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.8},{:.8},{:.8},{:.8},{:.8},{}",
+            self.learner.trial,
+            if d.exploring { "explore" } else { "learn" },
+            s.section_index,
+            s.header.tick,
+            s.time_s,
+            s.psi_roll.to_degrees(),
+            s.psi_pitch_rate,
+            d.u_deg,
+            d.reward,
+            d.value,
+            f(0),
+            f(1),
+            f(2),
+            s.fallen
+        );
+    }
+
+    /// Writes the pending `sections.csv` rows and the learning curve.
+    fn write_files(&mut self) -> Result<(), NodeError> {
+        let Some(dir) = &self.run.out else {
+            self.pending_rows.clear();
+            return Ok(());
+        };
+        let io = |what: &str, e: std::io::Error| NodeError::Node(format!("writing {what}: {e}"));
+        std::fs::create_dir_all(dir).map_err(|e| io("the run folder", e))?;
+        let p = dir.join("sections.csv");
+        let mut f = std::fs::OpenOptions::new()
+            .create(true)
+            .append(!self.fresh_file)
+            .write(true)
+            .truncate(self.fresh_file)
+            .open(&p)
+            .map_err(|e| io("sections.csv", e))?;
+        use std::io::Write;
+        if self.fresh_file {
+            writeln!(f, "{SECTIONS_HEADER}").map_err(|e| io("sections.csv", e))?;
+            self.fresh_file = false;
+        }
+        f.write_all(self.pending_rows.as_bytes())
+            .map_err(|e| io("sections.csv", e))?;
+        self.pending_rows.clear();
+        let mut csv = String::from("trial,return\n");
+        for (k, r) in self.learner.returns.iter().enumerate() {
+            csv.push_str(&format!("{},{r}\n", k + 1));
+        }
+        std::fs::write(dir.join("learning_curve.csv"), csv).map_err(|e| io("learning_curve.csv", e))
+    }
+
+    fn stats(&self, d: &Decision) -> LearnerStats {
+        let l = &self.learner;
+        let mut st = LearnerStats::default();
+        st.trial = l.trial;
+        st.section_in_trial = l.section_in_trial as u64;
+        st.reward = d.reward;
+        st.trial_return = l.trial_return;
+        st.td_error = d.td_error;
+        st.value = d.value;
+        for (k, f) in d.feature.iter().take(MAX_FEATURE_DIM).enumerate() {
+            st.feature[k] = *f;
+        }
+        st.sigma = d.sigma.to_radians();
+        st.feature_dim = l.cfg.dim() as u32;
+        st.phase = u32::from(!d.exploring);
+        if let Some(p) = &l.projection {
+            let n = (p.dim * STATE_DIM).min(st.projection.len());
+            st.projection[..n].copy_from_slice(&p.b[..n]);
+        }
+        st
+    }
+}
+
+impl Node for LearnerNode {
+    fn ports(&self) -> Ports {
+        Ports::new()
+            .input::<SectionSample>(SECTION_DEPTH)
+            .output::<PolicyCommand>()
+            .output::<LearnerStats>()
+            .output::<SimControl>()
+    }
+
+    fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        let Some(s) = bus.receive::<SectionSample>()? else {
+            return Ok(Activity::Idle);
+        };
+        if self.stale_reset == Some(s.reset_count) {
+            return Ok(Activity::Active);
+        }
+        self.stale_reset = None;
+        self.stalls += u64::from(s.fallen == section_end::STALLED);
+        let l = &self.learner;
+        if self.run.verbose
+            && l.explored.len().is_multiple_of(50)
+            && l.ac.is_none()
+            && s.section_index == 0
+        {
+            println!(
+                "[learner] exploring: {}/{} samples",
+                l.explored.len(),
+                l.cfg.n_explore
+            );
+        }
+        let d = self.learner.on_section(&s).map_err(NodeError::other)?;
+        self.row(&s, &d);
+        let tick = s.header.tick;
+        if d.reset {
+            let mut c = SimControl::default();
+            c.command = sim_command::RESET;
+            // The reset count after this one: the sim counts its resets from 1.
+            c.seed = reset_seed(self.run.group_seed, u64::from(s.reset_count) + 1);
+            c.perturbation = self.run.perturbation;
+            // Before the policy command: the servo's answer (and so the sim's next step)
+            // waits for the policy command, by which time the reset is there.
+            bus.publish(c, tick)?;
+            self.stale_reset = Some(s.reset_count);
+        }
+        let mut cmd = policy_command(self.learner.cfg.task, d.u_deg, s.section_index);
+        cmd.request_reset = u32::from(d.reset);
+        bus.publish(cmd, tick)?;
+        bus.publish(self.stats(&d), tick)?;
+        if !d.exploring && !d.reset {
+            self.u_sum += d.u_deg;
+            self.u_n += 1;
+        }
+        if let Some(ret) = d.trial_return {
+            self.mean_u.push(self.u_sum / self.u_n.max(1) as f64);
+            self.sigma.push(d.sigma);
+            (self.u_sum, self.u_n) = (0.0, 0);
+            self.write_files()?;
+            if self.run.verbose {
+                println!(
+                    "[learner] trial {:4}  return {:+.5}  sigma {:.2} deg",
+                    self.learner.trial, ret, d.sigma
+                );
+            }
+            if let Some(p) = &self.run.checkpoint {
+                self.learner.save(p).map_err(NodeError::other)?;
+            }
+            if self.run.trials > 0 && self.learner.trial >= self.run.trials {
+                return Ok(Activity::Done);
+            }
+        }
+        Ok(Activity::Active)
+    }
+
+    fn progress(&self) -> u64 {
+        self.learner.trial
+    }
+
+    fn finish(&mut self) -> Result<Option<String>, NodeError> {
+        self.write_files()?;
+        // After the run, off every loop's path: how predictable the next target was from
+        // the exploration data, and from what (docs/LEARNING.md).
+        let Some(out) = self.run.out.clone() else {
+            return Ok(None);
+        };
+        if self.learner.projection.is_none() {
+            return Ok(None);
+        }
+        match self.learner.predictability() {
+            Ok(p) => {
+                self.predictability = Some(p);
+                let txt = serde_json::to_string_pretty(&p).map_err(NodeError::other)?;
+                std::fs::write(out.join("predictability.json"), txt)
+                    .map_err(|e| NodeError::Node(format!("writing predictability.json: {e}")))?;
+                Ok(Some(format!(
+                    "CV R² of the next target from u: {:.2}; u + feature: {:.2}; u + psi_roll: {:.2}; u + state: {:.2}",
+                    p.u, p.u_feature, p.u_psi_roll, p.u_state
+                )))
+            }
+            Err(e) => Ok(Some(format!("predictability not computed: {e}"))),
+        }
+    }
+
+    fn fork(&self) -> Option<Box<dyn Node>> {
+        Some(Box::new(self.clone()))
+    }
+
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
+}

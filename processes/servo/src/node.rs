@@ -1,0 +1,293 @@
+//! [`ServoNode`]: the servo as a node of the group.
+//!
+//! * lockstep: steps on each sensor state and answers it with a joint command. At a Poincaré
+//!   section it publishes the section sample and holds the command until the learner (when
+//!   one publishes policy commands) has answered that section, at most [`LEARNER_WAIT_NS`]:
+//!   the amplitude and any reset land on the same tick in every run. A learner that did not
+//!   answer is not waited for again until it speaks.
+//! * realtime: follows the sim's phase (the runner wakes it `lead_us` before the sim's
+//!   expected publication and waits up to [`SENSOR_WAIT_NS`] for that state), steps at once
+//!   and never waits for the learner: it applies the newest policy command it holds.
+//!
+//! Every tick it also publishes the oscillator state.
+
+use crate::{Servo, ServoOutput, ServoParams};
+use cb_runtime::node::{Activity, Bus, Follow, Node, NodeError, Ports, StepContext, Timing};
+use cb_runtime::Mode;
+use cb_shm_types::{
+    member_state, JointCommand, OscillatorState, PolicyCommand, SectionSample, SensorState,
+};
+use std::any::Any;
+use std::path::PathBuf;
+
+/// Realtime: longest wait for the sensor state of a period, ns (chosen here: past it the servo
+/// steps on stale data and counts a timeout; five in a row enter safe mode).
+pub const SENSOR_WAIT_NS: u64 = 400_000;
+
+/// Lockstep: longest wait for the learner's answer to a section, ns of wall time (chosen here:
+/// well above its KDR fit, ~1–2 s, the slowest answer it gives).
+pub const LEARNER_WAIT_NS: u64 = 10_000_000_000;
+
+/// Realtime: largest phase correction per cycle, ns (chosen here: follows the sim's phase
+/// within a few ms after a start or a hiccup, and ignores a single late publication).
+pub const PHASE_STEP_NS: u64 = 20_000;
+
+/// Queue length of the sensor input, samples (chosen here).
+pub const SENSOR_DEPTH: usize = 64;
+/// Queue length of the policy input, samples (chosen here).
+pub const POLICY_DEPTH: usize = 16;
+
+/// The servo's command line (`cb-servo`, and a launch file's `args` for it in one process).
+#[derive(Debug, Clone, clap::Args)]
+pub struct ServoArgs {
+    /// Parameter file (TOML, see assets/params/).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Built-in defaults when no file is given: `stepping` or `walking`.
+    #[arg(long, default_value = "stepping")]
+    pub task: String,
+    /// Realtime: wake this long before the sim's expected publication and wait for it, µs.
+    #[arg(long, default_value_t = 30)]
+    pub lead_us: u64,
+}
+
+/// Errors of the servo's arguments.
+#[derive(Debug, thiserror::Error)]
+pub enum ServoArgsError {
+    /// The parameter file is bad.
+    #[error(transparent)]
+    Params(#[from] crate::params::ParamsError),
+    /// `--task` names no task.
+    #[error("--task {0}: expected `stepping` or `walking`")]
+    Task(String),
+}
+
+impl ServoArgs {
+    /// The parameters these arguments name.
+    pub fn params(&self) -> Result<ServoParams, ServoArgsError> {
+        match &self.params {
+            Some(p) => Ok(ServoParams::load(p)?),
+            None => match self.task.as_str() {
+                "stepping" => Ok(ServoParams::stepping()),
+                "walking" => Ok(ServoParams::walking()),
+                t => Err(ServoArgsError::Task(t.into())),
+            },
+        }
+    }
+}
+
+/// The servo as a node (see the module docs).
+#[derive(Debug, Clone)]
+pub struct ServoNode {
+    servo: Servo,
+    lead_ns: u64,
+    /// Steps taken.
+    ticks: u64,
+    // Lockstep.
+    /// The last answer: (tick, output), re-sent when the sim says its tick again.
+    last: Option<(u64, ServoOutput)>,
+    /// A command held for the learner's answer to the section of its tick.
+    held: Option<(u64, JointCommand)>,
+    /// The learner did not answer a section: sections no longer wait.
+    learner_silent: bool,
+    notice: Option<String>,
+    // Realtime.
+    /// The state the runner's wait took, for the next step.
+    fresh: Option<SensorState>,
+    last_tick: u64,
+    timeouts: u64,
+    out_of_order: u64,
+}
+
+impl ServoNode {
+    /// A node around a servo with `params`, waking `lead_us` before the sim's publication
+    /// in realtime.
+    pub fn new(params: ServoParams, lead_us: u64) -> Self {
+        Self {
+            servo: Servo::new(params),
+            lead_ns: lead_us * 1000,
+            ticks: 0,
+            last: None,
+            held: None,
+            learner_silent: false,
+            notice: None,
+            fresh: None,
+            last_tick: 0,
+            timeouts: 0,
+            out_of_order: 0,
+        }
+    }
+
+    /// The servo core.
+    pub fn servo(&self) -> &Servo {
+        &self.servo
+    }
+
+    /// The servo core, mutable.
+    pub fn servo_mut(&mut self) -> &mut Servo {
+        &mut self.servo
+    }
+
+    fn publish(bus: &mut dyn Bus, out: &ServoOutput, tick: u64) -> Result<(), NodeError> {
+        bus.publish(out.command, tick)?;
+        bus.publish(out.oscillator, tick)?;
+        if let Some(sec) = out.section {
+            bus.publish(sec, tick)?;
+        }
+        Ok(())
+    }
+
+    fn lockstep(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        if let Some((tick, cmd)) = self.held {
+            while let Some(p) = bus.receive::<PolicyCommand>()? {
+                let answers = p.header.tick == tick;
+                self.servo.set_policy(p);
+                if answers {
+                    self.held = None;
+                    bus.publish(cmd, tick)?;
+                    return Ok(Activity::Active);
+                }
+            }
+            // The learner is gone (its ports were cleaned up), or silent too long.
+            let gone = bus.publishers::<PolicyCommand>() == 0;
+            if gone || cx.idle_ns > LEARNER_WAIT_NS {
+                self.learner_silent = true;
+                self.held = None;
+                self.notice = Some(format!(
+                    "no answer from the learner to the section at tick {tick} within {:.1} s: not waiting for it again until it speaks",
+                    cx.idle_ns as f64 / 1e9
+                ));
+                bus.publish(cmd, tick)?;
+                return Ok(Activity::Active);
+            }
+            return Ok(Activity::Idle);
+        }
+        let Some(s) = bus.receive::<SensorState>()? else {
+            return Ok(Activity::Idle);
+        };
+        let tick = s.header.tick;
+        // The sim re-sends a tick it got no answer for: answer it again, unchanged.
+        if let Some((t, out)) = &self.last {
+            if *t == tick {
+                bus.publish(out.command, *t)?;
+                return Ok(Activity::Active);
+            }
+        }
+        if let Some(p) = bus.latest::<PolicyCommand>()? {
+            self.servo.set_policy(p);
+            self.learner_silent = false;
+        }
+        let out = self.servo.step(Some(&s));
+        match out.section {
+            // A section holds the tick until the learner has answered, so its amplitude (and
+            // a reset it asks for) lands on the same tick in every run: group runs are
+            // reproducible.
+            Some(sec) if !self.learner_silent && bus.publishers::<PolicyCommand>() > 0 => {
+                bus.publish(out.oscillator, tick)?;
+                bus.publish(sec, tick)?;
+                self.held = Some((tick, out.command));
+            }
+            _ => Self::publish(bus, &out, tick)?,
+        }
+        self.last = Some((tick, out));
+        self.ticks += 1;
+        Ok(Activity::Active)
+    }
+
+    fn realtime(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        let got = self.fresh.take();
+        if got.is_none() {
+            self.timeouts += 1;
+        }
+        if let Some(p) = bus.latest::<PolicyCommand>()? {
+            self.servo.set_policy(p);
+        }
+        let out = self.servo.step(got.as_ref());
+        // A command answers the newest state the servo has seen (on a timeout: the last one).
+        let tick = got.map_or(self.last_tick, |s| s.header.tick);
+        Self::publish(bus, &out, tick)?;
+        self.ticks += 1 + cx.skipped;
+        Ok(Activity::Active)
+    }
+}
+
+impl Node for ServoNode {
+    fn ports(&self) -> Ports {
+        Ports::new()
+            .input::<SensorState>(SENSOR_DEPTH)
+            .input::<PolicyCommand>(POLICY_DEPTH)
+            .output::<JointCommand>()
+            .output::<OscillatorState>()
+            .output::<SectionSample>()
+    }
+
+    fn step(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        match cx.mode {
+            Mode::Lockstep => self.lockstep(cx, bus),
+            Mode::Realtime => self.realtime(cx, bus),
+        }
+    }
+
+    fn timing(&self) -> Timing {
+        Timing::Periodic {
+            period_ns: (self.servo.params().dt * 1e9).round() as u64,
+            follow: Some(Follow {
+                lead_ns: self.lead_ns,
+                wait_ns: SENSOR_WAIT_NS,
+                phase_step_ns: PHASE_STEP_NS,
+                histogram: "sensor_ipc",
+            }),
+            answer: None,
+        }
+    }
+
+    fn poll_trigger(&mut self, bus: &mut dyn Bus) -> Option<u64> {
+        let mut newest: Option<SensorState> = None;
+        while let Ok(Some(s)) = bus.receive::<SensorState>() {
+            if self.last_tick != 0 && s.header.tick <= self.last_tick {
+                self.out_of_order += u64::from(s.header.tick < self.last_tick);
+                continue;
+            }
+            newest = Some(s);
+        }
+        let s = newest?;
+        self.last_tick = s.header.tick;
+        self.fresh = Some(s);
+        Some(s.header.stamp_ns)
+    }
+
+    fn health(&self) -> u32 {
+        if self.servo.safe_mode() {
+            member_state::SAFE
+        } else {
+            member_state::RUNNING
+        }
+    }
+
+    fn progress(&self) -> u64 {
+        self.ticks
+    }
+
+    fn take_notice(&mut self) -> Option<String> {
+        self.notice.take()
+    }
+
+    fn counters(&self, bus: &dyn Bus) -> Vec<(&'static str, u64)> {
+        vec![
+            ("sensor_timeouts", self.timeouts),
+            ("out_of_order_sensor", self.out_of_order),
+            ("missed_sensor", bus.missed::<SensorState>()),
+        ]
+    }
+
+    fn fork(&self) -> Option<Box<dyn Node>> {
+        Some(Box::new(self.clone()))
+    }
+
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
+}

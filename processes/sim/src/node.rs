@@ -1,0 +1,337 @@
+//! [`SimNode`]: the simulated robot as a node of the group, and its clock master.
+//!
+//! * lockstep: publishes the state of tick k, waits for the joint command of tick k, steps,
+//!   publishes tick k+1. Without a command it re-publishes the current state every
+//!   [`RESEND_NS`] (time stands still) and, past [`CONNECT_AFTER_NS`], hands late subscribers
+//!   the topic's history.
+//! * realtime: each 1 ms period applies the newest command and steps. When no command came
+//!   for [`HOLD_AFTER_TICKS`], the robot is held passively ([`Actuation`]). After each step
+//!   the runner waits up to [`CMD_WAIT_NS`] for that tick's command: its arrival is the
+//!   tick-to-command latency.
+//!
+//! Both modes honour the `estop` topic as the hardware bridge does (latched until released:
+//! damping only, the state flagged `ESTOP`), and `sim_control` resets replace the next step.
+
+use crate::args::{CMD_WAIT_NS, HOLD_AFTER_TICKS, RESEND_NS};
+use crate::world::Sim;
+use cb_runtime::node::{
+    Activity, Answer, Answered, Bus, Node, NodeError, Ports, StepContext, Timing,
+};
+use cb_runtime::Mode;
+use cb_shm_types::{
+    estop_command, sensor_flags, EStop, JointCommand, SensorState, SimControl, N_JOINTS,
+};
+use std::any::Any;
+
+/// Damping while the e-stop is engaged, N·m·s/rad (the bridge's default, the servo's
+/// safe-mode `kd_safe`).
+pub const ESTOP_KD: f64 = 20.0;
+
+/// Lockstep: after this long without the command, hand the state to newly connected
+/// subscribers (topic history), ns (chosen here: beyond the ~2 µs hand-over and the servo's
+/// compute, so the fast path never pays for it).
+pub const CONNECT_AFTER_NS: u64 = 1_000_000;
+
+/// Queue length of the sim's inputs, samples (chosen here: a few ms of commands).
+pub const INPUT_DEPTH: usize = 64;
+
+/// Realtime: the torque the robot gets from the commands it has (or has not) received — the
+/// one e-stop and hold policy of a robot source (`cb-sim`, `cb-robot-emu`).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Actuation {
+    /// E-stop engaged (latched until released).
+    pub estop: bool,
+    /// The newest command's torques, N·m.
+    pub torque: [f64; N_JOINTS],
+    /// A command has come since the start.
+    pub have_cmd: bool,
+    /// The tick at which the newest command came.
+    pub last_cmd_tick: u64,
+}
+
+impl Actuation {
+    /// Takes a command's torques at `tick`.
+    pub fn command(&mut self, torque: [f64; N_JOINTS], tick: u64) {
+        self.torque = torque;
+        self.last_cmd_tick = tick;
+        self.have_cmd = true;
+    }
+
+    /// Applies an e-stop request.
+    pub fn estop_request(&mut self, e: &EStop) {
+        self.estop = e.engage == estop_command::ENGAGE;
+    }
+
+    /// The torque for the step at `tick` from `state`: damping under the e-stop; the newest
+    /// command while it is at most [`HOLD_AFTER_TICKS`] old; else the passive hold.
+    pub fn torque(&self, sim: &Sim, state: &SensorState, tick: u64) -> [f64; N_JOINTS] {
+        if self.estop {
+            Sim::damping_torque(state, ESTOP_KD)
+        } else if self.have_cmd && tick.saturating_sub(self.last_cmd_tick) <= HOLD_AFTER_TICKS {
+            self.torque
+        } else {
+            sim.hold_torque(state)
+        }
+    }
+
+    /// The state as published: flagged while the e-stop is engaged.
+    pub fn flagged(&self, s: SensorState) -> SensorState {
+        let mut out = s;
+        if self.estop {
+            out.flags |= sensor_flags::ESTOP;
+        }
+        out
+    }
+}
+
+/// The simulated robot as a node (see the module docs).
+pub struct SimNode {
+    sim: Sim,
+    state: SensorState,
+    /// Ticks stepped in this run, across resets (every stream stays monotonic).
+    ticks: u64,
+    total_ticks: u64,
+    act: Actuation,
+    started: bool,
+    // Realtime: the answer the runner waits for.
+    awaiting: bool,
+    sent_ns: u64,
+    last_seen_cmd_tick: u64,
+    late: u64,
+    waits: u64,
+    out_of_order: u64,
+}
+
+impl SimNode {
+    /// A node around `sim`, stopping after `duration_s` of robot time (`None`: when stopped).
+    pub fn new(sim: Sim, duration_s: Option<f64>) -> Self {
+        let total_ticks = duration_s.map_or(u64::MAX, |d| (d / sim.config().dt).round() as u64);
+        Self {
+            state: sim.state(),
+            sim,
+            ticks: 0,
+            total_ticks,
+            act: Actuation::default(),
+            started: false,
+            awaiting: false,
+            sent_ns: 0,
+            last_seen_cmd_tick: 0,
+            late: 0,
+            waits: 0,
+            out_of_order: 0,
+        }
+    }
+
+    /// The simulation.
+    pub fn sim(&self) -> &Sim {
+        &self.sim
+    }
+
+    /// The latest state.
+    pub fn state(&self) -> &SensorState {
+        &self.state
+    }
+
+    /// Ticks stepped in this run.
+    pub fn ticks(&self) -> u64 {
+        self.ticks
+    }
+
+    /// Drains the e-stop and control topics; a reset's state replaces `state`. True when a
+    /// reset happened.
+    fn take_requests(&mut self, bus: &mut dyn Bus) -> Result<bool, NodeError> {
+        while let Some(e) = bus.receive::<EStop>()? {
+            self.act.estop_request(&e);
+        }
+        let mut reset = false;
+        while let Some(c) = bus.receive::<SimControl>()? {
+            if let Some(s) = self.sim.apply_control(&c).map_err(NodeError::other)? {
+                self.state = s;
+                reset = true;
+            }
+        }
+        Ok(reset)
+    }
+
+    fn lockstep(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        if !self.started {
+            self.started = true;
+            bus.publish(self.act.flagged(self.state), self.ticks)?;
+            return Ok(Activity::Active);
+        }
+        if self.ticks >= self.total_ticks {
+            return Ok(Activity::Done);
+        }
+        let mut cmd = None;
+        while let Some(c) = bus.receive::<JointCommand>()? {
+            if c.header.tick == self.ticks {
+                cmd = Some(c);
+                break;
+            }
+        }
+        match cmd {
+            Some(c) => {
+                // The e-stop first, then a reset (it replaces the step), else the command.
+                if !self.take_requests(bus)? {
+                    let t = if self.act.estop {
+                        Sim::damping_torque(&self.state, ESTOP_KD)
+                    } else {
+                        c.torque
+                    };
+                    self.state = self.sim.step(&t);
+                }
+                self.ticks += 1;
+                bus.publish(self.act.flagged(self.state), self.ticks)?;
+                Ok(Activity::Active)
+            }
+            None if cx.idle_ns > RESEND_NS => {
+                // No servo: time stands still; keep the state visible.
+                self.take_requests(bus)?;
+                bus.publish(self.act.flagged(self.state), self.ticks)?;
+                Ok(Activity::Active)
+            }
+            None => {
+                if cx.idle_ns > CONNECT_AFTER_NS {
+                    // Past the fast hand-over: a servo that subscribed after this state was
+                    // sent gets it from the topic's history now.
+                    bus.refresh()?;
+                }
+                Ok(Activity::Idle)
+            }
+        }
+    }
+
+    fn realtime(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        if self.awaiting && self.act.have_cmd {
+            self.late += 1;
+        }
+        self.awaiting = false;
+        // A command that came after last period's wait window still applies now.
+        if let Some(c) = bus.latest::<JointCommand>()? {
+            if c.header.tick >= self.last_seen_cmd_tick {
+                self.act.command(c.torque, self.ticks);
+            }
+        }
+        if !self.take_requests(bus)? {
+            let t = self.act.torque(&self.sim, &self.state, self.ticks);
+            self.state = self.sim.step(&t);
+        }
+        self.ticks += 1 + cx.skipped;
+        self.sent_ns = bus.publish(self.act.flagged(self.state), self.ticks)?;
+        self.waits += u64::from(self.act.have_cmd);
+        self.awaiting = true;
+        Ok(if self.ticks >= self.total_ticks {
+            Activity::Done
+        } else {
+            Activity::Active
+        })
+    }
+}
+
+impl Node for SimNode {
+    fn ports(&self) -> Ports {
+        Ports::new()
+            .input::<JointCommand>(INPUT_DEPTH)
+            .input::<SimControl>(INPUT_DEPTH)
+            .input::<EStop>(INPUT_DEPTH)
+            .output::<SensorState>()
+    }
+
+    fn step(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        match cx.mode {
+            Mode::Lockstep => self.lockstep(cx, bus),
+            Mode::Realtime => self.realtime(cx, bus),
+        }
+    }
+
+    fn timing(&self) -> Timing {
+        Timing::Periodic {
+            period_ns: (self.sim.config().dt * 1e9).round() as u64,
+            follow: None,
+            answer: Some(Answer {
+                wait_ns: CMD_WAIT_NS,
+                histograms: ["tick_to_cmd", "command_ipc"],
+            }),
+        }
+    }
+
+    fn expects_answer(&self) -> bool {
+        // Until a servo has answered once, poll once instead of waiting.
+        self.awaiting && self.act.have_cmd
+    }
+
+    fn poll_answer(&mut self, bus: &mut dyn Bus) -> Option<Answered> {
+        match bus.receive::<JointCommand>() {
+            Ok(Some(c)) if c.header.tick == self.ticks => {
+                self.last_seen_cmd_tick = c.header.tick;
+                // Applied at the next step.
+                self.act.command(c.torque, self.ticks);
+                self.awaiting = false;
+                Some(Answered {
+                    sent_ns: self.sent_ns,
+                    answer_ns: c.header.stamp_ns,
+                })
+            }
+            Ok(Some(c)) => {
+                if c.header.tick < self.last_seen_cmd_tick {
+                    self.out_of_order += 1;
+                }
+                self.last_seen_cmd_tick = self.last_seen_cmd_tick.max(c.header.tick);
+                None
+            }
+            _ => None,
+        }
+    }
+
+    fn progress(&self) -> u64 {
+        self.ticks
+    }
+
+    fn counters(&self, bus: &dyn Bus) -> Vec<(&'static str, u64)> {
+        vec![
+            ("ticks", self.ticks),
+            ("late_commands", self.late),
+            ("command_waits", self.waits),
+            ("out_of_order_commands", self.out_of_order),
+            ("missed_commands", bus.missed::<JointCommand>()),
+        ]
+    }
+
+    fn paced(&self) -> bool {
+        true
+    }
+
+    fn finish(&mut self) -> Result<Option<String>, NodeError> {
+        Ok(Some(format!(
+            "{} ticks, robot time {:.3} s, {} commands rejected",
+            self.ticks,
+            self.state.time_s,
+            self.sim.rejected_commands()
+        )))
+    }
+
+    fn fork(&self) -> Option<Box<dyn Node>> {
+        let sim = self.sim.fork_for_reset().ok()?;
+        Some(Box::new(SimNode {
+            sim,
+            state: self.state,
+            ticks: self.ticks,
+            total_ticks: self.total_ticks,
+            act: self.act,
+            started: self.started,
+            awaiting: self.awaiting,
+            sent_ns: self.sent_ns,
+            last_seen_cmd_tick: self.last_seen_cmd_tick,
+            late: self.late,
+            waits: self.waits,
+            out_of_order: self.out_of_order,
+        }))
+    }
+
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
+}

@@ -1,0 +1,248 @@
+//! Which node each binary of a launch file stands for, and a launch file run in one process.
+//!
+//! A member's `args` are parsed exactly as its process parses them (the same `clap` structs),
+//! so a launch file means the same in one process as in many. Members that have no node here
+//! (the MCAP logger, the hardware bridge, the robot emulator) are refused, or left out with a
+//! note where the launch file marks them `optional`.
+
+use cb_learner::{LearnerArgs, LearnerNode};
+use cb_runtime::inprocess::{GroupError, InProcessGroup, RunEnd};
+use cb_runtime::launch::{LaunchError, LaunchFile, MemberSpec};
+use cb_runtime::monitor::RunMonitor;
+use cb_runtime::node::Node;
+use cb_servo::{ServoArgs, ServoNode};
+use cb_sim::{SimArgs, SimNode};
+use clap::Parser;
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Errors of an in-process group.
+#[derive(Debug, thiserror::Error)]
+pub enum MembersError {
+    /// The launch file is bad.
+    #[error(transparent)]
+    Launch(#[from] LaunchError),
+    /// A member's arguments are bad.
+    #[error("member `{member}`: {detail}")]
+    Args {
+        /// The member.
+        member: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// A member has no node that runs in one process.
+    #[error("member `{member}`: `{binary}` has no in-process node (in-process runs know cb-sim, cb-servo and cb-learner)")]
+    NoNode {
+        /// The member.
+        member: String,
+        /// Its binary.
+        binary: String,
+    },
+    /// The launch file's `after` keys form a cycle.
+    #[error("the members' `after` keys form a cycle")]
+    Cycle,
+    /// The group failed while it ran.
+    #[error(transparent)]
+    Group(#[from] GroupError),
+    /// A file of the run could not be written.
+    #[error("writing {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Why.
+        source: std::io::Error,
+    },
+}
+
+/// What every member of an in-process run is told (what `cb launch` passes a member process
+/// in its environment).
+#[derive(Debug, Clone, Default)]
+pub struct GroupRun {
+    /// The group seed ([`cb_runtime::seed`]); `None`: the default.
+    pub seed: Option<u64>,
+    /// Learning trials over the learner's own `--trials`.
+    pub trials: Option<u64>,
+    /// Run folder.
+    pub out: Option<PathBuf>,
+    /// Run length, s of robot time, over the file's.
+    pub duration_s: Option<f64>,
+    /// Members print their progress lines (the learner's trials).
+    pub verbose: bool,
+}
+
+impl GroupRun {
+    /// The group seed in force.
+    pub fn group_seed(&self) -> u64 {
+        self.seed.unwrap_or(cb_runtime::seed::DEFAULT_GROUP_SEED)
+    }
+}
+
+#[derive(Parser)]
+#[command(no_binary_name = true)]
+struct SimCli {
+    #[command(flatten)]
+    a: SimArgs,
+}
+
+#[derive(Parser)]
+#[command(no_binary_name = true)]
+struct ServoCli {
+    #[command(flatten)]
+    a: ServoArgs,
+}
+
+#[derive(Parser)]
+#[command(no_binary_name = true)]
+struct LearnerCli {
+    #[command(flatten)]
+    a: LearnerArgs,
+}
+
+/// The learner arguments of member `spec` (a `cb-learner`), parsed as the process parses them.
+pub fn learner_args(spec: &MemberSpec) -> Result<LearnerArgs, MembersError> {
+    Ok(LearnerCli::try_parse_from(&spec.args)
+        .map_err(|e| args_err(spec, e))?
+        .a)
+}
+
+/// The binary's file name, without a directory.
+fn binary_name(spec: &MemberSpec) -> &str {
+    Path::new(&spec.binary)
+        .file_name()
+        .and_then(|n| n.to_str())
+        .unwrap_or(&spec.binary)
+}
+
+fn args_err(spec: &MemberSpec, e: impl std::fmt::Display) -> MembersError {
+    MembersError::Args {
+        member: spec.name.0.clone(),
+        detail: e.to_string(),
+    }
+}
+
+/// The node that member `spec` stands for in a run described by `run` (duration: `duration_s`
+/// of robot time for a clock master). `None` for an optional member without a node.
+pub fn member_node(
+    spec: &MemberSpec,
+    run: &GroupRun,
+    duration_s: Option<f64>,
+) -> Result<Option<Box<dyn Node>>, MembersError> {
+    let node: Box<dyn Node> = match binary_name(spec) {
+        "cb-sim" => {
+            let a = SimCli::try_parse_from(&spec.args)
+                .map_err(|e| args_err(spec, e))?
+                .a;
+            let sim = a.build().map_err(|e| args_err(spec, e))?;
+            Box::new(SimNode::new(sim, duration_s))
+        }
+        "cb-servo" => {
+            let a = ServoCli::try_parse_from(&spec.args)
+                .map_err(|e| args_err(spec, e))?
+                .a;
+            let params = a.params().map_err(|e| args_err(spec, e))?;
+            Box::new(ServoNode::new(params, a.lead_us))
+        }
+        "cb-learner" => {
+            let a = LearnerCli::try_parse_from(&spec.args)
+                .map_err(|e| args_err(spec, e))?
+                .a;
+            let mut node =
+                LearnerNode::from_args(&a, run.group_seed(), run.trials, run.out.as_deref())
+                    .map_err(|e| args_err(spec, e))?;
+            node.set_verbose(run.verbose);
+            Box::new(node)
+        }
+        _ if spec.optional => return Ok(None),
+        b => {
+            return Err(MembersError::NoNode {
+                member: spec.name.0.clone(),
+                binary: b.into(),
+            })
+        }
+    };
+    Ok(Some(node))
+}
+
+/// The group of `launch` in one process, its members in start order (and a run monitor last,
+/// for the summary). Returns the group and the optional members left out.
+pub fn build_group(
+    launch: &LaunchFile,
+    run: &GroupRun,
+) -> Result<(InProcessGroup, Vec<String>), MembersError> {
+    let duration = run.duration_s.or(launch.duration_s);
+    let mut group = InProcessGroup::new();
+    let mut left_out = Vec::new();
+    for i in launch.start_order().ok_or(MembersError::Cycle)? {
+        let spec = &launch.members[i];
+        match member_node(spec, run, duration)? {
+            Some(node) => group.add(&spec.name.0, node, spec.clock_master)?,
+            None => left_out.push(spec.name.0.clone()),
+        }
+    }
+    group.add(MONITOR, Box::new(RunMonitor::new(false)), false)?;
+    Ok((group, left_out))
+}
+
+/// The member name of the run monitor of an in-process group.
+pub const MONITOR: &str = "monitor";
+
+/// `cb launch FILE --in-process`: every member of the launch file at `path` in this process,
+/// in lockstep; writes `summary.json` into the run folder and returns it.
+pub fn launch_in_process(path: &Path, run: &GroupRun) -> Result<Value, MembersError> {
+    let launch = LaunchFile::load(path)?;
+    let t0 = Instant::now();
+    let (mut group, left_out) = build_group(&launch, run)?;
+    for m in &left_out {
+        eprintln!("[cb] member `{m}` has no in-process node and is optional: left out");
+    }
+    let end = group.run()?;
+    let lines = group.finish()?;
+    for (m, l) in &lines {
+        eprintln!("[{m}] {l}");
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    let status = match &end {
+        RunEnd::Stalled => "stalled",
+        _ => "ok",
+    };
+    let mut summary = json!({
+        "group": launch.group,
+        "mode": "lockstep",
+        "runner": "in-process",
+        "status": status,
+        "ended_by": match &end {
+            RunEnd::Finished(m) => json!(m),
+            _ => Value::Null,
+        },
+        "seed": run.group_seed(),
+        "members": group.member_names().iter().filter(|m| **m != MONITOR).collect::<Vec<_>>(),
+        "left_out": left_out,
+        "wall_s": wall_s,
+    });
+    if let (Some(mon), Some(obj)) = (
+        group.node_mut::<RunMonitor>(MONITOR),
+        summary.as_object_mut(),
+    ) {
+        let empty = cb_runtime::inprocess::ReplayBus::empty();
+        if let Value::Object(m) = mon.to_json(&empty) {
+            obj.extend(m);
+        }
+    }
+    if let Some(o) = &run.out {
+        std::fs::create_dir_all(o).map_err(|source| MembersError::Io {
+            path: o.display().to_string(),
+            source,
+        })?;
+        let p = o.join("summary.json");
+        let txt = serde_json::to_string_pretty(&summary).unwrap_or_default();
+        std::fs::write(&p, txt).map_err(|source| MembersError::Io {
+            path: p.display().to_string(),
+            source,
+        })?;
+    }
+    if end == RunEnd::Stalled {
+        summary["error"] = json!("the group stalled: a whole round without any member acting");
+    }
+    Ok(summary)
+}

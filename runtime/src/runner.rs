@@ -1,0 +1,336 @@
+//! Runs one [`Node`] as a member process of a group, over iceoryx2: what every member's
+//! `main.rs` hands its node to.
+//!
+//! * **Lockstep**: the node steps whenever it has input; between steps the runner waits
+//!   (spin, yield, nap: [`WaitPolicy`]) and steps it at least every
+//!   [`LOCKSTEP_IDLE_STEP_NS`] so it can act on time without input (a re-send, a handshake
+//!   given up). A paced clock master waits for the group's recorders after each active
+//!   step ([`PacingGate`]).
+//! * **Realtime**: a [`Timing::Periodic`] node runs an absolute-deadline loop
+//!   ([`PeriodicLoop`]), optionally following a publisher's phase and waiting for an answer
+//!   (see [`Follow`], [`Answer`]); at exit it writes `latency-<member>.json` into the run
+//!   folder. A [`Timing::Event`] node steps on input, napping between polls.
+//!
+//! Either way the runner sends the heartbeat, publishes loop statistics about once a second,
+//! stops at SIGINT/SIGTERM or when the node is [`Activity::Done`], closes the ports, and
+//! calls [`Node::finish`]. The hard path neither allocates nor prints.
+
+use crate::clock::monotonic_ns;
+use crate::histogram::Histogram;
+use crate::ipc::{IpcError, Publisher};
+use crate::launch::Mode;
+use crate::lockstep::{wait_for, WaitPolicy};
+use crate::member::{Heartbeater, MemberEnv};
+use crate::node::{
+    Activity, Answer, Bus, BusError, Follow, IoxBus, Node, NodeError, StepContext, Timing,
+};
+use crate::pacing::{stall_ns_from_env, BadStallLimit, PacingGate};
+use crate::periodic::{CycleMeter, PeriodicLoop};
+use crate::{report, rt, signals};
+use cb_shm_types::{decode_name, member_state, LoopStats};
+
+/// Lockstep: the longest a node goes without a step while it has no input, ns (chosen here:
+/// short against the 10 ms–10 s timeouts nodes keep, long against a wait's spin and yield).
+pub const LOCKSTEP_IDLE_STEP_NS: u64 = 1_000_000;
+
+/// Realtime, soft node: nap between polls of its inputs, ns (chosen here: a soft member
+/// answers within 0.1 ms and leaves the cores to the hard loops).
+pub const EVENT_NAP_NS: u64 = 100_000;
+
+/// Cycles between two loop-statistics samples (about 1 s at 1 kHz; chosen here).
+const STATS_EVERY: u64 = 1000;
+
+/// Errors of a member run.
+#[derive(Debug, thiserror::Error)]
+pub enum RunError {
+    /// The shared-memory transport failed (joining the group, a heartbeat, statistics).
+    #[error("shared memory: {0}")]
+    Ipc(#[from] IpcError),
+    /// Opening the node's ports failed.
+    #[error("opening the ports: {0}")]
+    Ports(#[from] BusError),
+    /// `CB_PACING_STALL_MS` is malformed.
+    #[error(transparent)]
+    Stall(#[from] BadStallLimit),
+    /// The node failed.
+    #[error(transparent)]
+    Node(#[from] NodeError),
+    /// The latency report could not be written.
+    #[error("writing the latency report: {0}")]
+    Report(std::io::Error),
+}
+
+/// Runs `node` as the member described by `env` until it is done or asked to stop.
+pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> {
+    let stall_ns = if env.mode == Mode::Lockstep && node.paced() {
+        Some(stall_ns_from_env()?)
+    } else {
+        None
+    };
+    let rt = rt::configure(env.rt);
+    if let Some(w) = rt.warning_line() {
+        eprintln!("[{}] {w}", env.member);
+    }
+    let ctx = env.connect()?;
+    let mut bus = IoxBus::open(&ctx, &node.ports())?;
+    let mut stats = ctx.publisher::<LoopStats>()?;
+    let mut hb = Heartbeater::new(&ctx)?;
+    hb.beat(member_state::RUNNING, node.progress(), true)?;
+    let mut pacing = match stall_ns {
+        Some(ns) => Some(PacingGate::new(&ctx)?.with_stall_ns(ns)),
+        None => None,
+    };
+    let report = match (env.mode, node.timing()) {
+        (
+            Mode::Realtime,
+            Timing::Periodic {
+                period_ns,
+                follow,
+                answer,
+            },
+        ) => Some(realtime_loop(
+            env, node, &mut bus, &mut stats, &mut hb, &rt, period_ns, follow, answer,
+        )?),
+        (Mode::Realtime, Timing::Event) => {
+            let nap = WaitPolicy {
+                spin_ns: 0,
+                yield_ns: 0,
+                nap_ns: EVENT_NAP_NS,
+            };
+            event_loop(env, node, &mut bus, &mut stats, &mut hb, nap, None)?;
+            None
+        }
+        (Mode::Lockstep, _) => {
+            event_loop(
+                env,
+                node,
+                &mut bus,
+                &mut stats,
+                &mut hb,
+                WaitPolicy::from_env(),
+                pacing.as_mut(),
+            )?;
+            None
+        }
+    };
+    if let Some(p) = &pacing {
+        if p.waits() > 0 || p.given_up_count() > 0 {
+            eprintln!(
+                "[{}] paced by the recorders: waited at {} ticks, {:.3} s in all; gave up on {}",
+                env.member,
+                p.waits(),
+                p.waited_ns() as f64 * 1e-9,
+                p.given_up_count()
+            );
+        }
+    }
+    if let (Some(dir), Some(r)) = (&env.out, report) {
+        let mut counters = node.counters(&bus);
+        counters.push(("realtime", u64::from(rt.fifo)));
+        let hs: Vec<(&str, &Histogram)> = r.histograms.iter().map(|(n, h)| (*n, h)).collect();
+        report::write_loop(dir, &env.member, &r.lp, &hs, &counters).map_err(RunError::Report)?;
+    }
+    // The ports go before the node's closing work: peers see it gone (a servo stops waiting
+    // for a learner that computes its last statistics).
+    drop((bus, stats, hb, pacing));
+    if let Some(line) = node.finish()? {
+        eprintln!("[{}] {line}", env.member);
+    }
+    Ok(())
+}
+
+fn print_notice(env: &MemberEnv, node: &mut dyn Node) {
+    if let Some(n) = node.take_notice() {
+        eprintln!("[{}] {n}", env.member);
+    }
+}
+
+/// Steps on input; waits by `policy` in between (see the module docs).
+fn event_loop(
+    env: &MemberEnv,
+    node: &mut dyn Node,
+    bus: &mut IoxBus,
+    stats: &mut Publisher<LoopStats>,
+    hb: &mut Heartbeater,
+    policy: WaitPolicy,
+    mut pacing: Option<&mut PacingGate>,
+) -> Result<(), RunError> {
+    let mut meter = CycleMeter::new();
+    let mut last_active = monotonic_ns();
+    let mut cycles = 0u64;
+    while !signals::terminate_requested() {
+        let cx = StepContext {
+            mode: env.mode,
+            idle_ns: monotonic_ns().saturating_sub(last_active),
+            skipped: 0,
+        };
+        meter.start();
+        match node.step(&cx, bus)? {
+            Activity::Done => break,
+            Activity::Active => {
+                meter.end();
+                last_active = monotonic_ns();
+                cycles += 1;
+                if let Some(p) = pacing.as_deref_mut() {
+                    // Outside the meter: the cycle's cost is the node's, not the logger's.
+                    if !p.wait(node.progress(), &policy, signals::terminate_requested)? {
+                        break;
+                    }
+                    if let Some(g) = p.take_given_up() {
+                        eprintln!(
+                            "[{}] recorder `{}` (pid {}) silent for {:.1} s at tick {}: no longer waited for",
+                            env.member,
+                            decode_name(&g.member),
+                            g.pid,
+                            p.stall_ns() as f64 * 1e-9,
+                            g.drained_tick
+                        );
+                    }
+                }
+                if cycles.is_multiple_of(STATS_EVERY) {
+                    let missed = first_input_missed(node, bus);
+                    stats.publish(meter.stats(&env.member, missed), node.progress())?;
+                }
+            }
+            Activity::Idle => {
+                let b: &IoxBus = bus;
+                wait_for(
+                    &policy,
+                    || b.any_pending().then_some(()),
+                    |waited| waited > LOCKSTEP_IDLE_STEP_NS || signals::terminate_requested(),
+                );
+            }
+        }
+        print_notice(env, node);
+        hb.beat(node.health(), node.progress(), false)?;
+    }
+    let missed = first_input_missed(node, bus);
+    stats.publish(meter.stats(&env.member, missed), node.progress())?;
+    Ok(())
+}
+
+/// Samples lost on the node's first input (its main one: the command of a robot source, the
+/// state of a servo), for the loop statistics.
+fn first_input_missed(node: &dyn Node, bus: &IoxBus) -> u64 {
+    node.ports()
+        .decls()
+        .iter()
+        .find(|d| d.direction == crate::node::Direction::Input)
+        .map_or(0, |d| bus.missed_erased(d.type_id))
+}
+
+/// What a realtime loop leaves for the latency report.
+struct LoopReport {
+    lp: PeriodicLoop,
+    histograms: Vec<(&'static str, Histogram)>,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn realtime_loop(
+    env: &MemberEnv,
+    node: &mut dyn Node,
+    bus: &mut IoxBus,
+    stats: &mut Publisher<LoopStats>,
+    hb: &mut Heartbeater,
+    rt: &rt::RtStatus,
+    period_ns: u64,
+    follow: Option<Follow>,
+    answer: Option<Answer>,
+) -> Result<LoopReport, RunError> {
+    // Preallocated before the loop: recording never allocates.
+    let mut follow_h = Histogram::new();
+    let mut answer_h = [Histogram::new(), Histogram::new()];
+    let missed_idx = node
+        .ports()
+        .decls()
+        .iter()
+        .find(|d| d.direction == crate::node::Direction::Input)
+        .map(|d| d.type_id);
+    let missed = |b: &IoxBus| missed_idx.map_or(0, |t| b.missed_erased(t));
+    let mut lp = match follow {
+        Some(f) => {
+            // Phase: the first sample of the followed publisher sets the first deadline.
+            let first = loop {
+                if signals::terminate_requested() {
+                    return Ok(LoopReport {
+                        lp: PeriodicLoop::new(period_ns),
+                        histograms: Vec::new(),
+                    });
+                }
+                if let Some(stamp) = node.poll_trigger(bus) {
+                    break stamp;
+                }
+                hb.beat(member_state::STARTING, 0, false)?;
+                crate::clock::sleep_ns(200_000);
+            };
+            PeriodicLoop::starting_at(period_ns, first + period_ns - f.lead_ns.min(period_ns))
+        }
+        None => PeriodicLoop::new(period_ns),
+    };
+    let mut cycles = 0u64;
+    while !signals::terminate_requested() {
+        let w = lp.wait();
+        if let Some(f) = follow {
+            let got = wait_for(
+                &WaitPolicy::realtime(f.wait_ns),
+                || node.poll_trigger(bus),
+                |_| true,
+            );
+            lp.begin_compute();
+            if let Some(stamp) = got {
+                follow_h.record(monotonic_ns().saturating_sub(stamp));
+                // Phase lock: the next wake-up `lead` before the next expected publication.
+                lp.retarget(
+                    stamp + period_ns - f.lead_ns.min(period_ns),
+                    f.phase_step_ns,
+                );
+            }
+        }
+        let cx = StepContext {
+            mode: Mode::Realtime,
+            idle_ns: 0,
+            skipped: w.skipped,
+        };
+        let act = node.step(&cx, bus)?;
+        lp.end_cycle();
+        if let Some(a) = answer {
+            // Like a robot controller, wait (briefly) for the answer to this step; its arrival
+            // time is the tick-to-command latency.
+            let policy = if node.expects_answer() {
+                WaitPolicy::realtime(a.wait_ns)
+            } else {
+                WaitPolicy::poll_once()
+            };
+            if let Some(got) = wait_for(&policy, || node.poll_answer(bus), |_| true) {
+                let now = monotonic_ns();
+                answer_h[0].record(now.saturating_sub(got.sent_ns));
+                answer_h[1].record(now.saturating_sub(got.answer_ns));
+            }
+        }
+        hb.beat(node.health(), node.progress(), false)?;
+        cycles += 1;
+        if cycles.is_multiple_of(STATS_EVERY) {
+            stats.publish(
+                lp.stats(&env.member, missed(bus), rt.fifo, rt.memory_locked),
+                node.progress(),
+            )?;
+        }
+        if act == Activity::Done {
+            break;
+        }
+    }
+    stats.publish(
+        lp.stats(&env.member, missed(bus), rt.fifo, rt.memory_locked),
+        node.progress(),
+    )?;
+    let mut histograms = Vec::new();
+    if let Some(f) = follow {
+        histograms.push((f.histogram, follow_h));
+    }
+    if let Some(a) = answer {
+        let [h0, h1] = answer_h;
+        histograms.push((a.histograms[0], h0));
+        histograms.push((a.histograms[1], h1));
+    }
+    Ok(LoopReport { lp, histograms })
+}
