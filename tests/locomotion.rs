@@ -188,7 +188,7 @@ optional = true
 }
 
 #[test]
-fn a_group_run_with_the_learner_is_reproducible_and_the_same_over_the_bridge() {
+fn a_group_run_is_the_same_in_every_runner_over_the_bridge_and_in_an_experiment() {
     // The learner's answer holds its section's tick (lockstep), so a whole run (exploration,
     // KDR fit, trials with resets) repeats exactly; the bridge carries every bit, so the
     // emulated robot gives the same run as the sim.
@@ -254,22 +254,78 @@ after = ["robot-emu"]
         );
         outs.push(out);
     }
+    // The same group in one process, and as run 0 of an experiment on the same launch file
+    // and seed: the three runners agree byte for byte.
+    let sim_file = dir.join("sim.toml");
+    let inproc = dir.join("in-process");
+    let o = run(cb(&[
+        "launch",
+        sim_file.to_str().unwrap(),
+        "--in-process",
+        "--out",
+        inproc.to_str().unwrap(),
+    ]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let exp = dir.join("experiment");
+    let o = run(cb(&[
+        "experiment",
+        "stepping",
+        "--launch",
+        sim_file.to_str().unwrap(),
+        "--features",
+        "kdr",
+        "--runs",
+        "1",
+        "--trials",
+        "3",
+        "--jobs",
+        "1",
+        "--seed",
+        "1",
+        "--out",
+        exp.to_str().unwrap(),
+    ]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    outs.push(inproc);
+    outs.push(exp.join("runs").join("kdr-0"));
     let read = |o: &std::path::Path, f: &str| std::fs::read_to_string(o.join(f)).unwrap();
     let curve = read(&outs[0], "learning_curve.csv");
     assert_eq!(curve.lines().count(), 4, "3 trials: {curve}");
-    assert_eq!(curve, read(&outs[1], "learning_curve.csv"));
+    for o in &outs[1..] {
+        assert_eq!(curve, read(o, "learning_curve.csv"), "{}", o.display());
+    }
     let sections = read(&outs[0], "sections.csv");
     assert!(
         sections.lines().count() > 40,
         "{} sections",
         sections.lines().count()
     );
-    assert_eq!(
+    for o in &outs[1..] {
+        assert_eq!(
+            sections,
+            read(o, "sections.csv"),
+            "section by section (tick, ψ_roll, amplitude, reward, feature): {}",
+            o.display()
+        );
+    }
+    // A different group seed is a different run.
+    let other = dir.join("seed2");
+    let o = run(cb(&[
+        "launch",
+        sim_file.to_str().unwrap(),
+        "--in-process",
+        "--seed",
+        "2",
+        "--out",
+        other.to_str().unwrap(),
+    ]));
+    assert!(o.status.success());
+    assert_ne!(
         sections,
-        read(&outs[1], "sections.csv"),
-        "section by section (tick, ψ_roll, amplitude, reward, feature)"
+        read(&other, "sections.csv"),
+        "seed 2 ran as seed 1"
     );
-    for o in &outs {
+    for o in &outs[..2] {
         assert!(o.join("learning_curve.png").is_file() && o.join("section_psi_roll.png").is_file());
     }
 }

@@ -401,6 +401,9 @@ impl Bus for View<'_> {
     }
 }
 
+/// Copies a published value (erased) out of the bus.
+type CloneFn = fn(&dyn Any) -> Box<dyn Any + Send>;
+
 /// A bus for one node fed from a record: inputs are queued by the caller, outputs collected
 /// in publication order (`cb replay`).
 pub struct ReplayBus {
@@ -408,7 +411,7 @@ pub struct ReplayBus {
     outputs: Vec<(TypeId, StampFn, u64)>,
     /// Each output, in order: (payload type, the published value).
     published: Vec<(TypeId, Box<dyn Any + Send>)>,
-    clone_out: Vec<(TypeId, fn(&dyn Any) -> Box<dyn Any + Send>)>,
+    clone_out: Vec<(TypeId, CloneFn)>,
 }
 
 impl ReplayBus {

@@ -295,7 +295,8 @@ impl LearnerNode {
     }
 
     /// Puts the learner on another kind of feature at its learning start
-    /// ([`Learner::switch_features`]), its files in `out` from here on.
+    /// ([`Learner::switch_features`]), its files (and its checkpoint, if it keeps one) in
+    /// `out` from here on.
     pub fn switch_features(
         &mut self,
         features: FeatureKind,
@@ -304,7 +305,9 @@ impl LearnerNode {
         self.learner
             .switch_features(features)
             .map_err(NodeError::other)?;
-        self.run.checkpoint = out.as_ref().map(|o| o.join("learner.ckpt.json"));
+        if self.run.checkpoint.is_some() {
+            self.run.checkpoint = out.as_ref().map(|o| o.join("learner.ckpt.json"));
+        }
         self.run.out = out;
         Ok(())
     }
@@ -497,5 +500,84 @@ impl Node for LearnerNode {
     }
     fn as_any_mut(&mut self) -> &mut dyn Any {
         self
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cb_runtime::inprocess::ReplayBus;
+    use cb_runtime::Mode;
+
+    const CX: StepContext = StepContext {
+        mode: Mode::Lockstep,
+        idle_ns: 0,
+        skipped: 0,
+    };
+
+    fn node(group_seed: u64) -> LearnerNode {
+        let mut cfg = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Kdr, 1);
+        cfg.n_explore = 50;
+        let run = LearnerRun {
+            group_seed,
+            trials: 0,
+            perturbation: RESET_PERTURBATION,
+            out: None,
+            checkpoint: None,
+            verbose: false,
+        };
+        LearnerNode::new(Learner::new(cfg), run).unwrap()
+    }
+
+    fn fall(reset_count: u32, tick: u64) -> SectionSample {
+        let mut s = SectionSample::default();
+        s.header.tick = tick;
+        s.fallen = section_end::FALLEN;
+        s.reset_count = reset_count;
+        s
+    }
+
+    /// Feeds `sections` and returns the reset requests.
+    fn resets(n: &mut LearnerNode, sections: &[SectionSample]) -> Vec<SimControl> {
+        let mut bus = ReplayBus::for_node(n, 1);
+        bus.collect::<SimControl>();
+        bus.collect::<PolicyCommand>();
+        let mut out = Vec::new();
+        for s in sections {
+            bus.feed(*s);
+            n.step(&CX, &mut bus).unwrap();
+            out.extend(
+                bus.take()
+                    .into_iter()
+                    .filter_map(|(_, v)| v.downcast_ref::<SimControl>().copied()),
+            );
+        }
+        out
+    }
+
+    #[test]
+    fn each_reset_is_seeded_from_the_group_seed_and_its_number_and_late_sections_are_skipped() {
+        let secs = [fall(0, 10), fall(0, 11), fall(1, 20), fall(2, 30)];
+        let got = resets(&mut node(7), &secs);
+        // The second section of trial 0 came after its reset was asked for: skipped.
+        assert_eq!(got.len(), 3, "{got:?}");
+        for (c, n) in got.iter().zip(1u64..) {
+            assert_eq!(c.command, sim_command::RESET);
+            assert_eq!(c.seed, reset_seed(7, n), "reset {n}");
+            assert_eq!(c.perturbation, RESET_PERTURBATION);
+        }
+        assert_ne!(got[0].seed, got[1].seed);
+        let other = resets(&mut node(8), &secs);
+        assert!(got.iter().zip(&other).all(|(a, b)| a.seed != b.seed));
+    }
+
+    #[test]
+    fn a_stalled_gait_ends_the_trial_like_a_fall_and_is_counted() {
+        let mut n = node(1);
+        let mut s = fall(0, 5);
+        s.fallen = section_end::STALLED;
+        let got = resets(&mut n, &[s]);
+        assert_eq!(got.len(), 1);
+        assert_eq!(n.stalls(), 1);
     }
 }

@@ -56,6 +56,7 @@ fn main() -> Result<()> {
         .insert("git_revision".into(), cb_logger::GIT_REVISION.into());
     run.extra.insert("mode".into(), env.mode.to_string());
     run.extra.insert("member".into(), env.member.clone());
+    run.extra.insert("seed".into(), env.seed.to_string());
     run.extra
         .insert("decimate".into(), args.decimate.max(1).to_string());
     if let Ok(p) = std::env::var("CB_LAUNCH") {

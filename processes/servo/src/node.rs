@@ -291,3 +291,130 @@ impl Node for ServoNode {
         self
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use cb_runtime::inprocess::ReplayBus;
+    use std::any::TypeId;
+
+    const LOCKSTEP: StepContext = StepContext {
+        mode: Mode::Lockstep,
+        idle_ns: 0,
+        skipped: 0,
+    };
+
+    fn commands(out: &[(TypeId, Box<dyn Any + Send>)]) -> Vec<JointCommand> {
+        out.iter()
+            .filter_map(|(_, v)| v.downcast_ref::<JointCommand>().copied())
+            .collect()
+    }
+
+    fn sections(out: &[(TypeId, Box<dyn Any + Send>)]) -> Vec<SectionSample> {
+        out.iter()
+            .filter_map(|(_, v)| v.downcast_ref::<SectionSample>().copied())
+            .collect()
+    }
+
+    /// Steps the sim and a lockstep servo node (with a learner present) until the servo
+    /// publishes a section; returns the sim, the node, its bus and the section.
+    fn to_first_section() -> (cb_sim::Sim, ServoNode, ReplayBus, SectionSample) {
+        let mut sim = cb_sim::Sim::default_robot().unwrap();
+        let mut node = ServoNode::new(ServoParams::stepping(), 30);
+        let mut bus = ReplayBus::for_node(&node, 1);
+        bus.collect::<JointCommand>();
+        bus.collect::<SectionSample>();
+        let mut s = sim.state();
+        for k in 0..20_000u64 {
+            s.header.tick = k;
+            bus.feed(s);
+            assert_eq!(node.step(&LOCKSTEP, &mut bus).unwrap(), Activity::Active);
+            let out = bus.take();
+            if let Some(sec) = sections(&out).first() {
+                assert!(
+                    commands(&out).is_empty(),
+                    "a section's command went out unanswered"
+                );
+                return (sim, node, bus, *sec);
+            }
+            let c = commands(&out);
+            assert_eq!(c.len(), 1, "one command per state");
+            s = sim.step(&c[0].torque);
+        }
+        panic!("no section in 20 s");
+    }
+
+    #[test]
+    fn a_section_holds_its_command_until_the_learner_answers_that_section() {
+        let (_, mut node, mut bus, sec) = to_first_section();
+        let tick = sec.header.tick;
+        // No answer yet: nothing goes out.
+        assert_eq!(node.step(&LOCKSTEP, &mut bus).unwrap(), Activity::Idle);
+        assert!(bus.take().is_empty());
+        // An answer to another section is applied but does not release the tick.
+        let mut other = PolicyCommand::default();
+        other.header.tick = tick - 1;
+        bus.feed(other);
+        assert_eq!(node.step(&LOCKSTEP, &mut bus).unwrap(), Activity::Idle);
+        assert!(commands(&bus.take()).is_empty());
+        // The answer releases the command computed at the section, for its tick.
+        let mut answer = PolicyCommand::default();
+        answer.header.tick = tick;
+        answer.a_step = 1.5f64.to_radians();
+        bus.feed(answer);
+        assert_eq!(node.step(&LOCKSTEP, &mut bus).unwrap(), Activity::Active);
+        let c = commands(&bus.take());
+        assert_eq!(c.len(), 1);
+        assert_eq!(c[0].header.tick, tick);
+        assert!(node.take_notice().is_none());
+    }
+
+    #[test]
+    fn a_learner_that_leaves_releases_the_section_and_is_not_waited_for_again() {
+        let (mut sim, mut node, mut bus, sec) = to_first_section();
+        bus.set_publishers(0);
+        assert_eq!(node.step(&LOCKSTEP, &mut bus).unwrap(), Activity::Active);
+        let c = commands(&bus.take());
+        assert_eq!(c.len(), 1, "the held command goes out");
+        assert_eq!(c[0].header.tick, sec.header.tick);
+        assert!(node.take_notice().is_some_and(|n| n.contains("no answer")));
+        // With a learner back but silent, later sections no longer hold their tick.
+        bus.set_publishers(1);
+        let mut s = sim.step(&c[0].torque);
+        for k in sec.header.tick + 1..sec.header.tick + 5000 {
+            s.header.tick = k;
+            bus.feed(s);
+            node.step(&LOCKSTEP, &mut bus).unwrap();
+            let out = bus.take();
+            let c = commands(&out);
+            assert_eq!(c.len(), 1, "tick {k} was held");
+            s = sim.step(&c[0].torque);
+        }
+    }
+
+    #[test]
+    fn a_gait_that_stops_crossing_the_section_reports_a_stalled_trial() {
+        // Standing still (no stepping pattern at all): no crossing ever comes.
+        let mut p = ServoParams::stepping();
+        (p.a_hip_roll_deg, p.a_ankle_roll_deg, p.a_pitch_deg) = (0.0, 0.0, 0.0);
+        p.no_section_timeout_s = 3.0;
+        let mut sim = cb_sim::Sim::default_robot().unwrap();
+        let mut node = ServoNode::new(p, 30);
+        let mut bus = ReplayBus::for_node(&node, 0);
+        bus.collect::<JointCommand>();
+        bus.collect::<SectionSample>();
+        let mut s = sim.state();
+        let mut found = Vec::new();
+        for k in 0..4_000u64 {
+            s.header.tick = k;
+            bus.feed(s);
+            node.step(&LOCKSTEP, &mut bus).unwrap();
+            let out = bus.take();
+            found.extend(sections(&out));
+            s = sim.step(&commands(&out)[0].torque);
+        }
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert_eq!(found[0].fallen, cb_shm_types::section_end::STALLED);
+        assert!((found[0].time_s - 3.0).abs() < 0.01, "{}", found[0].time_s);
+    }
+}

@@ -335,3 +335,35 @@ impl Node for SimNode {
         self
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_robot_gets_the_command_then_the_hold_when_commands_stop_and_damping_under_the_estop() {
+        let sim = Sim::default_robot().unwrap();
+        let mut s = sim.state();
+        s.joint_vel = [0.5; N_JOINTS];
+        s.joint_pos[0] += 0.1;
+        let mut a = Actuation::default();
+        // No command yet: the passive hold.
+        assert_eq!(a.torque(&sim, &s, 0), sim.hold_torque(&s));
+        a.command([7.0; N_JOINTS], 100);
+        assert_eq!(a.torque(&sim, &s, 100 + HOLD_AFTER_TICKS), [7.0; N_JOINTS]);
+        // Commands stopped for longer than the hold delay: the hold again.
+        assert_eq!(
+            a.torque(&sim, &s, 101 + HOLD_AFTER_TICKS),
+            sim.hold_torque(&s)
+        );
+        let mut e = EStop::default();
+        e.engage = estop_command::ENGAGE;
+        a.estop_request(&e);
+        assert_eq!(a.torque(&sim, &s, 100), Sim::damping_torque(&s, ESTOP_KD));
+        assert_ne!(a.flagged(s).flags & sensor_flags::ESTOP, 0);
+        e.engage = estop_command::RELEASE;
+        a.estop_request(&e);
+        assert_eq!(a.torque(&sim, &s, 100), [7.0; N_JOINTS]);
+        assert_eq!(a.flagged(s).flags & sensor_flags::ESTOP, 0);
+    }
+}

@@ -53,6 +53,25 @@ enum Cmd {
         #[arg(long)]
         in_process: bool,
     },
+    /// Feed a node its logged inputs from a full-rate MCAP log and compare its outputs with the
+    /// logged ones: `identical: N ticks`, or the first tick, topic and field that differ.
+    Replay {
+        /// The log (written by a group's logger without --decimate).
+        log: PathBuf,
+        /// `servo` or `learner`.
+        #[arg(long)]
+        node: String,
+        /// The group seed, over the one the log records.
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Servo parameters (TOML) instead of the launch file's: where would other gains
+        /// have answered otherwise.
+        #[arg(long)]
+        params: Option<PathBuf>,
+        /// One JSON object: ticks, mismatches, first_mismatch_tick, first_mismatch.
+        #[arg(long)]
+        json: bool,
+    },
     /// Members of running groups: pid, alive, restarts, loop statistics.
     Status {
         /// Only this group.
@@ -156,6 +175,11 @@ enum Cmd {
         /// `cb_learner::LearnerConfig`, e.g. `reward_scale = 500` or `[ac]` `alpha_actor = 0.3`).
         #[arg(long)]
         learner: Option<PathBuf>,
+        /// The group's launch file, instead of the task's built-in one
+        /// (assets/launch/stepping.toml, walking-learning.toml); its servo parameters apply
+        /// unless `--params` is given.
+        #[arg(long)]
+        launch: Option<PathBuf>,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -311,7 +335,66 @@ enum BenchCmd {
     },
 }
 
-fn main() -> Result<()> {
+/// `cb replay`.
+fn replay(
+    log: &std::path::Path,
+    node: &str,
+    seed: Option<u64>,
+    params: Option<&std::path::Path>,
+    json: bool,
+) -> Result<()> {
+    use anyhow::Context;
+    use cb_group::replay::{replay, ReplayNode};
+    let which = match node {
+        "servo" => ReplayNode::Servo,
+        "learner" => ReplayNode::Learner,
+        n => anyhow::bail!("--node {n}: `servo` or `learner`"),
+    };
+    let r =
+        replay(log, which, seed, params).with_context(|| format!("replaying {}", log.display()))?;
+    if json {
+        println!("{}", serde_json::to_string_pretty(&r.to_json())?);
+    } else if let Some(m) = &r.first_mismatch {
+        println!(
+            "differs: {} of {} outputs over {} ticks; first at tick {}, topic {}, field {}: logged {}, replayed {}",
+            r.mismatches, r.compared, r.ticks, m.tick, m.topic, m.field, m.logged, m.replayed
+        );
+    } else {
+        println!(
+            "identical: {} ticks ({} outputs compared, {} log)",
+            r.ticks, r.compared, r.mode
+        );
+    }
+    if r.mismatches > 0 {
+        anyhow::bail!("the replayed {node} differs from the log");
+    }
+    Ok(())
+}
+
+/// One clean message with its chain of causes; the backtrace only with `CB_BACKTRACE=1`
+/// (never because `RUST_BACKTRACE` happens to be set). A closed stdout (`cb log info F |
+/// head`) ends the program quietly, as for any Unix filter.
+fn main() -> std::process::ExitCode {
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+    match run_cli() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            for cause in e.chain().skip(1) {
+                eprintln!("  caused by: {cause}");
+            }
+            if std::env::var("CB_BACKTRACE").is_ok_and(|v| v == "1") {
+                eprintln!("{}", e.backtrace());
+            }
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run_cli() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -343,6 +426,13 @@ fn main() -> Result<()> {
             in_process,
         }),
         Cmd::Status { group, json } => group::status(group, json),
+        Cmd::Replay {
+            log,
+            node,
+            seed,
+            params,
+            json,
+        } => replay(&log, &node, seed, params.as_deref(), json),
         Cmd::Stop { group } => group::stop(&group),
         Cmd::Estop {
             group,
@@ -418,9 +508,10 @@ fn main() -> Result<()> {
             seed,
             params,
             learner,
+            launch,
             out,
         } => cb_group::experiment::run(
-            &task, &features, runs, trials, jobs, seed, params, learner, out,
+            &task, &features, runs, trials, jobs, seed, params, learner, launch, out,
         ),
         Cmd::Kdr {
             x,

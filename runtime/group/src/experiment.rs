@@ -290,16 +290,26 @@ pub struct Setup {
     pub seed: u64,
     /// Output folder; each run's files go to `runs/<kind>-<r>/` in it.
     pub out: PathBuf,
+    /// The group's launch file.
+    pub launch: LaunchFile,
+}
+
+/// The launch file of `task`'s group: the one at `path`, or the built-in one.
+pub fn task_launch(task: LearnTask, path: Option<&Path>) -> Result<LaunchFile> {
+    if let Some(p) = path {
+        return Ok(LaunchFile::load(p)?);
+    }
+    let (text, name) = match task {
+        LearnTask::Stepping => (STEPPING_LAUNCH, "assets/launch/stepping.toml"),
+        LearnTask::Walking => (WALKING_LAUNCH, "assets/launch/walking-learning.toml"),
+    };
+    Ok(LaunchFile::parse(text, Path::new(name))?)
 }
 
 impl Setup {
-    /// The launch file of the task's group.
+    /// The launch file of the group.
     pub fn launch(&self) -> Result<LaunchFile> {
-        let (text, name) = match self.task {
-            LearnTask::Stepping => (STEPPING_LAUNCH, "assets/launch/stepping.toml"),
-            LearnTask::Walking => (WALKING_LAUNCH, "assets/launch/walking-learning.toml"),
-        };
-        Ok(LaunchFile::parse(text, Path::new(name))?)
+        Ok(self.launch.clone())
     }
 
     /// The group seed of run `r`.
@@ -687,6 +697,7 @@ pub fn run(
     seed: u64,
     params: Option<PathBuf>,
     learner: Option<PathBuf>,
+    launch: Option<PathBuf>,
     out: PathBuf,
 ) -> Result<()> {
     let t0 = Instant::now();
@@ -696,11 +707,16 @@ pub fn run(
         t => bail!("unknown experiment `{t}` (stepping or walking)"),
     };
     let trials = trials.unwrap_or_else(|| default_trials(task));
-    let servo_params = match &params {
-        Some(p) => {
+    let launch_file = task_launch(task, launch.as_deref())?;
+    let servo_params = match (&params, &launch) {
+        (Some(p), _) => {
             ServoParams::load(p).with_context(|| format!("servo parameters {}", p.display()))?
         }
-        None => default_params(task),
+        // A launch file given: its servo's parameters, as `cb launch` would use them.
+        (None, Some(_)) => members::servo_params(&launch_file)?,
+        // The built-in launch file's servo reads assets/params/<task>.toml, whose values are
+        // the task's built-in parameters: the experiment runs from any folder.
+        (None, None) => default_params(task),
     };
     let overrides = match &learner {
         Some(p) => {
@@ -731,6 +747,7 @@ pub fn run(
         trials,
         seed,
         out: out.clone(),
+        launch: launch_file,
     };
     // The launch file and the settings are checked before any run starts.
     setup.group(0, kinds[0]).map_err(|e| anyhow!("{e:#}"))?;

@@ -16,3 +16,4 @@
 pub mod experiment;
 pub mod members;
 pub mod plots;
+pub mod replay;

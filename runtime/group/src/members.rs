@@ -106,6 +106,22 @@ pub fn learner_args(spec: &MemberSpec) -> Result<LearnerArgs, MembersError> {
         .a)
 }
 
+/// The servo parameters of the first `cb-servo` member of `launch`.
+pub fn servo_params(launch: &LaunchFile) -> Result<cb_servo::ServoParams, MembersError> {
+    let spec = launch
+        .members
+        .iter()
+        .find(|m| binary_name(m) == "cb-servo")
+        .ok_or_else(|| MembersError::Args {
+            member: "-".into(),
+            detail: "the launch file has no cb-servo member".into(),
+        })?;
+    let a = ServoCli::try_parse_from(&spec.args)
+        .map_err(|e| args_err(spec, e))?
+        .a;
+    a.params().map_err(|e| args_err(spec, e))
+}
+
 /// The binary's file name, without a directory.
 fn binary_name(spec: &MemberSpec) -> &str {
     Path::new(&spec.binary)

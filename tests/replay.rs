@@ -1,0 +1,112 @@
+//! `cb replay`: a node fed its logged inputs gives its logged outputs, on a realtime log and
+//! on a lockstep one, and a changed node (other gains, another seed) is caught where it first
+//! differs.
+
+use cb_integration_tests::*;
+
+fn replay_json(log: &std::path::Path, extra: &[&str]) -> (bool, serde_json::Value) {
+    let mut args = vec!["replay", log.to_str().unwrap(), "--json"];
+    args.extend_from_slice(extra);
+    let o = run(cb(&args));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout)
+        .unwrap_or_else(|e| panic!("{e}: {}", String::from_utf8_lossy(&o.stdout)));
+    (o.status.success(), v)
+}
+
+#[test]
+fn the_servo_of_a_realtime_run_replays_identically_and_other_gains_are_caught() {
+    let dir = temp_dir("replay-rt");
+    let out = dir.join("run");
+    let group = unique_group("replayrt");
+    let o = run(cb(&[
+        "launch",
+        "assets/launch/stepping-logged.toml",
+        "--mode",
+        "realtime",
+        "--duration",
+        "5",
+        "--group",
+        &group,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]));
+    assert!(o.status.success(), "the run failed");
+    let log = out.join("log.mcap");
+    let (ok, v) = replay_json(&log, &["--node", "servo"]);
+    assert!(ok, "{v}");
+    assert_eq!(v["mismatches"], 0, "{v}");
+    assert!(v["first_mismatch_tick"].is_null(), "{v}");
+    // Every period of 5 s at 1 kHz is a step (a few may be lost to start-up and overruns).
+    let ticks = v["ticks"].as_u64().unwrap();
+    assert!(ticks > 4000, "{v}");
+    assert_eq!(v["mode"], "realtime");
+    // Stiffer knees: the first command after the ramp starts moving them differs.
+    let params = dir.join("stiff.toml");
+    std::fs::write(&params, "task = \"stepping\"\nkp = [2500.0, 2500.0, 2500.0, 2500.0, 2500.0, 2500.0, 2500.0, 2500.0, 2500.0, 2500.0]\n").unwrap();
+    let (ok, v) = replay_json(
+        &log,
+        &["--node", "servo", "--params", params.to_str().unwrap()],
+    );
+    assert!(!ok, "a changed servo replayed as identical: {v}");
+    assert!(v["mismatches"].as_u64().unwrap() > 0, "{v}");
+    assert!(v["first_mismatch_tick"].as_u64().is_some(), "{v}");
+    assert_eq!(v["first_mismatch"]["topic"], "command", "{v}");
+}
+
+#[test]
+fn the_learner_and_servo_of_a_lockstep_run_replay_identically_and_another_seed_is_caught() {
+    let dir = temp_dir("replay-ls");
+    let lf = dir.join("g.toml");
+    std::fs::write(
+        &lf,
+        format!(
+            r#"group = "{}"
+mode = "lockstep"
+duration_s = 3600.0
+[[member]]
+name = "logger"
+binary = "cb-logger"
+[[member]]
+name = "learner"
+binary = "cb-learner"
+args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "2"]
+clock_master = true
+after = ["logger"]
+[[member]]
+name = "sim"
+binary = "cb-sim"
+clock_master = true
+after = ["learner"]
+[[member]]
+name = "servo"
+binary = "cb-servo"
+args = ["--params", "assets/params/stepping.toml"]
+after = ["sim"]
+"#,
+            unique_group("replayls")
+        ),
+    )
+    .unwrap();
+    let out = dir.join("run");
+    let o = run(cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--seed",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]));
+    assert!(o.status.success(), "the run failed");
+    let log = out.join("log.mcap");
+    for node in ["learner", "servo"] {
+        let (ok, v) = replay_json(&log, &["--node", node]);
+        assert!(ok && v["mismatches"] == 0, "{node}: {v}");
+        assert!(v["ticks"].as_u64().unwrap() > 30, "{node}: {v}");
+    }
+    // The log records seed 5; the learner of seed 4 explores otherwise.
+    let (ok, v) = replay_json(&log, &["--node", "learner", "--seed", "4"]);
+    assert!(!ok && v["mismatches"].as_u64().unwrap() > 0, "{v}");
+    assert_eq!(v["first_mismatch"]["topic"], "policy", "{v}");
+}
