@@ -305,15 +305,19 @@ pub struct Answer {
     /// Longest wait, ns.
     pub wait_ns: u64,
     /// Names of the histograms of (arrival − the node's publication) and (arrival − the
-    /// answer's publication), in the latency report.
+    /// answer's publication), in the latency report; an empty name is not reported.
     pub histograms: [&'static str; 2],
 }
 
-/// How a node is scheduled in realtime mode (lockstep always steps on input).
+/// How a node is scheduled.
 #[derive(Debug, Clone, Copy)]
 pub enum Timing {
-    /// Steps when input comes (soft members): the runner naps between polls.
+    /// Steps when input comes: in realtime the runner naps between polls (soft members); in
+    /// lockstep it spins, yields and naps ([`crate::lockstep`]).
     Event,
+    /// Its step waits on its own device, bounded (the hardware bridge on the robot link, the
+    /// robot emulator on its socket): the runner steps it back to back, in either mode.
+    SelfPaced,
     /// A hard loop: an absolute-deadline period.
     Periodic {
         /// Period, ns.
@@ -343,8 +347,9 @@ pub trait Node: Send {
     /// node, never allocates.
     fn step(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError>;
 
-    /// How it is scheduled in realtime mode.
-    fn timing(&self) -> Timing {
+    /// How it is scheduled in `mode` ([`Timing::Periodic`] applies in realtime only: in
+    /// lockstep a periodic node steps on input).
+    fn timing(&self, _mode: Mode) -> Timing {
         Timing::Event
     }
 
@@ -378,6 +383,12 @@ pub trait Node: Send {
     /// A line to print, off the hard path (a lockstep handshake given up, …).
     fn take_notice(&mut self) -> Option<String> {
         None
+    }
+
+    /// Histograms the node records itself, for the latency report (the runner adds those of
+    /// its loop).
+    fn histograms(&self) -> Vec<(&'static str, &crate::histogram::Histogram)> {
+        Vec::new()
     }
 
     /// Counters for the latency report, by name.

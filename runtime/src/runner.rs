@@ -80,7 +80,11 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
         Some(ns) => Some(PacingGate::new(&ctx)?.with_stall_ns(ns)),
         None => None,
     };
-    let report = match (env.mode, node.timing()) {
+    let report = match (env.mode, node.timing(env.mode)) {
+        (_, Timing::SelfPaced) => {
+            self_paced_loop(env, node, &mut bus, &mut stats, &mut hb)?;
+            None
+        }
         (
             Mode::Realtime,
             Timing::Periodic {
@@ -124,11 +128,25 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
             );
         }
     }
-    if let (Some(dir), Some(r)) = (&env.out, report) {
+    if let Some(dir) = &env.out {
         let mut counters = node.counters(&bus);
-        counters.push(("realtime", u64::from(rt.fifo)));
-        let hs: Vec<(&str, &Histogram)> = r.histograms.iter().map(|(n, h)| (*n, h)).collect();
-        report::write_loop(dir, &env.member, &r.lp, &hs, &counters).map_err(RunError::Report)?;
+        let own = node.histograms();
+        if report.is_some() || !own.is_empty() || !counters.is_empty() {
+            counters.push(("realtime", u64::from(rt.fifo)));
+        }
+        match &report {
+            Some(r) => {
+                let mut hs: Vec<(&str, &Histogram)> =
+                    r.histograms.iter().map(|(n, h)| (*n, h)).collect();
+                hs.extend(own);
+                report::write_loop(dir, &env.member, &r.lp, &hs, &counters)
+                    .map_err(RunError::Report)?;
+            }
+            None if !own.is_empty() => {
+                report::write(dir, &env.member, &own, &counters).map_err(RunError::Report)?;
+            }
+            None => {}
+        }
     }
     // The ports go before the node's closing work: peers see it gone (a servo stops waiting
     // for a learner that computes its last statistics).
@@ -200,6 +218,43 @@ fn event_loop(
                     |waited| waited > LOCKSTEP_IDLE_STEP_NS || signals::terminate_requested(),
                 );
             }
+        }
+        print_notice(env, node);
+        hb.beat(node.health(), node.progress(), false)?;
+    }
+    let missed = first_input_missed(node, bus);
+    stats.publish(meter.stats(&env.member, missed), node.progress())?;
+    Ok(())
+}
+
+/// Steps a self-paced node back to back (see [`Timing::SelfPaced`]).
+fn self_paced_loop(
+    env: &MemberEnv,
+    node: &mut dyn Node,
+    bus: &mut IoxBus,
+    stats: &mut Publisher<LoopStats>,
+    hb: &mut Heartbeater,
+) -> Result<(), RunError> {
+    let mut meter = CycleMeter::new();
+    let mut cycles = 0u64;
+    let cx = StepContext {
+        mode: env.mode,
+        idle_ns: 0,
+        skipped: 0,
+    };
+    while !signals::terminate_requested() {
+        meter.start();
+        match node.step(&cx, bus)? {
+            Activity::Done => break,
+            Activity::Active => {
+                meter.end();
+                cycles += 1;
+                if cycles.is_multiple_of(STATS_EVERY) {
+                    let missed = first_input_missed(node, bus);
+                    stats.publish(meter.stats(&env.member, missed), node.progress())?;
+                }
+            }
+            Activity::Idle => {}
         }
         print_notice(env, node);
         hb.beat(node.health(), node.progress(), false)?;
@@ -328,9 +383,11 @@ fn realtime_loop(
         histograms.push((f.histogram, follow_h));
     }
     if let Some(a) = answer {
-        let [h0, h1] = answer_h;
-        histograms.push((a.histograms[0], h0));
-        histograms.push((a.histograms[1], h1));
+        for (name, h) in a.histograms.into_iter().zip(answer_h) {
+            if !name.is_empty() {
+                histograms.push((name, h));
+            }
+        }
     }
     Ok(LoopReport { lp, histograms })
 }

@@ -228,7 +228,7 @@ impl Node for ServoNode {
         }
     }
 
-    fn timing(&self) -> Timing {
+    fn timing(&self, _mode: Mode) -> Timing {
         Timing::Periodic {
             period_ns: (self.servo.params().dt * 1e9).round() as u64,
             follow: Some(Follow {

@@ -5,7 +5,7 @@
 //! pitch swings the leg backwards and a positive knee pitch flexes the knee; a leg shortens
 //! with the foot kept flat by (hip, knee, ankle) = (−f, +2f, −f). The paper writes eq. 16 as
 //! (+f, −2f, −f) in its own joint conventions; the shape, a 1:2:1 flat-foot shortening, is the
-//! same. `lift_sign` and `roll_sign` select the directions (DESIGN.md: only one combination
+//! same. `lift_sign` and `roll_sign` select the directions (docs/ARCHITECTURE.md: only one combination
 //! steps).
 
 use crate::params::{ServoParams, Task};

@@ -244,7 +244,7 @@ impl Node for SimNode {
         }
     }
 
-    fn timing(&self) -> Timing {
+    fn timing(&self, _mode: Mode) -> Timing {
         Timing::Periodic {
             period_ns: (self.sim.config().dt * 1e9).round() as u64,
             follow: None,

@@ -18,7 +18,7 @@ pub struct SimConfig {
     /// Step, s. 1 ms: the CB controller's 1 kHz (Cheng et al. 2007).
     pub dt: f64,
     /// rapier solver iterations (substeps). 1 keeps a step under 40 µs with the contacts still
-    /// holding the robot (DESIGN.md: 38.5 µs at 1 on a 16-DoF biped).
+    /// holding the robot (docs/ARCHITECTURE.md: 38.5 µs at 1 on a 16-DoF biped).
     pub solver_iterations: usize,
     /// Foot-floor Coulomb friction coefficient (rubber soles on a lab floor).
     pub friction: f64,

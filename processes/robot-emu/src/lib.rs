@@ -1,0 +1,327 @@
+//! `cb-robot-emu`'s core: an emulated CB robot controller. The sim's physics (`cb_sim::Sim`,
+//! same model, same settings) behind the CB wire protocol on UDP, so the hardware bridge and
+//! everything above it run here as they would on the robot. It joins the group only for its
+//! heartbeat and loop statistics ([`EmuNode`] has no bus ports); its data path is the UDP link
+//! alone.
+//!
+//! * realtime: the controller's 1 kHz loop. Each period applies the newest command received,
+//!   steps, sends the state; the runner then waits up to 0.5 ms for that tick's command (its
+//!   arrival is the hardware-loop round trip). With no command for 20 ticks the robot is held
+//!   passively ([`cb_sim::Actuation`], as in `cb-sim`).
+//! * lockstep: sends the state of tick k and steps once the command of tick k arrives
+//!   (re-sending the state every 100 ms while none comes: time stands still), like `cb-sim`.
+//!
+//! A reset request (control packet) replaces the next step, as in `cb-sim`. At exit the
+//! latency report holds the round-trip histogram and what it received, by kind of command.
+
+#![deny(missing_docs)]
+
+use cb_runtime::clock::monotonic_ns;
+use cb_runtime::node::{
+    Activity, Answer, Answered, Bus, Node, NodeError, Ports, StepContext, Timing,
+};
+use cb_runtime::{Histogram, Mode};
+use cb_shm_types::{SensorState, SimControl};
+use cb_sim::{Actuation, Sim, CMD_WAIT_NS, RESEND_NS};
+use cb_wire::link::{LinkConfig, UdpLink};
+use cb_wire::protocol::{command_flags, Packet, PacketKind, WireCommand};
+use std::any::Any;
+use std::net::SocketAddr;
+
+/// The emulator's command line (`cb-robot-emu`).
+#[derive(Debug, Clone, clap::Parser)]
+#[command(about = "Emulated CB robot controller: rapier physics behind the CB UDP protocol")]
+pub struct EmuArgs {
+    /// UDP address the controller binds.
+    #[arg(long, default_value = cb_wire::DEFAULT_ROBOT_ADDR)]
+    pub listen: SocketAddr,
+    /// UDP address of the bridge (states go there; only its packets are accepted).
+    #[arg(long, default_value = cb_wire::DEFAULT_BRIDGE_ADDR)]
+    pub bridge: SocketAddr,
+    /// Robot id on the link.
+    #[arg(long, default_value_t = cb_wire::DEFAULT_ROBOT_ID)]
+    pub robot_id: u32,
+    #[command(flatten)]
+    #[allow(missing_docs)]
+    pub sim: cb_sim::SimArgs,
+}
+
+/// What the controller received, by kind, and when.
+#[derive(Debug, Default)]
+struct Received {
+    commands: u64,
+    normal: u64,
+    watchdog: u64,
+    estop: u64,
+    clamped: u64,
+    rejected: u64,
+    resets: u64,
+    /// Lockstep: states said again because their command had not come within `RESEND_NS`.
+    resent_states: u64,
+    /// Arrival of the last command without a safety flag, ns.
+    last_normal_ns: u64,
+    /// From the last normal command to the first watchdog command after it, ns (largest).
+    watchdog_gap_ns: u64,
+    /// Largest interval between two commands, ns.
+    longest_gap_ns: u64,
+    last_ns: u64,
+    in_watchdog: bool,
+}
+
+impl Received {
+    fn note(&mut self, w: &WireCommand, now: u64) {
+        self.commands += 1;
+        if self.last_ns != 0 {
+            self.longest_gap_ns = self.longest_gap_ns.max(now - self.last_ns);
+        }
+        self.last_ns = now;
+        self.clamped += u64::from(w.flags & command_flags::CLAMPED != 0);
+        self.rejected += u64::from(w.flags & command_flags::REJECTED != 0);
+        self.estop += u64::from(w.flags & command_flags::ESTOP != 0);
+        if w.flags & command_flags::WATCHDOG != 0 {
+            self.watchdog += 1;
+            if !self.in_watchdog && self.last_normal_ns != 0 {
+                self.watchdog_gap_ns = self.watchdog_gap_ns.max(now - self.last_normal_ns);
+            }
+            self.in_watchdog = true;
+        } else if w.flags & (command_flags::ESTOP | command_flags::REJECTED) == 0 {
+            self.normal += 1;
+            self.last_normal_ns = now;
+            self.in_watchdog = false;
+        }
+    }
+}
+
+/// The emulated controller as a node (see the module docs).
+pub struct EmuNode {
+    sim: Sim,
+    link: UdpLink,
+    state: SensorState,
+    ticks: u64,
+    total_ticks: u64,
+    got: Received,
+    act: Actuation,
+    pending_reset: Option<SimControl>,
+    /// Lockstep: the round trip of each state; realtime: the runner's.
+    round_trip: Histogram,
+    started: bool,
+    lockstep: bool,
+    sent_ns: u64,
+}
+
+impl EmuNode {
+    /// The controller of `sim` on the UDP link `args` describe, stopping after `duration_s`
+    /// of robot time (`None`: when stopped).
+    pub fn new(sim: Sim, args: &EmuArgs, duration_s: Option<f64>) -> Result<Self, NodeError> {
+        let link = UdpLink::bind(LinkConfig {
+            local: args.listen,
+            peer: args.bridge,
+            robot_id: args.robot_id,
+            accept: &[PacketKind::Command, PacketKind::Control],
+        })
+        .map_err(|e| NodeError::Node(format!("opening the controller's UDP port: {e}")))?;
+        let total_ticks = duration_s.map_or(u64::MAX, |d| (d / sim.config().dt).round() as u64);
+        Ok(Self {
+            state: sim.state(),
+            sim,
+            link,
+            ticks: 0,
+            total_ticks,
+            got: Received::default(),
+            act: Actuation::default(),
+            pending_reset: None,
+            round_trip: Histogram::new(),
+            started: false,
+            lockstep: false,
+            sent_ns: 0,
+        })
+    }
+
+    /// A pending reset replaces the step: true when it did.
+    fn reset_if_asked(&mut self) -> Result<bool, NodeError> {
+        if let Some(c) = self.pending_reset.take() {
+            if let Some(s) = self.sim.apply_control(&c).map_err(NodeError::other)? {
+                self.got.resets += 1;
+                self.state = s;
+                return Ok(true);
+            }
+        }
+        Ok(false)
+    }
+
+    fn send(&mut self) -> Result<(), NodeError> {
+        self.sent_ns = self
+            .link
+            .send_sensor(self.ticks, &self.state)
+            .map_err(NodeError::other)?;
+        Ok(())
+    }
+
+    fn lockstep_step(&mut self) -> Result<Activity, NodeError> {
+        if !self.started {
+            self.started = true;
+            self.send()?;
+        }
+        if self.ticks >= self.total_ticks {
+            return Ok(Activity::Done);
+        }
+        let cmd = match self.link.recv(RESEND_NS).map_err(NodeError::other)? {
+            Some(Packet::Command(_, w)) if w.tick == self.ticks => w,
+            Some(Packet::Control(_, c)) => {
+                self.pending_reset = Some(c);
+                return Ok(Activity::Idle);
+            }
+            Some(_) => return Ok(Activity::Idle),
+            None => {
+                // No answer: time stands still; say the state again.
+                self.send()?;
+                self.got.resent_states += 1;
+                return Ok(Activity::Idle);
+            }
+        };
+        let now = monotonic_ns();
+        self.round_trip.record(now.saturating_sub(self.sent_ns));
+        self.got.note(&cmd, now);
+        if !self.reset_if_asked()? {
+            self.state = self.sim.step(&cmd.torque);
+        }
+        self.ticks += 1;
+        self.send()?;
+        Ok(Activity::Active)
+    }
+
+    fn take_command(&mut self, c: &WireCommand, now: u64) {
+        self.got.note(c, now);
+        self.act.command(c.torque, self.ticks);
+    }
+
+    fn realtime_step(&mut self, cx: &StepContext) -> Result<Activity, NodeError> {
+        // Commands that came after last period's wait window: the newest applies.
+        while let Some(p) = self.link.recv(0).map_err(NodeError::other)? {
+            match p {
+                Packet::Command(_, c) => self.take_command(&c, monotonic_ns()),
+                Packet::Control(_, c) => self.pending_reset = Some(c),
+                Packet::Sensor(..) => {}
+            }
+        }
+        if !self.reset_if_asked()? {
+            let t = self.act.torque(&self.sim, &self.state, self.ticks);
+            self.state = self.sim.step(&t);
+        }
+        self.ticks += 1 + cx.skipped;
+        self.send()?;
+        Ok(if self.ticks >= self.total_ticks {
+            Activity::Done
+        } else {
+            Activity::Active
+        })
+    }
+}
+
+impl Node for EmuNode {
+    fn ports(&self) -> Ports {
+        Ports::new()
+    }
+
+    fn step(&mut self, cx: &StepContext, _bus: &mut dyn Bus) -> Result<Activity, NodeError> {
+        match cx.mode {
+            Mode::Lockstep => {
+                self.lockstep = true;
+                self.lockstep_step()
+            }
+            Mode::Realtime => self.realtime_step(cx),
+        }
+    }
+
+    fn timing(&self, mode: Mode) -> Timing {
+        match mode {
+            Mode::Lockstep => Timing::SelfPaced,
+            Mode::Realtime => Timing::Periodic {
+                period_ns: (self.sim.config().dt * 1e9).round() as u64,
+                follow: None,
+                answer: Some(Answer {
+                    wait_ns: CMD_WAIT_NS,
+                    histograms: ["tick_to_cmd", ""],
+                }),
+            },
+        }
+    }
+
+    fn expects_answer(&self) -> bool {
+        true
+    }
+
+    fn poll_answer(&mut self, _bus: &mut dyn Bus) -> Option<Answered> {
+        // Like the real controller: wait briefly for this tick's command, polling (spin, then
+        // yield) as `cb-sim` does, not sleeping: a sleeping wait adds a wake-up (~25 µs here)
+        // to every round trip.
+        match self.link.recv(0) {
+            Ok(Some(Packet::Command(_, c))) => {
+                let now = monotonic_ns();
+                self.take_command(&c, now);
+                (c.tick == self.ticks).then_some(Answered {
+                    sent_ns: self.sent_ns,
+                    answer_ns: now,
+                })
+            }
+            Ok(Some(Packet::Control(_, c))) => {
+                self.pending_reset = Some(c);
+                None
+            }
+            _ => None,
+        }
+    }
+
+    fn progress(&self) -> u64 {
+        self.ticks
+    }
+
+    fn histograms(&self) -> Vec<(&'static str, &Histogram)> {
+        if self.lockstep {
+            vec![("tick_to_cmd", &self.round_trip)]
+        } else {
+            Vec::new()
+        }
+    }
+
+    fn counters(&self, _bus: &dyn Bus) -> Vec<(&'static str, u64)> {
+        let g = &self.got;
+        let mut c = vec![
+            ("ticks", self.ticks),
+            ("commands", g.commands),
+            ("normal_commands", g.normal),
+            ("watchdog_commands", g.watchdog),
+            ("estop_commands", g.estop),
+            ("clamped_commands", g.clamped),
+            ("rejected_commands", g.rejected),
+            ("resets", g.resets),
+            ("resent_states", g.resent_states),
+            ("watchdog_gap_ns", g.watchdog_gap_ns),
+            ("longest_command_gap_ns", g.longest_gap_ns),
+        ];
+        c.extend(self.link.counters().named().iter().map(|&(k, v)| (k, v)));
+        c
+    }
+
+    fn finish(&mut self) -> Result<Option<String>, NodeError> {
+        let g = &self.got;
+        Ok(Some(format!(
+            "{} ticks, robot time {:.3} s; {} commands ({} watchdog, {} e-stop, {} clamped); \
+             {} packets dropped",
+            self.ticks,
+            self.state.time_s,
+            g.commands,
+            g.watchdog,
+            g.estop,
+            g.clamped,
+            self.link.counters().dropped()
+        )))
+    }
+
+    fn as_any(&self) -> &dyn Any {
+        self
+    }
+    fn as_any_mut(&mut self) -> &mut dyn Any {
+        self
+    }
+}
