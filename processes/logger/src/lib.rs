@@ -5,6 +5,7 @@
 //! * [`sink`]: the MCAP file (zstd chunks closed at least twice a second, loss counts).
 //! * [`recorder`]: discovery of a group's services and draining of their subscriptions.
 //! * [`inspect`]: `cb log info` and `cb log recover`.
+//! * [`member`]: the `cb-logger` member's command line and the options it makes of them.
 //!
 //! [`record`] ties them together; the `cb-logger` binary (a launch-file member) and `cb log`
 //! (attach to a running group) both call it.
@@ -14,10 +15,12 @@
 pub mod foxglove;
 pub mod inspect;
 pub mod json;
+pub mod member;
 pub mod recorder;
 pub mod sink;
 
 pub use inspect::{info, recover, FileInfo, RecoverReport};
+pub use member::LoggerArgs;
 pub use recorder::{RecordError, Recorder};
 pub use sink::{McapSink, RunInfo, SinkOptions, TopicCount};
 

@@ -1,4 +1,4 @@
-//! `cb-robot-emu`'s core: an emulated CB robot controller. The sim's physics (`cb_sim::Sim`,
+//! `cb-robot-emu`'s core: an emulated CB robot controller. The sim's physics (`cb_physics::Sim`,
 //! same model, same settings) behind the CB wire protocol on UDP, so the hardware bridge and
 //! everything above it run here as they would on the robot. It joins the group only for its
 //! heartbeat and loop statistics ([`EmuNode`] has no bus ports); its data path is the UDP link
@@ -7,7 +7,7 @@
 //! * realtime: the controller's 1 kHz loop. Each period applies the newest command received,
 //!   steps, sends the state; the runner then waits up to 0.5 ms for that tick's command (its
 //!   arrival is the hardware-loop round trip). With no command for 20 ticks the robot is held
-//!   passively ([`cb_sim::Actuation`], as in `cb-sim`).
+//!   passively ([`cb_physics::Actuation`], as in `cb-sim`).
 //! * lockstep: sends the state of tick k and steps once the command of tick k arrives
 //!   (re-sending the state every 100 ms while none comes: time stands still), like `cb-sim`.
 //!
@@ -16,13 +16,13 @@
 
 #![deny(missing_docs)]
 
+use cb_physics::{Actuation, Sim, CMD_WAIT_NS, RESEND_NS};
 use cb_runtime::clock::monotonic_ns;
 use cb_runtime::node::{
     Activity, Answer, Answered, Bus, Node, NodeError, Ports, StepContext, Timing,
 };
 use cb_runtime::{Histogram, Mode};
 use cb_shm_types::{SensorState, SimControl};
-use cb_sim::{Actuation, Sim, CMD_WAIT_NS, RESEND_NS};
 use cb_wire::link::{LinkConfig, UdpLink};
 use cb_wire::protocol::{command_flags, Packet, PacketKind, WireCommand};
 use std::any::Any;
@@ -43,7 +43,7 @@ pub struct EmuArgs {
     pub robot_id: u32,
     #[command(flatten)]
     #[allow(missing_docs)]
-    pub sim: cb_sim::SimArgs,
+    pub sim: cb_physics::SimArgs,
 }
 
 /// What the controller received, by kind, and when.

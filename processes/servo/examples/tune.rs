@@ -1,6 +1,6 @@
 //! In-process sim + servo, for tuning: `cargo run --release -p cb-servo --example tune -- stepping 30`
+use cb_physics::Sim;
 use cb_servo::{Servo, ServoParams};
-use cb_sim::Sim;
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let task = args.get(1).map(String::as_str).unwrap_or("stepping");
@@ -35,8 +35,8 @@ fn main() {
     }
     let mut sim = match std::env::var("URDF") {
         Ok(path) => Sim::new(
-            cb_sim::Model::load(std::path::Path::new(&path)).unwrap(),
-            cb_sim::SimConfig::default(),
+            cb_physics::Model::load(std::path::Path::new(&path)).unwrap(),
+            cb_physics::SimConfig::default(),
         )
         .unwrap(),
         Err(_) => Sim::default_robot().unwrap(),

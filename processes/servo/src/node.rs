@@ -318,8 +318,8 @@ mod tests {
 
     /// Steps the sim and a lockstep servo node (with a learner present) until the servo
     /// publishes a section; returns the sim, the node, its bus and the section.
-    fn to_first_section() -> (cb_sim::Sim, ServoNode, ReplayBus, SectionSample) {
-        let mut sim = cb_sim::Sim::default_robot().unwrap();
+    fn to_first_section() -> (cb_physics::Sim, ServoNode, ReplayBus, SectionSample) {
+        let mut sim = cb_physics::Sim::default_robot().unwrap();
         let mut node = ServoNode::new(ServoParams::stepping(), 30);
         let mut bus = ReplayBus::for_node(&node, 1);
         bus.collect::<JointCommand>();
@@ -398,7 +398,7 @@ mod tests {
         let mut p = ServoParams::stepping();
         (p.a_hip_roll_deg, p.a_ankle_roll_deg, p.a_pitch_deg) = (0.0, 0.0, 0.0);
         p.no_section_timeout_s = 3.0;
-        let mut sim = cb_sim::Sim::default_robot().unwrap();
+        let mut sim = cb_physics::Sim::default_robot().unwrap();
         let mut node = ServoNode::new(p, 30);
         let mut bus = ReplayBus::for_node(&node, 0);
         bus.collect::<JointCommand>();

@@ -1,8 +1,8 @@
 //! Sim and servo composed in one process: the robot steps and walks; safe mode; policy age.
 
+use cb_physics::{Model, Sim, DEFAULT_URDF};
 use cb_servo::{Servo, ServoParams};
 use cb_shm_types::{command_mode, sensor_flags, PolicyCommand, SectionSample, N_JOINTS};
-use cb_sim::{Model, Sim, DEFAULT_URDF};
 
 fn run(params: ServoParams, seconds: f64) -> (Vec<SectionSample>, Vec<cb_shm_types::SensorState>) {
     let mut sim = Sim::default_robot().unwrap();

@@ -1,21 +1,11 @@
-//! The simplified CB biped in rapier3d, and the 1 kHz physics process around it.
+//! The simulated CB biped as a member of the group: [`SimNode`], the 1 kHz clock master, on
+//! the physics of `cb-physics` (re-exported here).
 //!
-//! * [`model`]: the URDF (`assets/cb_biped.urdf`), checked for the ten joints the servo drives.
-//! * [`args`]: the command-line options of a process that runs the sim.
-//! * [`world`]: [`Sim`], the physics core: `step(torques) -> SensorState`, `reset`, falls.
-//! * [`node`]: [`SimNode`], the sim as a node of the group (clock master), and [`Actuation`],
-//!   the e-stop and hold policy of a robot source.
-//!
-//! The core knows nothing of IPC; `main.rs` wires it to the group's topics.
+//! `main.rs` hands the node to the runner.
 
 #![deny(missing_docs)]
 
-pub mod args;
-pub mod model;
 pub mod node;
-pub mod world;
 
-pub use args::{SimArgs, CMD_WAIT_NS, HOLD_AFTER_TICKS, RESEND_NS};
-pub use model::{Model, ModelError, DEFAULT_URDF};
-pub use node::{Actuation, SimNode, ESTOP_KD};
-pub use world::{Sim, SimConfig, SimError, HOLD_KD, HOLD_KP, REST_POSTURE};
+pub use cb_physics::*;
+pub use node::SimNode;

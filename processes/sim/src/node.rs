@@ -5,27 +5,20 @@
 //!   [`RESEND_NS`] (time stands still) and, past [`CONNECT_AFTER_NS`], hands late subscribers
 //!   the topic's history.
 //! * realtime: each 1 ms period applies the newest command and steps. When no command came
-//!   for [`HOLD_AFTER_TICKS`], the robot is held passively ([`Actuation`]). After each step
+//!   for `HOLD_AFTER_TICKS`, the robot is held passively ([`Actuation`]). After each step
 //!   the runner waits up to [`CMD_WAIT_NS`] for that tick's command: its arrival is the
 //!   tick-to-command latency.
 //!
 //! Both modes honour the `estop` topic as the hardware bridge does (latched until released:
 //! damping only, the state flagged `ESTOP`), and `sim_control` resets replace the next step.
 
-use crate::args::{CMD_WAIT_NS, HOLD_AFTER_TICKS, RESEND_NS};
-use crate::world::Sim;
+use cb_physics::{Actuation, Sim, CMD_WAIT_NS, ESTOP_KD, RESEND_NS};
 use cb_runtime::node::{
     Activity, Answer, Answered, Bus, Node, NodeError, Ports, StepContext, Timing,
 };
 use cb_runtime::Mode;
-use cb_shm_types::{
-    estop_command, sensor_flags, EStop, JointCommand, SensorState, SimControl, N_JOINTS,
-};
+use cb_shm_types::{EStop, JointCommand, SensorState, SimControl};
 use std::any::Any;
-
-/// Damping while the e-stop is engaged, N·m·s/rad (the bridge's default, the servo's
-/// safe-mode `kd_safe`).
-pub const ESTOP_KD: f64 = 20.0;
 
 /// Lockstep: after this long without the command, hand the state to newly connected
 /// subscribers (topic history), ns (chosen here: beyond the ~2 µs hand-over and the servo's
@@ -34,55 +27,6 @@ pub const CONNECT_AFTER_NS: u64 = 1_000_000;
 
 /// Queue length of the sim's inputs, samples (chosen here: a few ms of commands).
 pub const INPUT_DEPTH: usize = 64;
-
-/// Realtime: the torque the robot gets from the commands it has (or has not) received — the
-/// one e-stop and hold policy of a robot source (`cb-sim`, `cb-robot-emu`).
-#[derive(Debug, Clone, Copy, Default)]
-pub struct Actuation {
-    /// E-stop engaged (latched until released).
-    pub estop: bool,
-    /// The newest command's torques, N·m.
-    pub torque: [f64; N_JOINTS],
-    /// A command has come since the start.
-    pub have_cmd: bool,
-    /// The tick at which the newest command came.
-    pub last_cmd_tick: u64,
-}
-
-impl Actuation {
-    /// Takes a command's torques at `tick`.
-    pub fn command(&mut self, torque: [f64; N_JOINTS], tick: u64) {
-        self.torque = torque;
-        self.last_cmd_tick = tick;
-        self.have_cmd = true;
-    }
-
-    /// Applies an e-stop request.
-    pub fn estop_request(&mut self, e: &EStop) {
-        self.estop = e.engage == estop_command::ENGAGE;
-    }
-
-    /// The torque for the step at `tick` from `state`: damping under the e-stop; the newest
-    /// command while it is at most [`HOLD_AFTER_TICKS`] old; else the passive hold.
-    pub fn torque(&self, sim: &Sim, state: &SensorState, tick: u64) -> [f64; N_JOINTS] {
-        if self.estop {
-            Sim::damping_torque(state, ESTOP_KD)
-        } else if self.have_cmd && tick.saturating_sub(self.last_cmd_tick) <= HOLD_AFTER_TICKS {
-            self.torque
-        } else {
-            sim.hold_torque(state)
-        }
-    }
-
-    /// The state as published: flagged while the e-stop is engaged.
-    pub fn flagged(&self, s: SensorState) -> SensorState {
-        let mut out = s;
-        if self.estop {
-            out.flags |= sensor_flags::ESTOP;
-        }
-        out
-    }
-}
 
 /// The simulated robot as a node (see the module docs).
 pub struct SimNode {
@@ -339,6 +283,8 @@ impl Node for SimNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cb_physics::HOLD_AFTER_TICKS;
+    use cb_shm_types::{estop_command, sensor_flags, N_JOINTS};
 
     #[test]
     fn the_robot_gets_the_command_then_the_hold_when_commands_stop_and_damping_under_the_estop() {

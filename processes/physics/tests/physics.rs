@@ -1,7 +1,7 @@
 //! The simulated biped: model figures, standing, falling, resetting, determinism.
 
+use cb_physics::{Model, Sim, SimConfig, DEFAULT_URDF, REST_POSTURE};
 use cb_shm_types::{sensor_flags, SensorState, N_JOINTS};
-use cb_sim::{Model, Sim, SimConfig, DEFAULT_URDF, REST_POSTURE};
 
 const KP: f64 = 2000.0;
 const KD: f64 = 50.0;

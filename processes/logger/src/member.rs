@@ -1,0 +1,96 @@
+//! What the logger takes as a member of a launch file: its command line, and the recording
+//! options it makes of them and of its [`MemberEnv`].
+
+use crate::{RecordOptions, RunInfo, SinkOptions};
+use cb_runtime::MemberEnv;
+use std::path::PathBuf;
+
+/// The logger's command line (`cb-logger`).
+#[derive(Debug, Clone, clap::Parser)]
+#[command(about = "Record every topic of a group into an MCAP file")]
+pub struct LoggerArgs {
+    /// Output file (default: `$CB_OUT/log.mcap`, else `<group>.mcap`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Stop after this many seconds of wall time.
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// URDF to attach (default: the embedded assets/cb_biped.urdf).
+    #[arg(long)]
+    pub urdf: Option<PathBuf>,
+    /// Close a chunk at least this often, ms.
+    #[arg(long, default_value_t = 500)]
+    pub flush_ms: u64,
+    /// Leave out the Foxglove base-pose and joint-state channels.
+    #[arg(long)]
+    pub no_foxglove: bool,
+    /// Write only every Nth tick of the 1 kHz topics (sensor, command, oscillator); the
+    /// others are written whole. Loss is still counted on every sample.
+    #[arg(long, default_value_t = 1)]
+    pub decimate: u64,
+}
+
+/// The URDF to attach could not be read.
+#[derive(Debug, thiserror::Error)]
+#[error("reading {path}: {source}")]
+pub struct UrdfError {
+    /// The file.
+    pub path: String,
+    /// Why.
+    pub source: std::io::Error,
+}
+
+impl LoggerArgs {
+    /// The recording options of member `env`: its group, the file, what the file records of
+    /// the run (mode, seed, the launch file and the URDF as attachments).
+    pub fn options(&self, env: &MemberEnv) -> Result<RecordOptions, UrdfError> {
+        let out = self.out.clone().unwrap_or_else(|| match &env.out {
+            Some(dir) => dir.join("log.mcap"),
+            None => PathBuf::from(format!("{}.mcap", env.group)),
+        });
+        let mut run = RunInfo {
+            group: env.group.clone(),
+            ..Default::default()
+        };
+        let decimate = self.decimate.max(1);
+        for (k, v) in [
+            ("git_revision", crate::GIT_REVISION.to_string()),
+            ("mode", env.mode.to_string()),
+            ("member", env.member.clone()),
+            ("seed", env.seed.to_string()),
+            ("decimate", decimate.to_string()),
+        ] {
+            run.extra.insert(k.into(), v);
+        }
+        if let Ok(p) = std::env::var("CB_LAUNCH") {
+            if let Ok(text) = std::fs::read_to_string(&p) {
+                run.launch = Some((p, text));
+            }
+        }
+        run.urdf = Some(match &self.urdf {
+            Some(p) => (
+                p.display().to_string(),
+                std::fs::read_to_string(p).map_err(|source| UrdfError {
+                    path: p.display().to_string(),
+                    source,
+                })?,
+            ),
+            None => ("cb_biped.urdf".into(), crate::DEFAULT_URDF.into()),
+        });
+        Ok(RecordOptions {
+            group: env.group.clone(),
+            prefix: env.prefix.clone(),
+            member: env.member.clone(),
+            out,
+            subscribe_known: true,
+            duration_s: self.duration,
+            sink: SinkOptions {
+                flush_ns: self.flush_ms.clamp(10, 1000) * 1_000_000,
+                foxglove: !self.no_foxglove,
+                decimate,
+                ..Default::default()
+            },
+            run,
+        })
+    }
+}
