@@ -51,6 +51,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             out: out.clone(),
             duration_s: duration,
             verbose: true,
+            monitor: true,
         };
         cb_group::members::launch_in_process(&file, &run)
             .with_context(|| format!("launching {} in this process", file.display()))?

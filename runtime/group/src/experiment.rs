@@ -334,6 +334,7 @@ impl Setup {
             out: Some(self.run_dir(kind, r)),
             duration_s: None,
             verbose: false,
+            monitor: false,
         };
         let (mut g, _) = members::build_group(&launch, &run)?;
         let mut servo = None;

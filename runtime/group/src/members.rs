@@ -69,6 +69,8 @@ pub struct GroupRun {
     pub duration_s: Option<f64>,
     /// Members print their progress lines (the learner's trials).
     pub verbose: bool,
+    /// Add a run monitor (falls, sections, speed for `summary.json`; it prints each fall).
+    pub monitor: bool,
 }
 
 impl GroupRun {
@@ -180,8 +182,8 @@ pub fn member_node(
     Ok(Some(node))
 }
 
-/// The group of `launch` in one process, its members in start order (and a run monitor last,
-/// for the summary). Returns the group and the optional members left out.
+/// The group of `launch` in one process, its members in start order (and, if `run` asks for
+/// one, a run monitor last, for the summary). Returns the group and the optional members left out.
 pub fn build_group(
     launch: &LaunchFile,
     run: &GroupRun,
@@ -196,7 +198,9 @@ pub fn build_group(
             None => left_out.push(spec.name.0.clone()),
         }
     }
-    group.add(MONITOR, Box::new(RunMonitor::new(false)), false)?;
+    if run.monitor {
+        group.add(MONITOR, Box::new(RunMonitor::new(false)), false)?;
+    }
     Ok((group, left_out))
 }
 
