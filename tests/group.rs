@@ -205,3 +205,69 @@ fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
     assert_eq!(v[0]["running"], false);
     assert!(shm_files(&format!("cb_{group}_")).is_empty());
 }
+
+#[test]
+fn members_of_a_killed_supervisor_stop_within_a_second() {
+    // The supervisor dies without a word (SIGKILL): each member is asked to stop by the kernel
+    // (PR_SET_PDEATHSIG, set by the runner) instead of running on unsupervised.
+    let dir = temp_dir("orphans");
+    let group = unique_group("orph");
+    let state_dir = dir.join("state");
+    let mut sup = cb(&[
+        "launch",
+        "assets/launch/stepping-nominal.toml",
+        "--mode",
+        "realtime",
+        "--duration",
+        "60",
+        "--group",
+        &group,
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .stdout(std::process::Stdio::null())
+    .stderr(std::process::Stdio::null())
+    .spawn()
+    .unwrap();
+    assert!(
+        wait_members_alive(&group, &state_dir, 2, Duration::from_secs(10)),
+        "the group never came up"
+    );
+    let o = cb(&["status", "--group", &group, "--json"])
+        .env("CB_STATE_DIR", &state_dir)
+        .output()
+        .unwrap();
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let pids: Vec<i32> = v[0]["members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["pid"].as_i64().unwrap() as i32)
+        .collect();
+    assert_eq!(pids.len(), 2, "{v}");
+    sup.kill().unwrap();
+    sup.wait().unwrap();
+    std::thread::sleep(Duration::from_millis(1000));
+    // A member that stopped is gone (reaped by init) or at most a zombie.
+    let running = |pid: i32| {
+        std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .ok()
+            .and_then(|s| {
+                s.rsplit(')')
+                    .next()
+                    .map(|r| r.trim_start().starts_with(|c| c != 'Z'))
+            })
+            .unwrap_or(false)
+    };
+    let alive: Vec<i32> = pids.iter().copied().filter(|p| running(*p)).collect();
+    for p in &alive {
+        // SAFETY: kill only signals; cleaning up after a failed test.
+        unsafe {
+            libc::kill(*p, libc::SIGKILL);
+        }
+    }
+    assert!(
+        alive.is_empty(),
+        "members still running 1 s after the supervisor died: {alive:?}"
+    );
+}

@@ -273,8 +273,19 @@ impl LaunchFile {
             invalid(off, None, e.message().to_string())
         })?;
         lf.path = path.to_path_buf();
+        // Where the top-level values are, from the TOML parser's spans (a key's name may also
+        // stand in a comment above it).
+        #[derive(Deserialize, Default)]
+        #[serde(default)]
+        struct Spans {
+            group: Option<toml::Spanned<toml::Value>>,
+            duration_s: Option<toml::Spanned<toml::Value>>,
+            startup_timeout_s: Option<toml::Spanned<toml::Value>>,
+        }
+        let spans: Spans = toml::from_str(src).unwrap_or_default();
+        let at = |v: &Option<toml::Spanned<toml::Value>>| v.as_ref().map_or(0, |v| v.span().start);
 
-        let group_off = src.find("group").unwrap_or(0);
+        let group_off = at(&spans.group);
         let group_ok = !lf.group.is_empty()
             && lf.group.len() <= 32
             && lf
@@ -291,7 +302,7 @@ impl LaunchFile {
         if let Some(d) = lf.duration_s {
             if !(d.is_finite() && d > 0.0) {
                 return Err(invalid(
-                    src.find("duration_s").unwrap_or(0),
+                    at(&spans.duration_s),
                     Some("duration_s".into()),
                     format!("{d} is not a positive number of seconds"),
                 ));
@@ -299,7 +310,7 @@ impl LaunchFile {
         }
         if !(lf.startup_timeout_s.is_finite() && lf.startup_timeout_s > 0.0) {
             return Err(invalid(
-                src.find("startup_timeout_s").unwrap_or(0),
+                at(&spans.startup_timeout_s),
                 Some("startup_timeout_s".into()),
                 "must be a positive number of seconds".into(),
             ));
@@ -471,6 +482,19 @@ rt_priority = 50
         let e = err(&src);
         assert!(e.starts_with("x.toml:15:"), "{e}");
         assert!(e.contains("restart_limt"), "{e}");
+    }
+
+    #[test]
+    fn a_bad_top_level_value_is_located_by_the_parser_not_by_a_comment_naming_its_key() {
+        let src = format!("# duration_s = 20 would be a short run\n{GOOD}").replacen(
+            "mode = \"lockstep\"",
+            "mode = \"lockstep\"\nduration_s = -1.0",
+            1,
+        );
+        let e = err(&src);
+        // Line 1 is the comment; the value stands on line 5.
+        assert!(e.starts_with("x.toml:5:"), "{e}");
+        assert!(e.contains("field `duration_s`"), "{e}");
     }
 
     #[test]

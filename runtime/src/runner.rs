@@ -29,6 +29,38 @@ use crate::periodic::{CycleMeter, PeriodicLoop};
 use crate::{report, rt, signals};
 use cb_shm_types::{decode_name, member_state, LoopStats};
 
+/// The member's heartbeat and loop statistics. A failed publication is counted, never the
+/// end of the loop: a controller does not stop because its telemetry could not go out.
+struct Telemetry {
+    stats: Publisher<LoopStats>,
+    hb: Heartbeater,
+    /// Publications that failed.
+    errors: u64,
+}
+
+impl Telemetry {
+    /// A heartbeat if its interval has passed.
+    #[inline]
+    fn beat(&mut self, state: u32, progress: u64, force: bool) {
+        if self.hb.beat(state, progress, force).is_err() {
+            self.errors += 1;
+        }
+    }
+
+    /// A heartbeat now.
+    fn beat_now(&mut self, state: u32, progress: u64) {
+        self.beat(state, progress, true);
+    }
+
+    /// Loop statistics for `tick`.
+    #[inline]
+    fn stats(&mut self, s: LoopStats, tick: u64) {
+        if self.stats.publish(s, tick).is_err() {
+            self.errors += 1;
+        }
+    }
+}
+
 /// Lockstep: the longest a node goes without a step while it has no input, ns (chosen here:
 /// short against the 10 ms–10 s timeouts nodes keep, long against a wait's spin and yield).
 pub const LOCKSTEP_IDLE_STEP_NS: u64 = 1_000_000;
@@ -62,6 +94,7 @@ pub enum RunError {
 
 /// Runs `node` as the member described by `env` until it is done or asked to stop.
 pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> {
+    stop_with_parent();
     let stall_ns = if env.mode == Mode::Lockstep && node.paced() {
         Some(stall_ns_from_env()?)
     } else {
@@ -73,16 +106,19 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
     }
     let ctx = env.connect()?;
     let mut bus = IoxBus::open(&ctx, &node.ports())?;
-    let mut stats = ctx.publisher::<LoopStats>()?;
-    let mut hb = Heartbeater::new(&ctx)?;
-    hb.beat(member_state::RUNNING, node.progress(), true)?;
+    let mut tm = Telemetry {
+        stats: ctx.publisher::<LoopStats>()?,
+        hb: Heartbeater::new(&ctx)?,
+        errors: 0,
+    };
+    tm.beat_now(member_state::RUNNING, node.progress());
     let mut pacing = match stall_ns {
         Some(ns) => Some(PacingGate::new(&ctx)?.with_stall_ns(ns)),
         None => None,
     };
     let report = match (env.mode, node.timing(env.mode)) {
         (_, Timing::SelfPaced) => {
-            self_paced_loop(env, node, &mut bus, &mut stats, &mut hb)?;
+            self_paced_loop(env, node, &mut bus, &mut tm)?;
             None
         }
         (
@@ -93,7 +129,7 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
                 answer,
             },
         ) => Some(realtime_loop(
-            env, node, &mut bus, &mut stats, &mut hb, &rt, period_ns, follow, answer,
+            env, node, &mut bus, &mut tm, &rt, period_ns, follow, answer,
         )?),
         (Mode::Realtime, Timing::Event) => {
             let nap = WaitPolicy {
@@ -101,7 +137,7 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
                 yield_ns: 0,
                 nap_ns: EVENT_NAP_NS,
             };
-            event_loop(env, node, &mut bus, &mut stats, &mut hb, nap, None)?;
+            event_loop(env, node, &mut bus, &mut tm, nap, None)?;
             None
         }
         (Mode::Lockstep, _) => {
@@ -109,8 +145,7 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
                 env,
                 node,
                 &mut bus,
-                &mut stats,
-                &mut hb,
+                &mut tm,
                 WaitPolicy::from_env(),
                 pacing.as_mut(),
             )?;
@@ -150,11 +185,35 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
     }
     // The ports go before the node's closing work: peers see it gone (a servo stops waiting
     // for a learner that computes its last statistics).
-    drop((bus, stats, hb, pacing));
+    if tm.errors > 0 {
+        eprintln!(
+            "[{}] {} heartbeats or loop statistics could not be published (the loop went on)",
+            env.member, tm.errors
+        );
+    }
+    drop((bus, tm, pacing));
     if let Some(line) = node.finish()? {
         eprintln!("[{}] {line}", env.member);
     }
     Ok(())
+}
+
+/// A member started by a supervisor is asked to stop (SIGTERM) when the supervisor dies, so no
+/// hard loop runs on unsupervised (Linux `PR_SET_PDEATHSIG`). A member run by hand (its
+/// parent a shell) is asked to stop when that shell goes.
+fn stop_with_parent() {
+    if std::env::var_os("CB_GROUP").is_none() {
+        return;
+    }
+    // SAFETY: prctl with PR_SET_PDEATHSIG takes a signal number and touches no memory.
+    unsafe {
+        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGTERM);
+    }
+    // The parent may have died before the call: then nobody will send the signal.
+    // SAFETY: getppid has no preconditions.
+    if unsafe { libc::getppid() } == 1 {
+        signals::request_terminate();
+    }
 }
 
 fn print_notice(env: &MemberEnv, node: &mut dyn Node) {
@@ -168,8 +227,7 @@ fn event_loop(
     env: &MemberEnv,
     node: &mut dyn Node,
     bus: &mut IoxBus,
-    stats: &mut Publisher<LoopStats>,
-    hb: &mut Heartbeater,
+    tm: &mut Telemetry,
     policy: WaitPolicy,
     mut pacing: Option<&mut PacingGate>,
 ) -> Result<(), RunError> {
@@ -207,7 +265,7 @@ fn event_loop(
                 }
                 if cycles.is_multiple_of(STATS_EVERY) {
                     let missed = first_input_missed(node, bus);
-                    stats.publish(meter.stats(&env.member, missed), node.progress())?;
+                    tm.stats(meter.stats(&env.member, missed), node.progress());
                 }
             }
             Activity::Idle => {
@@ -220,10 +278,10 @@ fn event_loop(
             }
         }
         print_notice(env, node);
-        hb.beat(node.health(), node.progress(), false)?;
+        tm.beat(node.health(), node.progress(), false);
     }
     let missed = first_input_missed(node, bus);
-    stats.publish(meter.stats(&env.member, missed), node.progress())?;
+    tm.stats(meter.stats(&env.member, missed), node.progress());
     Ok(())
 }
 
@@ -232,8 +290,7 @@ fn self_paced_loop(
     env: &MemberEnv,
     node: &mut dyn Node,
     bus: &mut IoxBus,
-    stats: &mut Publisher<LoopStats>,
-    hb: &mut Heartbeater,
+    tm: &mut Telemetry,
 ) -> Result<(), RunError> {
     let mut meter = CycleMeter::new();
     let mut cycles = 0u64;
@@ -251,16 +308,16 @@ fn self_paced_loop(
                 cycles += 1;
                 if cycles.is_multiple_of(STATS_EVERY) {
                     let missed = first_input_missed(node, bus);
-                    stats.publish(meter.stats(&env.member, missed), node.progress())?;
+                    tm.stats(meter.stats(&env.member, missed), node.progress());
                 }
             }
             Activity::Idle => {}
         }
         print_notice(env, node);
-        hb.beat(node.health(), node.progress(), false)?;
+        tm.beat(node.health(), node.progress(), false);
     }
     let missed = first_input_missed(node, bus);
-    stats.publish(meter.stats(&env.member, missed), node.progress())?;
+    tm.stats(meter.stats(&env.member, missed), node.progress());
     Ok(())
 }
 
@@ -285,8 +342,7 @@ fn realtime_loop(
     env: &MemberEnv,
     node: &mut dyn Node,
     bus: &mut IoxBus,
-    stats: &mut Publisher<LoopStats>,
-    hb: &mut Heartbeater,
+    tm: &mut Telemetry,
     rt: &rt::RtStatus,
     period_ns: u64,
     follow: Option<Follow>,
@@ -315,7 +371,7 @@ fn realtime_loop(
                 if let Some(stamp) = node.poll_trigger(bus) {
                     break stamp;
                 }
-                hb.beat(member_state::STARTING, 0, false)?;
+                tm.beat(member_state::STARTING, 0, false);
                 crate::clock::sleep_ns(200_000);
             };
             PeriodicLoop::starting_at(period_ns, first + period_ns - f.lead_ns.min(period_ns))
@@ -362,22 +418,22 @@ fn realtime_loop(
                 answer_h[1].record(now.saturating_sub(got.answer_ns));
             }
         }
-        hb.beat(node.health(), node.progress(), false)?;
+        tm.beat(node.health(), node.progress(), false);
         cycles += 1;
         if cycles.is_multiple_of(STATS_EVERY) {
-            stats.publish(
+            tm.stats(
                 lp.stats(&env.member, missed(bus), rt.fifo, rt.memory_locked),
                 node.progress(),
-            )?;
+            );
         }
         if act == Activity::Done {
             break;
         }
     }
-    stats.publish(
+    tm.stats(
         lp.stats(&env.member, missed(bus), rt.fifo, rt.memory_locked),
         node.progress(),
-    )?;
+    );
     let mut histograms = Vec::new();
     if let Some(f) = follow {
         histograms.push((f.histogram, follow_h));

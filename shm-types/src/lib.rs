@@ -461,7 +461,16 @@ pub struct RecorderProgress {
 }
 
 /// Implemented by every payload: access to its header and an all-zero value.
-pub trait Payload: ZeroCopySend + Copy + core::fmt::Debug + 'static {
+///
+/// # Safety
+///
+/// An implementor must be `#[repr(C)]` plain data: only `f64`, `u64`, `u32` and `u8` fields
+/// and arrays of them, laid out without padding, so that every one of its
+/// `size_of::<Self>()` bytes is initialised and any bit pattern is a valid value.
+/// [`describe::as_bytes`], [`describe::from_bytes`] and [`Payload::zeroed`] rely on it. The
+/// `payload!` macro of this crate is the only implementor, and the layout test
+/// (`tests/layout.rs`) checks for every payload that its fields tile the struct exactly.
+pub unsafe trait Payload: ZeroCopySend + Copy + core::fmt::Debug + 'static {
     /// Topic suffix of the service carrying this payload (`cb/<group>/<TOPIC>`).
     const TOPIC: &'static str;
     /// Versioned type name (the same string as `#[type_name]`).
@@ -480,7 +489,9 @@ pub trait Payload: ZeroCopySend + Copy + core::fmt::Debug + 'static {
 
 macro_rules! payload {
     ($t:ty, $topic:literal, $name:literal, buffer = $buf:expr, history = $hist:expr) => {
-        impl Payload for $t {
+        // SAFETY: every payload is `#[repr(C)]` plain numbers without padding (see the
+        // trait's contract; the layout test checks it).
+        unsafe impl Payload for $t {
             const TOPIC: &'static str = $topic;
             const TYPE_NAME: &'static str = $name;
             const BUFFER: usize = $buf;

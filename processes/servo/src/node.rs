@@ -97,6 +97,8 @@ pub struct ServoNode {
     last_tick: u64,
     timeouts: u64,
     out_of_order: u64,
+    /// Oscillator states and section samples that could not be sent.
+    telemetry_errors: u64,
 }
 
 impl ServoNode {
@@ -115,6 +117,7 @@ impl ServoNode {
             last_tick: 0,
             timeouts: 0,
             out_of_order: 0,
+            telemetry_errors: 0,
         }
     }
 
@@ -128,13 +131,25 @@ impl ServoNode {
         &mut self.servo
     }
 
-    fn publish(bus: &mut dyn Bus, out: &ServoOutput, tick: u64) -> Result<(), NodeError> {
+    fn publish(
+        &mut self,
+        bus: &mut dyn Bus,
+        out: &ServoOutput,
+        tick: u64,
+    ) -> Result<(), NodeError> {
         bus.publish(out.command, tick)?;
-        bus.publish(out.oscillator, tick)?;
-        if let Some(sec) = out.section {
-            bus.publish(sec, tick)?;
-        }
+        self.telemetry(bus, out, tick);
         Ok(())
+    }
+
+    /// The oscillator state and a section sample: a failure to send them is counted, never
+    /// the end of the controller (only the command is).
+    fn telemetry(&mut self, bus: &mut dyn Bus, out: &ServoOutput, tick: u64) {
+        let mut failed = bus.publish(out.oscillator, tick).is_err();
+        if let Some(sec) = out.section {
+            failed |= bus.publish(sec, tick).is_err();
+        }
+        self.telemetry_errors += u64::from(failed);
     }
 
     fn lockstep(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
@@ -182,12 +197,11 @@ impl ServoNode {
             // A section holds the tick until the learner has answered, so its amplitude (and
             // a reset it asks for) lands on the same tick in every run: group runs are
             // reproducible.
-            Some(sec) if !self.learner_silent && bus.publishers::<PolicyCommand>() > 0 => {
-                bus.publish(out.oscillator, tick)?;
-                bus.publish(sec, tick)?;
+            Some(_) if !self.learner_silent && bus.publishers::<PolicyCommand>() > 0 => {
+                self.telemetry(bus, &out, tick);
                 self.held = Some((tick, out.command));
             }
-            _ => Self::publish(bus, &out, tick)?,
+            _ => self.publish(bus, &out, tick)?,
         }
         self.last = Some((tick, out));
         self.ticks += 1;
@@ -205,7 +219,7 @@ impl ServoNode {
         let out = self.servo.step(got.as_ref());
         // A command answers the newest state the servo has seen (on a timeout: the last one).
         let tick = got.map_or(self.last_tick, |s| s.header.tick);
-        Self::publish(bus, &out, tick)?;
+        self.publish(bus, &out, tick)?;
         self.ticks += 1 + cx.skipped;
         Ok(Activity::Active)
     }
@@ -277,6 +291,7 @@ impl Node for ServoNode {
             ("sensor_timeouts", self.timeouts),
             ("out_of_order_sensor", self.out_of_order),
             ("missed_sensor", bus.missed::<SensorState>()),
+            ("telemetry_errors", self.telemetry_errors),
         ]
     }
 

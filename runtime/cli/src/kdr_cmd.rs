@@ -9,52 +9,59 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// Reads a numeric CSV (comma-separated; a first row that does not parse as numbers is a
-/// header). Errors name the file, the line and the column.
+/// Reads a numeric CSV (RFC 4180: commas, quoted cells, blank lines skipped). The header rule
+/// is explicit: a first row none of whose cells is a number is a header; any other row must be
+/// numbers only, the first row included, so a malformed first sample is an error, never taken
+/// for a header. Errors name the file, the line and the column.
 pub fn read_csv(path: &Path) -> Result<DMatrix<f64>> {
-    let txt =
-        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    read_csv_from(file, &path.display().to_string())
+}
+
+/// [`read_csv`] of any reader; `name` names it in errors.
+pub fn read_csv_from(input: impl std::io::Read, name: &str) -> Result<DMatrix<f64>> {
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .trim(csv::Trim::All)
+        .from_reader(input);
     let mut rows: Vec<Vec<f64>> = Vec::new();
-    for (ln, line) in txt.lines().enumerate() {
-        let line = line.trim();
-        if line.is_empty() {
+    for (k, rec) in reader.records().enumerate() {
+        let rec = rec.with_context(|| format!("{name}: malformed CSV"))?;
+        let line = rec.position().map_or(k as u64 + 1, |p| p.line());
+        if rec.iter().all(str::is_empty) {
             continue;
         }
-        let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-        let parsed: Result<Vec<f64>, _> = cells.iter().map(|c| c.parse::<f64>()).collect();
-        match parsed {
-            Ok(v) => {
-                if let Some(first) = rows.first() {
-                    if first.len() != v.len() {
-                        bail!(
-                            "{}:{}: {} columns, the first data row has {}",
-                            path.display(),
-                            ln + 1,
-                            v.len(),
-                            first.len()
-                        );
-                    }
+        let parsed: Vec<Option<f64>> = rec.iter().map(|c| c.parse::<f64>().ok()).collect();
+        if k == 0 && parsed.iter().all(Option::is_none) {
+            continue; // the header
+        }
+        if let Some(col) = parsed.iter().position(Option::is_none) {
+            bail!(
+                "{name}:{line}: column {} is not a number: `{}`{}",
+                col + 1,
+                &rec[col],
+                if k == 0 {
+                    " (a header row has no numbers at all)"
+                } else {
+                    ""
                 }
-                rows.push(v);
-            }
-            Err(_) if rows.is_empty() && ln == 0 => {} // header
-            Err(_) => {
-                let col = cells
-                    .iter()
-                    .position(|c| c.parse::<f64>().is_err())
-                    .unwrap_or(0);
+            );
+        }
+        let v: Vec<f64> = parsed.into_iter().flatten().collect();
+        if let Some(first) = rows.first() {
+            if first.len() != v.len() {
                 bail!(
-                    "{}:{}: column {} is not a number: `{}`",
-                    path.display(),
-                    ln + 1,
-                    col + 1,
-                    cells[col]
+                    "{name}:{line}: {} columns, the first data row has {}",
+                    v.len(),
+                    first.len()
                 );
             }
         }
+        rows.push(v);
     }
     if rows.is_empty() {
-        bail!("{}: no data rows", path.display());
+        bail!("{name}: no data rows");
     }
     let (n, m) = (rows.len(), rows[0].len());
     Ok(DMatrix::from_fn(n, m, |r, c| rows[r][c]))
@@ -298,4 +305,23 @@ pub fn bench(as_json: bool) -> Result<()> {
     }
     let _ = stats::header;
     Ok(())
+}
+
+#[cfg(test)]
+mod csv_tests {
+    use super::read_csv_from;
+
+    #[test]
+    fn a_header_has_no_numbers_and_a_malformed_first_sample_is_an_error_not_a_header() {
+        let m = read_csv_from("a,\"b, quoted\"\n1,2\n\n3,4\n".as_bytes(), "x.csv").unwrap();
+        assert_eq!((m.nrows(), m.ncols()), (2, 2));
+        assert_eq!(m[(1, 0)], 3.0);
+        // A first row of data with one bad cell used to be dropped as a "header".
+        let e = read_csv_from("1,x\n3,4\n".as_bytes(), "x.csv").unwrap_err();
+        let e = format!("{e:#}");
+        assert!(e.contains("x.csv:1: column 2 is not a number: `x`"), "{e}");
+        let e = read_csv_from("1,2\n3\n".as_bytes(), "x.csv").unwrap_err();
+        assert!(format!("{e:#}").contains("x.csv:2: 1 columns"), "{e:#}");
+        assert!(read_csv_from("a,b\n".as_bytes(), "x.csv").is_err());
+    }
 }
