@@ -207,7 +207,7 @@ fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
 }
 
 #[test]
-fn members_of_a_killed_supervisor_stop_within_a_second() {
+fn members_of_a_killed_supervisor_stop_within_a_second_and_stop_cleans_up_after_it() {
     // The supervisor dies without a word (SIGKILL): each member is asked to stop by the kernel
     // (PR_SET_PDEATHSIG, set by the runner) instead of running on unsupervised.
     let dir = temp_dir("orphans");

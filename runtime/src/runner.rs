@@ -201,7 +201,7 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
 /// A member started by a supervisor is asked to stop (SIGTERM) when the supervisor dies, so no
 /// hard loop runs on unsupervised (Linux `PR_SET_PDEATHSIG`). A member run by hand (its
 /// parent a shell) is asked to stop when that shell goes.
-fn stop_with_parent() {
+pub fn stop_with_parent() {
     if std::env::var_os("CB_GROUP").is_none() {
         return;
     }

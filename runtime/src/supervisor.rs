@@ -687,17 +687,14 @@ impl Supervisor {
 
 /// Sends SIGTERM to the supervisor of `group` and waits up to `timeout_ns` for it to go.
 /// Returns its pid.
-pub fn stop_group(group: &str, timeout_ns: u64) -> Result<i32, String> {
+pub fn stop_group(group: &str, timeout_ns: u64) -> Result<StopReport, String> {
     let p = state_file(group);
     let txt = std::fs::read_to_string(&p)
         .map_err(|_| format!("group `{group}` is not running (no {})", p.display()))?;
     let v: Value = serde_json::from_str(&txt).map_err(|e| format!("{}: {e}", p.display()))?;
     let pid = v["supervisor_pid"].as_i64().unwrap_or(0) as i32;
     if !pid_alive(pid) {
-        let _ = std::fs::remove_file(&p);
-        return Err(format!(
-            "group `{group}` is not running (supervisor {pid} is gone)"
-        ));
+        return Ok(stop_orphans(group, &v, pid));
     }
     // SAFETY: plain kill.
     unsafe { libc::kill(pid, libc::SIGTERM) };
@@ -708,7 +705,74 @@ pub fn stop_group(group: &str, timeout_ns: u64) -> Result<i32, String> {
     if pid_alive(pid) {
         Err(format!("supervisor {pid} still running after SIGTERM"))
     } else {
-        Ok(pid)
+        Ok(StopReport {
+            supervisor_pid: pid,
+            supervisor_was_gone: false,
+            orphans_stopped: 0,
+            shm_left: 0,
+        })
+    }
+}
+
+/// What [`stop_group`] did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StopReport {
+    /// The group's supervisor.
+    pub supervisor_pid: i32,
+    /// It had died before the stop (killed, crashed): the stop cleaned up after it.
+    pub supervisor_was_gone: bool,
+    /// Members still running without it, stopped by their recorded pids.
+    pub orphans_stopped: usize,
+    /// Files of the group left in /dev/shm afterwards.
+    pub shm_left: usize,
+}
+
+/// Grace before an orphaned member that ignores SIGTERM gets SIGKILL, ns (chosen here: its
+/// runner stops within a period; 1 s covers a learner finishing its fit).
+const ORPHAN_GRACE_NS: u64 = 1_000_000_000;
+
+/// The stop of a group whose supervisor is gone: its members still alive are stopped by their
+/// recorded pids (SIGTERM, then SIGKILL after [`ORPHAN_GRACE_NS`]), the group's shared memory
+/// of dead nodes and its domain segment are removed, and so is its state file.
+fn stop_orphans(group: &str, state: &Value, supervisor_pid: i32) -> StopReport {
+    let pids: Vec<i32> = state["members"]
+        .as_array()
+        .map(|m| {
+            m.iter()
+                .filter_map(|m| m["pid"].as_i64())
+                .map(|p| p as i32)
+                .filter(|p| *p > 0 && pid_alive(*p))
+                .collect()
+        })
+        .unwrap_or_default();
+    for &p in &pids {
+        // SAFETY: plain kill of a pid the group recorded.
+        unsafe { libc::kill(p, libc::SIGTERM) };
+    }
+    let t0 = monotonic_ns();
+    while pids.iter().any(|p| pid_alive(*p)) && monotonic_ns() - t0 < ORPHAN_GRACE_NS {
+        sleep_ns(10_000_000);
+    }
+    for &p in pids.iter().filter(|p| pid_alive(**p)) {
+        // SAFETY: as above.
+        unsafe { libc::kill(p, libc::SIGKILL) };
+    }
+    // Orphans are reaped by init; their nodes count as dead once reaped.
+    let t0 = monotonic_ns();
+    while pids.iter().any(|p| pid_alive(*p)) && monotonic_ns() - t0 < ORPHAN_GRACE_NS {
+        sleep_ns(10_000_000);
+    }
+    let prefix = state["prefix"]
+        .as_str()
+        .map_or_else(|| crate::ipc::default_prefix(group), String::from);
+    let _ = remove_stale_resources(&prefix);
+    let _ = remove_domain_if_unused(&prefix);
+    let _ = std::fs::remove_file(state_file(group));
+    StopReport {
+        supervisor_pid,
+        supervisor_was_gone: true,
+        orphans_stopped: pids.len(),
+        shm_left: shm_leftovers(&prefix).len(),
     }
 }
 

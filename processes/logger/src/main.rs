@@ -18,6 +18,8 @@ fn main() -> Result<()> {
         .init();
     let args = LoggerArgs::parse();
     signals::install();
+    // A logger whose supervisor dies finishes its file and stops, as the other members do.
+    cb_runtime::runner::stop_with_parent();
     let env = MemberEnv::from_env("logger").map_err(anyhow::Error::msg)?;
     let opts = args.options(&env)?;
     let ctx = env.connect().context("joining the group")?;

@@ -218,7 +218,17 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
 }
 
 pub fn stop(group: &str) -> Result<()> {
-    let pid = supervisor::stop_group(group, 15_000_000_000).map_err(anyhow::Error::msg)?;
-    println!("group `{group}` stopped (supervisor pid {pid})");
+    let r = supervisor::stop_group(group, 15_000_000_000).map_err(anyhow::Error::msg)?;
+    if r.supervisor_was_gone {
+        println!(
+            "group `{group}`: its supervisor (pid {}) was gone; stopped {} member(s) left running, {} file(s) of the group left in /dev/shm",
+            r.supervisor_pid, r.orphans_stopped, r.shm_left
+        );
+    } else {
+        println!(
+            "group `{group}` stopped (supervisor pid {})",
+            r.supervisor_pid
+        );
+    }
     Ok(())
 }
