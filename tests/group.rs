@@ -192,6 +192,20 @@ fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
     .unwrap();
     let up = wait_members_alive(&group, &state_dir, 2, Duration::from_secs(5));
     assert!(up, "cb status never showed both members alive");
+    // A second launch of the running group is refused by name, and leaves the first running.
+    let o = run(cb(&["launch", lf.to_str().unwrap(), "--quiet"]).env("CB_STATE_DIR", &state_dir));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!("group `{group}` is already running")) && err.contains("cb stop"),
+        "{err}"
+    );
+    assert!(wait_members_alive(
+        &group,
+        &state_dir,
+        2,
+        Duration::from_secs(2)
+    ));
     let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state_dir));
     assert!(o.status.success());
     assert!(sup.wait().unwrap().success());
