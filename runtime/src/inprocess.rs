@@ -14,6 +14,7 @@ use crate::clock::monotonic_ns;
 use crate::launch::Mode;
 use crate::node::{
     Activity, Bus, BusError, Direction, Node, NodeError, PortDecl, Queue, StampFn, StepContext,
+    UNDECLARED_IN, UNDECLARED_OUT,
 };
 use std::any::{Any, TypeId};
 
@@ -335,15 +336,6 @@ impl View<'_> {
     }
 }
 
-const UNDECLARED_IN: BusError = BusError::Undeclared {
-    direction: "input",
-    type_name: "?",
-};
-const UNDECLARED_OUT: BusError = BusError::Undeclared {
-    direction: "output",
-    type_name: "?",
-};
-
 impl Bus for View<'_> {
     fn receive_erased(&mut self, topic: TypeId, slot: &mut dyn Any) -> Result<(), BusError> {
         let (_, t) = self
@@ -455,13 +447,6 @@ impl ReplayBus {
             .find(|(id, _, _)| *id == TypeId::of::<T>())
         {
             q.push(&value);
-        }
-        if !self
-            .clone_out
-            .iter()
-            .any(|(id, _)| *id == TypeId::of::<T>())
-        {
-            self.clone_out.push((TypeId::of::<T>(), clone_any::<T>));
         }
     }
 

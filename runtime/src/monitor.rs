@@ -7,7 +7,6 @@
 use crate::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
 use cb_shm_types::{sensor_flags, SectionSample, SensorState};
 use serde_json::{json, Value};
-use std::any::Any;
 
 /// Queue length of the monitor's sensor input, samples (chosen here: 4 s at 1 kHz, so a
 /// supervisor busy for a moment loses nothing).
@@ -161,10 +160,5 @@ impl Node for RunMonitor {
         Some(Box::new(self.clone()))
     }
 
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
-    }
+    crate::node_downcast!();
 }

@@ -419,6 +419,20 @@ pub trait Node: Send {
     fn as_any_mut(&mut self) -> &mut dyn Any;
 }
 
+/// Writes a [`Node`] impl's two downcasting methods, [`Node::as_any`] and
+/// [`Node::as_any_mut`] (each returns `self`): `cb_runtime::node_downcast!();` in the impl.
+#[macro_export]
+macro_rules! node_downcast {
+    () => {
+        fn as_any(&self) -> &dyn ::std::any::Any {
+            self
+        }
+        fn as_any_mut(&mut self) -> &mut dyn ::std::any::Any {
+            self
+        }
+    };
+}
+
 // The iceoryx2 ports as erased bus handles.
 
 impl<T: Payload> ErasedInput for Subscriber<T> {
@@ -481,11 +495,13 @@ impl IoxBus {
     }
 }
 
-const UNDECLARED_IN: BusError = BusError::Undeclared {
+/// The error of a bus asked for an input the node did not declare (the typed call names it).
+pub(crate) const UNDECLARED_IN: BusError = BusError::Undeclared {
     direction: "input",
     type_name: "?",
 };
-const UNDECLARED_OUT: BusError = BusError::Undeclared {
+/// The error of a bus asked for an output the node did not declare.
+pub(crate) const UNDECLARED_OUT: BusError = BusError::Undeclared {
     direction: "output",
     type_name: "?",
 };

@@ -36,6 +36,8 @@ struct Telemetry {
     hb: Heartbeater,
     /// Publications that failed.
     errors: u64,
+    /// The node's main input, whose losses the statistics report.
+    main_input: Option<std::any::TypeId>,
 }
 
 impl Telemetry {
@@ -50,6 +52,11 @@ impl Telemetry {
     /// A heartbeat now.
     fn beat_now(&mut self, state: u32, progress: u64) {
         self.beat(state, progress, true);
+    }
+
+    /// Samples lost on the node's main input.
+    fn missed(&self, bus: &IoxBus) -> u64 {
+        self.main_input.map_or(0, |t| bus.missed_erased(t))
     }
 
     /// Loop statistics for `tick`.
@@ -105,11 +112,19 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
         eprintln!("[{}] {w}", env.member);
     }
     let ctx = env.connect()?;
-    let mut bus = IoxBus::open(&ctx, &node.ports())?;
+    let ports = node.ports();
+    let mut bus = IoxBus::open(&ctx, &ports)?;
     let mut tm = Telemetry {
         stats: ctx.publisher::<LoopStats>()?,
         hb: Heartbeater::new(&ctx)?,
         errors: 0,
+        // The node's first input is its main one (the command of a robot source, the state
+        // of a servo): its losses go into the loop statistics.
+        main_input: ports
+            .decls()
+            .iter()
+            .find(|d| d.direction == crate::node::Direction::Input)
+            .map(|d| d.type_id),
     };
     tm.beat_now(member_state::RUNNING, node.progress());
     let mut pacing = match stall_ns {
@@ -264,7 +279,7 @@ fn event_loop(
                     }
                 }
                 if cycles.is_multiple_of(STATS_EVERY) {
-                    let missed = first_input_missed(node, bus);
+                    let missed = tm.missed(bus);
                     tm.stats(meter.stats(&env.member, missed), node.progress());
                 }
             }
@@ -280,7 +295,7 @@ fn event_loop(
         print_notice(env, node);
         tm.beat(node.health(), node.progress(), false);
     }
-    let missed = first_input_missed(node, bus);
+    let missed = tm.missed(bus);
     tm.stats(meter.stats(&env.member, missed), node.progress());
     Ok(())
 }
@@ -307,7 +322,7 @@ fn self_paced_loop(
                 meter.end();
                 cycles += 1;
                 if cycles.is_multiple_of(STATS_EVERY) {
-                    let missed = first_input_missed(node, bus);
+                    let missed = tm.missed(bus);
                     tm.stats(meter.stats(&env.member, missed), node.progress());
                 }
             }
@@ -316,19 +331,9 @@ fn self_paced_loop(
         print_notice(env, node);
         tm.beat(node.health(), node.progress(), false);
     }
-    let missed = first_input_missed(node, bus);
+    let missed = tm.missed(bus);
     tm.stats(meter.stats(&env.member, missed), node.progress());
     Ok(())
-}
-
-/// Samples lost on the node's first input (its main one: the command of a robot source, the
-/// state of a servo), for the loop statistics.
-fn first_input_missed(node: &dyn Node, bus: &IoxBus) -> u64 {
-    node.ports()
-        .decls()
-        .iter()
-        .find(|d| d.direction == crate::node::Direction::Input)
-        .map_or(0, |d| bus.missed_erased(d.type_id))
 }
 
 /// What a realtime loop leaves for the latency report.
@@ -351,13 +356,6 @@ fn realtime_loop(
     // Preallocated before the loop: recording never allocates.
     let mut follow_h = Histogram::new();
     let mut answer_h = [Histogram::new(), Histogram::new()];
-    let missed_idx = node
-        .ports()
-        .decls()
-        .iter()
-        .find(|d| d.direction == crate::node::Direction::Input)
-        .map(|d| d.type_id);
-    let missed = |b: &IoxBus| missed_idx.map_or(0, |t| b.missed_erased(t));
     let mut lp = match follow {
         Some(f) => {
             // Phase: the first sample of the followed publisher sets the first deadline.
@@ -422,7 +420,7 @@ fn realtime_loop(
         cycles += 1;
         if cycles.is_multiple_of(STATS_EVERY) {
             tm.stats(
-                lp.stats(&env.member, missed(bus), rt.fifo, rt.memory_locked),
+                lp.stats(&env.member, tm.missed(bus), rt.fifo, rt.memory_locked),
                 node.progress(),
             );
         }
@@ -431,7 +429,7 @@ fn realtime_loop(
         }
     }
     tm.stats(
-        lp.stats(&env.member, missed(bus), rt.fifo, rt.memory_locked),
+        lp.stats(&env.member, tm.missed(bus), rt.fifo, rt.memory_locked),
         node.progress(),
     );
     let mut histograms = Vec::new();

@@ -14,7 +14,6 @@ use cb_runtime::clock::monotonic_ns;
 use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext, Timing};
 use cb_runtime::{Histogram, Mode};
 use cb_shm_types::{estop_command, member_state, EStop, JointCommand, SensorState, SimControl};
-use std::any::Any;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -331,10 +330,5 @@ impl Node for BridgeNode {
         )))
     }
 
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
-    }
+    cb_runtime::node_downcast!();
 }

@@ -17,7 +17,6 @@ use cb_shm_types::{
     section_end, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl,
     MAX_FEATURE_DIM, STATE_DIM,
 };
-use std::any::Any;
 use std::path::{Path, PathBuf};
 
 /// Columns of `sections.csv`: one row per section the learner answered. `trial` counts from 0
@@ -495,12 +494,7 @@ impl Node for LearnerNode {
         Some(Box::new(self.clone()))
     }
 
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
-    }
+    cb_runtime::node_downcast!();
 }
 
 #[cfg(test)]

@@ -25,7 +25,6 @@ use cb_runtime::{Histogram, Mode};
 use cb_shm_types::{SensorState, SimControl};
 use cb_wire::link::{LinkConfig, UdpLink};
 use cb_wire::protocol::{command_flags, Packet, PacketKind, WireCommand};
-use std::any::Any;
 use std::net::SocketAddr;
 
 /// The emulator's command line (`cb-robot-emu`).
@@ -318,10 +317,5 @@ impl Node for EmuNode {
         )))
     }
 
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
-    }
+    cb_runtime::node_downcast!();
 }

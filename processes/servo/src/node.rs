@@ -17,7 +17,6 @@ use cb_runtime::Mode;
 use cb_shm_types::{
     member_state, JointCommand, OscillatorState, PolicyCommand, SectionSample, SensorState,
 };
-use std::any::Any;
 use std::path::PathBuf;
 
 /// Realtime: longest wait for the sensor state of a period, ns (chosen here: past it the servo
@@ -299,19 +298,14 @@ impl Node for ServoNode {
         Some(Box::new(self.clone()))
     }
 
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
-    }
+    cb_runtime::node_downcast!();
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
     use cb_runtime::inprocess::ReplayBus;
-    use std::any::TypeId;
+    use std::any::{Any, TypeId};
 
     const LOCKSTEP: StepContext = StepContext {
         mode: Mode::Lockstep,

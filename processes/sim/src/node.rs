@@ -18,7 +18,6 @@ use cb_runtime::node::{
 };
 use cb_runtime::Mode;
 use cb_shm_types::{EStop, JointCommand, SensorState, SimControl};
-use std::any::Any;
 
 /// Lockstep: after this long without the command, hand the state to newly connected
 /// subscribers (topic history), ns (chosen here: beyond the ~2 µs hand-over and the servo's
@@ -272,12 +271,7 @@ impl Node for SimNode {
         }))
     }
 
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
-    }
+    cb_runtime::node_downcast!();
 }
 
 #[cfg(test)]

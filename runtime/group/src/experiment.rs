@@ -33,7 +33,6 @@ use cb_sim::{Sim, SimNode};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use plotters::style::RGBColor;
 use serde_json::json;
-use std::any::Any;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 use std::time::Instant;
@@ -175,12 +174,7 @@ impl Node for PolicyNode {
         Ok(Activity::Active)
     }
 
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
-    }
+    cb_runtime::node_downcast!();
 }
 
 /// Records (t, x) of the base every [`TRACE_EVERY_TICKS`]; with `stop_at_fall`, ends the
@@ -212,12 +206,7 @@ impl Node for TraceNode {
         Ok(Activity::Active)
     }
 
-    fn as_any(&self) -> &dyn Any {
-        self
-    }
-    fn as_any_mut(&mut self) -> &mut dyn Any {
-        self
-    }
+    cb_runtime::node_downcast!();
 }
 
 /// Runs `sections` sections (or `seconds` of robot time) from a reset seeded `seed`, with the
@@ -307,11 +296,6 @@ pub fn task_launch(task: LearnTask, path: Option<&Path>) -> Result<LaunchFile> {
 }
 
 impl Setup {
-    /// The launch file of the group.
-    pub fn launch(&self) -> Result<LaunchFile> {
-        Ok(self.launch.clone())
-    }
-
     /// The group seed of run `r`.
     pub fn run_seed(&self, r: usize) -> u64 {
         self.seed.wrapping_add(r as u64)
@@ -327,7 +311,7 @@ impl Setup {
     /// Run `r`'s group on `kind`, built from the task's launch file with the experiment's
     /// servo parameters and learner settings.
     pub fn group(&self, r: usize, kind: FeatureKind) -> Result<InProcessGroup> {
-        let launch = self.launch()?;
+        let launch = &self.launch;
         let run = GroupRun {
             seed: Some(self.run_seed(r)),
             trials: Some(self.trials as u64),
@@ -336,19 +320,15 @@ impl Setup {
             verbose: false,
             monitor: false,
         };
-        let (mut g, _) = members::build_group(&launch, &run)?;
-        let mut servo = None;
-        let mut learner = None;
-        for m in &launch.members {
-            match m.binary.as_str() {
-                "cb-servo" => servo = Some(m.name.0.clone()),
-                "cb-learner" => learner = Some(m),
-                _ => {}
-            }
-        }
-        let servo = servo.ok_or_else(|| anyhow!("the task's launch file has no servo"))?;
-        let lm = learner.ok_or_else(|| anyhow!("the task's launch file has no learner"))?;
-        g.replace(&servo, Box::new(ServoNode::new(self.params.clone(), 0)))?;
+        let (mut g, _) = members::build_group(launch, &run)?;
+        let servo = members::member_running(launch, "cb-servo")
+            .ok_or_else(|| anyhow!("the task's launch file has no servo"))?;
+        let lm = members::member_running(launch, "cb-learner")
+            .ok_or_else(|| anyhow!("the task's launch file has no learner"))?;
+        g.replace(
+            &servo.name.0,
+            Box::new(ServoNode::new(self.params.clone(), 0)),
+        )?;
         let mut args = members::learner_args(lm)?;
         args.features = kind_name(kind).into();
         let cfg = args

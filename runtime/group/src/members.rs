@@ -108,16 +108,17 @@ pub fn learner_args(spec: &MemberSpec) -> Result<LearnerArgs, MembersError> {
         .a)
 }
 
+/// The first member of `launch` that runs `binary` (by file name, wherever it lies).
+pub fn member_running<'a>(launch: &'a LaunchFile, binary: &str) -> Option<&'a MemberSpec> {
+    launch.members.iter().find(|m| binary_name(m) == binary)
+}
+
 /// The servo parameters of the first `cb-servo` member of `launch`.
 pub fn servo_params(launch: &LaunchFile) -> Result<cb_servo::ServoParams, MembersError> {
-    let spec = launch
-        .members
-        .iter()
-        .find(|m| binary_name(m) == "cb-servo")
-        .ok_or_else(|| MembersError::Args {
-            member: "-".into(),
-            detail: "the launch file has no cb-servo member".into(),
-        })?;
+    let spec = member_running(launch, "cb-servo").ok_or_else(|| MembersError::Args {
+        member: "-".into(),
+        detail: "the launch file has no cb-servo member".into(),
+    })?;
     let a = ServoCli::try_parse_from(&spec.args)
         .map_err(|e| args_err(spec, e))?
         .a;

@@ -283,10 +283,7 @@ pub fn replay(
         ReplayNode::Servo => "cb-servo",
         ReplayNode::Learner => "cb-learner",
     };
-    let spec = launch
-        .members
-        .iter()
-        .find(|m| Path::new(&m.binary).file_name().and_then(|n| n.to_str()) == Some(binary))
+    let spec = members::member_running(&launch, binary)
         .ok_or_else(|| ReplayError::Log(format!("the log's launch file has no {binary} member")))?;
     let group_seed = seed.or_else(|| log.meta.get("seed").and_then(|s| s.parse().ok()));
     let run = GroupRun {
