@@ -285,3 +285,158 @@ fn members_of_a_killed_supervisor_stop_within_a_second_and_stop_cleans_up_after_
         "members still running 1 s after the supervisor died: {alive:?}"
     );
 }
+
+#[test]
+fn a_servo_stopped_for_two_seconds_is_reported_stalled_live_and_in_the_summary() {
+    // SIGSTOP freezes the servo's loop (and its heartbeat) without killing it: the watchdog
+    // must tell a hung member from a live one, which `waitpid` cannot.
+    let dir = temp_dir("stall");
+    let group = unique_group("stall");
+    let state_dir = dir.join("state");
+    let out = dir.join("run");
+    let mut sup = cb(&[
+        "launch",
+        "assets/launch/stepping-nominal.toml",
+        "--mode",
+        "realtime",
+        "--duration",
+        "6",
+        "--group",
+        &group,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .stdout(std::process::Stdio::null())
+    .spawn()
+    .unwrap();
+    let servo = pid_of(
+        &member_pids(&state_dir, &group, 2, Duration::from_secs(10)),
+        "servo",
+    );
+    assert!(servo > 0, "the group never came up");
+    std::thread::sleep(Duration::from_millis(1000));
+    let stop_ns = monotonic_ns();
+    // SAFETY: plain signals to the servo child of this test's group.
+    assert_eq!(unsafe { libc::kill(servo, libc::SIGSTOP) }, 0);
+    std::thread::sleep(Duration::from_millis(600));
+    let o = cb(&["status", "--group", &group, "--json"])
+        .env("CB_STATE_DIR", &state_dir)
+        .output()
+        .unwrap();
+    let rest_ms = 2_000u64.saturating_sub((monotonic_ns() - stop_ns) / 1_000_000);
+    std::thread::sleep(Duration::from_millis(rest_ms));
+    // SAFETY: as above.
+    assert_eq!(unsafe { libc::kill(servo, libc::SIGCONT) }, 0);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let m = v[0]["members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == "servo")
+        .unwrap()
+        .clone();
+    assert_eq!(m["state"], "stalled", "cb status during the stop: {v}");
+    assert_eq!(m["alive"], true, "{v}");
+    let sim = v[0]["members"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["name"] == "sim")
+        .unwrap()
+        .clone();
+    assert_eq!(sim["state"], "running", "{v}");
+    let st = sup.wait().unwrap();
+    assert!(!st.success(), "a run with a stalled hard member ended ok");
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["status"], "degraded", "{s}");
+    assert_eq!(s["stalled"], serde_json::json!(["servo"]), "{s}");
+    let servo_s = &s["members"]["servo"];
+    assert_eq!(servo_s["stalls"], 1, "{s}");
+    let longest = servo_s["longest_stall_ms"].as_f64().unwrap();
+    assert!((1500.0..4000.0).contains(&longest), "{longest} ms");
+    let ev = s["events"].as_array().unwrap();
+    let stalled = ev
+        .iter()
+        .find(|e| e["member"] == "servo" && e["what"] == "stalled")
+        .expect("a stalled event");
+    let detect_ms = (stalled["stamp_ns"].as_u64().unwrap() - stop_ns) as f64 / 1e6;
+    eprintln!(
+        "stall reported {detect_ms:.0} ms after SIGSTOP (stall_ms 300); longest {longest:.0} ms"
+    );
+    assert!(detect_ms < 1500.0, "{detect_ms} ms");
+    assert!(
+        ev.iter()
+            .any(|e| e["member"] == "servo" && e["what"] == "recovered"),
+        "no recovery after SIGCONT: {ev:?}"
+    );
+    assert_eq!(s["members"]["sim"]["stalls"], 0, "{s}");
+}
+
+#[test]
+fn a_stalled_member_is_restarted_by_its_policy_or_stops_the_group_with_on_stall_stop() {
+    let stall = |tag: &str, edit: &dyn Fn(String) -> String, target: &str| {
+        let dir = temp_dir(tag);
+        let group = unique_group(tag);
+        let lf = ping_launch(&dir, &group, "realtime", &["--ticks", "6000"]);
+        let txt = edit(std::fs::read_to_string(&lf).unwrap());
+        std::fs::write(&lf, txt).unwrap();
+        let out = dir.join("run");
+        let state_dir = dir.join("state");
+        let mut sup = cb(&[
+            "launch",
+            lf.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .env("CB_STATE_DIR", &state_dir)
+        .spawn()
+        .unwrap();
+        let pid = pid_of(
+            &member_pids(&state_dir, &group, 2, Duration::from_secs(10)),
+            target,
+        );
+        std::thread::sleep(Duration::from_millis(500));
+        // SAFETY: plain signals to a child of this test's group.
+        assert_eq!(unsafe { libc::kill(pid, libc::SIGSTOP) }, 0);
+        std::thread::sleep(Duration::from_millis(1000));
+        // SAFETY: as above (it may be dead by now: killed by its policy).
+        unsafe { libc::kill(pid, libc::SIGCONT) };
+        let ok = sup.wait().unwrap().success();
+        (ok, read_json(&out.join("summary.json")))
+    };
+    // The echo (soft, restarted on failure) stalls past its 200 ms: killed and restarted.
+    let (ok, s) = stall(
+        "stallrestart",
+        &|t| t.replace("restart_limit = 2", "restart_limit = 2\nstall_ms = 200"),
+        "echo",
+    );
+    assert!(ok, "{s}");
+    assert_eq!(s["members"]["echo"]["restarts"], 1, "{s}");
+    assert_eq!(s["members"]["echo"]["stalls"], 1, "{s}");
+    let ev = s["events"].as_array().unwrap();
+    assert!(
+        ev.iter().any(|e| e["member"] == "echo"
+            && e["what"] == "killed"
+            && e["detail"].as_str().unwrap().contains("stalled")),
+        "{ev:?}"
+    );
+    // The ticker (no restart policy) stalls in a group with on_stall = "stop": the group stops
+    // and the run fails, naming it.
+    let (ok, s) = stall(
+        "stallstop",
+        &|t| {
+            t.replacen("mode = ", "on_stall = \"stop\"\nmode = ", 1)
+                .replace("clock_master = true", "clock_master = true\nstall_ms = 200")
+        },
+        "ticker",
+    );
+    assert!(!ok, "{s}");
+    assert_eq!(s["status"], "failed", "{s}");
+    assert!(
+        s["error"].as_str().unwrap().contains("`ticker` stalled"),
+        "{s}"
+    );
+}

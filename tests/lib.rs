@@ -215,3 +215,51 @@ pub fn pid_of(pids: &[(String, i32)], name: &str) -> i32 {
         .unwrap_or_else(|| panic!("no member `{name}`"))
         .1
 }
+
+/// Every file under `root`, relative to it, sorted.
+pub fn experiment_files(root: &std::path::Path) -> Vec<std::path::PathBuf> {
+    fn walk(root: &std::path::Path, at: &std::path::Path, v: &mut Vec<std::path::PathBuf>) {
+        for e in std::fs::read_dir(at).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, v);
+            } else {
+                v.push(p.strip_prefix(root).unwrap().to_path_buf());
+            }
+        }
+    }
+    let mut v = Vec::new();
+    walk(root, root, &mut v);
+    v.sort();
+    v
+}
+
+/// `merged` holds every file of `whole`, byte for byte, but summary.json's wall time (and the
+/// merge's own shard.json, which holds wall-clock stamps).
+pub fn assert_same_experiment(whole: &std::path::Path, merged: &std::path::Path) {
+    let want = experiment_files(whole);
+    assert_eq!(
+        want,
+        experiment_files(merged),
+        "the merged folder holds other files"
+    );
+    for f in &want {
+        let (x, y) = (
+            std::fs::read(whole.join(f)).unwrap(),
+            std::fs::read(merged.join(f)).unwrap(),
+        );
+        if f.ends_with("shard.json") {
+            continue;
+        }
+        if f.ends_with("summary.json") {
+            let strip = |b: &[u8]| {
+                let mut v: serde_json::Value = serde_json::from_slice(b).unwrap();
+                v.as_object_mut().unwrap().remove("wall_s");
+                v
+            };
+            assert_eq!(strip(&x), strip(&y), "{}", f.display());
+        } else {
+            assert!(x == y, "{} differs", f.display());
+        }
+    }
+}

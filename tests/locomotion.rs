@@ -15,12 +15,13 @@ fn launch(file: &str, tag: &str, duration: &str) -> serde_json::Value {
         &group,
         "--out",
         out.to_str().unwrap(),
+        "--verbose",
     ]));
     assert!(o.status.success(), "cb launch {file} failed");
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
         stdout.contains("psi_roll ="),
-        "no per-section ψ_roll lines printed"
+        "no per-section ψ_roll lines printed with --verbose"
     );
     let s = read_json(&out.join("summary.json"));
     assert!(shm_files(&format!("cb_{group}_")).is_empty());
@@ -63,7 +64,7 @@ fn a_learner_killed_mid_run_leaves_the_servo_stepping_on_the_nominal_amplitude()
     // The learner explores uniformly over ±3° (`explore_sd_deg = 0`) and is killed after an
     // answer within 0.5° of the nominal amplitude. On the N(0°, 0.25°) default that answer is
     // the first one, right after the ramp-in, where a single step of +0.55° topples this gait
-    // with no kill at all (`sectiontrace` with `DRAWS=1`, docs/LEARNING.md); the test failed
+    // with no kill at all (`sectiontrace` with `DRAWS=1`, docs/EXPERIMENTS.md); the test failed
     // there 2 of 3 times locally, and once in CI also when killing only after answers at or
     // below the nominal amplitude (perhaps the learner answered once more before the kill
     // landed; not confirmed). With the uniform draws it passed every run.
@@ -267,6 +268,7 @@ after = ["robot-emu"]
     ]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let exp = dir.join("experiment");
+    let t_exp = std::time::Instant::now();
     let o = run(cb(&[
         "experiment",
         "stepping",
@@ -286,6 +288,16 @@ after = ["robot-emu"]
         exp.to_str().unwrap(),
     ]));
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Its stderr is a pipe: a progress line every 10 s instead of the bars.
+    if t_exp.elapsed() > std::time::Duration::from_secs(12) {
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.lines()
+                .any(|l| l.starts_with("[experiment] 1") && l.contains("runs (")),
+            "no progress line in {:?}: {err}",
+            t_exp.elapsed()
+        );
+    }
     outs.push(inproc);
     outs.push(exp.join("runs").join("kdr-0"));
     let read = |o: &std::path::Path, f: &str| std::fs::read_to_string(o.join(f)).unwrap();
@@ -517,4 +529,343 @@ fn short_experiment(
         "--out",
         out.to_str().unwrap(),
     ]))
+}
+
+#[test]
+fn a_learner_killed_mid_run_resumes_from_its_checkpoint_and_learns_as_an_uninterrupted_one() {
+    // The main job shortened (30 exploration samples, 6 trials), with the learner restarted
+    // by policy. Killed with SIGKILL during a trial, the learner resumes from the checkpoint
+    // of the last trial's end, asks again for that trial's reset, and the run goes on as if
+    // nothing had happened: in lockstep the learning curve is the uninterrupted one, byte for
+    // byte, and every trial is in the files once.
+    let dir = temp_dir("resume");
+    let text = |group: &str| {
+        format!(
+            r#"group = "{group}"
+mode = "lockstep"
+
+[[member]]
+name = "learner"
+binary = "cb-learner"
+args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "6"]
+clock_master = true
+restart = "on-failure"
+restart_limit = 2
+
+[[member]]
+name = "sim"
+binary = "cb-sim"
+clock_master = true
+after = ["learner"]
+
+[[member]]
+name = "servo"
+binary = "cb-servo"
+args = ["--params", "assets/params/stepping.toml"]
+after = ["sim"]
+"#
+        )
+    };
+    let rows = |p: &std::path::Path| {
+        std::fs::read_to_string(p)
+            .map(|s| s.lines().count().saturating_sub(1))
+            .unwrap_or(0)
+    };
+    let mut outs = Vec::new();
+    for (name, kill_after) in [("whole", None), ("killed", Some(2))] {
+        let group = unique_group(&format!("res{name}"));
+        let lf = dir.join(format!("{name}.toml"));
+        std::fs::write(&lf, text(&group)).unwrap();
+        let out = dir.join(name);
+        let state_dir = dir.join(format!("state-{name}"));
+        let sup = cb(&[
+            "launch",
+            lf.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ])
+        .env("CB_STATE_DIR", &state_dir)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+        if let Some(k) = kill_after {
+            let learner = pid_of(
+                &member_pids(&state_dir, &group, 3, std::time::Duration::from_secs(20)),
+                "learner",
+            );
+            let t0 = std::time::Instant::now();
+            // Into the trial after the k-th, a few sections in.
+            let sections = out.join("sections.csv");
+            let mut at = None;
+            while t0.elapsed() < std::time::Duration::from_secs(300) {
+                let n = rows(&out.join("learning_curve.csv"));
+                if n >= k && at.is_none() {
+                    at = Some(rows(&sections));
+                }
+                if at.is_some() {
+                    std::thread::sleep(std::time::Duration::from_millis(300));
+                    break;
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            assert!(at.is_some(), "the learner never finished trial {k}");
+            let done = rows(&out.join("learning_curve.csv"));
+            assert!(done < 6, "the kill came after the last trial");
+            // SAFETY: plain kill of this test's learner child.
+            assert_eq!(unsafe { libc::kill(learner, libc::SIGKILL) }, 0);
+        }
+        let o = sup.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        std::fs::write(dir.join(format!("{name}.stderr")), &o.stderr).unwrap();
+        assert!(o.status.success(), "{name}: {stderr}");
+        if kill_after.is_some() {
+            assert!(
+                stderr.contains("[learner] resumed from"),
+                "the log does not say where it resumed: {stderr}"
+            );
+            let s = read_json(&out.join("summary.json"));
+            assert_eq!(s["members"]["learner"]["restarts"], 1, "{s}");
+        }
+        outs.push(out);
+    }
+    let read = |o: &std::path::Path, f: &str| std::fs::read_to_string(o.join(f)).unwrap();
+    let curve = read(&outs[1], "learning_curve.csv");
+    let trials: Vec<&str> = curve
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(trials, ["1", "2", "3", "4", "5", "6"], "{curve}");
+    assert_eq!(read(&outs[0], "learning_curve.csv"), curve);
+    // sections.csv: the same rows, but for the tick (robot time ran on while the learner was
+    // down).
+    let strip = |o: &std::path::Path| -> Vec<Vec<String>> {
+        read_csv_rows(&o.join("sections.csv"))
+            .into_iter()
+            .map(|mut r| {
+                r.remove(3);
+                r
+            })
+            .collect()
+    };
+    let (a, b) = (strip(&outs[0]), strip(&outs[1]));
+    assert_eq!(a.len(), b.len(), "sections.csv rows");
+    assert!(a == b, "sections.csv differs beyond the tick");
+}
+
+#[test]
+fn the_console_shows_a_header_and_a_progress_line_every_10_s_and_sections_only_when_asked() {
+    // stderr is a pipe here, as in a batch job: no bar, a line every 10 s instead.
+    let group = unique_group("console");
+    let o = run(cb(&[
+        "launch",
+        "assets/launch/stepping-nominal.toml",
+        "--mode",
+        "realtime",
+        "--duration",
+        "11",
+        "--group",
+        &group,
+    ]));
+    assert!(o.status.success());
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        stdout.starts_with("cb launch assets/launch/stepping-nominal.toml: group"),
+        "no header: {stdout}"
+    );
+    assert!(stdout.contains("realtime, members sim, servo"), "{stdout}");
+    assert!(
+        !stdout.contains("psi_roll ="),
+        "section lines without --verbose"
+    );
+    let lines: Vec<&str> = stderr
+        .lines()
+        .filter(|l| l.starts_with("[cb] 1") && l.contains("/11 s of robot time"))
+        .collect();
+    assert_eq!(lines.len(), 1, "one progress line in 11 s: {stderr}");
+    assert!(lines[0].contains("x real time"), "{}", lines[0]);
+    assert!(lines[0].contains("s left"), "{}", lines[0]);
+}
+
+#[test]
+fn two_shards_of_one_run_merge_into_what_one_experiment_of_two_runs_writes() {
+    let dir = temp_dir("shards");
+    let settings = dir.join("learner.toml");
+    std::fs::write(&settings, "n_explore = 20\n").unwrap();
+    let exp = |out: &std::path::Path, slice: &[&str]| {
+        let mut args = vec![
+            "experiment",
+            "stepping",
+            "--features",
+            "both",
+            "--runs",
+            "2",
+            "--trials",
+            "2",
+            "--jobs",
+            "2",
+            "--learner",
+            settings.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(slice);
+        let o = run(cb(&args));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let whole = dir.join("whole");
+    exp(&whole, &[]);
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    exp(&a, &["--runs-from", "0", "--runs-to", "1"]);
+    exp(&b, &["--runs-from", "1", "--runs-to", "2"]);
+    let merged = dir.join("merged");
+    let o = run(cb(&[
+        "experiment",
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_same_experiment(&whole, &merged);
+    let want = experiment_files(&whole);
+    assert!(want.iter().any(|p| p.ends_with("learning_curves.png")));
+    assert!(want
+        .iter()
+        .any(|p| p.ends_with("runs/random-1/sections.csv")));
+    // A shard of another setup is refused.
+    let c = dir.join("c");
+    let o = run(cb(&[
+        "experiment",
+        "stepping",
+        "--features",
+        "both",
+        "--runs",
+        "2",
+        "--runs-from",
+        "1",
+        "--runs-to",
+        "2",
+        "--trials",
+        "3",
+        "--jobs",
+        "1",
+        "--learner",
+        settings.to_str().unwrap(),
+        "--out",
+        c.to_str().unwrap(),
+    ]));
+    assert!(o.status.success());
+    let o = run(cb(&[
+        "experiment",
+        "merge",
+        a.to_str().unwrap(),
+        c.to_str().unwrap(),
+        "--out",
+        dir.join("bad").to_str().unwrap(),
+    ]));
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("another experiment"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+#[test]
+fn disturbed_walking_runs_kdr_random_and_the_constant_through_the_same_pushes_and_merges() {
+    let dir = temp_dir("disturbed");
+    let settings = dir.join("learner.toml");
+    std::fs::write(&settings, "n_explore = 20\n").unwrap();
+    let exp = |out: &std::path::Path, slice: &[&str]| {
+        let mut args = vec![
+            "experiment",
+            "walking",
+            "--disturbance",
+            "pushes",
+            "--runs",
+            "2",
+            "--trials",
+            "2",
+            "--sweep-max-deg",
+            "1",
+            "--learner",
+            settings.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend_from_slice(slice);
+        let o = run(cb(&args));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    let whole = dir.join("whole");
+    exp(&whole, &[]);
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    exp(&a, &["--runs-from", "0", "--runs-to", "1"]);
+    exp(&b, &["--runs-from", "1", "--runs-to", "2"]);
+    let merged = dir.join("merged");
+    let o = run(cb(&[
+        "experiment",
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The constant baseline and the sweep merge as the learners do.
+    assert_same_experiment(&whole, &merged);
+    // Three arms of two runs each, the constant at 16°.
+    let csv = std::fs::read_to_string(whole.join("disturbed.csv")).unwrap();
+    let arms: Vec<&str> = csv
+        .lines()
+        .skip(1)
+        .map(|l| l.split(',').next().unwrap())
+        .collect();
+    assert_eq!(
+        arms,
+        ["kdr", "kdr", "random", "random", "constant", "constant"]
+    );
+    let sections = std::fs::read_to_string(whole.join("runs/constant-0/sections.csv")).unwrap();
+    let learn: Vec<&str> = sections.lines().filter(|l| l.contains(",learn,")).collect();
+    assert!(!learn.is_empty());
+    for l in &learn {
+        // trial,phase,section_index,tick,time_s,psi_roll_deg,psi_pitch_rate,u_deg,...
+        let u: f64 = l.split(',').nth(7).unwrap().parse().unwrap();
+        assert_eq!(u, 16.0, "{l}");
+    }
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(whole.join("summary.json")).unwrap()).unwrap();
+    for k in [
+        "disturbed_final_return_kdr_mean",
+        "disturbed_final_return_random_std",
+        "disturbed_final_return_constant_mean",
+        "disturbed_p_value_kdr_vs_random",
+        "walk_speed_mps_10_30s_kdr",
+        "walk_speed_mps_10_30s_random",
+    ] {
+        assert!(s[k].is_number(), "{k}: {}", s[k]);
+    }
+    assert!(s["disturbed_falls_constant"].is_u64());
+    assert_eq!(s["pushes"]["impulse_ns"], serde_json::json!([3.0, 8.0]));
+    assert_eq!(s["sweep_amplitudes_deg"], serde_json::json!([0.0, 1.0]));
+    // Every arm's first learning trial starts from the same reset (and so is pushed the same
+    // way: the pushes are drawn from the reset's seed): its first section comes at the same
+    // robot time.
+    let first_tick = |arm: &str| -> Vec<String> {
+        std::fs::read_to_string(whole.join(format!("runs/{arm}-1/sections.csv")))
+            .unwrap()
+            .lines()
+            // The first section of the first learning trial (the KDR run's file also holds the
+            // exploration, whose last section is marked `learn`).
+            .filter(|l| l.contains(",learn,0,"))
+            .map(|l| l.split(',').nth(4).unwrap().to_string())
+            .take(1)
+            .collect()
+    };
+    assert_eq!(first_tick("kdr"), first_tick("constant"));
+    assert_eq!(first_tick("random"), first_tick("constant"));
 }

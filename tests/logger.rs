@@ -12,11 +12,16 @@ use std::time::{Duration, Instant};
 
 /// `cb-logger` as a member of `group`, writing `out`.
 fn spawn_logger(group: &str, out: &std::path::Path, extra: &[&str]) -> Child {
+    spawn_logger_as(group, out, extra, "logger")
+}
+
+/// `cb-logger` as member `member` of `group`, writing `out`.
+fn spawn_logger_as(group: &str, out: &std::path::Path, extra: &[&str], member: &str) -> Child {
     Command::new(bin("cb-logger"))
         .args(["--out", out.to_str().unwrap()])
         .args(extra)
         .env("CB_GROUP", group)
-        .env("CB_MEMBER", "logger")
+        .env("CB_MEMBER", member)
         .env("CB_IOX_PREFIX", default_prefix(group))
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -24,19 +29,28 @@ fn spawn_logger(group: &str, out: &std::path::Path, extra: &[&str]) -> Child {
         .expect("spawn cb-logger")
 }
 
-/// Waits for the logger's first heartbeat: from then on it is subscribed to every topic.
-fn wait_ready(ctx: &GroupContext) {
+/// Waits for the first heartbeat of every logger named in `members`: from then on each is
+/// subscribed to every topic.
+fn wait_ready_all(ctx: &GroupContext, members: &[&str]) {
     let mut hb = ctx.subscriber::<Heartbeat>(64).unwrap();
+    let mut waiting: Vec<&str> = members.to_vec();
     let t0 = Instant::now();
     while t0.elapsed() < Duration::from_secs(20) {
         if let Ok(Some(h)) = hb.receive() {
-            if decode_name(&h.member) == "logger" {
+            let name = decode_name(&h.member);
+            waiting.retain(|m| *m != name);
+            if waiting.is_empty() {
                 return;
             }
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    panic!("the logger sent no heartbeat within 20 s");
+    panic!("no heartbeat within 20 s from {waiting:?}");
+}
+
+/// Waits for the logger's first heartbeat.
+fn wait_ready(ctx: &GroupContext) {
+    wait_ready_all(ctx, &["logger"]);
 }
 
 fn sigterm_and_wait(mut child: Child, sig: i32) -> std::process::Output {
@@ -100,7 +114,16 @@ fn messages_of(buf: &[u8], topic: &str) -> Vec<(u32, Vec<u8>)> {
         .collect()
 }
 
+/// The header of a logged payload message, CDR (the default) or JSON.
 fn header_of(data: &[u8]) -> Header {
+    if data.starts_with(&[0, 1, 0, 0]) {
+        let w = |i: usize| u64::from_le_bytes(data[4 + 8 * i..12 + 8 * i].try_into().unwrap());
+        return Header {
+            tick: w(0),
+            stamp_ns: w(1),
+            seq: w(2),
+        };
+    }
     let v: serde_json::Value = serde_json::from_slice(data).unwrap();
     Header {
         tick: v["header"]["tick"].as_u64().unwrap(),
@@ -114,9 +137,12 @@ fn every_logged_message_decodes_to_the_value_published() {
     let dir = temp_dir("logrt");
     let group = unique_group("logrt");
     let out = dir.join("a.mcap");
+    let out_json = dir.join("a.json.mcap");
+    // Two loggers of the same samples: the default encoding (CDR) and JSON.
     let logger = spawn_logger(&group, &out, &[]);
+    let logger_json = spawn_logger_as(&group, &out_json, &["--encoding", "json"], "logger-json");
     let ctx = GroupContext::new(&group, "producer", &default_prefix(&group)).unwrap();
-    wait_ready(&ctx);
+    wait_ready_all(&ctx, &["logger", "logger-json"]);
     let mut sp = ctx.publisher::<SensorState>().unwrap();
     let mut cp = ctx.publisher::<JointCommand>().unwrap();
     let mut lp = ctx.publisher::<LoopStats>().unwrap();
@@ -138,17 +164,32 @@ fn every_logged_message_decodes_to_the_value_published() {
     std::thread::sleep(Duration::from_millis(300));
     let o = sigterm_and_wait(logger, libc::SIGTERM);
     assert!(o.status.success(), "the logger failed on SIGTERM");
+    let o = sigterm_and_wait(logger_json, libc::SIGTERM);
+    assert!(o.status.success(), "the JSON logger failed on SIGTERM");
 
     let buf = std::fs::read(&out).unwrap();
+    let buf_json = std::fs::read(&out_json).unwrap();
     let summary = Summary::read(&buf)
         .unwrap()
         .expect("a finished file has a summary");
     let stats = summary.stats.as_ref().unwrap();
     assert!(stats.chunk_count >= 1);
     for ch in summary.channels.values() {
-        assert_eq!(ch.message_encoding, "json");
-        assert_eq!(ch.schema.as_ref().unwrap().encoding, "jsonschema");
+        assert_eq!(ch.message_encoding, "cdr");
+        assert_eq!(ch.schema.as_ref().unwrap().encoding, "ros2msg");
     }
+    assert_eq!(
+        summary
+            .channels
+            .values()
+            .find(|c| c.topic.ends_with("/sensor"))
+            .unwrap()
+            .schema
+            .as_ref()
+            .unwrap()
+            .name,
+        "cb_msgs/msg/SensorState"
+    );
     let (sf, ssize) = describe::fields_of(SensorState::TYPE_NAME).unwrap();
     let sensors = messages_of(&buf, &format!("cb/{group}/sensor"));
     assert_eq!(
@@ -157,7 +198,7 @@ fn every_logged_message_decodes_to_the_value_published() {
         "every sensor sample is in the file"
     );
     for (i, (_, data)) in sensors.iter().enumerate() {
-        let back = cb_logger::json::decode(data, sf, ssize).unwrap();
+        let back = cb_logger::cdr::decode(data, sf, ssize).unwrap();
         let want = sensor(i as u64 + 1);
         assert_eq!(
             back,
@@ -170,24 +211,47 @@ fn every_logged_message_decodes_to_the_value_published() {
     let commands = messages_of(&buf, &format!("cb/{group}/command"));
     assert_eq!(commands.len() as u64, N);
     for (i, (_, data)) in commands.iter().enumerate() {
-        let back = cb_logger::json::decode(data, cf, csize).unwrap();
+        let back = cb_logger::cdr::decode(data, cf, csize).unwrap();
         assert_eq!(back, describe::as_bytes(&command(i as u64 + 1)));
     }
     let stats_msgs = messages_of(&buf, &format!("cb/{group}/loop_stats"));
     assert_eq!(stats_msgs.len() as u64, N / 100);
-    let v: serde_json::Value = serde_json::from_slice(&stats_msgs[4].1).unwrap();
-    assert_eq!(v["member"], "producer-ü");
-    assert_eq!(v["wakeup_ns"][3], u64::MAX);
-    // Foxglove's shapes, one per sensor sample, and the robot model for its URDF layer.
-    let poses = messages_of(&buf, &format!("cb/{group}/base_pose"));
-    assert_eq!(poses.len() as u64, N);
-    let p: serde_json::Value = serde_json::from_slice(&poses[9].1).unwrap();
-    let q = &p["rotation"];
-    let norm: f64 = ["x", "y", "z", "w"]
-        .iter()
-        .map(|k| q[k].as_f64().unwrap().powi(2))
-        .sum();
-    assert!((norm - 1.0).abs() < 1e-9);
+    let (lf, lsize) = describe::fields_of(LoopStats::TYPE_NAME).unwrap();
+    let l: LoopStats =
+        describe::from_bytes(&cb_logger::cdr::decode(&stats_msgs[4].1, lf, lsize).unwrap())
+            .unwrap();
+    assert_eq!(decode_name(&l.member), "producer-ü");
+    assert_eq!(l.wakeup_ns[3], u64::MAX);
+    // The JSON log of the same samples decodes to the same values.
+    let json_sensors = messages_of(&buf_json, &format!("cb/{group}/sensor"));
+    assert_eq!(json_sensors.len() as u64, N);
+    for (i, (_, data)) in json_sensors.iter().enumerate().step_by(97) {
+        let back = cb_logger::json::decode(data, sf, ssize).unwrap();
+        assert_eq!(back, describe::as_bytes(&sensor(i as u64 + 1)));
+    }
+    // The robot model channels: the URDF once, every link's transform and the joints per
+    // sensor sample, on the robot's time (tick x 1 ms).
+    assert_eq!(messages_of(&buf, "/robot_description").len(), 1);
+    assert_eq!(messages_of(&buf, "/tf").len() as u64, N);
+    let tf = messages_of(&buf_json, "/tf");
+    assert_eq!(tf.len() as u64, N);
+    let t: serde_json::Value = serde_json::from_slice(&tf[9].1).unwrap();
+    let ts = t["transforms"].as_array().unwrap();
+    assert_eq!(ts.len(), 11, "world -> torso and one per joint");
+    assert_eq!(ts[0]["header"]["frame_id"], "world");
+    assert_eq!(ts[0]["child_frame_id"], "torso");
+    assert_eq!(
+        ts[0]["header"]["stamp"]["nanosec"], 10_000_000,
+        "tick 10 is 10 ms"
+    );
+    for tr in ts {
+        let q = &tr["transform"]["rotation"];
+        let norm: f64 = ["x", "y", "z", "w"]
+            .iter()
+            .map(|k| q[k].as_f64().unwrap().powi(2))
+            .sum();
+        assert!((norm - 1.0).abs() < 1e-9);
+    }
     assert_eq!(
         messages_of(&buf, &format!("cb/{group}/joint_states")).len() as u64,
         N
@@ -214,10 +278,12 @@ fn every_logged_message_decodes_to_the_value_published() {
             >= 7
     );
 
-    // An independent reader: the Python `mcap` package (installed by .ci/run) decodes the file
-    // and checks each JSON message against its channel's JSON Schema's required fields.
+    // Independent readers (installed by .ci/run): the Python `mcap` package checks each JSON
+    // message against its channel's JSON Schema's required fields; with `mcap-ros2-support` it
+    // decodes every CDR message from its ros2msg schema alone and compares it, field by field,
+    // with the JSON message of the same sample.
     let script = repo_root().join("tests/python/check_mcap.py");
-    match Command::new("python3").arg(&script).arg(&out).output() {
+    match Command::new("python3").arg(&script).arg(&out_json).output() {
         Ok(o) if o.status.success() => {
             let text = String::from_utf8_lossy(&o.stdout);
             eprintln!("{text}");
@@ -232,6 +298,30 @@ fn every_logged_message_decodes_to_the_value_published() {
             String::from_utf8_lossy(&o.stderr)
         ),
         Err(e) => eprintln!("NOTE: no python3 ({e}): independent reader check not run"),
+    }
+    let script = repo_root().join("tests/python/check_cdr.py");
+    match Command::new("python3")
+        .arg(&script)
+        .arg(&out)
+        .arg(&out_json)
+        .arg("/health,/recorder")
+        .output()
+    {
+        Ok(o) if o.status.success() => {
+            let text = String::from_utf8_lossy(&o.stdout);
+            eprintln!("{text}");
+            assert!(text.contains(&format!("cb/{group}/sensor {N}")), "{text}");
+            assert!(text.contains(&format!("/tf {N}")), "{text}");
+        }
+        Ok(o) if String::from_utf8_lossy(&o.stderr).contains("No module named") => {
+            eprintln!("NOTE: python packages `mcap`, `mcap-ros2-support` not installed: the CDR check did not run");
+        }
+        Ok(o) => panic!(
+            "the CDR check failed:\n{}\n{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        ),
+        Err(e) => eprintln!("NOTE: no python3 ({e}): the CDR check did not run"),
     }
 }
 
@@ -453,7 +543,7 @@ struct LoggedRun {
 
 /// Runs `assets/launch/stepping-logged.toml` (lockstep, full speed) for `robot_s` of robot
 /// time; with `stopped`, the logger member is stopped (SIGSTOP) that long a second into the
-/// run. `stall_ms` sets the sim's `CB_PACING_STALL_MS` (its default, 1 s, when `None`). Checks
+/// run. `stall_ms` sets the sim's `CB_PACING_STALL_MS` (its default, 5 s, when `None`). Checks
 /// that the run ended ok at its robot time with a finished file and no shared memory left.
 fn logged_lockstep_run(
     tag: &str,
@@ -562,9 +652,9 @@ fn a_lockstep_run_waits_for_a_stopped_logger_and_the_log_loses_nothing() {
 
 #[test]
 fn a_logger_silent_past_the_stall_limit_is_given_up_and_the_run_goes_on() {
-    // The default stall limit, 1 s; stopped for 3 s.
+    // A stall limit of 1 s (the default is 5 s); stopped for 3 s.
     let LoggedRun { stderr, info, .. } =
-        logged_lockstep_run("loggone", 20.0, Some(Duration::from_secs(3)), None);
+        logged_lockstep_run("loggone", 20.0, Some(Duration::from_secs(3)), Some(1_000));
     assert!(
         stderr.contains("no longer waited for"),
         "the sim did not give the logger up"
@@ -600,4 +690,187 @@ fn a_malformed_stall_limit_is_a_clear_error_of_the_lockstep_sim() {
         "{err}"
     );
     assert!(shm_files(&format!("cb_{group}_")).is_empty());
+}
+
+#[test]
+fn a_full_disk_stops_only_the_logger_and_leaves_a_finished_file_up_to_the_failure() {
+    // The log goes to a 4 MiB tmpfs (mounting needs root, as CI runs the tests); the run folder
+    // stays on the normal disk. Every 1 kHz topic at full rate, in chunks closed every 50 ms,
+    // fills it within seconds.
+    // SAFETY: geteuid has no preconditions.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("SKIPPED: mounting a size-limited tmpfs needs root (CI runs the tests as root)");
+        return;
+    }
+    let dir = temp_dir("fulldisk");
+    let small = dir.join("small");
+    std::fs::create_dir_all(&small).unwrap();
+    let m = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=4m", "tmpfs"])
+        .arg(&small)
+        .output()
+        .expect("running mount");
+    assert!(
+        m.status.success(),
+        "mount -t tmpfs failed as root: {}",
+        String::from_utf8_lossy(&m.stderr)
+    );
+    struct Unmount(std::path::PathBuf);
+    impl Drop for Unmount {
+        fn drop(&mut self) {
+            let _ = std::process::Command::new("umount").arg(&self.0).status();
+        }
+    }
+    let _unmount = Unmount(small.clone());
+    let group = unique_group("full");
+    let log = small.join("log.mcap");
+    let lf = dir.join("full.toml");
+    std::fs::write(
+        &lf,
+        format!(
+            r#"group = "{group}"
+mode = "lockstep"
+
+[[member]]
+name = "logger"
+binary = "cb-logger"
+args = ["--out", "{}", "--flush-ms", "50"]
+optional = true
+
+[[member]]
+name = "sim"
+binary = "cb-sim"
+clock_master = true
+after = ["logger"]
+
+[[member]]
+name = "servo"
+binary = "cb-servo"
+args = ["--params", "assets/params/stepping.toml"]
+after = ["sim"]
+"#,
+            log.display()
+        ),
+    )
+    .unwrap();
+    let out = dir.join("run");
+    let o = run(cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--duration",
+        "30",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "the group did not carry on: {stderr}");
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["status"], "ok", "{s}");
+    assert!(
+        (s["sim_seconds"].as_f64().unwrap() - 30.0).abs() < 1e-6,
+        "the robot stopped: {s}"
+    );
+    let ev = s["events"].as_array().unwrap();
+    assert!(
+        ev.iter()
+            .any(|e| e["member"] == "logger" && e["what"] == "died"),
+        "the summary does not say the logger stopped: {ev:?}"
+    );
+    assert!(
+        ev.iter()
+            .any(|e| e["member"] == "group" && e["what"] == "continuing"),
+        "{ev:?}"
+    );
+    assert!(
+        stderr.contains("No space left on device") && stderr.contains("sealed"),
+        "{stderr}"
+    );
+    // The file: finished (footer and end magic), every message readable, up to the failure.
+    let i = cb_logger::info(&log).unwrap();
+    assert!(i.finished, "{i:?}");
+    assert!(i.stopped_at.is_none(), "{:?}", i.stopped_at);
+    assert!(i.messages > 1000, "{} messages", i.messages);
+    let sensor = i
+        .topics
+        .iter()
+        .find(|(t, _)| t.ends_with("/sensor"))
+        .unwrap()
+        .1;
+    let span_s = (sensor.last_ns - sensor.first_ns) as f64 * 1e-9;
+    eprintln!(
+        "full disk: {} messages kept, sensor {} over {span_s:.2} s of log time, file {} bytes",
+        i.messages,
+        sensor.messages,
+        std::fs::metadata(&log).unwrap().len()
+    );
+    assert!(
+        !small.join("log.mcap.reserve").exists(),
+        "the reserve is left"
+    );
+    // Another reader: the recovery path reads it the same.
+    let rec = dir.join("recovered.mcap");
+    let r = cb_logger::recover(&log, &rec).unwrap();
+    assert_eq!(r.messages, i.messages);
+    assert!(r.stopped_at.is_none());
+}
+
+/// The main job's own launch file, run for a few seconds: its log shows the CB model in
+/// Foxglove's 3D panel and plays at robot speed. An independent reader (the Python `mcap`
+/// package, tests/python/check_tf.py) follows every URDF link's transform chain to `world` at
+/// several times and checks the centre of mass of the posed links against the sim's.
+#[test]
+fn the_main_jobs_log_poses_every_link_on_tf_and_runs_on_robot_time() {
+    let dir = temp_dir("mainlog");
+    let group = unique_group("mainlog");
+    let out = dir.join("run");
+    let o = run(cb(&[
+        "launch",
+        "assets/launch/stepping.toml",
+        "--group",
+        &group,
+        "--duration",
+        "12",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    assert!(o.status.success(), "cb launch failed");
+    let sim_s = read_json(&out.join("summary.json"))["sim_seconds"]
+        .as_f64()
+        .unwrap();
+    let log = out.join("log.mcap");
+    let info = cb(&["log", "info", log.to_str().unwrap(), "--json"])
+        .output()
+        .unwrap();
+    let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
+    let span_s =
+        (info["end_ns"].as_u64().unwrap() - info["start_ns"].as_u64().unwrap()) as f64 * 1e-9;
+    eprintln!("log_time span {span_s:.3} s, robot time {sim_s:.3} s");
+    assert_eq!(info["start_ns"], 0, "the robot description is at time 0");
+    assert!(
+        (span_s - sim_s).abs() <= 0.01 * sim_s,
+        "log_time spans {span_s} s for {sim_s} s of robot time"
+    );
+    assert!(info["metadata"]["cb.run"]["time_base"]
+        .as_str()
+        .unwrap()
+        .starts_with("log_time: robot time"));
+    let script = repo_root().join("tests/python/check_tf.py");
+    match Command::new("python3").arg(&script).arg(&log).output() {
+        Ok(o) if o.status.success() => {
+            let text = String::from_utf8_lossy(&o.stdout);
+            eprintln!("{text}");
+            assert!(text.contains("11 links chained to world"), "{text}");
+        }
+        Ok(o) if String::from_utf8_lossy(&o.stderr).contains("No module named 'mcap'") => {
+            eprintln!("NOTE: python package `mcap` not installed: the /tf check did not run (pip install mcap)");
+        }
+        Ok(o) => panic!(
+            "the /tf check failed:\n{}\n{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        ),
+        Err(e) => eprintln!("NOTE: no python3 ({e}): the /tf check did not run"),
+    }
 }

@@ -17,7 +17,13 @@
 //! after = []                  # members that must be up (first heartbeat) before this one
 //! clock_master = true         # its clean exit ends the run
 //! optional = false            # true: its failure is reported, the group goes on (loggers)
+//! class = "hard"              # "hard" | "soft"; default: hard with rt_priority, else soft
+//! stall_ms = 300              # heartbeat silence that counts as a stall; default by class
 //! ```
+//!
+//! A group-level `on_stall = "report"` (default) reports a stalled member; `"stop"` stops the
+//! group (the robot to its safe state). A member with `restart = "on-failure"` is killed and
+//! restarted when it stalls, whatever `on_stall` says.
 //!
 //! Unknown keys and bad values are errors that name the file, the line and the field.
 
@@ -67,6 +73,38 @@ pub enum RestartPolicy {
     Never,
     /// After a failure (non-zero exit or a signal), up to `restart_limit` times.
     OnFailure,
+}
+
+/// Whether the robot's safety rests on a member's loop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum MemberClass {
+    /// A 1 kHz loop of the control path (sim, servo, bridge, emulator): a stall degrades the
+    /// run.
+    Hard,
+    /// Everything else (learner, logger): a stall is reported.
+    Soft,
+}
+
+/// Default stall limit of a hard member, ms (chosen here: 15 heartbeats of
+/// [`crate::member::HEARTBEAT_INTERVAL_NS`]; a lockstep member on a loaded 2-core machine is
+/// descheduled for tens of ms at worst).
+pub const HARD_STALL_MS: u64 = 300;
+/// Default stall limit of a soft member, ms (chosen here: the learner's KDR fit runs inside
+/// its step, 1–2 s; the same limit as the lockstep servo's wait for the learner's answer).
+/// A logger, whose queues overflow in about a second, is better given `stall_ms = 1000`.
+pub const SOFT_STALL_MS: u64 = 10_000;
+
+/// What the supervisor does when a member stalls and its restart policy does not restart it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum OnStall {
+    /// Report it (events, `cb status`, `summary.json`); a stalled hard member makes the run
+    /// `degraded`.
+    #[default]
+    Report,
+    /// Stop the group: every member gets SIGTERM and goes to its safe state; the run fails.
+    Stop,
 }
 
 /// A SCHED_FIFO priority, 1..=99.
@@ -147,7 +185,36 @@ pub struct MemberSpec {
     /// group: for observers such as the logger, whose loss must not stop the robot.
     #[serde(default)]
     pub optional: bool,
+    /// Hard or soft; default: hard when `rt_priority` is set.
+    #[serde(default)]
+    pub class: Option<MemberClass>,
+    /// Heartbeat silence after which the member counts as stalled, ms; default
+    /// [`HARD_STALL_MS`] or [`SOFT_STALL_MS`] by class.
+    #[serde(default)]
+    pub stall_ms: Option<u64>,
 }
+
+impl MemberSpec {
+    /// The member's class in force.
+    pub fn class(&self) -> MemberClass {
+        self.class.unwrap_or(if self.rt_priority.is_some() {
+            MemberClass::Hard
+        } else {
+            MemberClass::Soft
+        })
+    }
+
+    /// The member's stall limit in force, ms.
+    pub fn stall_ms(&self) -> u64 {
+        self.stall_ms.unwrap_or(match self.class() {
+            MemberClass::Hard => HARD_STALL_MS,
+            MemberClass::Soft => SOFT_STALL_MS,
+        })
+    }
+}
+
+/// Shortest `stall_ms`, ms: two heartbeat periods, so one late beat is not a stall.
+pub const MIN_STALL_MS: u64 = 2 * crate::member::HEARTBEAT_INTERVAL_NS / 1_000_000;
 
 fn default_restart_limit() -> u32 {
     3
@@ -170,6 +237,9 @@ pub struct LaunchFile {
     /// How long to wait for each member's first heartbeat, s.
     #[serde(default = "default_startup_timeout")]
     pub startup_timeout_s: f64,
+    /// What a stalled member (past its restart policy) does to the group.
+    #[serde(default)]
+    pub on_stall: OnStall,
     /// The members, started in dependency order (`after`), file order otherwise.
     #[serde(rename = "member")]
     pub members: Vec<MemberSpec>,
@@ -333,6 +403,17 @@ impl LaunchFile {
             }
             if m.binary.trim().is_empty() {
                 return Err(invalid(off, Some("binary".into()), "is empty".into()));
+            }
+            if m.stall_ms.is_some_and(|s| s < MIN_STALL_MS) {
+                return Err(invalid(
+                    off,
+                    Some("stall_ms".into()),
+                    format!(
+                        "member `{}`: {} ms is under two heartbeat periods ({MIN_STALL_MS} ms)",
+                        m.name.0,
+                        m.stall_ms.unwrap_or_default()
+                    ),
+                ));
             }
             for dep in &m.after {
                 if !lf.members.iter().any(|o| &o.name == dep) {
@@ -530,5 +611,39 @@ rt_priority = 50
             e.contains("no-such-binary-xyz") && e.contains("member `a`"),
             "{e}"
         );
+    }
+}
+
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// A launch file with every kind of key (members, dependencies, policies).
+    const SEED: &str = include_str!("../../assets/launch/stepping.toml");
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(crate::fuzz::seed()),
+            cases: crate::fuzz::cases(10_000),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
+        #[test]
+        fn a_mangled_launch_file_is_an_error_with_a_position_never_a_panic(
+            edits in prop::collection::vec((any::<usize>(), 0u8..6, any::<u8>()), 1..10)
+        ) {
+            let bytes = crate::fuzz::mutate(SEED.as_bytes(), &edits);
+            let src = String::from_utf8_lossy(&bytes);
+            match LaunchFile::parse(&src, Path::new("f.toml")) {
+                Ok(lf) => prop_assert!(!lf.members.is_empty()),
+                Err(LaunchError::Invalid { line, column, .. }) => {
+                    prop_assert!(line >= 1 && line <= src.lines().count() + 1, "line {line}");
+                    prop_assert!(column >= 1);
+                }
+                Err(e) => prop_assert!(false, "unexpected error kind: {e}"),
+            }
+        }
     }
 }

@@ -18,6 +18,7 @@
 #![deny(missing_docs)]
 
 pub mod clock;
+pub mod fuzz;
 pub mod histogram;
 pub mod inprocess;
 pub mod ipc;

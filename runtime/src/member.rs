@@ -16,6 +16,7 @@
 //! | `CB_LAUNCH` | path of the launch file the group was started from |
 //! | `CB_SEED` | the group seed every member derives its seeds from ([`crate::seed`]) |
 //! | `CB_TRIALS` | learning trials, over a learner's own `--trials` (`cb launch --trials`) |
+//! | `CB_RESTART` | how many times the supervisor restarted this member (0: first start) |
 
 use crate::clock::monotonic_ns;
 use crate::ipc::{default_prefix, GroupContext, IpcError, Publisher};
@@ -45,6 +46,8 @@ pub struct MemberEnv {
     pub seed: u64,
     /// Learning trials asked of the group, if any.
     pub trials: Option<u64>,
+    /// Restarts of this member by its supervisor before this start (0: the first start).
+    pub restart: u32,
 }
 
 impl MemberEnv {
@@ -101,7 +104,14 @@ impl MemberEnv {
                     .ok_or_else(|| format!("CB_TRIALS: `{s}` is not a positive whole number"))?,
             ),
         };
+        let restart = match var("CB_RESTART") {
+            None => 0,
+            Some(s) => s
+                .parse::<u32>()
+                .map_err(|_| format!("CB_RESTART: `{s}` is not a whole number"))?,
+        };
         Ok(Self {
+            restart,
             group,
             member,
             mode,
@@ -139,9 +149,9 @@ pub struct Heartbeater {
     next_ns: u64,
 }
 
-/// Heartbeat period, ns (10 Hz; chosen here: fast enough for the supervisor's 100 ms
-/// dead-member report to rest on `waitpid`, not on missed beats).
-pub const HEARTBEAT_INTERVAL_NS: u64 = 100_000_000;
+/// Heartbeat period, ns (50 Hz; chosen here: a stall of a hard member is seen within its
+/// `stall_ms` of 300 ms by default, at about 1 µs of publishing per 20 ms).
+pub const HEARTBEAT_INTERVAL_NS: u64 = 20_000_000;
 
 impl Heartbeater {
     /// A heartbeat publisher for `member` of the group behind `ctx`.

@@ -5,7 +5,7 @@
 //! steps it over iceoryx2, the in-process runner beside the group's members.
 
 use crate::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
-use cb_shm_types::{sensor_flags, SectionSample, SensorState};
+use cb_shm_types::{sensor_flags, LearnerStats, SectionSample, SensorState};
 use serde_json::{json, Value};
 
 /// Queue length of the monitor's sensor input, samples (chosen here: 4 s at 1 kHz, so a
@@ -28,6 +28,20 @@ pub struct RunMonitor {
     trial_start: Option<SensorState>,
     distance_m: f64,
     walked_s: f64,
+    trials: u64,
+}
+
+/// Where a run stands, for a progress line or bar.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct RunProgress {
+    /// Robot time so far, s (ticks × 1 ms).
+    pub robot_s: f64,
+    /// Learning trials the learner has finished.
+    pub trials: u64,
+    /// Falls so far.
+    pub falls: u64,
+    /// Poincaré sections so far.
+    pub sections: u64,
 }
 
 impl RunMonitor {
@@ -45,6 +59,17 @@ impl RunMonitor {
             trial_start: None,
             distance_m: 0.0,
             walked_s: 0.0,
+            trials: 0,
+        }
+    }
+
+    /// Where the run stands.
+    pub fn progress(&self) -> RunProgress {
+        RunProgress {
+            robot_s: self.last.map_or(0.0, |s| s.header.tick as f64 * 1e-3),
+            trials: self.trials,
+            falls: self.falls,
+            sections: self.sections,
         }
     }
 
@@ -74,10 +99,17 @@ impl RunMonitor {
             let fallen = s.flags & sensor_flags::FALLEN != 0;
             if fallen && !self.was_fallen {
                 self.falls += 1;
-                eprintln!("[cb] fall at t = {:.3} s", s.time_s);
+                // The trial lines say which trials fell; the moment only with --verbose.
+                if self.print_sections {
+                    eprintln!("[cb] fall at t = {:.3} s", s.time_s);
+                }
             }
             self.was_fallen = fallen;
             self.last = Some(s);
+        }
+        while let Ok(Some(l)) = bus.receive::<LearnerStats>() {
+            any = true;
+            self.trials = self.trials.max(l.trial);
         }
         while let Ok(Some(s)) = bus.receive::<SectionSample>() {
             any = true;
@@ -146,6 +178,7 @@ impl Node for RunMonitor {
         Ports::new()
             .input::<SensorState>(SENSOR_DEPTH)
             .input::<SectionSample>(SECTION_DEPTH)
+            .input::<LearnerStats>(SECTION_DEPTH)
     }
 
     fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {

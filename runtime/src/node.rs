@@ -402,6 +402,14 @@ pub trait Node: Send {
         false
     }
 
+    /// The member is stopping (SIGTERM, its supervisor gone, the run's end): its last outputs,
+    /// while its ports are still open, put the robot in the node's safe state (the servo's
+    /// damping command, the bridge's e-stop). The process runner calls it once after the last
+    /// step; the in-process runner, which drives no robot, does not. Default: nothing.
+    fn stop(&mut self, _bus: &mut dyn Bus) -> Result<(), NodeError> {
+        Ok(())
+    }
+
     /// After the run, its ports closed: final files, a closing line.
     fn finish(&mut self) -> Result<Option<String>, NodeError> {
         Ok(None)

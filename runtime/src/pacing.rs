@@ -50,9 +50,11 @@ pub fn stall_ns_from_env() -> Result<u64, BadStallLimit> {
 pub const REPORT_INTERVAL_NS: u64 = 10_000_000;
 
 /// A recorder silent this long while the clock master waits on it is given up, ns (chosen
-/// here: 100 missed reports is a dead or stopped process, not a slow one). The environment
-/// variable `CB_PACING_STALL_MS` overrides it per member ([`stall_ns_from_env`]).
-pub const STALL_NS: u64 = 1_000_000_000;
+/// here: 500 missed reports is a dead process, not a slow or briefly stopped one; a lockstep
+/// group is a simulation, so waiting costs only wall time, and a logger paused for 2 s loses
+/// nothing). The environment variable `CB_PACING_STALL_MS` overrides it per member
+/// ([`stall_ns_from_env`]).
+pub const STALL_NS: u64 = 5_000_000_000;
 
 /// Most recorders a [`PacingGate`] tracks at once (chosen here; more are not waited for).
 pub const MAX_RECORDERS: usize = 8;

@@ -167,6 +167,10 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
             None
         }
     };
+    // Its last outputs, before its ports go: the robot's safe state, where the node has one.
+    if let Err(e) = node.stop(&mut bus) {
+        eprintln!("[{}] its safe stop failed: {e}", env.member);
+    }
     if let Some(p) = &pacing {
         if p.waits() > 0 || p.given_up_count() > 0 {
             eprintln!(
@@ -264,7 +268,14 @@ fn event_loop(
                 cycles += 1;
                 if let Some(p) = pacing.as_deref_mut() {
                     // Outside the meter: the cycle's cost is the node's, not the logger's.
-                    if !p.wait(node.progress(), &policy, signals::terminate_requested)? {
+                    // Beating while it waits: a clock master held back by a slow recorder
+                    // is alive, not stalled.
+                    let (health, progress) = (node.health(), node.progress());
+                    let give_up = || {
+                        tm.beat(health, progress, false);
+                        signals::terminate_requested()
+                    };
+                    if !p.wait(progress, &policy, give_up)? {
                         break;
                     }
                     if let Some(g) = p.take_given_up() {

@@ -4,11 +4,19 @@
 //! It is a soft process: it never sits in a member's data path. It polls every member with
 //! `waitpid(WNOHANG)` every [`POLL_NS`], so a dead member is reported within that time (well
 //! inside 100 ms), and reads heartbeats and loop statistics from the group's topics.
+//!
+//! **Watchdog.** A member whose heartbeat stays away longer than its `stall_ms`
+//! ([`MemberSpec::stall_ms`](crate::launch::MemberSpec::stall_ms)) is *stalled*: an event,
+//! `stalled: true` in the state file (`cb status`), and its stall count and longest stall in
+//! `summary.json`. A member with `restart = "on-failure"` is then killed and restarted; a group
+//! with `on_stall = "stop"` stops. A run in which a hard member stalled ends `degraded`, not
+//! `ok`. **Restarts** back off exponentially: [`RESTART_BACKOFF_NS`] doubled per restart, at
+//! most [`RESTART_BACKOFF_MAX_NS`].
 
 use crate::clock::{monotonic_ns, sleep_ns};
 use crate::ipc::{default_prefix, group_config, GroupContext, IpcError, Subscriber};
-use crate::launch::{LaunchError, LaunchFile, Mode, RestartPolicy};
-use crate::monitor::RunMonitor;
+use crate::launch::{LaunchError, LaunchFile, MemberClass, Mode, OnStall, RestartPolicy};
+use crate::monitor::{RunMonitor, RunProgress};
 use crate::node::Node as _;
 use crate::signals;
 use cb_shm_types::{decode_name, Heartbeat, LoopStats};
@@ -23,6 +31,18 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 pub const POLL_NS: u64 = 10_000_000;
 /// How long members get to exit after SIGTERM before SIGKILL, ns.
 pub const STOP_GRACE_NS: u64 = 5_000_000_000;
+/// Wait before a member's first restart, ns; doubled at each further restart (chosen here: a
+/// crash loop costs the machine little, a single crash little time).
+pub const RESTART_BACKOFF_NS: u64 = 100_000_000;
+/// Longest wait before a restart, ns (chosen here).
+pub const RESTART_BACKOFF_MAX_NS: u64 = 5_000_000_000;
+
+/// The wait before restart number `n` (1-based), ns.
+pub fn restart_backoff_ns(n: u32) -> u64 {
+    RESTART_BACKOFF_NS
+        .saturating_mul(1u64 << n.saturating_sub(1).min(32))
+        .min(RESTART_BACKOFF_MAX_NS)
+}
 
 /// Errors of the supervisor.
 #[derive(Debug, thiserror::Error)]
@@ -69,6 +89,23 @@ pub enum SupervisorError {
     },
 }
 
+/// Called about once a second while the group runs, with where it stands and the wall time
+/// since it came up, s (`cb launch` draws a progress bar or prints a line from it).
+#[derive(Clone)]
+pub struct ProgressHook(pub std::sync::Arc<ProgressFn>);
+
+/// What a [`ProgressHook`] calls: where the run stands, and the wall time since it came up, s.
+pub type ProgressFn = dyn Fn(&RunProgress, f64) + Send + Sync;
+
+impl std::fmt::Debug for ProgressHook {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("ProgressHook")
+    }
+}
+
+/// How often the [`ProgressHook`] is called, ns (chosen here).
+pub const PROGRESS_EVERY_NS: u64 = 1_000_000_000;
+
 /// Overrides given on the command line.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
@@ -88,6 +125,8 @@ pub struct RunOptions {
     pub seed: Option<u64>,
     /// Learning trials (`CB_TRIALS`), over the learner's own.
     pub trials: Option<u64>,
+    /// Told where the run stands about once a second.
+    pub progress: Option<ProgressHook>,
 }
 
 /// One life-cycle event, for the summary.
@@ -112,6 +151,16 @@ struct Member {
     exit: Option<ExitStatus>,
     last_stats: Option<LoopStats>,
     first_beat: bool,
+    /// When its last heartbeat arrived, `CLOCK_MONOTONIC` ns.
+    last_beat_ns: u64,
+    /// Since when it is stalled (its last heartbeat), if it is.
+    stalled_since: Option<u64>,
+    /// Stalls so far.
+    stalls: u32,
+    /// Longest stall so far (ended or ongoing), ns.
+    longest_stall_ns: u64,
+    /// When a restart is due, after its back-off.
+    restart_at: Option<u64>,
 }
 
 /// Where `cb status` and `cb stop` find a running group: `$CB_STATE_DIR` or
@@ -224,6 +273,9 @@ pub struct Supervisor {
     members: Vec<Member>,
     events: Vec<Event>,
     start_ns: u64,
+    /// Why the run failed without an error of the supervisor's own (a stall with
+    /// `on_stall = "stop"`).
+    failure: Option<String>,
 }
 
 impl Supervisor {
@@ -249,6 +301,11 @@ impl Supervisor {
                 exit: None,
                 last_stats: None,
                 first_beat: false,
+                last_beat_ns: 0,
+                stalled_since: None,
+                stalls: 0,
+                longest_stall_ns: 0,
+                restart_at: None,
             })
             .collect();
         Ok(Self {
@@ -261,6 +318,7 @@ impl Supervisor {
             members,
             events: Vec::new(),
             start_ns: monotonic_ns(),
+            failure: None,
         })
     }
 
@@ -277,8 +335,11 @@ impl Supervisor {
             detail,
         };
         // One line per life-cycle event: the user sees deaths as they happen. On stderr, so a
-        // tool whose stdout is JSON (`cb bench sim --json`) can run groups.
-        eprintln!("[cb] {} {}: {} {}", self.group, e.member, e.what, e.detail);
+        // tool whose stdout is JSON (`cb bench sim --json`) can run groups. A member's start
+        // only with --verbose: the launch header names the members, `cb status` their pids.
+        if e.what != "started" || self.opts.print_sections {
+            eprintln!("[cb] {} {}: {} {}", self.group, e.member, e.what, e.detail);
+        }
         self.events.push(e);
     }
 
@@ -289,8 +350,13 @@ impl Supervisor {
             .env("CB_GROUP", &self.group)
             .env("CB_MEMBER", &spec.name.0)
             .env("CB_MODE", self.mode.to_string())
+            .env(
+                "CB_VERBOSE",
+                if self.opts.print_sections { "1" } else { "0" },
+            )
             .env("CB_IOX_PREFIX", &self.prefix)
             .env("CB_LAUNCH", &self.launch.path)
+            .env("CB_RESTART", self.members[i].restarts.to_string())
             .stdin(Stdio::null());
         if let Some(d) = self.duration_s {
             cmd.env("CB_DURATION_S", d.to_string());
@@ -321,6 +387,8 @@ impl Supervisor {
         m.child = Some(child);
         m.exit = None;
         m.first_beat = false;
+        m.stalled_since = None;
+        m.restart_at = None;
         let pid = m.pid;
         self.event(&spec.name.0, "started", format!("pid {pid}"));
         Ok(())
@@ -335,11 +403,24 @@ impl Supervisor {
         health: &mut Subscriber<Heartbeat>,
         stats: &mut Subscriber<LoopStats>,
     ) {
+        let now = monotonic_ns();
         while let Ok(Some(hb)) = health.receive() {
             let name = decode_name(&hb.member);
             for i in 0..self.members.len() {
                 if self.name(i) == name && hb.pid as i32 == self.members[i].pid {
                     self.members[i].first_beat = true;
+                    self.members[i].last_beat_ns = now;
+                    if let Some(since) = self.members[i].stalled_since.take() {
+                        let ns = now.saturating_sub(since);
+                        let m = &mut self.members[i];
+                        m.longest_stall_ns = m.longest_stall_ns.max(ns);
+                        self.event(
+                            &name,
+                            "recovered",
+                            format!("heartbeat back after {:.0} ms", ns as f64 * 1e-6),
+                        );
+                        self.write_state();
+                    }
                 }
             }
         }
@@ -361,6 +442,10 @@ impl Supervisor {
                     "pid": self.members[i].pid,
                     "restarts": self.members[i].restarts,
                     "running": self.members[i].child.is_some(),
+                    "stalled": self.members[i].stalled_since.is_some(),
+                    "restart_pending": self.members[i].restart_at.is_some(),
+                    "class": self.launch.members[self.members[i].idx].class(),
+                    "stall_ms": self.launch.members[self.members[i].idx].stall_ms(),
                 })
             })
             .collect();
@@ -420,7 +505,12 @@ impl Supervisor {
         };
         let _ = remove_stale_resources(&self.prefix);
         remove_domain_if_unused(&self.prefix);
-        let summary = self.summary(monitor_json, result.as_ref().err().map(|e| e.to_string()));
+        let error = result
+            .as_ref()
+            .err()
+            .map(|e| e.to_string())
+            .or_else(|| self.failure.clone());
+        let summary = self.summary(monitor_json, error);
         if let Some(out) = &self.opts.out {
             let p = out.join("summary.json");
             std::fs::write(&p, serde_json::to_vec_pretty(&summary).unwrap_or_default()).map_err(
@@ -514,9 +604,17 @@ impl Supervisor {
             (self.mode == Mode::Realtime || !has_master).then_some((d * 1e9) as u64 + 2_000_000_000)
         });
         let run_t0 = monotonic_ns();
+        let mut next_progress = run_t0 + PROGRESS_EVERY_NS;
         loop {
             self.drain_health(&mut health, &mut stats);
             monitor.poll(&mut monitor_bus);
+            if let Some(hook) = &self.opts.progress {
+                let now = monotonic_ns();
+                if now >= next_progress {
+                    next_progress = now + PROGRESS_EVERY_NS;
+                    (hook.0)(&monitor.progress(), (now - run_t0) as f64 * 1e-9);
+                }
+            }
             if signals::terminate_requested() {
                 self.event(
                     "group",
@@ -531,7 +629,8 @@ impl Supervisor {
                     break;
                 }
             }
-            let mut end = false;
+            let mut end = self.watch_stalls();
+            self.restart_due()?;
             for i in 0..self.members.len() {
                 let Some(child) = self.members[i].child.as_mut() else {
                     continue;
@@ -548,19 +647,39 @@ impl Supervisor {
                     self.event(&name, "exited", describe_exit(&st));
                     if spec.clock_master {
                         end = true;
+                    } else if !spec.optional {
+                        // A member the group needs left on its own (a SIGTERM from outside):
+                        // the robot cannot go on without it, so the group goes to its safe
+                        // state rather than run on short of a member.
+                        self.event(
+                            "group",
+                            "stopping",
+                            format!("member `{name}` exited; the group cannot go on without it"),
+                        );
+                        end = true;
                     }
                     continue;
                 }
                 self.event(&name, "died", describe_exit(&st));
+                if let Some(since) = self.members[i].stalled_since.take() {
+                    let m = &mut self.members[i];
+                    m.longest_stall_ns = m.longest_stall_ns.max(monotonic_ns() - since);
+                }
                 if spec.restart == RestartPolicy::OnFailure
                     && self.members[i].restarts < spec.restart_limit
                 {
-                    // The dead node's shared-memory resources go before the new one starts.
+                    // The dead node's shared-memory resources go now, so peers that watch for
+                    // a publisher see it is gone while the restart waits out its back-off.
                     let _ = remove_stale_resources(&self.prefix);
                     self.members[i].restarts += 1;
                     let n = self.members[i].restarts;
-                    self.spawn(i)?;
-                    self.event(&name, "restarted", format!("{n}/{}", spec.restart_limit));
+                    let wait = restart_backoff_ns(n);
+                    self.members[i].restart_at = Some(monotonic_ns() + wait);
+                    self.event(
+                        &name,
+                        "restarting",
+                        format!("{n}/{} in {:.0} ms", spec.restart_limit, wait as f64 * 1e-6),
+                    );
                 } else if spec.optional {
                     // Its ports go, so peers that watch for a publisher (the servo waiting for
                     // the learner in lockstep) see it is gone.
@@ -572,6 +691,10 @@ impl Supervisor {
                     );
                 } else {
                     self.event("group", "stopping", format!("member `{name}` failed"));
+                    self.failure.get_or_insert(format!(
+                        "member `{name}` failed ({}) and is not restarted by its policy",
+                        describe_exit(&st)
+                    ));
                     end = true;
                 }
                 self.write_state();
@@ -588,13 +711,82 @@ impl Supervisor {
         Ok(monitor.to_json(&monitor_bus))
     }
 
+    /// The watchdog's round: marks members whose heartbeat is overdue as stalled and applies
+    /// the policies. Returns whether the group must stop (`on_stall = "stop"`).
+    fn watch_stalls(&mut self) -> bool {
+        let now = monotonic_ns();
+        let mut stop = false;
+        for i in 0..self.members.len() {
+            let spec = &self.launch.members[self.members[i].idx];
+            let m = &self.members[i];
+            if m.child.is_none() || !m.first_beat || !spec.heartbeat || m.stalled_since.is_some() {
+                continue;
+            }
+            let limit_ns = spec.stall_ms() * 1_000_000;
+            let silent_ns = now.saturating_sub(m.last_beat_ns);
+            if silent_ns <= limit_ns {
+                continue;
+            }
+            let (name, restart, limit) = (spec.name.0.clone(), spec.restart, spec.restart_limit);
+            let stall_ms = spec.stall_ms();
+            let m = &mut self.members[i];
+            m.stalled_since = Some(m.last_beat_ns);
+            m.stalls += 1;
+            let pid = m.pid;
+            let restarts = m.restarts;
+            self.event(
+                &name,
+                "stalled",
+                format!(
+                    "no heartbeat for {:.0} ms (stall_ms {stall_ms})",
+                    silent_ns as f64 * 1e-6
+                ),
+            );
+            if restart == RestartPolicy::OnFailure && restarts < limit {
+                // SAFETY: plain kill of our own child; its death is handled (and it is
+                // restarted) by the next round of the supervisor's loop.
+                unsafe { libc::kill(pid, libc::SIGKILL) };
+                self.event(&name, "killed", "stalled; restarted by its policy".into());
+            } else if self.launch.on_stall == OnStall::Stop {
+                self.event("group", "stopping", format!("member `{name}` stalled"));
+                self.failure = Some(format!(
+                    "member `{name}` stalled (no heartbeat for {stall_ms} ms; on_stall = \"stop\")"
+                ));
+                stop = true;
+            }
+            self.write_state();
+        }
+        stop
+    }
+
+    /// Starts the members whose restart back-off has passed.
+    fn restart_due(&mut self) -> Result<(), SupervisorError> {
+        let now = monotonic_ns();
+        for i in 0..self.members.len() {
+            if self.members[i].restart_at.is_some_and(|t| now >= t) {
+                let _ = remove_stale_resources(&self.prefix);
+                self.spawn(i)?;
+                let spec = &self.launch.members[self.members[i].idx];
+                let (name, limit) = (spec.name.0.clone(), spec.restart_limit);
+                let n = self.members[i].restarts;
+                self.event(&name, "restarted", format!("{n}/{limit}"));
+                self.write_state();
+            }
+        }
+        Ok(())
+    }
+
     fn stop_all(&mut self) {
         // Reverse start order: consumers first, the clock master last.
         let order = self.launch.start_order().unwrap_or_default();
         for &i in order.iter().rev() {
             if let Some(child) = self.members[i].child.as_ref() {
-                // SAFETY: plain kill on our own child.
-                unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+                // SAFETY: plain kills on our own child. SIGCONT lets a stopped member act on
+                // the SIGTERM (go to its safe state) rather than wait for the SIGKILL.
+                unsafe {
+                    libc::kill(child.id() as i32, libc::SIGTERM);
+                    libc::kill(child.id() as i32, libc::SIGCONT);
+                }
             }
         }
         let t0 = monotonic_ns();
@@ -647,6 +839,11 @@ impl Supervisor {
                     "memory_locked": s.memory_locked == 1,
                 })
             });
+            let spec = &self.launch.members[m.idx];
+            let longest = m
+                .stalled_since
+                .map_or(0, |s| monotonic_ns().saturating_sub(s))
+                .max(m.longest_stall_ns);
             members.insert(
                 self.name(i),
                 json!({
@@ -654,6 +851,10 @@ impl Supervisor {
                     "exit": m.exit.as_ref().map(describe_exit),
                     "exit_code": m.exit.as_ref().and_then(|s| s.code()),
                     "restarts": m.restarts,
+                    "class": spec.class(),
+                    "stall_ms": spec.stall_ms(),
+                    "stalls": m.stalls,
+                    "longest_stall_ms": longest as f64 * 1e-6,
                     "loop_stats": stats,
                 }),
             );
@@ -664,11 +865,25 @@ impl Supervisor {
             .enumerate()
             .find(|(i, _)| self.name(*i) == "servo")
             .and_then(|(_, m)| m.last_stats.map(|s| s.overruns));
+        let stalled: Vec<String> = (0..self.members.len())
+            .filter(|&i| self.members[i].stalls > 0)
+            .map(|i| self.name(i))
+            .collect();
+        let hard_stalled = (0..self.members.len()).any(|i| {
+            self.members[i].stalls > 0
+                && self.launch.members[self.members[i].idx].class() == MemberClass::Hard
+        });
+        let status = match (&error, hard_stalled) {
+            (Some(_), _) => "failed",
+            (None, true) => "degraded",
+            (None, false) => "ok",
+        };
         let mut v = json!({
             "group": self.group,
             "mode": self.mode.to_string(),
             "launch_file": self.launch.path.display().to_string(),
-            "status": if error.is_none() { "ok" } else { "failed" },
+            "status": status,
+            "stalled": stalled,
             "error": error,
             "wall_s": (monotonic_ns() - self.start_ns) as f64 * 1e-9,
             "members": members,

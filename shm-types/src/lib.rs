@@ -88,6 +88,9 @@ pub mod foot {
     pub const LEFT: usize = 1;
 }
 
+/// Robot time of one control tick, ns ([`Header::tick`]: the CB controller's 1 kHz loop).
+pub const TICK_NS: u64 = 1_000_000;
+
 /// The header every payload starts with.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend)]
 #[repr(C)]
@@ -114,6 +117,8 @@ pub mod sensor_flags {
     pub const WATCHDOG: u32 = 1 << 3;
     /// The e-stop is engaged.
     pub const ESTOP: u32 = 1 << 4;
+    /// An external push (a disturbance the sim applies) acts on the torso at this tick.
+    pub const PUSHED: u32 = 1 << 5;
 }
 
 /// What the robot (simulated or real) senses at one tick. Published by `sim` or `hw-bridge`

@@ -204,6 +204,17 @@ impl Bridge {
         Some(w)
     }
 
+    /// The bridge is stopping: engages the e-stop and returns the damping command for the
+    /// newest state, answered or not (the robot's last command from the bridge is a damped
+    /// hold). `None` before any state.
+    pub fn stop_command(&mut self) -> Option<WireCommand> {
+        self.estop = true;
+        let s = self.state?;
+        self.counters.estop_commands += 1;
+        self.answered_seq = s.header.seq;
+        Some(self.damping(&s, s.header.tick, s.header.stamp_ns, command_flags::ESTOP))
+    }
+
     /// Called on every turn of the loop: the damping command for the newest state when the
     /// e-stop is engaged or the watchdog has fired and that state is not answered yet.
     pub fn poll(&mut self, now_ns: u64) -> Option<WireCommand> {
@@ -324,6 +335,30 @@ mod tests {
         let w = b.on_command(&command(4, 1.0), 107 * MS).unwrap();
         assert_eq!(w.flags, 0);
         assert!(!b.watchdog_active());
+    }
+
+    #[test]
+    fn a_stopping_bridge_damps_the_newest_state_and_latches_the_estop() {
+        let mut b = bridge();
+        assert!(b.stop_command().is_none(), "no state, nothing to answer");
+        b.on_state(&state(7, 7));
+        // Answered already: the stop still sends its damped hold for that state.
+        b.on_command(&command(7, 5.0), 0).unwrap();
+        let w = b.stop_command().unwrap();
+        assert_eq!(
+            (w.tick, w.flags, w.mode),
+            (7, command_flags::ESTOP, command_mode::SAFE_DAMPING)
+        );
+        assert!(
+            w.torque.iter().all(|t| *t < 0.0),
+            "damping opposes +1 rad/s"
+        );
+        assert!(b.estop_engaged());
+        b.on_state(&state(8, 8));
+        assert_eq!(
+            b.on_command(&command(8, 5.0), 0).unwrap().flags,
+            command_flags::ESTOP
+        );
     }
 
     #[test]

@@ -258,6 +258,15 @@ impl BridgeNode {
 }
 
 impl Node for BridgeNode {
+    /// The e-stop path: the robot's last command is the damped hold, flagged `ESTOP`.
+    fn stop(&mut self, _bus: &mut dyn Bus) -> Result<(), NodeError> {
+        if let (Some(hw), Some(w)) = (self.hw.as_mut(), self.core.stop_command()) {
+            hw.write(&w)
+                .map_err(|e| NodeError::Node(format!("the e-stop command: {e}")))?;
+        }
+        Ok(())
+    }
+
     fn ports(&self) -> Ports {
         Ports::new()
             .input::<JointCommand>(INPUT_DEPTH)

@@ -55,13 +55,13 @@ pub struct LearnerConfig {
     /// How the exploration phase perturbs the amplitude, degrees: 0 draws u(k) uniformly over
     /// the whole action range `ac.u_range`; a positive value draws it from a Gaussian of this
     /// standard deviation about the initial amplitude `ac.u_init`, clipped to the range (the
-    /// initial policy's perturbations; chosen here, docs/LEARNING.md).
+    /// initial policy's perturbations; chosen here, docs/EXPERIMENTS.md).
     #[serde(default)]
     pub explore_sd_deg: f64,
     /// Sections at the start of each trial that give no exploration sample: the gait's start-up
     /// from the reset, before it settles on its cycle (the state there does not follow the
     /// Poincaré map of the periodic gait). The exploration still perturbs their amplitudes.
-    /// Chosen here (docs/LEARNING.md, session 10).
+    /// Chosen here (docs/EXPERIMENTS.md, "How we got here").
     #[serde(default)]
     pub explore_skip_sections: usize,
     /// Sections per trial at most.
@@ -89,7 +89,7 @@ impl LearnerConfig {
     /// Defaults for `task` with `features`.
     pub fn new(task: LearnTask, features: FeatureKind, seed: u64) -> Self {
         let ac = match task {
-            // Stepping (chosen here, session 9, docs/LEARNING.md): the actor sees the TD error
+            // Stepping (chosen here, docs/EXPERIMENTS.md, "How we got here"): the actor sees the TD error
             // clipped to ±5 and its mean is held inside the range. Unclipped, the first fall
             // (−1 × reward scale) moved the mean ~13° below the range's bottom, and the roll
             // rewards could not bring it back: both kinds of feature ended at the bottom.
@@ -101,7 +101,7 @@ impl LearnerConfig {
                 bound_mean: true,
                 ..Default::default()
             },
-            // Walking (chosen here, session 6, docs/LEARNING.md): the reward's slope with the
+            // Walking (chosen here, docs/EXPERIMENTS.md, "How we got here"): the reward's slope with the
             // amplitude is ~0.005 per section and degree; at the stepping rate the mean
             // climbed ~2° in 60 trials, at 0.3 it reaches the range's top in ~80.
             LearnTask::Walking => AcConfig {
@@ -124,14 +124,14 @@ impl LearnerConfig {
             // 0.5° on the old section, 0.87 at 0.25° on the turning-point section of session
             // 8). Walking explores its whole 0–16° range: its reward's optimum lies at the
             // top, and the feature must see the amplitudes the learner goes to. Chosen here
-            // (docs/LEARNING.md).
+            // (docs/EXPERIMENTS.md).
             explore_sd_deg: match task {
                 LearnTask::Stepping => 0.25,
                 LearnTask::Walking => 0.0,
             },
             // The first sections of a trial are the gait's start-up from the reset, where the
             // state does not follow the periodic gait's Poincaré map (session 10,
-            // docs/LEARNING.md; `sectiontrace`). Stepping: the COM still moves sideways at
+            // docs/EXPERIMENTS.md; `sectiontrace`). Stepping: the COM still moves sideways at
             // the section (≥ 0.1 m/s in section 1 of 6 resets of 6, in section 2 of 4, in
             // section 3 of 3, in sections 4–5 of 1; under 0.012 m/s on the cycle), so they
             // are not the turning point the section stands for. Walking: sections 1–7 come
@@ -230,7 +230,7 @@ impl LearnerConfig {
 /// KDR's random starts besides the gKDR one: 10 (the fit's default is 2). With 2, one
 /// stepping fit in ten (seed 2, run 5) ended with all three starts in a minimum of J = 70.7
 /// with |corr(x, ψ_roll)| 0.31; 5 or more random starts reach J = 45.2 and 0.98 there, and the
-/// other nine fits are unchanged (`kdrrefit` example; docs/LEARNING.md, session 10). Chosen
+/// other nine fits are unchanged (`kdrrefit` example; docs/EXPERIMENTS.md, "How we got here"). Chosen
 /// here; the extra starts run only the first, widest annealing stage (20 iterations each).
 const KDR_RESTARTS: usize = 10;
 
@@ -398,6 +398,20 @@ pub struct Learner {
     pub trial_return: f64,
     /// Returns of every finished learning trial.
     pub returns: Vec<f64>,
+    /// Resets of the sim asked for so far (each trial's end, exploration included): the
+    /// number of the next reset's seed, kept here so a resumed learner seeds its resets as an
+    /// uninterrupted one (`LearnerNode`).
+    #[serde(default)]
+    pub resets: u64,
+    /// The amplitude sent with the last reset request, degrees: the servo runs the next
+    /// trial's first step cycle on it, so a resumed learner sends it again.
+    #[serde(default)]
+    pub reset_u_deg: f64,
+    /// A baseline instead of a learner: from the learning start every section is answered
+    /// with this amplitude, degrees, nothing is learned, and the trials' returns are counted
+    /// as a learner's are ([`hold_constant`](Self::hold_constant)).
+    #[serde(default)]
+    pub constant_deg: Option<f64>,
     rng_state: u64,
     draws: u64,
     #[serde(skip)]
@@ -417,9 +431,19 @@ impl Learner {
             section_in_trial: 0,
             trial_return: 0.0,
             returns: Vec::new(),
+            resets: 0,
+            reset_u_deg: 0.0,
+            constant_deg: None,
             draws: 0,
             prev: None,
         }
+    }
+
+    /// Turns this learner into the baseline that holds amplitude `u_deg` (degrees) from the
+    /// learning start on: the same trials, resets and rewards as a learner, no learning.
+    /// `cb experiment walking --disturbance pushes` runs it beside the learners.
+    pub fn hold_constant(&mut self, u_deg: f64) {
+        self.constant_deg = Some(u_deg);
     }
 
     fn rng(&mut self) -> ChaCha8Rng {
@@ -630,6 +654,9 @@ impl Learner {
             });
         }
         let x = self.feature(s).unwrap_or_default();
+        if let Some(u) = self.constant_deg {
+            return Ok(self.hold(u, r, fallen, end, x));
+        }
         let scale = self.cfg.reward_scale;
         let mut rng = self.rng();
         let ac = self
@@ -678,8 +705,39 @@ impl Learner {
         })
     }
 
+    /// A section of the constant baseline: the return counted as [`on_section`](Self::on_section)
+    /// counts it, the amplitude `u` whatever the state.
+    fn hold(&mut self, u: f64, r: f64, fallen: bool, end: bool, x: Vec<f64>) -> Decision {
+        if self.section_in_trial > 1 || fallen {
+            self.trial_return += r;
+        }
+        let mut trial_return = None;
+        if end {
+            trial_return = Some(self.trial_return);
+            self.returns.push(self.trial_return);
+            self.trial += 1;
+            self.section_in_trial = 0;
+            self.trial_return = 0.0;
+        }
+        Decision {
+            u_deg: u,
+            reset: end,
+            reward: r,
+            td_error: 0.0,
+            feature: x,
+            value: 0.0,
+            sigma: 0.0,
+            exploring: false,
+            trial_return,
+        }
+    }
+
     /// The greedy amplitude (policy mean) for a section, degrees.
+    /// The constant baseline's is its amplitude.
     pub fn greedy(&self, s: &SectionSample) -> Option<f64> {
+        if let Some(u) = self.constant_deg {
+            return Some(u);
+        }
         Some(self.ac.as_ref()?.mean(&self.feature(s)?))
     }
 

@@ -19,9 +19,12 @@ fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("learner").map_err(anyhow::Error::msg)?;
-    let mut node = LearnerNode::from_args(&args.learner, env.seed, env.trials, env.out.as_deref())?;
-    if let Some(t) = node.resumed_at() {
-        eprintln!("[{}] resumed from its checkpoint at trial {t}", env.member);
-    }
+    let mut node = LearnerNode::from_args(
+        &args.learner,
+        env.seed,
+        env.trials,
+        env.out.as_deref(),
+        env.restart > 0,
+    )?;
     runner::run_member(&env, &mut node).with_context(|| format!("member `{}`", env.member))
 }

@@ -1,9 +1,18 @@
 //! [`LearnerNode`]: the learner as a node of the group.
 //!
 //! It answers each section sample with a policy command and its statistics; at a trial's end
-//! it also asks the sim for a reset, seeded from the group seed and the reset's number
-//! ([`reset_seed`]), and checkpoints atomically. Sections of a trial it asked to end that are
-//! still in flight are skipped. After `trials` learning trials it is done.
+//! (exploration trials included) it also asks the sim for a reset, seeded from the group seed
+//! and the reset's number ([`reset_seed`]), writes its files and checkpoints atomically.
+//! Sections of a trial it asked to end that are still in flight are skipped. After `trials`
+//! learning trials it is done.
+//!
+//! **Resuming.** A node started where a checkpoint exists (a restarted member) continues from
+//! it: its first act is to ask again for the reset that started the interrupted trial, with
+//! that reset's seed, and the trial runs again from there. The checkpoint holds everything the
+//! trial depends on (exploration data, features, actor-critic, the random draws so far, the
+//! reset count), so in lockstep the resumed run learns exactly as an uninterrupted one; the
+//! interrupted trial's rows never reach `sections.csv` (rows are written at trial ends), so
+//! every trial is in the files once.
 //!
 //! Its run files (with a run folder): `sections.csv` (one row per section answered),
 //! `learning_curve.csv` (one row per learning trial), `learner.ckpt.json` and, at the end,
@@ -63,9 +72,14 @@ pub struct LearnerArgs {
     /// Seed of this learner's streams [default: the group seed, `cb launch --seed`].
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Checkpoint file (default: $CB_OUT/learner.ckpt.json, or none).
+    /// Checkpoint file, written at every trial's end (default: $CB_OUT/learner.ckpt.json, or
+    /// none).
     #[arg(long)]
     pub checkpoint: Option<PathBuf>,
+    /// Resume from the checkpoint if there is one. A learner restarted by its supervisor
+    /// (`CB_RESTART` > 0) resumes without it; a fresh start overwrites the checkpoint.
+    #[arg(long)]
+    pub resume: bool,
     /// Stop after this many learning trials (0: run until stopped; `cb launch --trials`
     /// overrides it).
     #[arg(long, default_value_t = 0)]
@@ -170,6 +184,8 @@ pub struct LearnerRun {
     pub out: Option<PathBuf>,
     /// Checkpoint file, if any.
     pub checkpoint: Option<PathBuf>,
+    /// Resume from the checkpoint where one exists (else start fresh and overwrite it).
+    pub resume: bool,
     /// Print a line per trial (and the exploration's progress) on stdout.
     pub verbose: bool,
 }
@@ -190,29 +206,44 @@ pub struct LearnerNode {
     mean_u: Vec<f64>,
     /// σ at the end of each finished learning trial, degrees.
     sigma: Vec<f64>,
+    /// Whether each finished learning trial ended in a fall.
+    fell: Vec<bool>,
     u_sum: f64,
     u_n: usize,
     resumed_at: Option<u64>,
+    /// Resumed from a checkpoint and the interrupted trial not yet restarted.
+    resume_pending: bool,
+    notice: Option<String>,
     predictability: Option<Predictability>,
     stalls: u64,
 }
 
 impl LearnerNode {
-    /// A node around `learner`; resumed from the checkpoint of `run` where one exists.
+    /// A node around `learner`; with `run.resume`, resumed from the checkpoint of `run` where
+    /// one exists.
     pub fn new(learner: Learner, run: LearnerRun) -> Result<Self, LearnerArgsError> {
         let (learner, resumed_at) = match &run.checkpoint {
-            Some(p) if p.is_file() => {
+            Some(p) if run.resume && p.is_file() => {
                 let l = Learner::load(p).map_err(LearnerArgsError::Checkpoint)?;
                 let t = l.trial;
                 (l, Some(t))
             }
             _ => (learner, None),
         };
-        let resumed = resumed_at.is_some_and(|t| t > 0)
+        let resumed = resumed_at.is_some()
             && run
                 .out
                 .as_ref()
                 .is_some_and(|o| o.join("sections.csv").is_file());
+        let notice = resumed_at.map(|t| {
+            format!(
+                "resumed from {} after learning trial {t} ({}/{} exploration samples, {} resets); the interrupted trial starts again",
+                run.checkpoint.as_deref().unwrap_or(Path::new("?")).display(),
+                learner.explored.len(),
+                learner.cfg.n_explore,
+                learner.resets
+            )
+        });
         Ok(Self {
             learner,
             run,
@@ -221,21 +252,26 @@ impl LearnerNode {
             fresh_file: !resumed,
             mean_u: Vec::new(),
             sigma: Vec::new(),
+            fell: Vec::new(),
             u_sum: 0.0,
             u_n: 0,
+            resume_pending: resumed_at.is_some(),
             resumed_at,
+            notice,
             predictability: None,
             stalls: 0,
         })
     }
 
     /// A node from a member's arguments, in the group seeded `group_seed`, with `trials`
-    /// over the arguments' own and the run folder `out`.
+    /// over the arguments' own and the run folder `out`; `restarted`: the supervisor restarted
+    /// it, so it resumes as with `--resume`.
     pub fn from_args(
         args: &LearnerArgs,
         group_seed: u64,
         trials: Option<u64>,
         out: Option<&Path>,
+        restarted: bool,
     ) -> Result<Self, LearnerArgsError> {
         let settings = match &args.settings {
             Some(p) => Some(std::fs::read_to_string(p).map_err(|e| {
@@ -253,6 +289,7 @@ impl LearnerNode {
                 .checkpoint
                 .clone()
                 .or_else(|| out.map(|o| o.join("learner.ckpt.json"))),
+            resume: args.resume || restarted,
             verbose: true,
         };
         Self::new(Learner::new(cfg), run)
@@ -283,6 +320,18 @@ impl LearnerNode {
         &self.sigma
     }
 
+    /// Whether each learning trial of this run ended in a fall, in order (not restored by a
+    /// resume, as [`mean_u`](Self::mean_u)).
+    pub fn falls(&self) -> &[bool] {
+        &self.fell
+    }
+
+    /// Makes this node's learner the constant baseline ([`Learner::hold_constant`]) at its
+    /// learning start.
+    pub fn hold_constant(&mut self, u_deg: f64) {
+        self.learner.hold_constant(u_deg);
+    }
+
     /// Trials ended because the gait stalled ([`section_end::STALLED`]).
     pub fn stalls(&self) -> u64 {
         self.stalls
@@ -308,6 +357,18 @@ impl LearnerNode {
             self.run.checkpoint = out.as_ref().map(|o| o.join("learner.ckpt.json"));
         }
         self.run.out = out;
+        Ok(())
+    }
+
+    /// Asks the sim for reset number `learner.resets` (its seed from the group seed and that
+    /// number) and skips the sections of `s`'s trial from here on.
+    fn ask_reset(&mut self, bus: &mut dyn Bus, s: &SectionSample) -> Result<(), NodeError> {
+        let mut c = SimControl::default();
+        c.command = sim_command::RESET;
+        c.seed = reset_seed(self.run.group_seed, self.learner.resets.max(1));
+        c.perturbation = self.run.perturbation;
+        bus.publish(c, s.header.tick)?;
+        self.stale_reset = Some(s.reset_count);
         Ok(())
     }
 
@@ -401,10 +462,36 @@ impl Node for LearnerNode {
         let Some(s) = bus.receive::<SectionSample>()? else {
             return Ok(Activity::Idle);
         };
-        if self.stale_reset == Some(s.reset_count) {
+        // Reset counts only grow: a section of the trial it ended, or of an earlier one (a
+        // restarted learner gets the topic's history first), is skipped.
+        if self.stale_reset.is_some_and(|r| s.reset_count <= r) {
             return Ok(Activity::Active);
         }
         self.stale_reset = None;
+        if self.resume_pending {
+            if self.run.trials > 0 && self.learner.trial >= self.run.trials {
+                return Ok(Activity::Done);
+            }
+            // The robot is somewhere in the trial the checkpoint did not see end: start it
+            // again from its reset (the same seed as when it was first asked for).
+            self.resume_pending = false;
+            // The newest section there is: the topic's history hands a new subscriber the
+            // last few, oldest first.
+            let mut s = s;
+            while let Some(newer) = bus.receive::<SectionSample>()? {
+                s = newer;
+            }
+            let tick = s.header.tick;
+            self.ask_reset(bus, &s)?;
+            let mut cmd = policy_command(
+                self.learner.cfg.task,
+                self.learner.reset_u_deg,
+                s.section_index,
+            );
+            cmd.request_reset = 1;
+            bus.publish(cmd, tick)?;
+            return Ok(Activity::Active);
+        }
         self.stalls += u64::from(s.fallen == section_end::STALLED);
         let l = &self.learner;
         if self.run.verbose
@@ -422,15 +509,12 @@ impl Node for LearnerNode {
         self.row(&s, &d);
         let tick = s.header.tick;
         if d.reset {
-            let mut c = SimControl::default();
-            c.command = sim_command::RESET;
             // The reset count after this one: the sim counts its resets from 1.
-            c.seed = reset_seed(self.run.group_seed, u64::from(s.reset_count) + 1);
-            c.perturbation = self.run.perturbation;
+            self.learner.resets += 1;
+            self.learner.reset_u_deg = d.u_deg;
             // Before the policy command: the servo's answer (and so the sim's next step)
             // waits for the policy command, by which time the reset is there.
-            bus.publish(c, tick)?;
-            self.stale_reset = Some(s.reset_count);
+            self.ask_reset(bus, &s)?;
         }
         let mut cmd = policy_command(self.learner.cfg.task, d.u_deg, s.section_index);
         cmd.request_reset = u32::from(d.reset);
@@ -441,20 +525,42 @@ impl Node for LearnerNode {
             self.u_n += 1;
         }
         if let Some(ret) = d.trial_return {
+            self.fell.push(s.fallen == section_end::FALLEN);
             self.mean_u.push(self.u_sum / self.u_n.max(1) as f64);
             self.sigma.push(d.sigma);
             (self.u_sum, self.u_n) = (0.0, 0);
-            self.write_files()?;
             if self.run.verbose {
+                let amplitude = match self.learner.cfg.task {
+                    LearnTask::Stepping => "A_step",
+                    LearnTask::Walking => "A_walk",
+                };
                 println!(
-                    "[learner] trial {:4}  return {:+.5}  sigma {:.2} deg",
-                    self.learner.trial, ret, d.sigma
+                    "[learner] trial {:4}  return {:+.5}  {}  sigma {:.2} deg  mean {amplitude} {:.2} deg",
+                    self.learner.trial,
+                    ret,
+                    if s.fallen == section_end::FALLEN {
+                        "fell   "
+                    } else if s.fallen == section_end::STALLED {
+                        "stalled"
+                    } else {
+                        "stood  "
+                    },
+                    d.sigma,
+                    self.mean_u.last().copied().unwrap_or(f64::NAN)
                 );
             }
+        }
+        if d.reset {
+            // Every trial's end, exploration included: the files, then the checkpoint, so a
+            // checkpoint never runs ahead of the rows on disk.
+            self.write_files()?;
             if let Some(p) = &self.run.checkpoint {
                 self.learner.save(p).map_err(NodeError::other)?;
             }
-            if self.run.trials > 0 && self.learner.trial >= self.run.trials {
+            if d.trial_return.is_some()
+                && self.run.trials > 0
+                && self.learner.trial >= self.run.trials
+            {
                 return Ok(Activity::Done);
             }
         }
@@ -465,15 +571,38 @@ impl Node for LearnerNode {
         self.learner.trial
     }
 
+    fn take_notice(&mut self) -> Option<String> {
+        self.notice.take()
+    }
+
     fn finish(&mut self) -> Result<Option<String>, NodeError> {
         self.write_files()?;
         // After the run, off every loop's path: how predictable the next target was from
-        // the exploration data, and from what (docs/LEARNING.md).
+        // the exploration data, and from what (docs/EXPERIMENTS.md).
         let Some(out) = self.run.out.clone() else {
             return Ok(None);
         };
-        if self.learner.projection.is_none() {
+        let Some(projection) = &self.learner.projection else {
             return Ok(None);
+        };
+        // Fig. 4's data, as `cb experiment` plots it: the exploration samples KDR was fitted
+        // on, their 1-D feature against ψ_roll (deg). Walking's 3-D feature has no such plot.
+        let rows: Vec<(f64, f64)> = self
+            .learner
+            .explored
+            .iter()
+            .filter_map(|t| match projection.feature(&t.xf)[..] {
+                [f] => Some((f, t.psi_roll.to_degrees())),
+                _ => None,
+            })
+            .collect();
+        if !rows.is_empty() {
+            let mut c = String::from("feature,psi_roll_deg\n");
+            for (f, p) in &rows {
+                c.push_str(&format!("{f},{p}\n"));
+            }
+            std::fs::write(out.join("feature_vs_roll.csv"), c)
+                .map_err(|e| NodeError::Node(format!("writing feature_vs_roll.csv: {e}")))?;
         }
         match self.learner.predictability() {
             Ok(p) => {
@@ -518,6 +647,7 @@ mod tests {
             perturbation: RESET_PERTURBATION,
             out: None,
             checkpoint: None,
+            resume: false,
             verbose: false,
         };
         LearnerNode::new(Learner::new(cfg), run).unwrap()
@@ -573,5 +703,65 @@ mod tests {
         let got = resets(&mut n, &[s]);
         assert_eq!(got.len(), 1);
         assert_eq!(n.stalls(), 1);
+    }
+
+    /// A node (group seed 3) that checkpoints to `ckpt`, resuming from it with `resume`.
+    fn checkpointed(ckpt: &Path, resume: bool) -> LearnerNode {
+        let mut n = node(3);
+        n.run.checkpoint = Some(ckpt.to_path_buf());
+        n.run.resume = resume;
+        if resume {
+            n = LearnerNode::new(n.learner.clone(), n.run.clone()).unwrap();
+        }
+        n
+    }
+
+    /// Feeds all of `sections` at once (as a topic's history arrives), steps until the node is
+    /// idle, and returns the reset requests.
+    fn resets_of_batch(n: &mut LearnerNode, sections: &[SectionSample]) -> Vec<SimControl> {
+        let mut bus = ReplayBus::for_node(n, 1);
+        bus.collect::<SimControl>();
+        for s in sections {
+            bus.feed(*s);
+        }
+        while n.step(&CX, &mut bus).unwrap() != Activity::Idle {}
+        bus.take()
+            .into_iter()
+            .filter_map(|(_, v)| v.downcast_ref::<SimControl>().copied())
+            .collect()
+    }
+
+    #[test]
+    fn a_resumed_learner_asks_again_for_the_interrupted_trials_reset_and_skips_its_history() {
+        let dir = std::env::temp_dir().join(format!("cb-resume-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ckpt = dir.join("learner.ckpt.json");
+        let _ = std::fs::remove_file(&ckpt);
+        // Two exploration trials end in falls: resets 1 and 2, a checkpoint after each.
+        let mut a = checkpointed(&ckpt, false);
+        let first = resets_of_batch(&mut a, &[fall(0, 10)]);
+        let second = resets_of_batch(&mut a, &[fall(1, 20)]);
+        assert_eq!((first.len(), second.len()), (1, 1));
+        assert!(
+            ckpt.is_file(),
+            "no checkpoint at an exploration trial's end"
+        );
+        // A fresh start ignores the checkpoint.
+        assert_eq!(checkpointed(&ckpt, false).resumed_at(), None);
+        // Restarted: the history holds the last sections of trials 1 and 2; it asks once for
+        // reset 2 again (the start of the trial it did not see end), with reset 2's seed.
+        let mut b = checkpointed(&ckpt, true);
+        assert_eq!(b.resumed_at(), Some(0));
+        assert!(b.take_notice().unwrap().contains("2 resets"));
+        let again = resets_of_batch(&mut b, &[fall(1, 20), fall(2, 25)]);
+        assert_eq!(again.len(), 1, "{again:?}");
+        assert_eq!(again[0].seed, second[0].seed);
+        assert_eq!(again[0].seed, reset_seed(3, 2));
+        // Late sections of the trial it restarted are skipped; the new trial's count.
+        assert!(resets_of_batch(&mut b, &[fall(2, 26)]).is_empty());
+        let next = resets_of_batch(&mut b, &[fall(3, 40)]);
+        assert_eq!(next.len(), 1);
+        assert_eq!(next[0].seed, reset_seed(3, 3));
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

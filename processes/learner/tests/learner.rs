@@ -323,3 +323,47 @@ fn switching_features_at_the_learning_start_equals_a_run_on_those_features() {
     assert!(e.to_string().contains("only between"), "{e}");
     assert_eq!(a.cfg.features, FeatureKind::Random);
 }
+
+#[test]
+fn the_constant_baseline_holds_its_amplitude_and_counts_returns_as_a_learner_does() {
+    let mut cfg = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Kdr, 4);
+    cfg.n_explore = 60;
+    cfg.sections_per_trial = 10;
+    let mut l = Learner::new(cfg);
+    // Explore until the learning start, as `cb experiment` forks there.
+    let mut k = 0;
+    while !l.at_learning_start() {
+        drive(&mut l, 1, k);
+        k += 1;
+    }
+    let mut learner = l.clone();
+    l.hold_constant(1.5);
+    let ac_before = serde_json::to_string(&l.ac).unwrap();
+    // A plant whose roll follows the amplitude: the baseline's returns are eq. 10 of 1.5°.
+    let psi = 7.4 + 1.8 * 1.5;
+    for j in 0..30 {
+        let d = l.on_section(&section(k + j, psi, false)).unwrap();
+        assert_eq!(d.u_deg, 1.5, "section {j}");
+        assert_eq!(d.sigma, 0.0);
+    }
+    assert_eq!(l.returns.len(), 3, "three trials of ten sections");
+    // Sections 2–10 of a trial count (the first has no action behind it).
+    let r = -0.1 * (2f64.to_radians() - psi.to_radians()).powi(2);
+    for ret in &l.returns {
+        assert!((ret - 9.0 * r).abs() < 1e-12, "{ret} against {}", 9.0 * r);
+    }
+    assert_eq!(
+        serde_json::to_string(&l.ac).unwrap(),
+        ac_before,
+        "it learned"
+    );
+    assert_eq!(l.greedy(&section(0, 0.0, false)), Some(1.5));
+    // A learner from the same start does not hold the amplitude.
+    learner.on_section(&section(k, psi, false)).unwrap();
+    let d = learner.on_section(&section(k + 1, psi, false)).unwrap();
+    assert_ne!(d.u_deg, 1.5);
+    // A fall ends the baseline's trial with −1 counted.
+    let d = l.on_section(&section(k + 30, psi, true)).unwrap();
+    assert!(d.reset);
+    assert_eq!(l.returns.last().copied(), Some(-1.0));
+}

@@ -3,8 +3,8 @@
 //! indexed one).
 
 use crate::sink::LOSS_METADATA;
-use mcap::read::{ChunkFlattener, Options};
 use mcap::records::Record;
+use mcap::sans_io::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::{Attachment, Writer};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
@@ -62,6 +62,10 @@ pub struct FileInfo {
     pub finished: bool,
     /// Where reading stopped early, if it did (a truncated or damaged tail).
     pub stopped_at: Option<String>,
+    /// The file's MCAP profile (`ros2` for a CDR log, empty for JSON).
+    pub profile: String,
+    /// The message encodings of its channels (`cdr`, `json`).
+    pub encodings: std::collections::BTreeSet<String>,
     /// Messages in all.
     pub messages: u64,
     /// First log time, ns since the Unix epoch.
@@ -89,24 +93,238 @@ fn read_all(path: &Path) -> Result<Vec<u8>, InspectError> {
     Ok(buf)
 }
 
+/// Largest uncompressed size a chunk may claim, bytes (chosen here: 256 times the logger's own
+/// chunks, and above any recorder's default; a mangled size field must not make a reader
+/// allocate it).
+pub const MAX_CHUNK_BYTES: u64 = 256 << 20;
+
+/// MCAP record opcodes the framing check needs (MCAP spec, "Records").
+const OP_FOOTER: u8 = 0x02;
+const OP_CHUNK: u8 = 0x06;
+const OP_DATA_END: u8 = 0x0F;
+
+/// The opcode and length of the record whose header starts at byte `at` of an MCAP file, if
+/// the whole header (1 + 8 bytes) is there.
+fn record_header(buf: &[u8], at: usize) -> Option<(u8, u64)> {
+    let h = buf.get(at..at.checked_add(9)?)?;
+    let mut len = [0u8; 8];
+    len.copy_from_slice(&h[1..]);
+    Some((h[0], u64::from_le_bytes(len)))
+}
+
+/// What [`seal`] did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct SealReport {
+    /// Bytes of whole records kept.
+    pub kept_bytes: u64,
+    /// Bytes cut off: a record cut short by the failed write, and any summary after it.
+    pub dropped_bytes: u64,
+    /// The file had its footer already; nothing changed.
+    pub already_finished: bool,
+}
+
+/// Ends an unfinished MCAP file in place, so that every reader opens it: the file is cut
+/// after its last whole record of the data section, and a data-end record, a footer without
+/// a summary (the MCAP spec allows one; readers then scan the data) and the end magic are
+/// appended, 50 bytes. The logger seals its file when a write fails (a full disk), after
+/// freeing its reserve (`McapSink`), so every chunk written before the failure stays
+/// readable as a finished file.
+pub fn seal(path: &Path) -> Result<SealReport, InspectError> {
+    let buf = read_all(path)?;
+    let magic = mcap::MAGIC.len();
+    let mut at = magic;
+    let mut finished = false;
+    while let Some((op, len)) = record_header(&buf, at) {
+        let end = (at as u64 + 9).saturating_add(len);
+        if op == OP_FOOTER {
+            finished = end + magic as u64 == buf.len() as u64 && buf.ends_with(mcap::MAGIC);
+            break;
+        }
+        if op == OP_DATA_END || end > buf.len() as u64 {
+            break;
+        }
+        at = end as usize;
+    }
+    if finished {
+        return Ok(SealReport {
+            kept_bytes: buf.len() as u64,
+            dropped_bytes: 0,
+            already_finished: true,
+        });
+    }
+    let werr = |source| InspectError::Write {
+        path: path.to_path_buf(),
+        source: mcap::McapError::Io(source),
+    };
+    let mut tail = Vec::with_capacity(50);
+    tail.push(OP_DATA_END);
+    tail.extend_from_slice(&4u64.to_le_bytes());
+    tail.extend_from_slice(&0u32.to_le_bytes()); // data section CRC: not computed
+    tail.push(OP_FOOTER);
+    tail.extend_from_slice(&20u64.to_le_bytes());
+    tail.extend_from_slice(&0u64.to_le_bytes()); // summary start: no summary
+    tail.extend_from_slice(&0u64.to_le_bytes()); // summary offset start: none
+    tail.extend_from_slice(&0u32.to_le_bytes()); // summary CRC: not computed
+    tail.extend_from_slice(mcap::MAGIC);
+    use std::io::{Seek, Write};
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(path)
+        .map_err(werr)?;
+    f.set_len(at as u64).map_err(werr)?;
+    f.seek(std::io::SeekFrom::Start(at as u64)).map_err(werr)?;
+    f.write_all(&tail).map_err(werr)?;
+    f.sync_all().map_err(werr)?;
+    Ok(SealReport {
+        kept_bytes: at as u64,
+        dropped_bytes: (buf.len() - at) as u64,
+        already_finished: false,
+    })
+}
+
+/// How much of `buf` (an MCAP file) can be handed to a reader: the length up to the end of
+/// the last whole top-level record, and why it stops before the end, if it does (a record
+/// cut short, or a chunk that claims more than [`MAX_CHUNK_BYTES`]). Walks only the framing
+/// (opcode, length), so it costs nothing against the decoding that follows.
+pub fn readable_prefix(buf: &[u8]) -> (usize, Option<String>) {
+    let magic = mcap::MAGIC.len();
+    let mut at = magic;
+    loop {
+        if at == buf.len() {
+            return (at, None);
+        }
+        let Some((op, len)) = record_header(buf, at) else {
+            return (at, Some(format!("record header cut short at byte {at}")));
+        };
+        let end = (at as u64 + 9).saturating_add(len);
+        if end > buf.len() as u64 {
+            return (
+                at,
+                Some(format!(
+                    "record at byte {at} is cut short ({len} bytes claimed)"
+                )),
+            );
+        }
+        let end = end as usize;
+        if op == OP_CHUNK && len >= 24 {
+            let mut size = [0u8; 8];
+            size.copy_from_slice(&buf[at + 9 + 16..at + 9 + 24]);
+            let size = u64::from_le_bytes(size);
+            if size > MAX_CHUNK_BYTES {
+                return (
+                    at,
+                    Some(format!(
+                        "chunk at byte {at} claims {size} bytes uncompressed (more than {MAX_CHUNK_BYTES})"
+                    )),
+                );
+            }
+            // The chunk's own fields must fill its record exactly: start and end time,
+            // uncompressed size, CRC, compression (a u32-prefixed string), then the records
+            // (a u64-prefixed byte run).
+            let body = &buf[at + 9..end];
+            let fits = body.len() >= 32 && {
+                let mut c = [0u8; 4];
+                c.copy_from_slice(&body[28..32]);
+                let clen = u32::from_le_bytes(c) as u64;
+                let rec_at = 32 + clen;
+                rec_at + 8 <= body.len() as u64 && {
+                    let r = rec_at as usize;
+                    let mut n = [0u8; 8];
+                    n.copy_from_slice(&body[r..r + 8]);
+                    let records = u64::from_le_bytes(n);
+                    rec_at + 8 + records == body.len() as u64 && (clen > 0 || records == size)
+                }
+            };
+            if !fits {
+                return (
+                    at,
+                    Some(format!(
+                        "chunk at byte {at} has fields that do not fit its record"
+                    )),
+                );
+            }
+        }
+        if op == OP_FOOTER {
+            // The footer ends the records; the end magic follows.
+            return (buf.len(), None);
+        }
+        at = end;
+    }
+}
+
+/// Every record of an MCAP file in order, chunks unpacked, tolerating a missing end. Unlike
+/// `mcap::read::ChunkFlattener`, it bounds what a record may claim ([`MAX_CHUNK_BYTES`]) and
+/// checks each chunk's CRC before handing out its records, so a mangled file is an error at
+/// the damaged record, never an allocation of a garbage length.
+///
+/// Past the data section (its `DataEnd` record) it hands out only the footer: the summary
+/// repeats schemas and channels and holds indexes, never data, so a record there that reads as
+/// a message (a mangled opcode) is not one. The data section's and the summary's CRCs are
+/// checked where the file has them: a mismatch is an error at `DataEnd` or at the footer.
+struct Records<'a> {
+    buf: &'a [u8],
+    reader: LinearReader,
+    in_summary: bool,
+}
+
+impl<'a> Records<'a> {
+    fn new(buf: &'a [u8]) -> Self {
+        Self {
+            buf,
+            reader: LinearReader::new_with_options(
+                LinearReaderOptions::default()
+                    .with_skip_end_magic(true)
+                    .with_record_length_limit(MAX_CHUNK_BYTES as usize)
+                    .with_prevalidate_chunk_crcs(true)
+                    .with_validate_data_section_crc(true)
+                    .with_validate_summary_section_crc(true),
+            ),
+            in_summary: false,
+        }
+    }
+}
+
+impl Iterator for Records<'_> {
+    type Item = mcap::McapResult<Record<'static>>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        while let Some(event) = self.reader.next_event() {
+            match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(self.buf.len());
+                    self.reader.insert(n).copy_from_slice(&self.buf[..n]);
+                    self.reader.notify_read(n);
+                    self.buf = &self.buf[n..];
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    if opcode == OP_DATA_END {
+                        self.in_summary = true;
+                    } else if self.in_summary && opcode != OP_FOOTER {
+                        continue;
+                    }
+                    return Some(mcap::parse_record(opcode, data).map(Record::into_owned));
+                }
+                Err(e) => return Some(Err(e)),
+            }
+        }
+        None
+    }
+}
+
 /// Reads `path` from start to end (tolerating a missing end) and reports what it holds.
 pub fn info(path: &Path) -> Result<FileInfo, InspectError> {
     let buf = read_all(path)?;
+    let (readable, cut) = readable_prefix(&buf);
+    let buf = &buf[..readable];
     let mut out = FileInfo {
+        stopped_at: cut,
         path: path.display().to_string(),
         start_ns: u64::MAX,
         ..Default::default()
     };
     let mut schemas: HashMap<u16, String> = HashMap::new();
     let mut channels: HashMap<u16, String> = HashMap::new();
-    let reader =
-        ChunkFlattener::new_with_options(&buf, Options::IgnoreEndMagic.into()).map_err(|e| {
-            InspectError::Read {
-                path: path.to_path_buf(),
-                source: std::io::Error::other(e),
-            }
-        })?;
-    for rec in reader {
+    for rec in Records::new(buf) {
         let rec = match rec {
             Ok(r) => r,
             Err(e) => {
@@ -115,12 +333,14 @@ pub fn info(path: &Path) -> Result<FileInfo, InspectError> {
             }
         };
         match rec {
+            Record::Header(h) => out.profile = h.profile,
             Record::Schema { header, .. } => {
                 schemas.insert(header.id, header.name.clone());
             }
-            // A channel record comes again in the summary section: count it once.
+            // A channel record may come again in the data section: count it once.
             Record::Channel(c) if !channels.contains_key(&c.id) => {
                 channels.insert(c.id, c.topic.clone());
+                out.encodings.insert(c.message_encoding.clone());
                 let t = out.topics.entry(c.topic).or_default();
                 t.schema = schemas.get(&c.schema_id).cloned().unwrap_or_default();
                 t.encoding = c.message_encoding;
@@ -189,6 +409,8 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, InspectErro
         return Err(InspectError::Exists(output.to_path_buf()));
     }
     let buf = read_all(input)?;
+    let (readable, cut) = readable_prefix(&buf);
+    let buf = &buf[..readable];
     let werr = |source| InspectError::Write {
         path: output.to_path_buf(),
         source,
@@ -203,10 +425,11 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverReport, InspectErro
         .compression_threads(0)
         .create(std::io::BufWriter::new(file))
         .map_err(werr)?;
-    let mut report = RecoverReport::default();
-    let reader =
-        ChunkFlattener::new_with_options(&buf, Options::IgnoreEndMagic.into()).map_err(werr)?;
-    for rec in reader {
+    let mut report = RecoverReport {
+        stopped_at: cut,
+        ..Default::default()
+    };
+    for rec in Records::new(buf) {
         let rec = match rec {
             Ok(r) => r,
             Err(e) => {

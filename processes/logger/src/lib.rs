@@ -1,7 +1,12 @@
 //! `cb-logger`: records every topic of a process group into an MCAP file.
 //!
-//! * [`json`]: payload → JSON and JSON Schema, from the field tables of `cb-shm-types`.
-//! * [`foxglove`]: base pose and joint states in shapes Foxglove's panels understand.
+//! * [`cdr`]: payload → ROS 2 CDR and `ros2msg` definitions (package `cb_msgs`), from the field
+//!   tables of `cb-shm-types`: the default encoding.
+//! * [`json`]: payload → JSON and JSON Schema, from the same tables.
+//! * [`payload`]: a logged message back into its payload, whatever its encoding.
+//! * [`foxglove`]: the robot description, link transforms and joint states in shapes
+//!   Foxglove's 3D panel and ROS 2 tools understand.
+//! * [`kinematics`]: forward kinematics of the URDF, for the link transforms.
 //! * [`sink`]: the MCAP file (zstd chunks closed at least twice a second, loss counts).
 //! * [`recorder`]: discovery of a group's services and draining of their subscriptions.
 //! * [`inspect`]: `cb log info` and `cb log recover`.
@@ -12,17 +17,20 @@
 
 #![deny(missing_docs)]
 
+pub mod cdr;
 pub mod foxglove;
 pub mod inspect;
 pub mod json;
+pub mod kinematics;
 pub mod member;
+pub mod payload;
 pub mod recorder;
 pub mod sink;
 
 pub use inspect::{info, recover, FileInfo, RecoverReport};
 pub use member::LoggerArgs;
 pub use recorder::{RecordError, Recorder};
-pub use sink::{McapSink, RunInfo, SinkOptions, TopicCount};
+pub use sink::{Encoding, McapSink, RunInfo, SinkOptions, TopicCount};
 
 use cb_runtime::clock::{monotonic_ns, sleep_ns};
 use cb_runtime::pacing::ProgressReporter;
@@ -81,12 +89,31 @@ pub struct RecordReport {
     pub foreign: Vec<String>,
     /// The error that ended the recording early, if any (data flushed before it is kept).
     pub error: Option<String>,
+    /// After an error: how the file was sealed (every whole chunk kept, the file finished).
+    pub sealed: Option<Result<inspect::SealReport, String>>,
+}
+
+/// `e` and its causes, `: `-separated (the OS error of a failed write is a cause of the MCAP
+/// writer's error).
+fn with_causes(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut src = e.source();
+    while let Some(c) = src {
+        let c_s = c.to_string();
+        if !s.contains(&c_s) {
+            s.push_str(": ");
+            s.push_str(&c_s);
+        }
+        src = c.source();
+    }
+    s
 }
 
 /// Records until `stop()` returns true (it is first called once every subscription exists) or
 /// the duration passes; `progress` is called about once
 /// a second with the samples written so far. An error of the file (a full disk) ends the
-/// recording with [`RecordReport::error`] set; the chunks written before stay readable.
+/// recording with [`RecordReport::error`] set: the sink's reserve is freed and the file sealed
+/// in place ([`inspect::seal`]), a finished file of every chunk written before the failure.
 pub fn record(
     opts: &RecordOptions,
     stop: &mut dyn FnMut() -> bool,
@@ -148,14 +175,18 @@ pub fn record(
     let (topics, error) = match error {
         None => match sink.finish() {
             Ok(t) => (t, None),
-            Err(e) => (BTreeMap::new(), Some(e.to_string())),
+            Err(e) => (BTreeMap::new(), Some(with_causes(&e))),
         },
         Some(e) => {
             let t = sink.counts();
             drop(sink);
-            (t, Some(e.to_string()))
+            (t, Some(with_causes(&e)))
         }
     };
+    let sealed = error.as_ref().map(|_| {
+        sink::release_reserve(&opts.out);
+        inspect::seal(&opts.out).map_err(|e| e.to_string())
+    });
     Ok(RecordReport {
         path,
         messages,
@@ -164,5 +195,6 @@ pub fn record(
         topics,
         foreign: rec.foreign().iter().cloned().collect(),
         error,
+        sealed,
     })
 }

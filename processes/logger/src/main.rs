@@ -37,17 +37,30 @@ fn main() -> Result<()> {
         "[{m}] {}: {} messages in {:.1} s, {} lost",
         report.path, report.messages, report.seconds, report.missed
     );
+    // Every topic with `cb launch --verbose` (CB_VERBOSE=1); else only those that lost
+    // samples (`cb log info` lists them all).
+    let verbose = std::env::var("CB_VERBOSE").is_ok_and(|v| v == "1");
     for (topic, c) in &report.topics {
-        eprintln!(
-            "[{m}]   {topic:<28} {:>9} messages {:>6} lost",
-            c.messages, c.missed
-        );
+        if verbose || c.missed > 0 {
+            eprintln!(
+                "[{m}]   {topic:<28} {:>9} messages {:>6} lost",
+                c.messages, c.missed
+            );
+        }
     }
     for f in &report.foreign {
         eprintln!("[{m}]   not logged (unknown type): {f}");
     }
     if let Some(e) = report.error {
-        anyhow::bail!("recording stopped early: {e} (chunks flushed before it are in the file)");
+        let sealed = match report.sealed {
+            Some(Ok(s)) => format!(
+                "the file is sealed up to the failure ({} bytes kept, {} cut)",
+                s.kept_bytes, s.dropped_bytes
+            ),
+            Some(Err(se)) => format!("sealing it failed too: {se}; `cb log recover` reads it"),
+            None => String::new(),
+        };
+        anyhow::bail!("recording stopped early: {e}; {sealed}");
     }
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! What the logger takes as a member of a launch file: its command line, and the recording
 //! options it makes of them and of its [`MemberEnv`].
 
-use crate::{RecordOptions, RunInfo, SinkOptions};
+use crate::{Encoding, RecordOptions, RunInfo, SinkOptions};
 use cb_runtime::MemberEnv;
 use std::path::PathBuf;
 
@@ -21,9 +21,12 @@ pub struct LoggerArgs {
     /// Close a chunk at least this often, ms.
     #[arg(long, default_value_t = 500)]
     pub flush_ms: u64,
-    /// Leave out the Foxglove base-pose and joint-state channels.
+    /// Leave out the robot description, transform and joint-state channels.
     #[arg(long)]
     pub no_foxglove: bool,
+    /// Message encoding: `cdr` (ROS 2, with `ros2msg` schemas) or `json`.
+    #[arg(long, default_value = "cdr")]
+    pub encoding: Encoding,
     /// Write only every Nth tick of the 1 kHz topics (sensor, command, oscillator); the
     /// others are written whole. Loss is still counted on every sample.
     #[arg(long, default_value_t = 1)]
@@ -59,6 +62,7 @@ impl LoggerArgs {
             ("member", env.member.clone()),
             ("seed", env.seed.to_string()),
             ("decimate", decimate.to_string()),
+            ("encoding", self.encoding.message_encoding().to_string()),
         ] {
             run.extra.insert(k.into(), v);
         }
@@ -88,6 +92,7 @@ impl LoggerArgs {
                 flush_ns: self.flush_ms.clamp(10, 1000) * 1_000_000,
                 foxglove: !self.no_foxglove,
                 decimate,
+                encoding: self.encoding,
                 ..Default::default()
             },
             run,

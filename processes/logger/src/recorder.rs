@@ -23,8 +23,11 @@ pub enum RecordError {
     Sink(#[from] SinkError),
 }
 
+/// Where drained samples go: (service name, payload type name, payload bytes, publisher id).
+pub type SampleFn<'a> = dyn FnMut(&str, &'static str, &[u8], u128) -> Result<(), RecordError> + 'a;
+
 trait Tap {
-    fn drain(&mut self, sink: &mut McapSink) -> Result<u64, RecordError>;
+    fn drain(&mut self, out: &mut SampleFn<'_>) -> Result<u64, RecordError>;
     /// The tick of the last sample drained, for the clock master's topic (sensor) only.
     fn clock_tick(&self) -> Option<u64>;
 }
@@ -37,10 +40,10 @@ struct TypedTap<T: Describe> {
 }
 
 impl<T: Describe> Tap for TypedTap<T> {
-    fn drain(&mut self, sink: &mut McapSink) -> Result<u64, RecordError> {
+    fn drain(&mut self, out: &mut SampleFn<'_>) -> Result<u64, RecordError> {
         let mut n = 0;
         while let Some((v, origin)) = self.sub.receive_with_origin()? {
-            sink.write(&self.topic, T::TYPE_NAME, as_bytes(&v), origin)?;
+            out(&self.topic, T::TYPE_NAME, as_bytes(&v), origin)?;
             if self.clock_tick.is_some() {
                 self.clock_tick = Some(v.header().tick);
             }
@@ -81,12 +84,23 @@ pub struct Recorder {
     taps: Vec<Box<dyn Tap>>,
     subscribed: HashSet<String>,
     foreign: BTreeSet<String>,
+    /// Only these services, when set ([`Recorder::only`]).
+    only: Option<BTreeSet<String>>,
 }
 
 impl Recorder {
     /// Joins `group` (iceoryx2 prefix `prefix`) as node `member` and subscribes to the
     /// services that exist now.
     pub fn attach(group: &str, member: &str, prefix: &str) -> Result<Self, RecordError> {
+        Self::join(group, member, prefix, None)
+    }
+
+    fn join(
+        group: &str,
+        member: &str,
+        prefix: &str,
+        only: Option<BTreeSet<String>>,
+    ) -> Result<Self, RecordError> {
         let ctx = GroupContext::new(group, member, prefix)?;
         let mut r = Self {
             ctx,
@@ -94,9 +108,25 @@ impl Recorder {
             taps: Vec::new(),
             subscribed: HashSet::new(),
             foreign: BTreeSet::new(),
+            only,
         };
         r.rescan()?;
         Ok(r)
+    }
+
+    /// Joins `group` as node `member` like [`Recorder::attach`], but subscribes only to the
+    /// services named in `services` (`cb/<group>/<topic>`), as they appear (`cb topic`).
+    pub fn only(
+        group: &str,
+        member: &str,
+        prefix: &str,
+        services: BTreeSet<String>,
+    ) -> Result<Self, RecordError> {
+        Self::join(group, member, prefix, Some(services))
+    }
+
+    fn wanted(&self, service: &str) -> bool {
+        self.only.as_ref().is_none_or(|o| o.contains(service))
     }
 
     /// Subscribes now to every topic this build knows (creating the services if the group
@@ -108,7 +138,7 @@ impl Recorder {
                 continue;
             };
             let name = service_name(self.ctx.group(), topic);
-            if self.subscribed.contains(&name) {
+            if self.subscribed.contains(&name) || !self.wanted(&name) {
                 continue;
             }
             if let Some(t) = tap_for(&self.ctx, type_name) {
@@ -128,7 +158,12 @@ impl Recorder {
         let found: Vec<ServiceInfo> = list_services(&self.prefix, &group_prefix)?;
         let mut added = 0;
         for s in found {
-            if self.subscribed.contains(&s.name) || self.foreign.contains(&s.name) {
+            if self.subscribed.contains(&s.name)
+                || self
+                    .foreign
+                    .contains(&format!("{} ({})", s.name, s.type_name))
+                || !self.wanted(&s.name)
+            {
                 continue;
             }
             let expected = describe::topic_of(&s.type_name)
@@ -151,9 +186,16 @@ impl Recorder {
 
     /// Drains every subscription into `sink`; returns the samples written.
     pub fn poll(&mut self, sink: &mut McapSink) -> Result<u64, RecordError> {
+        self.poll_with(&mut |topic, type_name, bytes, publisher| {
+            Ok(sink.write(topic, type_name, bytes, publisher)?)
+        })
+    }
+
+    /// Drains every subscription into `out`; returns the samples drained.
+    pub fn poll_with(&mut self, out: &mut SampleFn<'_>) -> Result<u64, RecordError> {
         let mut n = 0;
         for t in &mut self.taps {
-            n += t.drain(sink)?;
+            n += t.drain(out)?;
         }
         Ok(n)
     }

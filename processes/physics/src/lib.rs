@@ -4,6 +4,7 @@
 //! * [`model`]: the URDF (`assets/cb_biped.urdf`), checked for the ten joints the servo drives.
 //! * [`args`]: the command-line options of a process that runs the physics.
 //! * [`world`]: [`Sim`], the physics core: `step(torques) -> SensorState`, `reset`, falls.
+//! * [`disturbance`]: [`Pushes`], random pushes on the torso after every reset.
 //! * [`actuation`]: [`Actuation`], the e-stop and hold policy of a robot source.
 //!
 //! The core knows nothing of IPC.
@@ -12,10 +13,12 @@
 
 pub mod actuation;
 pub mod args;
+pub mod disturbance;
 pub mod model;
 pub mod world;
 
 pub use actuation::{Actuation, ESTOP_KD};
 pub use args::{SimArgs, CMD_WAIT_NS, HOLD_AFTER_TICKS, RESEND_NS};
+pub use disturbance::{PushSchedule, Pushes, PushesError};
 pub use model::{Model, ModelError, DEFAULT_URDF};
 pub use world::{Sim, SimConfig, SimError, HOLD_KD, HOLD_KP, REST_POSTURE};

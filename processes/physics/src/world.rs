@@ -6,6 +6,7 @@
 //! actuator model integrated implicitly by rapier: a reflected inertia (armature) and a viscous
 //! damping, see [`SimConfig`].
 
+use crate::disturbance::{PushSchedule, Pushes};
 use crate::model::{Model, ModelError, BASE_LINK, FOOT_LINKS};
 use cb_shm_types::{sensor_flags, sim_command, SensorState, SimControl, N_JOINTS};
 use rand::{Rng, SeedableRng};
@@ -37,6 +38,8 @@ pub struct SimConfig {
     pub gravity: f64,
     /// Continuous collision detection. Off: nothing on the robot moves its own size in 1 ms.
     pub ccd: bool,
+    /// Random pushes on the torso after every reset (a disturbance; `None`: none).
+    pub pushes: Option<Pushes>,
 }
 
 impl Default for SimConfig {
@@ -52,6 +55,7 @@ impl Default for SimConfig {
             initial_posture: REST_POSTURE,
             gravity: 9.81,
             ccd: false,
+            pushes: None,
         }
     }
 }
@@ -76,6 +80,11 @@ impl SimConfig {
         self.initial_posture = q;
         self
     }
+    /// Pushes the torso after every reset ([`Pushes`]).
+    pub fn with_pushes(mut self, pushes: Pushes) -> Self {
+        self.pushes = Some(pushes);
+        self
+    }
 }
 
 /// Errors building or stepping the simulation.
@@ -87,6 +96,9 @@ pub enum SimError {
     /// rapier did not build the multibody the model describes.
     #[error("the model did not build into one multibody: {0}")]
     Build(String),
+    /// The pushes asked for cannot be followed.
+    #[error(transparent)]
+    Pushes(#[from] crate::disturbance::PushesError),
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -127,6 +139,9 @@ pub struct Sim {
     fallen: bool,
     last: SensorState,
     total_mass: f64,
+    /// This reset's pushes ([`SimConfig::pushes`]), and whether one acts now.
+    pushes: Option<PushSchedule>,
+    pushing: bool,
 }
 
 /// Intrinsic Z-Y-X (yaw-pitch-roll) angles of `q`: returns (roll, pitch, yaw).
@@ -172,10 +187,11 @@ fn v3(v: Vector) -> [f64; 3] {
 }
 
 impl Sim {
-    /// Builds the simulation of `model` with `cfg`, at rest, unperturbed.
+    /// Builds the simulation of `model` with `cfg`, at rest, unperturbed (its pushes, if any,
+    /// seeded 0 until the first reset).
     pub fn new(model: Model, cfg: SimConfig) -> Result<Self, SimError> {
         let total_mass = model.total_mass();
-        let mut sim = Self::build(model, cfg, [0.0; N_JOINTS])?;
+        let mut sim = Self::build(model, cfg, [0.0; N_JOINTS], 0)?;
         sim.total_mass = total_mass;
         Ok(sim)
     }
@@ -188,7 +204,16 @@ impl Sim {
         )
     }
 
-    fn build(model: Model, cfg: SimConfig, offsets: [f64; N_JOINTS]) -> Result<Self, SimError> {
+    /// `push_seed` seeds the pushes of [`SimConfig::pushes`] (the reset's seed).
+    fn build(
+        model: Model,
+        cfg: SimConfig,
+        offsets: [f64; N_JOINTS],
+        push_seed: u64,
+    ) -> Result<Self, SimError> {
+        if let Some(p) = &cfg.pushes {
+            p.validate()?;
+        }
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -cfg.gravity as Real);
         world.integration_parameters.dt = cfg.dt as Real;
@@ -360,6 +385,7 @@ impl Sim {
             mb.update_rigid_bodies(&mut world.bodies, true);
         }
         let total_mass = model.total_mass();
+        let pushes = cfg.pushes.map(|p| PushSchedule::new(p, push_seed, cfg.dt));
         let mut sim = Self {
             model,
             cfg,
@@ -377,6 +403,8 @@ impl Sim {
             fallen: false,
             last: SensorState::default(),
             total_mass,
+            pushes,
+            pushing: false,
         };
         sim.last = sim.sense();
         Ok(sim)
@@ -386,6 +414,22 @@ impl Sim {
     /// deviation `perturbation` rad drawn from `seed` (0 rad: exactly the rest posture).
     /// Rebuilds the world, so a reset run is bit-identical to a fresh one.
     pub fn reset(&mut self, perturbation: f64, seed: u64) -> Result<SensorState, SimError> {
+        let mut fresh = Self::reset_world(&self.model, &self.cfg, perturbation, seed)?;
+        fresh.adopt_counters(self);
+        *self = fresh;
+        Ok(self.last)
+    }
+
+    /// The world a reset with `perturbation` and `seed` starts (see [`reset`](Self::reset)),
+    /// built apart from any running simulation: a helper thread can build it while the
+    /// realtime loop steps the old one, which then takes it over with
+    /// [`adopt_counters`](Self::adopt_counters).
+    pub fn reset_world(
+        model: &Model,
+        cfg: &SimConfig,
+        perturbation: f64,
+        seed: u64,
+    ) -> Result<Self, SimError> {
         let mut offsets = [0.0; N_JOINTS];
         if perturbation > 0.0 {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
@@ -398,14 +442,30 @@ impl Sim {
                     * (2.0 * std::f64::consts::PI * u2).cos();
             }
         }
-        let rejected = self.rejected;
-        let resets = self.reset_count + 1;
-        let mut fresh = Self::build(self.model.clone(), self.cfg.clone(), offsets)?;
-        fresh.rejected = rejected;
-        fresh.reset_count = resets;
-        fresh.last = fresh.sense();
-        *self = fresh;
-        Ok(self.last)
+        Self::build(model.clone(), cfg.clone(), offsets, seed)
+    }
+
+    /// Takes over `old`'s counters as its reset: rejected commands, and one reset more.
+    /// Cheap (no allocation): the realtime swap of a world built by [`reset_world`](Self::reset_world).
+    pub fn adopt_counters(&mut self, old: &Sim) {
+        self.rejected = old.rejected;
+        self.reset_count = old.reset_count + 1;
+        self.last = self.sense();
+    }
+
+    /// The reset a control request asks for, as (perturbation clamped to
+    /// 0..[`MAX_RESET_PERTURBATION`] rad, a non-finite one taken as 0; seed); `None` for
+    /// anything else.
+    pub fn reset_request(c: &SimControl) -> Option<(f64, u64)> {
+        if c.command != sim_command::RESET {
+            return None;
+        }
+        let p = if c.perturbation.is_finite() {
+            c.perturbation.clamp(0.0, MAX_RESET_PERTURBATION)
+        } else {
+            0.0
+        };
+        Some((p, u64::from(c.seed)))
     }
 
     /// A copy of this simulation's counters (resets, rejected commands) on a world rebuilt at
@@ -413,7 +473,7 @@ impl Sim {
     /// not before. `cb experiment` forks a group where its learner has just asked for a reset,
     /// so the fork goes on exactly as the original would.
     pub fn fork_for_reset(&self) -> Result<Self, SimError> {
-        let mut fresh = Self::build(self.model.clone(), self.cfg.clone(), [0.0; N_JOINTS])?;
+        let mut fresh = Self::build(self.model.clone(), self.cfg.clone(), [0.0; N_JOINTS], 0)?;
         fresh.rejected = self.rejected;
         fresh.reset_count = self.reset_count;
         fresh.total_mass = self.total_mass;
@@ -425,23 +485,19 @@ impl Sim {
     /// Carries out a control request: a reset (its perturbation clamped to 0..0.2 rad, a
     /// non-finite one taken as 0) returns the new state; anything else is ignored (`None`).
     pub fn apply_control(&mut self, c: &SimControl) -> Result<Option<SensorState>, SimError> {
-        if c.command != sim_command::RESET {
-            return Ok(None);
+        match Self::reset_request(c) {
+            Some((p, seed)) => Ok(Some(self.reset(p, seed)?)),
+            None => Ok(None),
         }
-        let p = if c.perturbation.is_finite() {
-            c.perturbation.clamp(0.0, MAX_RESET_PERTURBATION)
-        } else {
-            0.0
-        };
-        Ok(Some(self.reset(p, u64::from(c.seed))?))
     }
 
     /// The simulation a process runs: the URDF at `model` (or the embedded CB), the default
-    /// settings with `iterations` solver iterations if given, started with joint offsets of
+    /// settings with `iterations` solver iterations and `pushes` if given, started with joint offsets of
     /// standard deviation `perturbation` rad (seeded) if positive.
     pub fn load(
         model: Option<&std::path::Path>,
         iterations: Option<usize>,
+        pushes: Option<Pushes>,
         perturbation: f64,
         seed: u64,
     ) -> Result<Self, SimError> {
@@ -455,6 +511,9 @@ impl Sim {
         let mut cfg = SimConfig::default();
         if let Some(n) = iterations {
             cfg = cfg.with_solver_iterations(n);
+        }
+        if let Some(p) = pushes {
+            cfg = cfg.with_pushes(p);
         }
         let mut sim = Self::new(model, cfg)?;
         if perturbation > 0.0 {
@@ -485,6 +544,18 @@ impl Sim {
             let tau = rot * j.axis * self.torque[i] as Real;
             self.world.bodies[j.child].add_torque(tau, false);
             self.world.bodies[j.parent].add_torque(-tau, false);
+        }
+        let push = self.pushes.as_mut().and_then(|p| p.force(self.tick));
+        match push {
+            Some(f) => {
+                self.push(f);
+                self.pushing = true;
+            }
+            None if self.pushing => {
+                self.clear_push();
+                self.pushing = false;
+            }
+            None => {}
         }
         self.world.step();
         self.tick += 1;
@@ -518,6 +589,11 @@ impl Sim {
     /// The sensor state now (without stepping).
     pub fn state(&self) -> SensorState {
         self.last
+    }
+
+    /// Pushes started since the last reset ([`SimConfig::pushes`]).
+    pub fn pushes_so_far(&self) -> u64 {
+        self.pushes.as_ref().map_or(0, PushSchedule::count)
     }
 
     /// Ticks stepped since the last reset.
@@ -658,7 +734,13 @@ impl Sim {
             || s.base_pos[2] < self.cfg.fall_height
             || rpy[0].abs() > self.cfg.fall_tilt
             || rpy[1].abs() > self.cfg.fall_tilt;
-        s.flags = sensor_flags::GROUND_TRUTH | if fallen { sensor_flags::FALLEN } else { 0 };
+        s.flags = sensor_flags::GROUND_TRUTH
+            | if fallen { sensor_flags::FALLEN } else { 0 }
+            | if self.pushing {
+                sensor_flags::PUSHED
+            } else {
+                0
+            };
         s.reset_count = self.reset_count;
         s.rejected_commands = self.rejected;
         s

@@ -165,3 +165,63 @@ fn non_finite_commands_are_rejected_and_efforts_clamped() {
     assert_eq!(s.rejected_commands, 1);
     assert_eq!(s.joint_torque[0], 300.0, "the last valid torque applies");
 }
+
+/// The base velocity just before and just after a push, m/s.
+type Kick = ([f64; 3], [f64; 3]);
+
+/// The pushes of a reset: every tick the PUSHED flag is up, the base velocity before and
+/// after each push, and the pushes counted.
+fn pushed_run(seed: u64, seconds: f64) -> (Vec<u64>, Vec<Kick>, u64) {
+    let cfg =
+        SimConfig::default().with_pushes(cb_physics::Pushes::walking().with_impulse(20.0, 20.0));
+    let mut sim = Sim::new(model(), cfg).unwrap();
+    let mut s = sim.reset(0.0, seed).unwrap();
+    let mut flagged = Vec::new();
+    let mut kicks = Vec::new();
+    let mut before = [0.0; 3];
+    for _ in 0..(seconds / 1e-3) as u64 {
+        let was = s.flags & sensor_flags::PUSHED != 0;
+        let v = s.base_lin_vel;
+        s = sim.step(&pd(&s, &REST_POSTURE));
+        let now = s.flags & sensor_flags::PUSHED != 0;
+        if now {
+            flagged.push(sim.tick());
+        }
+        if now && !was {
+            before = v;
+        }
+        if was && !now {
+            kicks.push((before, s.base_lin_vel));
+        }
+    }
+    (flagged, kicks, sim.pushes_so_far())
+}
+
+#[test]
+fn pushes_come_from_the_resets_seed_and_move_the_robot_by_their_impulse() {
+    let (flags, kicks, n) = pushed_run(3, 16.0);
+    // From 10 s, one every 2–4 s: one or two pushes by 16 s, each flagged for 0.1 s.
+    assert!((1..=3).contains(&n), "{n} pushes");
+    assert_eq!(flags.len() as u64, 100 * n, "ticks flagged");
+    assert!(
+        flags[0] > 12_000 && flags[0] <= 14_001,
+        "first push at tick {}",
+        flags[0]
+    );
+    assert_eq!(kicks.len() as u64, n);
+    // 20 N·s on 95 kg: ~0.21 m/s horizontally (the legs, held stiff, take some of it).
+    for (b, a) in &kicks {
+        let dv = (a[0] - b[0]).hypot(a[1] - b[1]);
+        assert!((0.08..0.3).contains(&dv), "Δv {dv} m/s");
+    }
+    // The same seed pushes the same way; another seed elsewhere.
+    assert_eq!(pushed_run(3, 16.0).0, flags);
+    assert_ne!(pushed_run(4, 16.0).0, flags);
+    // No pushes asked for: none.
+    let mut sim = Sim::default_robot().unwrap();
+    let mut s = sim.reset(0.0, 3).unwrap();
+    for _ in 0..14_000 {
+        s = sim.step(&pd(&s, &REST_POSTURE));
+        assert_eq!(s.flags & sensor_flags::PUSHED, 0);
+    }
+}

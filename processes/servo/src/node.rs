@@ -154,8 +154,12 @@ impl ServoNode {
     fn lockstep(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
         if let Some((tick, cmd)) = self.held {
             while let Some(p) = bus.receive::<PolicyCommand>()? {
-                let answers = p.header.tick == tick;
+                // The answer to the held section, or a reset asked for from any section: the
+                // trial is over and the held section's answer will not come (a restarted
+                // learner resumes that way, and skips the sections of the trial it ends).
+                let answers = p.header.tick == tick || p.request_reset != 0;
                 self.servo.set_policy(p);
+                self.learner_silent = false;
                 if answers {
                     self.held = None;
                     bus.publish(cmd, tick)?;
@@ -225,6 +229,16 @@ impl ServoNode {
 }
 
 impl Node for ServoNode {
+    /// The hold: a damping command for the last state (`Servo::stop_command`), so the robot
+    /// is damped from the servo's last word on, not left on a gait torque; the sim, the
+    /// emulator and a robot then hold on their own when commands stop.
+    fn stop(&mut self, bus: &mut dyn Bus) -> Result<(), NodeError> {
+        if let Some(c) = self.servo.stop_command() {
+            bus.publish(c, c.header.tick)?;
+        }
+        Ok(())
+    }
+
     fn ports(&self) -> Ports {
         Ports::new()
             .input::<SensorState>(SENSOR_DEPTH)

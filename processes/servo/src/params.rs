@@ -91,7 +91,7 @@ pub struct ServoParams {
     /// Ankle strategy [k_θ, k_v] (rad per rad, rad per m/s): both ankles' desired pitch gain
     /// k_θ·(θ − θ_ref) + k_v·ẋ_com of the base pitch θ (θ_ref: `torso_pitch_ref`) and the COM's
     /// forward velocity, each ankle weighted by its foot's share of the load (0, 0: off).
-    /// Chosen here, for compliant ankles (docs/LEARNING.md): a positive ankle pitch presses the
+    /// Chosen here, for compliant ankles (docs/EXPERIMENTS.md): a positive ankle pitch presses the
     /// toes down and pushes a forward-leaning body back.
     pub ankle_feedback: [f64; 2],
     /// Minimum time between two Poincaré sections, s (rejects noise double-crossings).

@@ -175,8 +175,16 @@ impl Servo {
 
     /// Takes a policy command (applied from the next tick until it is older than
     /// `policy_max_age_ticks`, or `policy_max_sections` sections have passed after the one it
-    /// answers). A non-finite amplitude is dropped; an out-of-range one clamped.
+    /// answers). A non-finite amplitude is dropped; an out-of-range one clamped. A command
+    /// that ends the trial (`request_reset`) carries no amplitude for the next one: it clears
+    /// the policy, and the nominal amplitudes run until the learner answers a section of the
+    /// new trial (the reset clears it anyway; this also holds when the command lands after
+    /// the reset, as a restarted learner's may).
     pub fn set_policy(&mut self, mut cmd: PolicyCommand) {
+        if cmd.request_reset != 0 {
+            self.policy = None;
+            return;
+        }
         if !cmd.a_step.is_finite() || !cmd.a_walk.is_finite() {
             self.policy_clamped += 1;
             return;
@@ -249,6 +257,27 @@ impl Servo {
         self.fall_reported = false;
         self.shifted = true;
         self.policy = None;
+    }
+
+    /// The command that leaves the robot safe when the servo stops: damping (`kd_safe`) of the
+    /// last sensor state's joint velocities, in `SAFE_DAMPING` mode, for that state's tick.
+    /// `None` before any state.
+    pub fn stop_command(&self) -> Option<JointCommand> {
+        let s = self.last_sensor?;
+        let mut c = JointCommand::default();
+        c.header.tick = s.header.tick;
+        c.sensor_stamp_ns = s.header.stamp_ns;
+        c.mode = command_mode::SAFE_DAMPING;
+        for i in 0..N_JOINTS {
+            let v = if s.joint_vel[i].is_finite() {
+                s.joint_vel[i]
+            } else {
+                0.0
+            };
+            let lim = self.p.effort_limit[i];
+            c.torque[i] = (-self.p.kd_safe * v).clamp(-lim, lim);
+        }
+        Some(c)
     }
 
     /// One 1 ms tick. `sensor` is the sample that arrived since the last tick, if any.
@@ -459,6 +488,30 @@ mod tests {
         assert!(after < 0.0 && (after - r).abs() < 0.05, "{r} -> {after}");
         let turning = pivot_roll_rate(&state(com, [0.0, -0.1]), 0.0, 0.0);
         assert!(turning.abs() < 1e-12, "{turning}");
+    }
+
+    #[test]
+    fn the_stop_command_damps_the_last_state_in_safe_mode() {
+        let mut servo = Servo::new(ServoParams::stepping());
+        assert!(servo.stop_command().is_none(), "no state yet");
+        let mut s = state([0.0, 0.0, 0.8], [0.0, 0.0]);
+        s.header.tick = 41;
+        s.joint_vel = [0.5; N_JOINTS];
+        s.joint_vel[3] = -0.25;
+        servo.step(Some(&s));
+        let c = servo.stop_command().unwrap();
+        assert_eq!((c.header.tick, c.mode), (41, command_mode::SAFE_DAMPING));
+        let p = ServoParams::stepping();
+        assert!(
+            (c.torque[0] + p.kd_safe * 0.5).abs() < 1e-12,
+            "{}",
+            c.torque[0]
+        );
+        assert!(
+            (c.torque[3] - p.kd_safe * 0.25).abs() < 1e-12,
+            "{}",
+            c.torque[3]
+        );
     }
 
     #[test]

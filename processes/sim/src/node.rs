@@ -18,6 +18,7 @@ use cb_runtime::node::{
 };
 use cb_runtime::Mode;
 use cb_shm_types::{EStop, JointCommand, SensorState, SimControl};
+use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender};
 
 /// Lockstep: after this long without the command, hand the state to newly connected
 /// subscribers (topic history), ns (chosen here: beyond the ~2 µs hand-over and the servo's
@@ -27,9 +28,69 @@ pub const CONNECT_AFTER_NS: u64 = 1_000_000;
 /// Queue length of the sim's inputs, samples (chosen here: a few ms of commands).
 pub const INPUT_DEPTH: usize = 64;
 
+/// Builds reset worlds on a helper thread, off the realtime tick: the loop hands it a request
+/// and, ticks later, takes the built world; the world it replaces goes back to the helper to
+/// be dropped there. Sending and taking move values through bounded channels whose buffers
+/// exist from the start: the loop neither allocates nor frees for a reset.
+struct Rebuilder {
+    requests: SyncSender<(f64, u64)>,
+    built: Receiver<Result<Sim, cb_physics::SimError>>,
+    trash: SyncSender<Sim>,
+    pending: bool,
+}
+
+impl Rebuilder {
+    fn start(model: cb_physics::Model, cfg: cb_physics::SimConfig) -> Self {
+        let (requests, jobs) = sync_channel::<(f64, u64)>(1);
+        let (done, built) = sync_channel(1);
+        let (trash, old) = sync_channel::<Sim>(2);
+        std::thread::Builder::new()
+            .name("sim-rebuild".into())
+            .spawn(move || loop {
+                // The old worlds are dropped here, between builds.
+                while old.try_recv().is_ok() {}
+                match jobs.recv_timeout(std::time::Duration::from_millis(50)) {
+                    Ok((p, seed)) => {
+                        if done.send(Sim::reset_world(&model, &cfg, p, seed)).is_err() {
+                            return;
+                        }
+                    }
+                    Err(RecvTimeoutError::Timeout) => {}
+                    Err(RecvTimeoutError::Disconnected) => return,
+                }
+            })
+            .map_or_else(
+                |_| Self::unavailable(),
+                |_| Self {
+                    requests,
+                    built,
+                    trash,
+                    pending: false,
+                },
+            )
+    }
+
+    /// A rebuilder whose thread could not start: requests fail, and the node resets in line.
+    fn unavailable() -> Self {
+        let (requests, _) = sync_channel(1);
+        let (_, built) = sync_channel(1);
+        let (trash, _) = sync_channel(1);
+        Self {
+            requests,
+            built,
+            trash,
+            pending: false,
+        }
+    }
+}
+
 /// The simulated robot as a node (see the module docs).
 pub struct SimNode {
     sim: Sim,
+    /// Realtime: resets built off the tick ([`SimNode::with_background_resets`]).
+    rebuilder: Option<Rebuilder>,
+    /// Resets asked for while one was being built (dropped: a trial's end asks once).
+    resets_dropped: u64,
     state: SensorState,
     /// Ticks stepped in this run, across resets (every stream stays monotonic).
     ticks: u64,
@@ -52,6 +113,8 @@ impl SimNode {
         Self {
             state: sim.state(),
             sim,
+            rebuilder: None,
+            resets_dropped: 0,
             ticks: 0,
             total_ticks,
             act: Actuation::default(),
@@ -63,6 +126,19 @@ impl SimNode {
             waits: 0,
             out_of_order: 0,
         }
+    }
+
+    /// Builds reset worlds on a helper thread instead of inside the tick that carries the
+    /// request (for realtime: a rebuild takes a few ms, several periods). The reset then lands
+    /// at the first tick after the world is built, the old world stepping on meanwhile; the
+    /// reset state is the same. Lockstep keeps resets in line (the tick is the request's in
+    /// every run, which reproducibility needs).
+    pub fn with_background_resets(mut self) -> Self {
+        self.rebuilder = Some(Rebuilder::start(
+            self.sim.model().clone(),
+            self.sim.config().clone(),
+        ));
+        self
     }
 
     /// The simulation.
@@ -88,8 +164,28 @@ impl SimNode {
         }
         let mut reset = false;
         while let Some(c) = bus.receive::<SimControl>()? {
-            if let Some(s) = self.sim.apply_control(&c).map_err(NodeError::other)? {
-                self.state = s;
+            match (self.rebuilder.as_mut(), Sim::reset_request(&c)) {
+                (Some(rb), Some(_)) if rb.pending => self.resets_dropped += 1,
+                (Some(rb), Some(req)) if rb.requests.try_send(req).is_ok() => rb.pending = true,
+                // No helper (lockstep, in-process, or its thread is gone): in line.
+                _ => {
+                    if let Some(s) = self.sim.apply_control(&c).map_err(NodeError::other)? {
+                        self.state = s;
+                        reset = true;
+                    }
+                }
+            }
+        }
+        // A world built off the tick takes over at this tick.
+        if let Some(rb) = self.rebuilder.as_mut().filter(|rb| rb.pending) {
+            if let Ok(built) = rb.built.try_recv() {
+                rb.pending = false;
+                let mut fresh = built.map_err(NodeError::other)?;
+                fresh.adopt_counters(&self.sim);
+                let old = std::mem::replace(&mut self.sim, fresh);
+                // Dropped on the helper thread; if its queue is full, here.
+                let _ = rb.trash.try_send(old);
+                self.state = self.sim.state();
                 reset = true;
             }
         }
@@ -128,8 +224,13 @@ impl SimNode {
                 Ok(Activity::Active)
             }
             None if cx.idle_ns > RESEND_NS => {
-                // No servo: time stands still; keep the state visible.
-                self.take_requests(bus)?;
+                // No servo: time stands still; keep the state visible. A reset meanwhile is a
+                // new tick, as on the fast path: the servo takes a re-sent tick for one it has
+                // answered and re-sends that answer, which would drive the fresh world for a
+                // tick with a command computed before the reset.
+                if self.take_requests(bus)? {
+                    self.ticks += 1;
+                }
                 bus.publish(self.act.flagged(self.state), self.ticks)?;
                 Ok(Activity::Active)
             }
@@ -246,10 +347,18 @@ impl Node for SimNode {
 
     fn finish(&mut self) -> Result<Option<String>, NodeError> {
         Ok(Some(format!(
-            "{} ticks, robot time {:.3} s, {} commands rejected",
+            "{} ticks, {:.3} s of robot time since the last reset, {} commands rejected{}",
             self.ticks,
             self.state.time_s,
-            self.sim.rejected_commands()
+            self.sim.rejected_commands(),
+            if self.resets_dropped > 0 {
+                format!(
+                    ", {} resets dropped (asked while one was being built)",
+                    self.resets_dropped
+                )
+            } else {
+                String::new()
+            }
         )))
     }
 
@@ -257,6 +366,9 @@ impl Node for SimNode {
         let sim = self.sim.fork_for_reset().ok()?;
         Some(Box::new(SimNode {
             sim,
+            // A fork runs in one process, in lockstep: resets in line.
+            rebuilder: None,
+            resets_dropped: self.resets_dropped,
             state: self.state,
             ticks: self.ticks,
             total_ticks: self.total_ticks,
@@ -279,6 +391,48 @@ mod tests {
     use super::*;
     use cb_physics::HOLD_AFTER_TICKS;
     use cb_shm_types::{estop_command, sensor_flags, N_JOINTS};
+
+    #[test]
+    fn a_reset_built_off_the_tick_lands_later_with_the_same_state_as_one_in_line() {
+        use cb_runtime::inprocess::ReplayBus;
+        let mut c = SimControl::default();
+        c.command = cb_shm_types::sim_command::RESET;
+        c.seed = 77;
+        c.perturbation = 0.01;
+        // In line (lockstep's way): the reset is the state of the very next take.
+        let mut inline = SimNode::new(Sim::default_robot().unwrap(), None);
+        let mut bus = ReplayBus::for_node(&inline, 1);
+        bus.feed(c);
+        assert!(inline.take_requests(&mut bus).unwrap());
+        // Off the tick: nothing at first; the built world takes over a few ms later.
+        let mut bg = SimNode::new(Sim::default_robot().unwrap(), None).with_background_resets();
+        let mut bus = ReplayBus::for_node(&bg, 1);
+        bus.feed(c);
+        let t0 = std::time::Instant::now();
+        let mut polls = 0;
+        while !bg.take_requests(&mut bus).unwrap() {
+            polls += 1;
+            assert!(t0.elapsed().as_secs() < 10, "the reset never landed");
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+        eprintln!(
+            "background reset landed after {polls} polls, {:.1} ms",
+            t0.elapsed().as_secs_f64() * 1e3
+        );
+        let (a, b) = (inline.state(), bg.state());
+        assert_eq!(a.reset_count, 1);
+        assert_eq!(b.reset_count, 1);
+        assert_eq!(a.joint_pos, b.joint_pos);
+        assert_eq!(a.base_pos, b.base_pos);
+        // While one is being built, a second request is dropped and counted.
+        bus.feed(c);
+        bus.feed(c);
+        while !bg.take_requests(&mut bus).unwrap() {
+            std::thread::sleep(std::time::Duration::from_micros(200));
+        }
+        assert_eq!(bg.state().reset_count, 2);
+        assert_eq!(bg.resets_dropped, 1);
+    }
 
     #[test]
     fn the_robot_gets_the_command_then_the_hold_when_commands_stop_and_damping_under_the_estop() {

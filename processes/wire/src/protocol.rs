@@ -663,3 +663,78 @@ mod tests {
         assert!(!sensor_is_finite(&s));
     }
 }
+
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn packets() -> Vec<Vec<u8>> {
+        let h = |kind| PacketHeader {
+            kind,
+            robot_id: 7,
+            seq: 42,
+            tick: 1234,
+            stamp_ns: 99_000,
+        };
+        let mut s = SensorState::default();
+        s.time_s = 1.5;
+        s.joint_pos[3] = 0.25;
+        let mut c = JointCommand::default();
+        c.torque[2] = 12.0;
+        let mut k = SimControl::default();
+        k.command = cb_shm_types::sim_command::RESET;
+        let mut out = Vec::new();
+        let mut buf = [0u8; MAX_LEN];
+        let n = encode_sensor(&mut buf, &h(PacketKind::Sensor), &s);
+        out.push(buf[..n].to_vec());
+        let n = encode_command(
+            &mut buf,
+            &h(PacketKind::Command),
+            &WireCommand::from_joint_command(&c),
+        );
+        out.push(buf[..n].to_vec());
+        let n = encode_control(&mut buf, &h(PacketKind::Control), &k);
+        out.push(buf[..n].to_vec());
+        out
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(cb_runtime::fuzz::seed()),
+            cases: cb_runtime::fuzz::cases(20_000),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
+        #[test]
+        fn any_datagram_decodes_or_is_refused_never_a_panic(
+            bytes in prop::collection::vec(any::<u8>(), 0..700)
+        ) {
+            let _ = decode(&bytes);
+        }
+
+        #[test]
+        fn a_mangled_packet_with_a_valid_crc_decodes_or_is_refused(
+            which in 0usize..3,
+            edits in prop::collection::vec((any::<usize>(), 0u8..6, any::<u8>()), 1..8),
+            fix_crc in any::<bool>(),
+        ) {
+            // Past the CRC too, so the field checks behind it see mangled fields.
+            let mut p = cb_runtime::fuzz::mutate(&packets()[which], &edits);
+            if fix_crc && p.len() >= CRC_LEN {
+                let n = p.len();
+                finish(&mut p, n);
+            }
+            if let Ok(pk) = decode(&p) {
+                // Whatever decodes has the length of its kind.
+                let want = match pk.header().kind {
+                    PacketKind::Sensor => SENSOR_LEN,
+                    PacketKind::Command => COMMAND_LEN,
+                    PacketKind::Control => CONTROL_LEN,
+                };
+                prop_assert_eq!(p.len(), want);
+            }
+        }
+    }
+}

@@ -3,7 +3,7 @@
 //! of ψ_pitch (the servo's estimate before session 5); "pivot-fixed" is the servo's estimate
 //! now, the pendulum's rotation about the COP (`cb_servo::pivot_pitch_rate`), recomputed here
 //! from the sensor states; base v_x is the sim's ground truth. Sections after 12 s of 60 s.
-//! docs/LEARNING.md's table was printed before the walking defaults gained the torso balance
+//! The table it printed for the docs came before the walking defaults gained the torso balance
 //! (session 5); set `torso_feedback = [0, 0]` in code to reproduce it.
 use cb_servo::{oscillator::RateFilter, Servo, ServoParams};
 use cb_sim::Sim;

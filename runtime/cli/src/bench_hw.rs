@@ -45,8 +45,8 @@ after = ["hw-bridge"]
 rt_priority = 80
 "#;
 
-/// Two free UDP ports on loopback.
-fn free_ports() -> Result<(u16, u16)> {
+/// Two free UDP ports on loopback (both held while asked, so they differ).
+pub(crate) fn free_ports() -> Result<(u16, u16)> {
     let a = std::net::UdpSocket::bind("127.0.0.1:0")?;
     let b = std::net::UdpSocket::bind("127.0.0.1:0")?;
     Ok((a.local_addr()?.port(), b.local_addr()?.port()))
@@ -128,6 +128,7 @@ pub fn run(seconds: f64, out: Option<PathBuf>, as_json: bool) -> Result<()> {
         duration_s: seconds,
         load: Load::None,
         logger: false,
+        echo: false,
         out: out.join("sim"),
         priority: 80,
         udp_samples: 20_000,

@@ -16,6 +16,7 @@ pub struct LaunchArgs {
     pub group: Option<String>,
     pub out: Option<PathBuf>,
     pub quiet: bool,
+    pub verbose: bool,
     pub seed: Option<u64>,
     pub trials: Option<u64>,
     pub in_process: bool,
@@ -29,6 +30,7 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
         group,
         out,
         quiet,
+        verbose,
         seed,
         trials,
         in_process,
@@ -41,6 +43,24 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     if trials == Some(0) {
         bail!("--trials must be at least 1");
     }
+    let lf = cb_runtime::LaunchFile::load(&file)?;
+    let total_trials = trials.or_else(|| learner_trials(&lf));
+    println!(
+        "cb launch {}: group `{}`, {}{}, members {}; seed {}{}{}",
+        file.display(),
+        group.as_deref().unwrap_or(&lf.group),
+        mode.unwrap_or(lf.mode),
+        if in_process { ", in one process" } else { "" },
+        lf.members
+            .iter()
+            .map(|m| m.name.0.as_str())
+            .collect::<Vec<_>>()
+            .join(", "),
+        seed.unwrap_or(cb_runtime::seed::DEFAULT_GROUP_SEED),
+        total_trials.map_or(String::new(), |t| format!("; {t} learning trials")),
+        out.as_ref()
+            .map_or(String::new(), |o| format!("; run folder {}", o.display())),
+    );
     let summary = if in_process {
         if mode == Some(Mode::Realtime) {
             bail!("--in-process runs in lockstep only: leave out --mode realtime");
@@ -62,9 +82,10 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             duration_s: duration,
             out: out.clone(),
             prefix: None,
-            print_sections: !quiet,
+            print_sections: verbose,
             seed,
             trials,
+            progress: (!quiet).then(|| progress_hook(total_trials, duration.or(lf.duration_s))),
         };
         supervisor::launch(&file, opts).with_context(|| format!("launching {}", file.display()))?
     };
@@ -84,10 +105,106 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             println!("log: {}  (cb log info {0})", o.join("log.mcap").display());
         }
     }
-    if summary["status"] != "ok" {
-        bail!("the run failed: {}", summary["error"]);
+    match summary["status"].as_str() {
+        Some("ok") => {}
+        Some("degraded") => bail!(
+            "the run is degraded: hard member(s) stalled: {}",
+            summary["stalled"]
+        ),
+        _ => bail!("the run failed: {}", summary["error"]),
     }
     Ok(())
+}
+
+/// The learner member's `--trials N`, if the launch file has one.
+fn learner_trials(lf: &cb_runtime::LaunchFile) -> Option<u64> {
+    lf.members
+        .iter()
+        .filter(|m| m.binary.ends_with("cb-learner"))
+        .find_map(|m| {
+            let i = m.args.iter().position(|a| a == "--trials")?;
+            m.args.get(i + 1)?.parse().ok().filter(|t| *t > 0)
+        })
+}
+
+/// How often a progress line is printed when stderr is not a terminal, s (chosen here).
+const PROGRESS_LINE_S: f64 = 10.0;
+
+/// The progress of a run: a bar on a terminal (trials done of `trials`, or robot time of
+/// `duration_s`), else a line every [`PROGRESS_LINE_S`] (what is done, the rate, time left).
+fn progress_hook(trials: Option<u64>, duration_s: Option<f64>) -> supervisor::ProgressHook {
+    use std::io::IsTerminal;
+    use std::sync::{Arc, Mutex};
+    let terminal = std::io::stderr().is_terminal();
+    let bar = terminal.then(|| {
+        let len = trials.or(duration_s.map(|d| d as u64)).unwrap_or(0);
+        let b = indicatif::ProgressBar::new(len);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{elapsed:>4} [{bar:30}] {pos}/{len} {msg}")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        b
+    });
+    // (wall time of the last line; wall time and trials when the first trial was seen)
+    let state = Mutex::new((0.0f64, None::<(f64, u64)>));
+    supervisor::ProgressHook(Arc::new(
+        move |p: &cb_runtime::monitor::RunProgress, wall_s: f64| {
+            let Ok(mut st) = state.lock() else {
+                return;
+            };
+            let rate = if wall_s > 0.0 {
+                p.robot_s / wall_s
+            } else {
+                0.0
+            };
+            // Done: trials when the run learns (time left from the trials' own pace, the
+            // exploration before them left out), robot time otherwise.
+            let (done, left) = match trials {
+                Some(t) => {
+                    if p.trials > 0 && st.1.is_none() {
+                        st.1 = Some((wall_s, p.trials));
+                    }
+                    let left = st.1.and_then(|(w0, n0)| {
+                        let n = p.trials.saturating_sub(n0);
+                        (n > 0)
+                            .then(|| (wall_s - w0) / n as f64 * t.saturating_sub(p.trials) as f64)
+                    });
+                    let done = if p.trials == 0 {
+                        "exploring".to_string()
+                    } else {
+                        format!("trial {}/{t}", p.trials)
+                    };
+                    (done, left)
+                }
+                None => {
+                    let left = duration_s
+                        .filter(|_| rate > 0.0)
+                        .map(|d| (d - p.robot_s).max(0.0) / rate);
+                    let done = match duration_s {
+                        Some(d) => format!("{:.0}/{d:.0} s of robot time", p.robot_s),
+                        None => format!("{:.0} s of robot time", p.robot_s),
+                    };
+                    (done, left)
+                }
+            };
+            let msg = format!(
+                "robot time {:.0} s ({rate:.1}x real time), {} falls{}",
+                p.robot_s,
+                p.falls,
+                left.map_or(String::new(), |l| format!(", ~{l:.0} s left"))
+            );
+            if let Some(b) = &bar {
+                b.set_position(trials.map_or(p.robot_s as u64, |_| p.trials));
+                b.set_message(msg);
+                return;
+            }
+            if wall_s - st.0 >= PROGRESS_LINE_S {
+                st.0 = wall_s;
+                eprintln!("[cb] {wall_s:.0} s: {done}, {msg}");
+            }
+        },
+    ))
 }
 
 fn print_summary(s: &Value) {
@@ -163,8 +280,21 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
             let name = m["name"].as_str().unwrap_or_default().to_string();
             let pid = m["pid"].as_i64().unwrap_or(0) as i32;
             let last = stats.iter().rev().find(|s| decode_name(&s.member) == name);
+            let alive = pid_alive(pid);
+            // What the supervisor last saw: stalled (heartbeat overdue), waiting out a restart's
+            // back-off, dead, or running.
+            let state_word = if m["stalled"] == true && alive {
+                "stalled"
+            } else if m["restart_pending"] == true {
+                "restarting"
+            } else if alive {
+                "running"
+            } else {
+                "dead"
+            };
             members.push(json!({
-                "name": name, "pid": pid, "alive": pid_alive(pid), "restarts": m["restarts"],
+                "name": name, "pid": pid, "alive": alive, "state": state_word,
+                "stalled": m["stalled"] == true && alive, "restarts": m["restarts"],
                 "cycles": last.map(|s| s.cycles), "overruns": last.map(|s| s.overruns),
                 "wakeup_us_p99": last.map(|s| s.wakeup_ns[1] as f64 / 1e3),
                 "compute_us_p99": last.map(|s| s.compute_ns[1] as f64 / 1e3),
@@ -178,10 +308,10 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
                 if pid_alive(sup) { "alive" } else { "DEAD" }
             );
             println!(
-                "  {:<10} {:>8} {:>6} {:>8} {:>10} {:>9} {:>12} {:>12}",
+                "  {:<10} {:>8} {:>10} {:>8} {:>10} {:>9} {:>12} {:>12}",
                 "member",
                 "pid",
-                "alive",
+                "state",
                 "restarts",
                 "cycles",
                 "overruns",
@@ -191,10 +321,10 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
             let num = |v: &Value| v.as_u64().map_or("-".to_string(), |x| x.to_string());
             for m in &members {
                 println!(
-                    "  {:<10} {:>8} {:>6} {:>8} {:>10} {:>9} {:>12} {:>12}",
+                    "  {:<10} {:>8} {:>10} {:>8} {:>10} {:>9} {:>12} {:>12}",
                     m["name"].as_str().unwrap_or(""),
                     num(&m["pid"]),
-                    if m["alive"] == true { "yes" } else { "NO" },
+                    m["state"].as_str().unwrap_or("?"),
                     num(&m["restarts"]),
                     num(&m["cycles"]),
                     num(&m["overruns"]),

@@ -325,3 +325,50 @@ mod csv_tests {
         assert!(read_csv_from("a,b\n".as_bytes(), "x.csv").is_err());
     }
 }
+
+#[cfg(test)]
+mod csv_fuzz {
+    use super::read_csv_from;
+    use proptest::prelude::*;
+
+    const SEED: &str = "psi,\"rate, filtered\",u\n0.5,-1.25e-3,3\n\n0.75,2.5e-1,-4\n1e300,0,NaN\n";
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(cb_runtime::fuzz::seed()),
+            cases: cb_runtime::fuzz::cases(10_000),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
+        #[test]
+        fn a_mangled_csv_is_a_matrix_or_an_error_never_a_panic(
+            edits in prop::collection::vec((any::<usize>(), 0u8..6, any::<u8>()), 1..10)
+        ) {
+            let bytes = cb_runtime::fuzz::mutate(SEED.as_bytes(), &edits);
+            if let Ok(m) = read_csv_from(bytes.as_slice(), "f.csv") {
+                // Every row it kept has the first row's width; nothing is dropped silently:
+                // at most one header and the blank lines are not rows.
+                let lines = bytes.split(|b| *b == b'\n').count();
+                prop_assert!(m.nrows() <= lines);
+            }
+        }
+
+        #[test]
+        fn numbers_written_out_are_read_back_exactly(
+            rows in prop::collection::vec(prop::collection::vec(-1e12f64..1e12, 3), 1..20)
+        ) {
+            let txt: String = rows
+                .iter()
+                .map(|r| r.iter().map(|x| format!("{x:?}")).collect::<Vec<_>>().join(",") + "\n")
+                .collect();
+            let m = read_csv_from(txt.as_bytes(), "f.csv").unwrap();
+            prop_assert_eq!(m.nrows(), rows.len());
+            for (i, r) in rows.iter().enumerate() {
+                for (j, x) in r.iter().enumerate() {
+                    prop_assert_eq!(m[(i, j)], *x);
+                }
+            }
+        }
+    }
+}

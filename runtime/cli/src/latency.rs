@@ -57,6 +57,9 @@ pub struct LatencyOptions {
     pub load: Load,
     /// Attach the MCAP logger as a member.
     pub logger: bool,
+    /// Attach `cb topic echo` of the sensor topic from outside the group (into `echo.jsonl`
+    /// in `out`).
+    pub echo: bool,
     /// Run folder.
     pub out: PathBuf,
     /// SCHED_FIFO priority of the baseline loop.
@@ -191,7 +194,7 @@ pub fn measure(o: &LatencyOptions) -> Result<(Vec<Series>, Value)> {
     let sup = Supervisor::new(
         lf,
         RunOptions {
-            group: Some(group),
+            group: Some(group.clone()),
             mode: Some(Mode::Realtime),
             duration_s: Some(o.duration_s),
             out: Some(o.out.clone()),
@@ -204,7 +207,30 @@ pub fn measure(o: &LatencyOptions) -> Result<(Vec<Series>, Value)> {
     let prio = o.priority;
     let secs = o.duration_s;
     let baseline = std::thread::spawn(move || baseline_loop(prio, secs));
-    let summary = sup.run().context("the realtime run")?;
+    // `cb topic echo` attached from outside the group, as a user runs it from another
+    // terminal: it waits for the topic to appear.
+    let echo = if o.echo {
+        let exe = std::env::current_exe().context("locating the cb binary")?;
+        Some(
+            std::process::Command::new(exe)
+                .args(["topic", "echo", "--group", &group, "sensor", "--output"])
+                .arg(o.out.join("echo.jsonl"))
+                .stdout(std::process::Stdio::null())
+                .spawn()
+                .context("starting cb topic echo")?,
+        )
+    } else {
+        None
+    };
+    let summary = sup.run().context("the realtime run");
+    if let Some(mut child) = echo {
+        // SAFETY: kill(2) on the pid of a child this function started and has not reaped.
+        unsafe {
+            libc::kill(child.id() as i32, libc::SIGTERM);
+        }
+        let _ = child.wait();
+    }
+    let summary = summary?;
     let base = baseline
         .join()
         .map_err(|_| anyhow::anyhow!("the baseline thread panicked"))?;

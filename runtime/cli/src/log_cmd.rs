@@ -7,7 +7,13 @@ use cb_runtime::{signals, supervisor};
 use std::path::{Path, PathBuf};
 
 /// Records `group` into `out` until Ctrl-C or `duration` s.
-pub fn attach(group: &str, out: &Path, duration: Option<f64>, foxglove: bool) -> Result<()> {
+pub fn attach(
+    group: &str,
+    out: &Path,
+    duration: Option<f64>,
+    foxglove: bool,
+    encoding: cb_logger::Encoding,
+) -> Result<()> {
     if let Some(d) = duration {
         if !(d.is_finite() && d > 0.0) {
             bail!("--duration {d}: must be a positive number of seconds");
@@ -52,6 +58,7 @@ pub fn attach(group: &str, out: &Path, duration: Option<f64>, foxglove: bool) ->
         duration_s: duration,
         sink: SinkOptions {
             foxglove,
+            encoding,
             ..Default::default()
         },
         run,
@@ -91,6 +98,19 @@ pub fn attach(group: &str, out: &Path, duration: Option<f64>, foxglove: bool) ->
     Ok(())
 }
 
+/// `cb log msgs --out DIR`: the `cb_msgs` ROS 2 interface package.
+pub fn msgs(out: &Path) -> Result<()> {
+    let names = cb_logger::cdr::write_package(out, env!("CARGO_PKG_VERSION"))
+        .with_context(|| format!("writing the cb_msgs package into {}", out.display()))?;
+    println!(
+        "{}: package cb_msgs, {} messages ({}); build it in a ROS 2 workspace with `colcon build --packages-select cb_msgs`",
+        out.display(),
+        names.len(),
+        names.join(", ")
+    );
+    Ok(())
+}
+
 /// `cb log info FILE`.
 pub fn info(file: &Path, as_json: bool) -> Result<()> {
     let i = cb_logger::info(file)?;
@@ -109,6 +129,12 @@ pub fn info(file: &Path, as_json: bool) -> Result<()> {
         i.messages,
         i.end_ns.saturating_sub(i.start_ns) as f64 * 1e-9,
         i.missed
+    );
+    let encodings: Vec<&str> = i.encodings.iter().map(String::as_str).collect();
+    println!(
+        "  encoding {} (profile `{}`)",
+        encodings.join(", "),
+        i.profile
     );
     if let Some(s) = &i.stopped_at {
         println!("  reading stopped at: {s}");
@@ -170,12 +196,22 @@ pub fn default_out(group: &str) -> PathBuf {
 
 /// The sink alone: `n` samples (sensor, command, oscillator in turn, as a stepping group
 /// publishes them) encoded and written; returns (messages/s, MB/s on disk, bytes on disk).
-fn sink_throughput(n: u64, dir: &Path) -> Result<(f64, f64, u64)> {
+fn sink_throughput(n: u64, dir: &Path, encoding: cb_logger::Encoding) -> Result<(f64, f64, u64)> {
     use cb_shm_types::describe::as_bytes;
     use cb_shm_types::*;
     let path = dir.join("bench-sink.mcap");
     let _ = std::fs::remove_file(&path);
-    let mut sink = cb_logger::McapSink::create(&path, SinkOptions::default(), &RunInfo::default())?;
+    // As a group's logger writes: with the robot model channels (/tf, joint_states).
+    let run = RunInfo {
+        group: "bench".into(),
+        urdf: Some(("cb_biped.urdf".into(), cb_logger::DEFAULT_URDF.into())),
+        ..Default::default()
+    };
+    let opts = SinkOptions {
+        encoding,
+        ..Default::default()
+    };
+    let mut sink = cb_logger::McapSink::create(&path, opts, &run)?;
     let t0 = cb_runtime::clock::monotonic_ns();
     let (mut s, mut c, mut o) = (
         SensorState::zeroed(),
@@ -226,7 +262,9 @@ pub fn bench(seconds: f64, as_json: bool) -> Result<()> {
     use crate::latency::{measure, LatencyOptions, Load};
     let dir = std::env::temp_dir().join(format!("cb-bench-log-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
-    let (rate, mbps, bytes) = sink_throughput(300_000, &dir)?;
+    let (rate_json, mbps_json, bytes_json) =
+        sink_throughput(300_000, &dir, cb_logger::Encoding::Json)?;
+    let (rate, mbps, bytes) = sink_throughput(300_000, &dir, cb_logger::Encoding::Cdr)?;
     // The stepping group publishes sensor, command and oscillator every 1 ms, plus a few
     // heartbeats and statistics: ~3 000 messages/s.
     let group_rate = 3000.0;
@@ -237,6 +275,7 @@ pub fn bench(seconds: f64, as_json: bool) -> Result<()> {
             duration_s: seconds,
             load: Load::None,
             logger,
+            echo: false,
             out: dir.join(if logger { "with" } else { "without" }),
             priority: 80,
             udp_samples: 1000,
@@ -272,6 +311,11 @@ pub fn bench(seconds: f64, as_json: bool) -> Result<()> {
         "logger_msgs_per_s": rate,
         "logger_mb_per_s_on_disk": mbps,
         "logger_bytes_per_msg_on_disk": bytes as f64 / 300_000.0,
+        "logger_msgs_per_s_json": rate_json,
+        "logger_mb_per_s_on_disk_json": mbps_json,
+        "logger_bytes_per_msg_on_disk_json": bytes_json as f64 / 300_000.0,
+        "cdr_to_json_rate_ratio": rate / rate_json.max(1e-9),
+        "cdr_to_json_size_ratio": bytes as f64 / (bytes_json as f64).max(1.0),
         "group_msgs_per_s": group_rate,
         "throughput_ratio": rate / group_rate,
         "tick_to_cmd_us_p99_without_logger": without.0[1],
@@ -291,8 +335,26 @@ pub fn bench(seconds: f64, as_json: bool) -> Result<()> {
         return Ok(());
     }
     println!(
-        "logger sink: {rate:.0} messages/s, {mbps:.1} MB/s on disk ({:.0} B/message, zstd 3): {:.0}x the stepping group's ~{group_rate:.0} messages/s",
-        bytes as f64 / 300_000.0,
+        "logger sink, 300 000 payload messages (+ /tf and joint_states per sensor state), zstd 3:"
+    );
+    println!(
+        "{:<8} {:>14} {:>14} {:>12} {:>12}",
+        "encoding", "messages/s", "MB/s on disk", "B/message", "file MB"
+    );
+    for (name, r, m, b) in [
+        ("cdr", rate, mbps, bytes),
+        ("json", rate_json, mbps_json, bytes_json),
+    ] {
+        println!(
+            "{name:<8} {r:>14.0} {m:>14.1} {:>12.1} {:>12.2}",
+            b as f64 / 300_000.0,
+            b as f64 / 1e6
+        );
+    }
+    println!(
+        "cdr/json: {:.2}x the rate, {:.2}x the size; cdr is {:.0}x the stepping group's ~{group_rate:.0} messages/s",
+        rate / rate_json.max(1e-9),
+        bytes as f64 / (bytes_json as f64).max(1.0),
         rate / group_rate
     );
     println!("realtime stepping group, {seconds} s each, SCHED_FIFO 80 where permitted:");

@@ -4,11 +4,14 @@ mod bench_hw;
 mod bench_ipc;
 mod bench_sim;
 mod estop;
+mod faults;
 mod group;
 mod kdr_cmd;
 mod latency;
 mod log_cmd;
 mod stats;
+mod topic_cmd;
+mod view_cmd;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -39,9 +42,12 @@ enum Cmd {
         /// Run folder: gets summary.json (and whatever the members write).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Do not print a line per Poincaré section.
+        /// No progress bar or progress lines.
         #[arg(long)]
         quiet: bool,
+        /// Also print a line per Poincaré section.
+        #[arg(long)]
+        verbose: bool,
         /// The group seed every member derives its seeds from [default: 1].
         #[arg(long)]
         seed: Option<u64>,
@@ -149,16 +155,26 @@ enum Cmd {
     /// The paper's learning experiment, in lockstep with the group's cores: CSVs, PNG plots
     /// and summary.json in DIR.
     Experiment {
-        /// `stepping` or `walking`.
+        /// `stepping` or `walking`; `all` (stepping, walking with its constant sweep, and
+        /// walking disturbed by pushes, with an index.md of every figure); or `merge` followed
+        /// by the shards' folders.
         task: String,
+        /// With `merge`: the shards' output folders.
+        shards: Vec<PathBuf>,
         /// `kdr`, `random` or `both`.
         #[arg(long, default_value = "both")]
         features: String,
         /// Runs per feature kind.
         #[arg(long, default_value_t = 10)]
         runs: usize,
+        /// A shard: run indices from this one (with the seeds they get in a whole run)...
+        #[arg(long, requires = "runs_to")]
+        runs_from: Option<usize>,
+        /// ...up to, not including, this one (`cb experiment merge` joins the shards).
+        #[arg(long, requires = "runs_from")]
+        runs_to: Option<usize>,
         /// Learning trials per run [default: the task's, 40 stepping, 120 walking: where the
-        /// KDR learner plateaus, docs/LEARNING.md].
+        /// KDR learner plateaus, docs/EXPERIMENTS.md].
         #[arg(long)]
         trials: Option<usize>,
         /// Parallel runs.
@@ -180,6 +196,44 @@ enum Cmd {
         /// unless `--params` is given.
         #[arg(long)]
         launch: Option<PathBuf>,
+        /// Walking: instead of learning, walk every constant A_walk from 0 to 20° (`--sweep-max-deg`) in 1° steps
+        /// from the learners' evaluation resets (`--runs` of them, 30 s each): the baseline a
+        /// learned walk must beat.
+        #[arg(long)]
+        sweep_constant: bool,
+        /// Walking: `pushes` pushes the torso at random times after every reset, in the
+        /// learning runs and the evaluations (`cb_physics::Pushes::walking`), and runs the
+        /// constant baseline beside the learners; `none` leaves the robot undisturbed.
+        #[arg(long, default_value = "none", value_parser = ["none", "pushes"])]
+        disturbance: String,
+        /// With `--disturbance pushes`: each push's impulse drawn from LO..HI N·s
+        /// [default: 3,8].
+        #[arg(long, value_name = "LO,HI", value_delimiter = ',')]
+        push_impulse: Option<Vec<f64>>,
+        /// With `--disturbance pushes`: the constant baseline's A_walk, degrees [default: 16,
+        /// the best never-falling constant of the undisturbed sweep].
+        #[arg(long)]
+        constant_deg: Option<f64>,
+        /// Walking: the constant sweep's top amplitude, degrees (0° to it in 1° steps).
+        #[arg(long, default_value_t = cb_group::experiment::SWEEP_MAX_DEG)]
+        sweep_max_deg: u32,
+        /// Run the experiment as a Slurm job array, one shard per array task, and a merge job
+        /// after them (`sbatch`; prints the job ids; docs/SCALING.md). The `cb` binary and
+        /// `--out` must be on a file system every node sees.
+        #[arg(long)]
+        slurm: bool,
+        /// With `--slurm`: the partition of both jobs.
+        #[arg(long, requires = "slurm")]
+        partition: Option<String>,
+        /// With `--slurm`: at most this many array tasks at once.
+        #[arg(long, requires = "slurm")]
+        array_parallelism: Option<usize>,
+        /// With `--slurm`: runs each array task holds.
+        #[arg(long, default_value_t = 1, requires = "slurm")]
+        runs_per_shard: usize,
+        /// `--slurm`, but only write OUT/slurm/shards.sbatch and merge.sbatch: submit nothing.
+        #[arg(long)]
+        slurm_script_only: bool,
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
@@ -199,9 +253,33 @@ enum Cmd {
         /// Stop after this many seconds (default: at Ctrl-C).
         #[arg(long)]
         duration: Option<f64>,
-        /// Leave out the Foxglove base-pose and joint-state channels.
+        /// Leave out the robot description, transform and joint-state channels.
         #[arg(long)]
         no_foxglove: bool,
+        /// Message encoding: `cdr` (ROS 2, with `ros2msg` schemas) or `json`.
+        #[arg(long, default_value = "cdr")]
+        encoding: cb_logger::Encoding,
+    },
+    /// Serve a running group live over the Foxglove WebSocket protocol (robot model, /tf,
+    /// joint states and every topic, CDR): Foxglove → Open connection → ws://localhost:8765.
+    View {
+        /// The group.
+        #[arg(long)]
+        group: String,
+        /// Address to listen on.
+        #[arg(long, default_value = "127.0.0.1:8765")]
+        bind: String,
+        /// Stop after this many seconds (default: at Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Send the 1 kHz topics and the robot model channels at every Nth tick.
+        #[arg(long, default_value_t = 20)]
+        decimate: u64,
+    },
+    /// A running group's topics from shared memory, as `ros2 topic`: list, echo, hz.
+    Topic {
+        #[command(subcommand)]
+        cmd: TopicCmd,
     },
     /// Real-time latency test of a group against the machine's own baseline in the same run:
     /// tick-to-command, wake-up, jitter, compute, one-way IPC; CSV, PNG and a pass/fail line.
@@ -237,6 +315,22 @@ enum Cmd {
         #[arg(long)]
         json: bool,
     },
+    /// Measure the fault table (docs/RELIABILITY.md): SIGKILL, a 2 s SIGSTOP and SIGTERM of
+    /// each member and of the supervisor, in real groups; writes faults.json/.csv/.md.
+    Faults {
+        /// Run folders of the cases and the tables.
+        #[arg(long, default_value = "runs/faults")]
+        out: PathBuf,
+        /// Modes: `realtime`, `lockstep` or `both`.
+        #[arg(long, default_value = "both")]
+        mode: String,
+        /// Only these targets (members or `supervisor`), comma-separated.
+        #[arg(long, value_delimiter = ',')]
+        only: Option<Vec<String>>,
+        /// The rows as one JSON array on stdout.
+        #[arg(long)]
+        json: bool,
+    },
     /// Internal: the far end of `cb bench ipc`.
     #[command(hide = true)]
     BenchPeer {
@@ -263,6 +357,58 @@ enum LogCmd {
         input: PathBuf,
         /// The new file.
         output: PathBuf,
+    },
+    /// Write the ROS 2 interface package `cb_msgs` (a `.msg` per payload, package.xml,
+    /// CMakeLists.txt) so that a ROS 2 workspace can build the types of a CDR log.
+    Msgs {
+        /// The package folder to create (`…/src/cb_msgs` in a colcon workspace).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
+enum TopicCmd {
+    /// Every topic of the group with its payload type.
+    List {
+        /// The group.
+        #[arg(long)]
+        group: String,
+        /// JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Each sample's decoded fields, one JSON object a line.
+    Echo {
+        /// The group.
+        #[arg(long)]
+        group: String,
+        /// Topic: `sensor` or `cb/<group>/sensor`.
+        topic: String,
+        /// Stop after this many samples.
+        #[arg(long)]
+        count: Option<u64>,
+        /// Print every Nth sample.
+        #[arg(long, default_value_t = 1)]
+        every: u64,
+        /// Write to this file instead of stdout.
+        #[arg(long)]
+        output: Option<PathBuf>,
+    },
+    /// The topic's rate from the publishers' stamps, its period spread and lost samples: a
+    /// line a second, and the whole run at the end.
+    Hz {
+        /// The group.
+        #[arg(long)]
+        group: String,
+        /// Topic: `sensor` or `cb/<group>/sensor`.
+        topic: String,
+        /// Stop after this many seconds (default: at Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Only the final figures, as one JSON object.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -320,6 +466,15 @@ enum BenchCmd {
     /// Logger throughput, and the servo's tick-to-command latency with and without the logger
     /// attached, in one run.
     Log {
+        /// Realtime run length of each of the two group runs, s.
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// One JSON object on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Tick-to-command latency without and with `cb topic echo` of the sensor topic attached.
+    Topic {
         /// Realtime run length of each of the two group runs, s.
         #[arg(long, default_value_t = 10.0)]
         seconds: f64,
@@ -411,6 +566,7 @@ fn run_cli() -> Result<()> {
             group,
             out,
             quiet,
+            verbose,
             seed,
             trials,
             in_process,
@@ -421,6 +577,7 @@ fn run_cli() -> Result<()> {
             group,
             out,
             quiet,
+            verbose,
             seed,
             trials,
             in_process,
@@ -440,6 +597,39 @@ fn run_cli() -> Result<()> {
             reason,
             timeout,
         } => estop::run(&group, release, &reason, timeout),
+        Cmd::View {
+            group,
+            bind,
+            duration,
+            decimate,
+        } => view_cmd::view(&view_cmd::ViewOptions {
+            group,
+            bind,
+            duration,
+            decimate,
+        }),
+        Cmd::Topic { cmd } => match cmd {
+            TopicCmd::List { group, json } => topic_cmd::list(&group, json),
+            TopicCmd::Echo {
+                group,
+                topic,
+                count,
+                every,
+                output,
+            } => topic_cmd::echo(&topic_cmd::EchoOptions {
+                group,
+                topic,
+                count,
+                every,
+                output,
+            }),
+            TopicCmd::Hz {
+                group,
+                topic,
+                duration,
+                json,
+            } => topic_cmd::hz(&group, &topic, duration, json),
+        },
         Cmd::Bench { which } => match which {
             BenchCmd::Ipc { samples, json } => bench_ipc::run(samples, json),
             BenchCmd::Sim {
@@ -450,6 +640,7 @@ fn run_cli() -> Result<()> {
             } => bench_sim::run(steps, iterations, lockstep_seconds, json),
             BenchCmd::Kdr { json } => kdr_cmd::bench(json),
             BenchCmd::Log { seconds, json } => log_cmd::bench(seconds, json),
+            BenchCmd::Topic { seconds, json } => topic_cmd::bench(seconds, json),
             BenchCmd::Servo { seconds, json } => bench_sim::servo(seconds, json),
             BenchCmd::Hw { seconds, out, json } => bench_hw::run(seconds, out, json),
         },
@@ -459,15 +650,17 @@ fn run_cli() -> Result<()> {
             out,
             duration,
             no_foxglove,
+            encoding,
         } => match cmd {
             Some(LogCmd::Info { file, json }) => log_cmd::info(&file, json),
             Some(LogCmd::Recover { input, output }) => log_cmd::recover(&input, &output),
+            Some(LogCmd::Msgs { out }) => log_cmd::msgs(&out),
             None => {
                 let Some(group) = group else {
                     anyhow::bail!("cb log: give --group G (or a subcommand: info, recover)");
                 };
                 let out = out.unwrap_or_else(|| log_cmd::default_out(&group));
-                log_cmd::attach(&group, &out, duration, !no_foxglove)
+                log_cmd::attach(&group, &out, duration, !no_foxglove, encoding)
             }
         },
         Cmd::Latency {
@@ -487,6 +680,7 @@ fn run_cli() -> Result<()> {
                 duration_s: duration,
                 load,
                 logger,
+                echo: false,
                 out,
                 priority,
                 udp_samples: 20_000,
@@ -499,20 +693,123 @@ fn run_cli() -> Result<()> {
             json,
         ),
         Cmd::BenchPeer { kind, tag } => bench_ipc::peer(&kind, &tag),
+        Cmd::Faults {
+            out,
+            mode,
+            only,
+            json,
+        } => faults::run(faults::FaultArgs {
+            out,
+            modes: match mode.as_str() {
+                "both" => vec![cb_runtime::Mode::Realtime, cb_runtime::Mode::Lockstep],
+                m => vec![m.parse().map_err(anyhow::Error::msg)?],
+            },
+            only,
+            json,
+        }),
+        Cmd::Experiment {
+            task, shards, out, ..
+        } if task == "merge" => cb_group::experiment::merge(&shards, &out),
         Cmd::Experiment {
             task,
+            shards,
             features,
             runs,
+            runs_from,
+            runs_to,
             trials,
             jobs,
             seed,
             params,
             learner,
             launch,
+            sweep_constant,
+            disturbance,
+            push_impulse,
+            constant_deg,
+            sweep_max_deg,
+            slurm,
+            partition,
+            array_parallelism,
+            runs_per_shard,
+            slurm_script_only,
             out,
-        } => cb_group::experiment::run(
-            &task, &features, runs, trials, jobs, seed, params, learner, launch, out,
-        ),
+        } => {
+            use cb_group::experiment as ex;
+            let pushes = match (disturbance.as_str(), push_impulse.as_deref()) {
+                ("pushes", Some(&[lo, hi])) => Some(cb_sim::Pushes::walking().with_impulse(lo, hi)),
+                ("pushes", Some(_)) => anyhow::bail!("--push-impulse takes two numbers, LO,HI"),
+                ("pushes", None) => Some(cb_sim::Pushes::walking()),
+                (_, Some(_)) => anyhow::bail!("--push-impulse goes with --disturbance pushes"),
+                _ => None,
+            };
+            if constant_deg.is_some() && pushes.is_none() {
+                anyhow::bail!("--constant-deg goes with --disturbance pushes");
+            }
+            if let Some(p) = pushes {
+                p.validate()?;
+            }
+            if !shards.is_empty() {
+                anyhow::bail!(
+                    "cb experiment {task}: unexpected folders {shards:?} (only `merge` takes them)"
+                );
+            }
+            if sweep_constant {
+                if task != "walking" {
+                    anyhow::bail!("--sweep-constant: a walking experiment only (`cb experiment walking --sweep-constant`)");
+                }
+                let params = ex::task_params(
+                    cb_learner::LearnTask::Walking,
+                    params.as_deref(),
+                    launch.as_deref(),
+                )?;
+                return ex::sweep_constant(&params, pushes, seed, runs, jobs, sweep_max_deg, &out)
+                    .map(|_| ());
+            }
+            let args = ex::ExperimentArgs {
+                task: task.clone(),
+                features,
+                runs,
+                slice: runs_from.zip(runs_to),
+                trials,
+                jobs,
+                seed,
+                params,
+                learner,
+                launch,
+                pushes,
+                constant_deg: constant_deg.unwrap_or(ex::DISTURBED_CONSTANT_DEG),
+                sweep_max_deg,
+                out,
+            };
+            if slurm || slurm_script_only {
+                let s = cb_group::slurm::SlurmArgs {
+                    partition,
+                    array_parallelism,
+                    runs_per_shard,
+                    script_only: slurm_script_only,
+                };
+                let exe = std::env::current_exe()
+                    .map_err(|e| anyhow::anyhow!("finding the cb binary: {e}"))?;
+                let jobs = cb_group::slurm::submit(&args, &s, &exe)?;
+                println!(
+                    "wrote {} and {} ({} array tasks)",
+                    jobs.shards_script.display(),
+                    jobs.merge_script.display(),
+                    jobs.tasks
+                );
+                if let Some((array, merge)) = jobs.ids {
+                    println!("submitted: shards as job {array}, the merge as job {merge} (after every shard succeeds)");
+                    // For scripts: the two ids alone on the last line.
+                    println!("{array} {merge}");
+                }
+                return Ok(());
+            }
+            if task == "all" {
+                return ex::all(args);
+            }
+            ex::run(args)
+        }
         Cmd::Kdr {
             x,
             y,

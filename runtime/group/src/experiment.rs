@@ -27,9 +27,9 @@ use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
 use cb_runtime::seed::{self, Stream};
 use cb_servo::{ServoNode, ServoParams};
 use cb_shm_types::{
-    sensor_flags, PolicyCommand, SectionSample, SensorState, STATE_DIM, STATE_NAMES,
+    sensor_flags, PolicyCommand, SectionSample, SensorState, N_JOINTS, STATE_DIM, STATE_NAMES,
 };
-use cb_sim::{Sim, SimNode};
+use cb_sim::{Model, Pushes, Sim, SimConfig, SimNode, DEFAULT_URDF};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use plotters::style::RGBColor;
 use serde_json::json;
@@ -50,8 +50,9 @@ const EVAL_LIMIT_S: f64 = 120.0;
 const BLUE: RGBColor = RGBColor(31, 119, 180);
 const RED: RGBColor = RGBColor(214, 39, 40);
 
-/// What one learning run produced.
-#[derive(Debug, Clone)]
+/// What one learning run produced. Serialisable (a shard's `shard.json`), the section samples
+/// as the hex of their bytes, so a merge rebuilds it bit for bit.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct RunResult {
     /// Features used.
     pub features: FeatureKind,
@@ -70,13 +71,29 @@ pub struct RunResult {
     /// loading per exploration standard deviation of its state component).
     pub projection: Vec<f64>,
     /// Evaluation sections with the initial (nominal) policy.
+    #[serde(with = "sections_hex")]
     pub before: Vec<SectionSample>,
     /// Evaluation sections with the learned (greedy) policy.
+    #[serde(with = "sections_hex")]
     pub after: Vec<SectionSample>,
     /// (t, x) over the first 20 s of the learned policy (walking).
     pub walk_trace: Vec<(f64, f64)>,
-    /// The learned policy fell within those 20 s (walking).
+    /// The learned policy fell within [`SWEEP_WALK_S`] of its start (walking).
     pub walk_fell: bool,
+    /// Speed of the learned policy over 10–30 s from its start ([`SWEEP_WINDOW_S`]), m/s
+    /// (walking; a fall counts the distance before it).
+    #[serde(default)]
+    pub walk_speed_10_30: f64,
+    /// Whether each learning trial ended in a fall.
+    #[serde(default)]
+    pub falls: Vec<bool>,
+    /// The constant baseline's amplitude, degrees, where this run held one instead of
+    /// learning ([`Arm::Constant`]).
+    #[serde(default)]
+    pub constant_deg: Option<f64>,
+    /// The learned walk's pose at its start and at every third step (Fig. 9; walking).
+    #[serde(default)]
+    pub walk_snapshots: Vec<Snapshot>,
     /// Speed over the first 20 s of the nominal policy from the same start, m/s (walking).
     pub walk_speed_nominal: f64,
     /// Trials ended because the gait stalled (no section for the servo's timeout).
@@ -88,6 +105,70 @@ pub struct RunResult {
     /// where learning never started.
     pub policy: Vec<(f64, f64)>,
 }
+
+/// Section samples as the hex of their bytes (`cb_shm_types::describe`): exact, and the
+/// payload's layout test guards the format.
+mod sections_hex {
+    use cb_shm_types::describe::{as_bytes, from_bytes};
+    use cb_shm_types::SectionSample;
+    use serde::{de::Error, Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &[SectionSample], s: S) -> Result<S::Ok, S::Error> {
+        s.collect_seq(v.iter().map(|x| {
+            as_bytes(x)
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect::<String>()
+        }))
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<SectionSample>, D::Error> {
+        let hex: Vec<String> = Vec::deserialize(d)?;
+        hex.iter()
+            .map(|h| {
+                let bytes: Option<Vec<u8>> = (0..h.len())
+                    .step_by(2)
+                    .map(|i| h.get(i..i + 2).and_then(|p| u8::from_str_radix(p, 16).ok()))
+                    .collect();
+                bytes
+                    .and_then(|b| from_bytes::<SectionSample>(&b))
+                    .ok_or_else(|| {
+                        D::Error::custom("a section sample of the wrong size or not hex")
+                    })
+            })
+            .collect()
+    }
+}
+
+/// A shard's record (`shard.json`): what it ran and what came out, for `cb experiment merge`.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Shard {
+    /// Everything the runs depend on (task, feature kinds, trials, seed, servo parameters,
+    /// learner settings, launch file): shards merge only when it is the same.
+    pub setup: String,
+    /// The task.
+    pub task: LearnTask,
+    /// Feature kinds, in the order a whole run gives them.
+    pub kinds: Vec<FeatureKind>,
+    /// Learning trials per run.
+    pub trials: usize,
+    /// Run indices held, `from..to`.
+    pub runs: (usize, usize),
+    /// Wall time, s.
+    pub wall_s: f64,
+    /// Every learning run, in a whole run's order (kind, then run index; the constant
+    /// baseline's last).
+    pub results: Vec<RunResult>,
+    /// Walking: the constant sweep from the resets of these runs.
+    #[serde(default)]
+    pub sweep: Vec<SweepRow>,
+    /// The pushes of a disturbed experiment.
+    #[serde(default)]
+    pub pushes: Option<Pushes>,
+}
+
+/// The file of a shard in its output folder.
+pub const SHARD_FILE: &str = "shard.json";
 
 impl RunResult {
     /// (feature, ψ_roll) of the exploration data, for 1-D features only (empty otherwise).
@@ -110,8 +191,80 @@ pub fn default_params(task: LearnTask) -> ServoParams {
     }
 }
 
-/// Sections of an evaluation, its (t, x) trace, and whether it ended in a fall.
-type Evaluation = (Vec<SectionSample>, Vec<(f64, f64)>, bool);
+/// Sections of an evaluation, its (t, x) trace, whether it ended in a fall, and the Fig. 9
+/// snapshots.
+type Evaluation = (Vec<SectionSample>, Vec<(f64, f64)>, bool, Vec<Snapshot>);
+
+/// A foot carrying more than this is on the ground, N (chosen here: ~5 % of the model's
+/// 95 kg weight; a swing foot carries 0).
+const TOUCHDOWN_N: f64 = 50.0;
+/// Fig. 9 shows the robot at every this many steps (the issue: every third step).
+pub const SNAPSHOT_EVERY_STEPS: u64 = 3;
+
+/// The robot's pose at one moment of a walk, for Fig. 9's snapshot strip.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Snapshot {
+    /// Robot time since the reset, s.
+    pub time_s: f64,
+    /// Base position, m.
+    pub base_pos: [f64; 3],
+    /// Base roll, pitch, yaw, rad.
+    pub base_rpy: [f64; 3],
+    /// Joint angles, rad.
+    pub joint_pos: [f64; N_JOINTS],
+}
+
+/// A foot off the ground for less than this did not take a step (its load flickers as it
+/// rolls), s (chosen here: a tenth of the model's ~1 s step cycle).
+const SWING_MIN_S: f64 = 0.1;
+
+/// Steps: each foot's touchdowns after a swing.
+#[derive(Debug, Clone, Copy, Default)]
+struct Steps {
+    /// When each foot last left the ground (its load fell below [`TOUCHDOWN_N`]), s; `None`
+    /// while it is on it.
+    lifted: [Option<f64>; 2],
+}
+
+impl Steps {
+    /// Feet that touched down at `time_s` with loads `force` (N): a foot whose load rose past
+    /// [`TOUCHDOWN_N`] after at least [`SWING_MIN_S`] off the ground.
+    fn touchdowns(&mut self, time_s: f64, force: [f64; 2]) -> u64 {
+        let mut n = 0;
+        for (lifted, f) in self.lifted.iter_mut().zip(force) {
+            match (*lifted, f > TOUCHDOWN_N) {
+                (None, false) => *lifted = Some(time_s),
+                (Some(t0), true) => {
+                    n += u64::from(time_s - t0 >= SWING_MIN_S);
+                    *lifted = None;
+                }
+                _ => {}
+            }
+        }
+        n
+    }
+}
+
+impl Snapshot {
+    fn of(s: &SensorState) -> Self {
+        Self {
+            time_s: s.time_s,
+            base_pos: s.base_pos,
+            base_rpy: s.base_rpy,
+            joint_pos: s.joint_pos,
+        }
+    }
+
+    /// As a sensor state (the pose fields; the rest zero), for the kinematics.
+    pub fn state(&self) -> SensorState {
+        let mut s = SensorState::default();
+        s.time_s = self.time_s;
+        s.base_pos = self.base_pos;
+        s.base_rpy = self.base_rpy;
+        s.joint_pos = self.joint_pos;
+        s
+    }
+}
 
 /// Length of the walking-speed evaluation (Fig. 9: "average walking speed … for initial 20
 /// seconds"), s from the reset: 4 s of stepping in place and the 6 s ramp-in of A_walk are
@@ -130,12 +283,23 @@ type SectionView = (
     &'static str,
 );
 
+/// What answers an evaluation's sections.
+#[derive(Debug, Clone)]
+enum Policy {
+    /// Nobody: the servo keeps its nominal amplitude and is not waited for.
+    Nominal,
+    /// A learner's greedy amplitude (a constant baseline's: its constant).
+    Greedy(Box<Learner>),
+    /// This amplitude, degrees, at every section (the constant sweep).
+    Constant(f64),
+}
+
 /// The fixed policy of an evaluation: answers each section with the greedy amplitude of a
 /// learner (or, with none, leaves the servo on its nominal amplitude and is not waited for),
 /// records the sections and ends the evaluation after `sections` of them or at a fall.
 struct PolicyNode {
     task: LearnTask,
-    greedy: Option<Learner>,
+    policy: Policy,
     sections: usize,
     seen: Vec<SectionSample>,
     fell: bool,
@@ -144,10 +308,9 @@ struct PolicyNode {
 impl Node for PolicyNode {
     fn ports(&self) -> Ports {
         let p = Ports::new().input::<SectionSample>(64);
-        if self.greedy.is_some() {
-            p.output::<PolicyCommand>()
-        } else {
-            p
+        match self.policy {
+            Policy::Nominal => p,
+            _ => p.output::<PolicyCommand>(),
         }
     }
 
@@ -160,17 +323,19 @@ impl Node for PolicyNode {
         if sec.fallen != 0 || self.seen.len() >= self.sections {
             return Ok(Activity::Done);
         }
-        if let Some(l) = &self.greedy {
+        let u = match &self.policy {
+            Policy::Nominal => return Ok(Activity::Active),
+            Policy::Constant(u) => *u,
             // A section without a feature (none fitted) keeps the nominal amplitude.
-            let u = l.greedy(&sec).unwrap_or(match self.task {
+            Policy::Greedy(l) => l.greedy(&sec).unwrap_or(match self.task {
                 LearnTask::Stepping => 0.0,
                 LearnTask::Walking => l.cfg.ac.u_init,
-            });
-            bus.publish(
-                policy_command(self.task, u, sec.section_index),
-                sec.header.tick,
-            )?;
-        }
+            }),
+        };
+        bus.publish(
+            policy_command(self.task, u, sec.section_index),
+            sec.header.tick,
+        )?;
         Ok(Activity::Active)
     }
 
@@ -183,6 +348,10 @@ struct TraceNode {
     stop_at_fall: bool,
     trace: Vec<(f64, f64)>,
     fell: bool,
+    /// The first state, then one every [`SNAPSHOT_EVERY_STEPS`] touchdowns.
+    snapshots: Vec<Snapshot>,
+    steps: Steps,
+    touchdowns: u64,
 }
 
 impl Node for TraceNode {
@@ -197,6 +366,15 @@ impl Node for TraceNode {
         if s.header.tick.is_multiple_of(TRACE_EVERY_TICKS) {
             self.trace.push((s.time_s, s.base_pos[0]));
         }
+        if self.snapshots.is_empty() {
+            self.snapshots.push(Snapshot::of(&s));
+        }
+        for _ in 0..self.steps.touchdowns(s.time_s, s.foot_force) {
+            self.touchdowns += 1;
+            if self.touchdowns.is_multiple_of(SNAPSHOT_EVERY_STEPS) {
+                self.snapshots.push(Snapshot::of(&s));
+            }
+        }
         if s.flags & sensor_flags::FALLEN != 0 {
             self.fell = true;
             if self.stop_at_fall {
@@ -209,19 +387,24 @@ impl Node for TraceNode {
     cb_runtime::node_downcast!();
 }
 
-/// Runs `sections` sections (or `seconds` of robot time) from a reset seeded `seed`, with the
-/// greedy policy of `greedy` choosing the amplitude at each section (None: nominal), as a
-/// group of the sim, the servo and the policy. Returns the sections, the (t, x) trace and
-/// whether the robot fell (the trace ends at the fall).
+/// Runs `sections` sections (or `seconds` of robot time) from a reset seeded `seed`, with
+/// `policy` choosing the amplitude at each section, as a group of the sim (pushed by
+/// `pushes`, drawn from the same seed), the servo and the policy. Returns the sections, the
+/// (t, x) trace and whether the robot fell (the trace ends at the fall).
 fn evaluate(
     task: LearnTask,
     params: &ServoParams,
+    pushes: Option<Pushes>,
     seed: u64,
     sections: usize,
     seconds: f64,
-    greedy: Option<Learner>,
+    policy: Policy,
 ) -> Result<Evaluation> {
-    let mut sim = Sim::default_robot()?;
+    let mut cfg = SimConfig::default();
+    if let Some(p) = pushes {
+        cfg = cfg.with_pushes(p);
+    }
+    let mut sim = Sim::new(Model::parse(DEFAULT_URDF, "cb_biped.urdf")?, cfg)?;
     sim.reset(cb_learner::node::RESET_PERTURBATION, seed)?;
     let mut g = InProcessGroup::new();
     g.add("sim", Box::new(SimNode::new(sim, Some(seconds))), true)?;
@@ -230,7 +413,7 @@ fn evaluate(
         "policy",
         Box::new(PolicyNode {
             task,
-            greedy,
+            policy,
             sections,
             seen: Vec::new(),
             fell: false,
@@ -243,6 +426,9 @@ fn evaluate(
             stop_at_fall: sections == usize::MAX,
             trace: Vec::new(),
             fell: false,
+            snapshots: Vec::new(),
+            steps: Steps::default(),
+            touchdowns: 0,
         }),
         true,
     )?;
@@ -255,7 +441,12 @@ fn evaluate(
         .node_mut::<TraceNode>("trace")
         .ok_or_else(|| anyhow!("evaluation: no trace"))?;
     let fell = pfell || (t.stop_at_fall && t.fell);
-    Ok((secs, std::mem::take(&mut t.trace), fell))
+    Ok((
+        secs,
+        std::mem::take(&mut t.trace),
+        fell,
+        std::mem::take(&mut t.snapshots),
+    ))
 }
 
 /// The reset seed of the before/after evaluations of the group seeded `seed`: the nominal and
@@ -281,6 +472,29 @@ pub struct Setup {
     pub out: PathBuf,
     /// The group's launch file.
     pub launch: LaunchFile,
+    /// Pushes on the torso after every reset, in the learning runs and the evaluations
+    /// (`--disturbance pushes`); `None`: undisturbed.
+    pub pushes: Option<Pushes>,
+}
+
+/// What chooses the amplitude in a run after the shared exploration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Arm {
+    /// A learner on this kind of feature.
+    Learner(FeatureKind),
+    /// The constant baseline: this amplitude, degrees, through the very same trials
+    /// ([`Learner::hold_constant`]).
+    Constant(f64),
+}
+
+impl Arm {
+    /// As the run folders and CSVs name it: "kdr", "random" or "constant".
+    pub fn name(&self) -> &'static str {
+        match self {
+            Arm::Learner(k) => kind_name(*k),
+            Arm::Constant(_) => "constant",
+        }
+    }
 }
 
 /// The launch file of `task`'s group: the one at `path`, or the built-in one.
@@ -301,11 +515,9 @@ impl Setup {
         self.seed.wrapping_add(r as u64)
     }
 
-    /// The run folder of run `r` of `kind`.
-    pub fn run_dir(&self, kind: FeatureKind, r: usize) -> PathBuf {
-        self.out
-            .join("runs")
-            .join(format!("{}-{r}", kind_name(kind)))
+    /// The run folder of run `r` of `arm`.
+    pub fn run_dir(&self, arm: Arm, r: usize) -> PathBuf {
+        self.out.join("runs").join(format!("{}-{r}", arm.name()))
     }
 
     /// Run `r`'s group on `kind`, built from the task's launch file with the experiment's
@@ -315,7 +527,7 @@ impl Setup {
         let run = GroupRun {
             seed: Some(self.run_seed(r)),
             trials: Some(self.trials as u64),
-            out: Some(self.run_dir(kind, r)),
+            out: Some(self.run_dir(Arm::Learner(kind), r)),
             duration_s: None,
             verbose: false,
             monitor: false,
@@ -329,6 +541,19 @@ impl Setup {
             &servo.name.0,
             Box::new(ServoNode::new(self.params.clone(), 0)),
         )?;
+        if let Some(p) = self.pushes {
+            let spec = members::member_running(launch, "cb-sim")
+                .ok_or_else(|| anyhow!("the task's launch file has no sim"))?;
+            let a = members::sim_args(spec)?;
+            let sim = Sim::load(
+                a.model.as_deref(),
+                a.iterations,
+                Some(p),
+                a.perturbation,
+                a.seed,
+            )?;
+            g.replace(&spec.name.0, Box::new(SimNode::new(sim, launch.duration_s)))?;
+        }
         let mut args = members::learner_args(lm)?;
         args.features = kind_name(kind).into();
         let cfg = args
@@ -343,6 +568,7 @@ impl Setup {
                 perturbation: args.perturbation,
                 out: run.out.clone(),
                 checkpoint: None,
+                resume: false,
                 verbose: false,
             },
         )
@@ -394,22 +620,24 @@ pub fn explore(
     }
     let seed = setup.run_seed(r);
     let task = setup.task;
-    let (before, _, _) = evaluate(
+    let (before, _, _, _) = evaluate(
         task,
         &setup.params,
+        setup.pushes,
         eval_seed(seed),
         EVAL_SECTIONS,
         EVAL_LIMIT_S,
-        None,
+        Policy::Nominal,
     )?;
     let walk_speed_nominal = if task == LearnTask::Walking {
-        let (_, nominal, _) = evaluate(
+        let (_, nominal, _, _) = evaluate(
             task,
             &setup.params,
+            setup.pushes,
             eval_seed(seed),
             usize::MAX,
             WALK_EVAL_S,
-            None,
+            Policy::Nominal,
         )?;
         walk_speed(&nominal)
     } else {
@@ -424,12 +652,13 @@ pub fn explore(
     })
 }
 
-/// The learning part of run `r`: from the end of its exploration `explored`, on `features`,
-/// the setup's trials, then the learned policy's evaluations.
+/// The learning part of run `r`: from the end of its exploration `explored`, `arm` (a
+/// learner, or the constant baseline) through the setup's trials, then the learned policy's
+/// evaluations.
 pub fn learn(
     setup: &Setup,
     explored: &Explored,
-    features: FeatureKind,
+    arm: Arm,
     r: usize,
     bar: &ProgressBar,
 ) -> Result<RunResult> {
@@ -438,10 +667,19 @@ pub fn learn(
         .lock()
         .map_err(|_| anyhow!("run {r}: a learner of the same exploration failed"))?
         .fork()?;
-    let dir = setup.run_dir(features, r);
-    g.find_mut::<LearnerNode>()
-        .ok_or_else(|| anyhow!("run {r}: no learner"))?
-        .switch_features(features, Some(dir))?;
+    let dir = setup.run_dir(arm, r);
+    let node = g
+        .find_mut::<LearnerNode>()
+        .ok_or_else(|| anyhow!("run {r}: no learner"))?;
+    // The constant baseline keeps the exploration's features (it uses none).
+    let features = match arm {
+        Arm::Learner(k) => k,
+        Arm::Constant(_) => node.learner().cfg.features,
+    };
+    node.switch_features(features, Some(dir))?;
+    if let Arm::Constant(u) = arm {
+        node.hold_constant(u);
+    }
     bar.set_length(setup.trials as u64);
     let end = g.run_until(|g| {
         if let Some(l) = learner_of(g) {
@@ -483,26 +721,37 @@ pub fn learn(
         None => Vec::new(),
     };
     let (task, seed) = (setup.task, explored.seed);
-    let (after, _, _) = evaluate(
+    let (after, _, _, _) = evaluate(
         task,
         &setup.params,
+        setup.pushes,
         eval_seed(seed),
         EVAL_SECTIONS,
         EVAL_LIMIT_S,
-        Some(learner.clone()),
+        Policy::Greedy(Box::new(learner.clone())),
     )?;
-    let (walk_trace, walk_fell) = if task == LearnTask::Walking {
-        let (_, trace, fell) = evaluate(
+    // Walking: 30 s from the same start, for the speed over 10–30 s; the first 20 s of it
+    // are Fig. 9's walk (the paper's measure).
+    let (walk_trace, walk_fell, walk_snapshots, walk_speed_10_30) = if task == LearnTask::Walking {
+        let (_, trace, fell, mut snapshots) = evaluate(
             task,
             &setup.params,
+            setup.pushes,
             eval_seed(seed),
             usize::MAX,
-            WALK_EVAL_S,
-            Some(learner.clone()),
+            SWEEP_WALK_S,
+            Policy::Greedy(Box::new(learner.clone())),
         )?;
-        (trace, fell)
+        let steady = window_speed(&trace);
+        snapshots.retain(|p| p.time_s <= WALK_EVAL_S + 1e-9);
+        let first: Vec<(f64, f64)> = trace
+            .iter()
+            .copied()
+            .filter(|(t, _)| *t <= WALK_EVAL_S + 1e-9)
+            .collect();
+        (first, fell, snapshots, steady)
     } else {
-        (Vec::new(), false)
+        (Vec::new(), false, Vec::new(), 0.0)
     };
     bar.finish_with_message(format!(
         "done, final return {:+.4}",
@@ -522,8 +771,281 @@ pub fn learn(
         after,
         walk_trace,
         walk_fell,
+        walk_speed_10_30,
+        falls: node.falls().to_vec(),
+        constant_deg: match arm {
+            Arm::Constant(u) => Some(u),
+            Arm::Learner(_) => None,
+        },
+        walk_snapshots,
         walk_speed_nominal: explored.walk_speed_nominal,
         policy,
+    })
+}
+
+/// Robot time of each walk of the constant sweep, s (the issue: 30 s, so that 10–30 s is past
+/// the 4 s of stepping in place and the 6 s ramp of A_walk).
+pub const SWEEP_WALK_S: f64 = 30.0;
+/// The window of the sweep's steady speed, s from the reset.
+pub const SWEEP_WINDOW_S: (f64, f64) = (10.0, 30.0);
+
+/// The base's forward position at `t` (s) along a (t, x) trace, the last one before it when
+/// the walk ended earlier (a fall: the distance covered before it counts).
+fn x_at(trace: &[(f64, f64)], t: f64) -> f64 {
+    trace
+        .iter()
+        .take_while(|(ti, _)| *ti <= t + 1e-9)
+        .last()
+        .map_or(0.0, |(_, x)| *x)
+}
+
+/// Speed over [`SWEEP_WINDOW_S`] of a (t, x) trace, m/s (a walk that fell counts the distance
+/// it covered before the fall).
+fn window_speed(trace: &[(f64, f64)]) -> f64 {
+    let (w0, w1) = SWEEP_WINDOW_S;
+    (x_at(trace, w1) - x_at(trace, w0)) / (w1 - w0)
+}
+
+/// One amplitude of the constant sweep, over its walks.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SweepRow {
+    /// The constant A_walk, degrees.
+    pub amplitude_deg: f64,
+    /// Speed over 10–30 s of each walk, m/s.
+    pub speed_10_30: Vec<f64>,
+    /// Speed over the first 20 s of each walk (the paper's measure), m/s.
+    pub speed_first_20: Vec<f64>,
+    /// Walks that fell.
+    pub falls: usize,
+}
+
+/// The constant sweep's walks: every constant amplitude from 0 to `max_deg` in 1° steps (the
+/// servo's A_walk range widened to it), each walked for [`SWEEP_WALK_S`] from the resets of
+/// the learners' evaluations of runs `runs` (group seeds `seed + r`, the same perturbed starts
+/// as their Fig. 9 walks), pushed by `pushes` if given.
+pub fn sweep_rows(
+    params: &ServoParams,
+    pushes: Option<Pushes>,
+    seed: u64,
+    runs: std::ops::Range<usize>,
+    jobs: usize,
+    max_deg: u32,
+) -> Result<Vec<SweepRow>> {
+    // The servo clamps a policy's A_walk to its range (0–16° for walking): widened here to the
+    // sweep's top, or the amplitudes above it would all walk as its top.
+    let params = &sweep_params(params, max_deg);
+    let cases: Vec<(u32, usize)> = (0..=max_deg)
+        .flat_map(|a| runs.clone().map(move |r| (a, r)))
+        .collect();
+    let bar = ProgressBar::with_draw_target(Some(cases.len() as u64), ProgressDrawTarget::stderr());
+    let walks = par_map(
+        &cases,
+        jobs,
+        |(a, r)| format!("constant {a}° from the reset of run {r}"),
+        |&(a, r)| {
+            let (_, trace, fell, _) = evaluate(
+                LearnTask::Walking,
+                params,
+                pushes,
+                eval_seed(seed.wrapping_add(r as u64)),
+                usize::MAX,
+                SWEEP_WALK_S,
+                Policy::Constant(f64::from(a)),
+            )?;
+            bar.inc(1);
+            Ok((
+                window_speed(&trace),
+                x_at(&trace, WALK_EVAL_S) / WALK_EVAL_S,
+                fell,
+            ))
+        },
+    )?;
+    bar.finish_and_clear();
+    Ok((0..=max_deg)
+        .map(|a| {
+            let of_a: Vec<&(f64, f64, bool)> = cases
+                .iter()
+                .zip(&walks)
+                .filter(|((ca, _), _)| *ca == a)
+                .map(|(_, w)| w)
+                .collect();
+            SweepRow {
+                amplitude_deg: f64::from(a),
+                speed_10_30: of_a.iter().map(|w| w.0).collect(),
+                speed_first_20: of_a.iter().map(|w| w.1).collect(),
+                falls: of_a.iter().filter(|w| w.2).count(),
+            }
+        })
+        .collect())
+}
+
+/// The servo parameters of a sweep up to `max_deg`: A_walk's range widened to it.
+fn sweep_params(params: &ServoParams, max_deg: u32) -> ServoParams {
+    let mut params = params.clone();
+    params.a_walk_range_deg[1] = params.a_walk_range_deg[1].max(f64::from(max_deg));
+    params
+}
+
+/// The best constant amplitude of a sweep: the fastest over 10–30 s of those that never fell.
+fn best_constant(rows: &[SweepRow]) -> Option<&SweepRow> {
+    rows.iter().filter(|r| r.falls == 0).max_by(|a, b| {
+        mean_std(&a.speed_10_30)
+            .0
+            .total_cmp(&mean_std(&b.speed_10_30).0)
+    })
+}
+
+/// Writes a sweep's `constant_sweep.csv` and `constant_sweep.png` into `out`; returns its
+/// summary keys (`best_constant_deg`, `best_constant_speed_mps_10_30s`, ...).
+fn write_sweep(rows: &[SweepRow], out: &Path, pushed: bool) -> Result<serde_json::Value> {
+    let mut csv = String::from(
+        "amplitude_deg,speed_mps_10_30s_mean,speed_mps_10_30s_std,speed_mps_first_20s_mean,falls,walks\n",
+    );
+    for r in rows {
+        let (m, sd) = mean_std(&r.speed_10_30);
+        let (m20, _) = mean_std(&r.speed_first_20);
+        csv.push_str(&format!(
+            "{},{m},{sd},{m20},{},{}\n",
+            r.amplitude_deg,
+            r.falls,
+            r.speed_10_30.len()
+        ));
+    }
+    std::fs::write(out.join("constant_sweep.csv"), csv)?;
+    let best = best_constant(rows);
+    let walks = rows.first().map_or(0, |r| r.speed_10_30.len());
+    let pts = |f: fn(&SweepRow) -> &Vec<f64>| -> Vec<(f64, f64)> {
+        rows.iter()
+            .map(|r| (r.amplitude_deg, mean_std(f(r)).0))
+            .collect()
+    };
+    let band: Vec<f64> = rows.iter().map(|r| mean_std(&r.speed_10_30).1).collect();
+    line_plot(
+        &out.join("constant_sweep.png"),
+        &format!(
+            "constant A_walk, {walks} perturbed starts each{}: speed, and falls; best never falling: {}",
+            if pushed { ", pushed" } else { "" },
+            best.map_or("none".to_string(), |b| format!("{}°", b.amplitude_deg))
+        ),
+        "A_walk (deg)",
+        "speed (m/s)",
+        &[
+            Series {
+                name: "10–30 s, mean ± std",
+                points: pts(|r| &r.speed_10_30),
+                band: Some(band),
+                color: BLUE,
+                scatter: false,
+            },
+            Series {
+                name: "first 20 s (the paper's), mean",
+                points: pts(|r| &r.speed_first_20),
+                band: None,
+                color: RGBColor(150, 150, 150),
+                scatter: false,
+            },
+            Series {
+                name: "an amplitude with a fall",
+                points: rows
+                    .iter()
+                    .filter(|r| r.falls > 0)
+                    .map(|r| (r.amplitude_deg, mean_std(&r.speed_10_30).0))
+                    .collect(),
+                band: None,
+                color: RGBColor(200, 30, 30),
+                scatter: true,
+            },
+        ],
+        None,
+    )?;
+    Ok(json!({
+        "sweep_amplitudes_deg": rows.iter().map(|r| r.amplitude_deg).collect::<Vec<_>>(),
+        "sweep_walks_per_amplitude": walks,
+        "sweep_walk_s": SWEEP_WALK_S,
+        "sweep_speed_window_s": [SWEEP_WINDOW_S.0, SWEEP_WINDOW_S.1],
+        "sweep_speed_mps_10_30s": rows.iter().map(|r| mean_std(&r.speed_10_30).0).collect::<Vec<_>>(),
+        "sweep_speed_mps_first_20s": rows.iter().map(|r| mean_std(&r.speed_first_20).0).collect::<Vec<_>>(),
+        "sweep_falls": rows.iter().map(|r| r.falls).collect::<Vec<_>>(),
+        "best_constant_deg": best.map(|b| b.amplitude_deg),
+        "best_constant_speed_mps_10_30s": best.map(|b| mean_std(&b.speed_10_30).0),
+        "best_constant_speed_mps_first_20s": best.map(|b| mean_std(&b.speed_first_20).0),
+    }))
+}
+
+/// `cb experiment walking --sweep-constant`: the constant sweep alone ([`sweep_rows`] over
+/// runs `0..runs`). Writes `constant_sweep.csv`, `constant_sweep.png` and `summary.json` into
+/// `out`: the best amplitude that never fell is the baseline a learned walk must beat.
+pub fn sweep_constant(
+    params: &ServoParams,
+    pushes: Option<Pushes>,
+    seed: u64,
+    runs: usize,
+    jobs: usize,
+    max_deg: u32,
+    out: &Path,
+) -> Result<Vec<SweepRow>> {
+    let t0 = Instant::now();
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let rows = sweep_rows(params, pushes, seed, 0..runs, jobs, max_deg)?;
+    let mut summary = json!({
+        "task": "walking",
+        "sweep": "constant A_walk",
+        "servo_a_walk_range_deg": sweep_params(params, max_deg).a_walk_range_deg,
+        "pushes": pushes.map(pushes_json),
+        "seed": seed,
+    });
+    merge_keys(&mut summary, write_sweep(&rows, out, pushes.is_some())?);
+    summary["wall_s"] = json!(t0.elapsed().as_secs_f64());
+    write_summary(out, &summary)?;
+    Ok(rows)
+}
+
+/// The pushes as the summary records them.
+fn pushes_json(p: Pushes) -> serde_json::Value {
+    json!({
+        "first_s": p.first_s,
+        "interval_s": p.interval_s,
+        "impulse_ns": p.impulse_ns,
+        "duration_s": p.duration_s,
+        "direction": "uniform over the horizontal plane",
+        "drawn_from": "each reset's seed",
+    })
+}
+
+/// Puts the keys of the object `more` into the object `into`.
+fn merge_keys(into: &mut serde_json::Value, more: serde_json::Value) {
+    if let (Some(a), serde_json::Value::Object(b)) = (into.as_object_mut(), more) {
+        a.extend(b);
+    }
+}
+
+/// Writes `summary.json` into `out` and prints it, and where it went.
+fn write_summary(out: &Path, summary: &serde_json::Value) -> Result<()> {
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_vec_pretty(summary)?,
+    )?;
+    println!("{}", serde_json::to_string_pretty(summary)?);
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+/// The servo parameters of an experiment of `task`: the file `params`, else the servo's of the
+/// launch file `launch`, else the task's built-in ones.
+pub fn task_params(
+    task: LearnTask,
+    params: Option<&Path>,
+    launch: Option<&Path>,
+) -> Result<ServoParams> {
+    Ok(match (params, launch) {
+        (Some(p), _) => {
+            ServoParams::load(p).with_context(|| format!("servo parameters {}", p.display()))?
+        }
+        // A launch file given: its servo's parameters, as `cb launch` would use them.
+        (None, Some(l)) => members::servo_params(&task_launch(task, Some(l))?)?,
+        // The built-in launch file's servo reads assets/params/<task>.toml, whose values are
+        // the task's built-in parameters: the experiment runs from any folder.
+        (None, None) => default_params(task),
     })
 }
 
@@ -627,15 +1149,13 @@ fn slope(v: &[(f64, f64)]) -> f64 {
     }
 }
 
-/// Curves of mean ± std over runs for one feature kind, of the per-trial series `pick` (the
-/// returns, or the mean amplitudes).
+/// Curves of mean ± std over `runs` of the per-trial series `pick` (the returns, or the
+/// mean amplitudes).
 fn curve(
-    results: &[RunResult],
-    kind: FeatureKind,
+    runs: &[&RunResult],
     trials: usize,
     pick: fn(&RunResult) -> &[f64],
 ) -> (Vec<(f64, f64)>, Vec<f64>) {
-    let runs: Vec<&RunResult> = results.iter().filter(|r| r.features == kind).collect();
     let mut pts = Vec::new();
     let mut band = Vec::new();
     for t in 0..trials {
@@ -652,13 +1172,18 @@ fn curve(
 
 /// Final return of a run: the mean over its last 10% of trials (at least 3).
 fn final_return(r: &RunResult) -> f64 {
-    let k = (r.returns.len() / 10).max(3).min(r.returns.len().max(1));
+    let k = final_window(r.returns.len());
     let tail = &r.returns[r.returns.len().saturating_sub(k)..];
     tail.iter().sum::<f64>() / tail.len().max(1) as f64
 }
 
+/// The trials a final return averages over, of `n`: the last 10% (at least 3, at most `n`).
+fn final_window(n: usize) -> usize {
+    (n / 10).max(3).min(n.max(1))
+}
+
 /// Learning trials per run when `--trials` is not given: where the KDR learner's mean curve
-/// plateaus on this model (docs/LEARNING.md; the random baseline gets the same count).
+/// plateaus on this model (docs/EXPERIMENTS.md; the random baseline gets the same count).
 pub fn default_trials(task: LearnTask) -> usize {
     match task {
         LearnTask::Stepping => 40,
@@ -666,21 +1191,70 @@ pub fn default_trials(task: LearnTask) -> usize {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
-/// `cb experiment TASK`: every run of `kinds`, then the figures and `summary.json` in
-/// `setup.out`.
-pub fn run(
-    task: &str,
-    features: &str,
-    runs: usize,
-    trials: Option<usize>,
-    jobs: usize,
-    seed: u64,
-    params: Option<PathBuf>,
-    learner: Option<PathBuf>,
-    launch: Option<PathBuf>,
-    out: PathBuf,
-) -> Result<()> {
+/// How `cb experiment TASK` runs: the command line's settings.
+#[derive(Debug, Clone)]
+pub struct ExperimentArgs {
+    /// `stepping` or `walking`.
+    pub task: String,
+    /// `kdr`, `random` or `both`.
+    pub features: String,
+    /// Runs per feature kind.
+    pub runs: usize,
+    /// A shard: the run indices `from..to` of the `runs`.
+    pub slice: Option<(usize, usize)>,
+    /// Learning trials per run (`None`: [`default_trials`]).
+    pub trials: Option<usize>,
+    /// Parallel runs.
+    pub jobs: usize,
+    /// The first run's group seed.
+    pub seed: u64,
+    /// Servo parameter file.
+    pub params: Option<PathBuf>,
+    /// Learner settings over the task's defaults (TOML file).
+    pub learner: Option<PathBuf>,
+    /// The group's launch file.
+    pub launch: Option<PathBuf>,
+    /// Walking: pushes on the torso (`--disturbance pushes`), and the constant baseline
+    /// beside the learners at `constant_deg`.
+    pub pushes: Option<Pushes>,
+    /// The constant baseline's amplitude in a disturbed experiment, degrees.
+    pub constant_deg: f64,
+    /// Walking: the constant sweep's top amplitude, degrees ([`SWEEP_MAX_DEG`]).
+    pub sweep_max_deg: u32,
+    /// Output folder.
+    pub out: PathBuf,
+}
+
+/// The constant baseline's amplitude in `cb experiment walking --disturbance pushes`, degrees:
+/// the best never-falling constant of the undisturbed sweep (`cb experiment walking
+/// --sweep-constant`, docs/EXPERIMENTS.md; measured there, set here).
+pub const DISTURBED_CONSTANT_DEG: f64 = 16.0;
+
+/// Top of the constant sweep that a walking experiment runs, degrees (the issue: 0–20°).
+pub const SWEEP_MAX_DEG: u32 = 20;
+
+/// `cb experiment TASK`: every run of the feature kinds asked for (and in a disturbed
+/// experiment the constant baseline), walking's constant sweep, then the figures and
+/// `summary.json` in `out`.
+pub fn run(args: ExperimentArgs) -> Result<()> {
+    let ExperimentArgs {
+        task,
+        features,
+        runs,
+        slice,
+        trials,
+        jobs,
+        seed,
+        params,
+        learner,
+        launch,
+        pushes,
+        constant_deg,
+        sweep_max_deg,
+        out,
+    } = args;
+    let task = task.as_str();
+    let features = features.as_str();
     let t0 = Instant::now();
     let task = match task {
         "stepping" => LearnTask::Stepping,
@@ -689,16 +1263,7 @@ pub fn run(
     };
     let trials = trials.unwrap_or_else(|| default_trials(task));
     let launch_file = task_launch(task, launch.as_deref())?;
-    let servo_params = match (&params, &launch) {
-        (Some(p), _) => {
-            ServoParams::load(p).with_context(|| format!("servo parameters {}", p.display()))?
-        }
-        // A launch file given: its servo's parameters, as `cb launch` would use them.
-        (None, Some(_)) => members::servo_params(&launch_file)?,
-        // The built-in launch file's servo reads assets/params/<task>.toml, whose values are
-        // the task's built-in parameters: the experiment runs from any folder.
-        (None, None) => default_params(task),
-    };
+    let servo_params = task_params(task, params.as_deref(), launch.as_deref())?;
     let overrides = match &learner {
         Some(p) => {
             let txt = std::fs::read_to_string(p)
@@ -720,6 +1285,24 @@ pub fn run(
     if runs == 0 || trials == 0 {
         bail!("--runs and --trials must be at least 1");
     }
+    // A shard runs the indices from..to with the seeds they get in a whole run.
+    let (from, to) = slice.unwrap_or((0, runs));
+    if from >= to {
+        bail!("--runs-from {from} --runs-to {to}: an empty slice of runs");
+    }
+    if pushes.is_some() && task != LearnTask::Walking {
+        bail!("--disturbance pushes: a walking experiment only");
+    }
+    if let Some(p) = pushes {
+        p.validate()?;
+    }
+    let mut arms: Vec<Arm> = kinds.iter().map(|k| Arm::Learner(*k)).collect();
+    if pushes.is_some() {
+        arms.push(Arm::Constant(constant_deg));
+    }
+    let setup_key = format!(
+        "task={task:?} kinds={kinds:?} trials={trials} seed={seed} params={servo_params:?} learner={overrides:?} launch={launch_file:?} pushes={pushes:?} arms={arms:?} sweep_max_deg={sweep_max_deg}"
+    );
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let setup = Setup {
         task,
@@ -729,6 +1312,7 @@ pub fn run(
         seed,
         out: out.clone(),
         launch: launch_file,
+        pushes,
     };
     // The launch file and the settings are checked before any run starts.
     setup.group(0, kinds[0]).map_err(|e| anyhow!("{e:#}"))?;
@@ -736,14 +1320,20 @@ pub fn run(
     let style = ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} {msg}")
         .unwrap_or_else(|_| ProgressStyle::default_bar())
         .progress_chars("=> ");
+    let bars: std::sync::Arc<Mutex<Vec<ProgressBar>>> = Default::default();
     let bar = |prefix: String| {
         let b = mp.add(ProgressBar::new(1));
         b.set_style(style.clone());
         b.set_prefix(prefix);
+        if let Ok(mut v) = bars.lock() {
+            v.push(b.clone());
+        }
         b
     };
+    let n_runs = to - from;
+    let reporter = ProgressLines::start(bars.clone(), n_runs * arms.len(), n_runs, trials);
     // Each run index explores once; its learners of every feature kind go on from there.
-    let run_ids: Vec<usize> = (0..runs).collect();
+    let run_ids: Vec<usize> = (from..to).collect();
     let explored = par_map(
         &run_ids,
         jobs,
@@ -754,30 +1344,432 @@ pub fn run(
         },
     )?;
     let mut learners = Vec::new();
-    for &k in &kinds {
-        for r in 0..runs {
-            learners.push((k, r));
+    for &a in &arms {
+        for r in from..to {
+            learners.push((a, r));
         }
     }
     let results = par_map(
         &learners,
         jobs,
-        |(k, r)| format!("{k:?} run {r}"),
-        |&(k, r)| {
-            let b = bar(format!("{} run {r}", kind_name(k)));
-            learn(&setup, &explored[r], k, r, &b)
+        |(a, r)| format!("{} run {r}", a.name()),
+        |&(a, r)| {
+            let b = bar(format!("{} run {r}", a.name()));
+            learn(&setup, &explored[r - from], a, r, &b)
         },
     )?;
-    write_outputs(task, &results, trials, &out, t0.elapsed().as_secs_f64())
+    reporter.stop();
+    // Walking: every constant amplitude from the same starts, the baseline to beat.
+    let sweep = if task == LearnTask::Walking {
+        sweep_rows(&setup.params, pushes, seed, from..to, jobs, sweep_max_deg)?
+    } else {
+        Vec::new()
+    };
+    let wall_s = t0.elapsed().as_secs_f64();
+    let shard = Shard {
+        setup: setup_key,
+        task,
+        kinds,
+        trials,
+        runs: (from, to),
+        wall_s,
+        results,
+        sweep,
+        pushes,
+    };
+    std::fs::write(out.join(SHARD_FILE), serde_json::to_vec(&shard)?)?;
+    write_outputs(&shard, &out)
 }
 
-fn write_outputs(
-    task: LearnTask,
-    results: &[RunResult],
-    trials: usize,
-    out: &Path,
+/// The experiments `cb experiment all` runs, each into its own folder of `--out`: (folder,
+/// task, disturbed).
+pub const ALL_EXPERIMENTS: [(&str, &str, bool); 3] = [
+    ("stepping", "stepping", false),
+    ("walking", "walking", false),
+    ("walking-pushes", "walking", true),
+];
+
+/// `cb experiment all --out DIR`: the stepping experiment, the walking experiment (with its
+/// constant sweep) and the disturbed walking experiment, each into its folder of `DIR`, then
+/// `DIR/index.md`: every figure beside the paper's, with the numbers that go with it, and
+/// `DIR/summary.json` with each experiment's wall time.
+pub fn all(args: ExperimentArgs) -> Result<()> {
+    if args.slice.is_some() || args.params.is_some() || args.launch.is_some() {
+        bail!("cb experiment all takes no --runs-from/--runs-to, --params or --launch (each experiment uses its task's own)");
+    }
+    let t0 = Instant::now();
+    let out = args.out.clone();
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut walls = serde_json::Map::new();
+    for (dir, task, disturbed) in ALL_EXPERIMENTS {
+        let t = Instant::now();
+        eprintln!(
+            "[experiment all] {dir}: cb experiment {task}{}",
+            if disturbed {
+                " --disturbance pushes"
+            } else {
+                ""
+            }
+        );
+        run(ExperimentArgs {
+            task: task.into(),
+            out: out.join(dir),
+            pushes: disturbed.then(|| args.pushes.unwrap_or_else(Pushes::walking)),
+            ..args.clone()
+        })
+        .with_context(|| format!("cb experiment all: {dir}"))?;
+        walls.insert(dir.into(), json!(t.elapsed().as_secs_f64()));
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    let read = |dir: &str| -> Result<serde_json::Value> {
+        let p = out.join(dir).join("summary.json");
+        Ok(serde_json::from_slice(
+            &std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?,
+        )?)
+    };
+    let (st, wk, ds) = (read("stepping")?, read("walking")?, read("walking-pushes")?);
+    std::fs::write(
+        out.join("index.md"),
+        index_md(&st, &wk, &ds, wall_s, args.jobs),
+    )?;
+    write_summary(
+        &out,
+        &json!({
+            "experiments": ALL_EXPERIMENTS.iter().map(|e| e.0).collect::<Vec<_>>(),
+            "wall_s": wall_s,
+            "wall_s_each": walls,
+            "jobs": args.jobs,
+            "runs": args.runs,
+            "seed": args.seed,
+        }),
+    )
+}
+
+/// `index.md` of `cb experiment all`: each of the paper's figures beside ours.
+fn index_md(
+    st: &serde_json::Value,
+    wk: &serde_json::Value,
+    ds: &serde_json::Value,
     wall_s: f64,
-) -> Result<()> {
+    jobs: usize,
+) -> String {
+    let n = |v: &serde_json::Value| match v.as_f64() {
+        Some(x) if x.fract() == 0.0 && x.abs() < 1e6 => format!("{x:.0}"),
+        Some(x) => format!("{x:.3}"),
+        None => "–".to_string(),
+    };
+    let pm = |v: &serde_json::Value, k: &str| {
+        format!(
+            "{} ± {}",
+            n(&v[format!("{k}_mean")]),
+            n(&v[format!("{k}_std")])
+        )
+    };
+    let mut s = String::from("# The paper's figures, reproduced\n\n");
+    s.push_str(&format!(
+        "Written by `cb experiment all` in {:.0} s ({:.1} min) with `--jobs {jobs}`. Each folder \
+         holds its experiment's CSVs, PNGs and `summary.json`; docs/EXPERIMENTS.md discusses \
+         them.\n\n",
+        wall_s,
+        wall_s / 60.0
+    ));
+    s.push_str("| paper | the paper's claim | ours | our numbers |\n|---|---|---|---|\n");
+    let rows: Vec<(String, &str, String, String)> = vec![
+        (
+            "Fig. 3".into(),
+            "stepping learns on the KDR feature; on a random feature it does not, with large variance",
+            "[stepping/learning_curves.png](stepping/learning_curves.png)".into(),
+            format!(
+                "final return KDR {} ± {}, random {} ± {}",
+                n(&st["final_return_kdr_mean"]),
+                n(&st["final_return_kdr_std"]),
+                n(&st["final_return_random_mean"]),
+                n(&st["final_return_random_std"])
+            ),
+        ),
+        (
+            "Fig. 4".into(),
+            "the 1-D KDR feature correlates with the COM roll angle (r = 0.93)",
+            "[stepping/feature_vs_roll.png](stepping/feature_vs_roll.png)".into(),
+            format!("mean |r| over runs {}", n(&st["kdr_feature_corr_roll"])),
+        ),
+        (
+            "Fig. 5".into(),
+            "the learned policy holds ψ_roll at the section near its 2° target",
+            "[stepping/section_psi_roll.png](stepping/section_psi_roll.png)".into(),
+            format!(
+                "mean ψ_roll at the section {}° before, {}° after",
+                n(&st["section_psi_roll_before_mean"]),
+                n(&st["section_psi_roll_after_mean"])
+            ),
+        ),
+        (
+            "Fig. 6".into(),
+            "a snapshot of the acquired stepping",
+            "not drawn (the walk's strip is Fig. 9)".into(),
+            "–".into(),
+        ),
+        (
+            "Fig. 7".into(),
+            "walking learns on either feature; only KDR keeps improving",
+            "[walking/learning_curves.png](walking/learning_curves.png)".into(),
+            format!(
+                "final return KDR {} ± {}, random {} ± {}",
+                n(&wk["final_return_kdr_mean"]),
+                n(&wk["final_return_kdr_std"]),
+                n(&wk["final_return_random_mean"]),
+                n(&wk["final_return_random_std"])
+            ),
+        ),
+        (
+            "Fig. 8".into(),
+            "the learned walk pitches forward faster at the section",
+            "[walking/section_dpsi_pitch.png](walking/section_dpsi_pitch.png)".into(),
+            format!(
+                "mean dψ_pitch/dt {} rad/s before, {} after",
+                n(&wk["section_dpsi_pitch_before_mean"]),
+                n(&wk["section_dpsi_pitch_after_mean"])
+            ),
+        ),
+        (
+            "Fig. 9".into(),
+            "the learned walk, a snapshot every third step, 0.16 m/s over the first 20 s",
+            "[walking/fig9_walk.png](walking/fig9_walk.png), [walking/walk_first_20s.png](walking/walk_first_20s.png)".into(),
+            format!(
+                "{} m/s over the first 20 s (KDR, mean over runs); {} m/s over 10–30 s",
+                n(&wk["walk_speed_mps_first_20s"]),
+                n(&wk["walk_speed_mps_10_30s_kdr"])
+            ),
+        ),
+        (
+            "–".into(),
+            "(beyond the paper) every constant A_walk from the same starts",
+            "[walking/constant_sweep.png](walking/constant_sweep.png)".into(),
+            format!(
+                "best never falling {}° at {} m/s over 10–30 s; learned KDR {}, random {}",
+                n(&wk["best_constant_deg"]),
+                n(&wk["best_constant_speed_mps_10_30s"]),
+                n(&wk["walk_speed_mps_10_30s_kdr"]),
+                n(&wk["walk_speed_mps_10_30s_random"])
+            ),
+        ),
+        (
+            "–".into(),
+            "(beyond the paper) walking under random pushes: KDR, random, constant",
+            "[walking-pushes/disturbed_learning_curves.png](walking-pushes/disturbed_learning_curves.png), [walking-pushes/constant_sweep.png](walking-pushes/constant_sweep.png)".into(),
+            format!(
+                "final return KDR {}, random {}, constant {}; falls in the final trials {} / {} / {}; speed 10–30 s {} / {} / {} m/s; Welch p (KDR vs random) {}",
+                pm(ds, "disturbed_final_return_kdr"),
+                pm(ds, "disturbed_final_return_random"),
+                pm(ds, "disturbed_final_return_constant"),
+                ds["disturbed_falls_kdr"],
+                ds["disturbed_falls_random"],
+                ds["disturbed_falls_constant"],
+                pm(ds, "disturbed_speed_mps_10_30s_kdr"),
+                pm(ds, "disturbed_speed_mps_10_30s_random"),
+                pm(ds, "disturbed_speed_mps_10_30s_constant"),
+                n(&ds["disturbed_p_value_kdr_vs_random"])
+            ),
+        ),
+    ];
+    for (fig, claim, ours, nums) in rows {
+        s.push_str(&format!("| {fig} | {claim} | {ours} | {nums} |\n"));
+    }
+    s
+}
+
+/// `cb experiment merge DIR... --out DIR`: the shards' runs (each folder written by `cb
+/// experiment ... --runs-from A --runs-to B`) as one experiment: the same `summary.json`, CSVs
+/// and figures a single run of all their indices writes, byte for byte but for `wall_s` (here
+/// the shards' sum), and their `runs/` folders. Shards of different setups, or holding a run
+/// twice, are refused.
+pub fn merge(shards: &[PathBuf], out: &Path) -> Result<()> {
+    if shards.is_empty() {
+        bail!("cb experiment merge: name the shards' folders");
+    }
+    let mut all: Vec<Shard> = Vec::new();
+    for d in shards {
+        let p = d.join(SHARD_FILE);
+        let txt = std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?;
+        let s: Shard =
+            serde_json::from_slice(&txt).with_context(|| format!("reading {}", p.display()))?;
+        if let Some(first) = all.first() {
+            if first.setup != s.setup {
+                bail!(
+                    "{} is a shard of another experiment than {} (task, features, trials, seed, parameters or launch file differ)",
+                    d.display(),
+                    shards[0].display()
+                );
+            }
+        }
+        all.push(s);
+    }
+    all.sort_by_key(|s| s.runs);
+    let first = &all[0];
+    let (task, trials, kinds) = (first.task, first.trials, first.kinds.clone());
+    let mut results: Vec<RunResult> = all.iter().flat_map(|s| s.results.clone()).collect();
+    // A whole run's order: each feature kind's runs, then the constant baseline's.
+    let order = |r: &RunResult| {
+        let arm = match r.constant_deg {
+            Some(_) => kinds.len(),
+            None => kinds
+                .iter()
+                .position(|k| *k == r.features)
+                .unwrap_or(kinds.len()),
+        };
+        (arm, r.run)
+    };
+    results.sort_by_key(order);
+    if let Some(w) = results.windows(2).find(|w| order(&w[0]) == order(&w[1])) {
+        bail!("run {} of {:?} is in two shards", w[0].run, w[0].features);
+    }
+    // The sweep's walks, amplitude by amplitude, in run order.
+    let mut sweep = first.sweep.clone();
+    for s in &all[1..] {
+        if s.sweep.len() != sweep.len() {
+            bail!("the shards' constant sweeps cover different amplitudes");
+        }
+        for (a, b) in sweep.iter_mut().zip(&s.sweep) {
+            a.speed_10_30.extend(&b.speed_10_30);
+            a.speed_first_20.extend(&b.speed_first_20);
+            a.falls += b.falls;
+        }
+    }
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    for d in shards {
+        copy_dir(&d.join("runs"), &out.join("runs"))?;
+    }
+    let wall_s = all.iter().map(|s| s.wall_s).sum();
+    let runs = (
+        all.iter().map(|s| s.runs.0).min().unwrap_or(0),
+        all.iter().map(|s| s.runs.1).max().unwrap_or(0),
+    );
+    let merged = Shard {
+        setup: first.setup.clone(),
+        task,
+        kinds,
+        trials,
+        runs,
+        wall_s,
+        results,
+        sweep,
+        pushes: first.pushes,
+    };
+    std::fs::write(out.join(SHARD_FILE), serde_json::to_vec(&merged)?)?;
+    write_outputs(&merged, out)?;
+    println!(
+        "merged {} shards ({} runs) into {}",
+        shards.len(),
+        merged.results.len(),
+        out.display()
+    );
+    Ok(())
+}
+
+/// Copies the files under `from` into `to`, folders included (nothing when `from` is absent).
+fn copy_dir(from: &Path, to: &Path) -> Result<()> {
+    if !from.is_dir() {
+        return Ok(());
+    }
+    std::fs::create_dir_all(to)?;
+    for e in std::fs::read_dir(from)? {
+        let e = e?;
+        let dst = to.join(e.file_name());
+        if e.file_type()?.is_dir() {
+            copy_dir(&e.path(), &dst)?;
+        } else {
+            std::fs::copy(e.path(), &dst)
+                .with_context(|| format!("copying {}", e.path().display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// How often `cb experiment` prints a progress line when stderr is not a terminal, s (chosen
+/// here: a batch job's log shows life without filling up).
+pub const PROGRESS_LINE_S: u64 = 10;
+
+/// A progress line every [`PROGRESS_LINE_S`] on stderr when it is not a terminal (where the
+/// bars are not drawn): runs explored and trials learned so far, the rate, the time left.
+struct ProgressLines {
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    thread: Option<std::thread::JoinHandle<()>>,
+}
+
+impl ProgressLines {
+    fn start(
+        bars: std::sync::Arc<Mutex<Vec<ProgressBar>>>,
+        learners: usize,
+        runs: usize,
+        trials: usize,
+    ) -> Self {
+        use std::io::IsTerminal;
+        use std::sync::atomic::{AtomicBool, Ordering};
+        let stop = std::sync::Arc::new(AtomicBool::new(false));
+        let thread = (!std::io::stderr().is_terminal()).then(|| {
+            let stop = stop.clone();
+            std::thread::spawn(move || {
+                let t0 = std::time::Instant::now();
+                let mut next = PROGRESS_LINE_S;
+                while !stop.load(Ordering::Relaxed) {
+                    std::thread::sleep(std::time::Duration::from_millis(200));
+                    let el = t0.elapsed().as_secs();
+                    if el < next {
+                        continue;
+                    }
+                    next = el + PROGRESS_LINE_S;
+                    let Ok(v) = bars.lock() else { return };
+                    let explore = |b: &&ProgressBar| b.prefix().starts_with("explore");
+                    let mut per_run = 0;
+                    let (mut xs, mut xd, mut ts, mut td) = (0u64, 0usize, 0u64, 0usize);
+                    for b in v.iter() {
+                        let (pos, len) = (b.position(), b.length().unwrap_or(0));
+                        let finished = len > 1 && pos >= len;
+                        if explore(&b) {
+                            per_run = per_run.max(len);
+                            xs += pos;
+                            xd += usize::from(finished);
+                        } else {
+                            ts += pos;
+                            td += usize::from(finished);
+                        }
+                    }
+                    // Time left by the share of the work done: a learning trial costs about
+                    // ten exploration samples' sections (chosen here).
+                    let done = xs as f64 + 10.0 * ts as f64;
+                    let total = (runs as u64 * per_run) as f64 + 10.0 * (learners * trials) as f64;
+                    let left = if done > 0.0 {
+                        format!(", ~{:.0} s left", el as f64 * (total - done).max(0.0) / done)
+                    } else {
+                        String::new()
+                    };
+                    eprintln!(
+                        "[experiment] {el} s: explored {xd}/{runs} runs ({xs} samples), learned {td}/{learners} runs ({ts} trials){left}"
+                    );
+                }
+            })
+        });
+        Self { stop, thread }
+    }
+
+    fn stop(mut self) {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
+/// The figures, CSVs and `summary.json` of an experiment's (or a merge's) runs, into `out`.
+fn write_outputs(shard: &Shard, out: &Path) -> Result<()> {
+    let (task, trials, wall_s) = (shard.task, shard.trials, shard.wall_s);
+    // The learners' runs; the constant baseline's go to the disturbed-walking outputs.
+    let (constants, learners): (Vec<RunResult>, Vec<RunResult>) = shard
+        .results
+        .iter()
+        .cloned()
+        .partition(|r| r.constant_deg.is_some());
+    let results = &learners[..];
     // Learning curves (Figs. 3, 7).
     let mut csv = String::from("features,run,trial,return,mean_u_deg,sigma_deg\n");
     for r in results {
@@ -838,7 +1830,8 @@ fn write_outputs(
             (FeatureKind::Random, "random feature", RED),
         ] {
             if results.iter().any(|r| r.features == kind) {
-                let (pts, band) = curve(results, kind, trials, pick);
+                let runs: Vec<&RunResult> = results.iter().filter(|r| r.features == kind).collect();
+                let (pts, band) = curve(&runs, trials, pick);
                 series.push(Series {
                     name,
                     points: pts,
@@ -1100,6 +2093,24 @@ fn write_outputs(
         if !random.is_empty() {
             summary["walk_speed_mps_first_20s_random"] = json!(mean_std(&random).0);
         }
+        // After the ramp: the speed over 10–30 s, to set against the constant sweep's.
+        for (kind, key) in [(FeatureKind::Kdr, "kdr"), (FeatureKind::Random, "random")] {
+            let v: Vec<f64> = results
+                .iter()
+                .filter(|r| r.features == kind)
+                .map(|r| r.walk_speed_10_30)
+                .collect();
+            if !v.is_empty() {
+                let (m, sd) = mean_std(&v);
+                summary[format!("walk_speed_mps_10_30s_{key}")] = json!(m);
+                summary[format!("walk_speed_mps_10_30s_{key}_std")] = json!(sd);
+                summary[format!("walk_speed_mps_10_30s_{key}_runs")] = json!(v);
+                summary[format!("walk_falls_30s_{key}")] = json!(results
+                    .iter()
+                    .filter(|r| r.features == kind && r.walk_fell)
+                    .count());
+            }
+        }
         let mut c = String::from("t,x\n");
         for (t, x) in &show.walk_trace {
             c.push_str(&format!("{t},{x}\n"));
@@ -1122,18 +2133,204 @@ fn write_outputs(
             }],
             None,
         )?;
+        // Fig. 9: the learned walk as a strip of snapshots, with their poses beside it.
+        let mut c = String::from("time_s,base_x,base_y,base_z,roll,pitch,yaw");
+        for n in cb_shm_types::JOINT_NAMES {
+            c.push_str(&format!(",{n}"));
+        }
+        c.push('\n');
+        for p in &show.walk_snapshots {
+            c.push_str(&format!("{}", p.time_s));
+            for v in p.base_pos.iter().chain(&p.base_rpy).chain(&p.joint_pos) {
+                c.push_str(&format!(",{v}"));
+            }
+            c.push('\n');
+        }
+        std::fs::write(out.join("fig9_walk.csv"), c)?;
+        let states: Vec<SensorState> = show.walk_snapshots.iter().map(Snapshot::state).collect();
+        if !states.is_empty() {
+            crate::plots::walk_strip(
+                &out.join("fig9_walk.png"),
+                &format!(
+                    "Fig. 9: the learned walk ({:?} run {}), every {SNAPSHOT_EVERY_STEPS} steps over {:.0} s; dashed: the start",
+                    show.features,
+                    show.run,
+                    show.walk_snapshots.last().map_or(0.0, |p| p.time_s)
+                )
+                .to_lowercase(),
+                cb_logger::DEFAULT_URDF,
+                &states,
+            )?;
+        }
+        if !shard.sweep.is_empty() {
+            merge_keys(
+                &mut summary,
+                write_sweep(&shard.sweep, out, shard.pushes.is_some())?,
+            );
+        }
     }
-    std::fs::write(
-        out.join("summary.json"),
-        serde_json::to_vec_pretty(&summary)?,
+    if let Some(p) = shard.pushes {
+        summary["pushes"] = pushes_json(p);
+        merge_keys(
+            &mut summary,
+            write_disturbed(results, &constants, trials, out)?,
+        );
+    }
+    write_summary(out, &summary)
+}
+
+/// Disturbed walking: KDR against random against the constant baseline, through the same
+/// explorations, resets and pushes. Writes `disturbed.csv` (a row per run) and
+/// `disturbed_learning_curves.png`; returns the summary keys.
+fn write_disturbed(
+    learners: &[RunResult],
+    constants: &[RunResult],
+    trials: usize,
+    out: &Path,
+) -> Result<serde_json::Value> {
+    let arms: [(&str, Vec<&RunResult>); 3] = [
+        (
+            "kdr",
+            learners
+                .iter()
+                .filter(|r| r.features == FeatureKind::Kdr)
+                .collect(),
+        ),
+        (
+            "random",
+            learners
+                .iter()
+                .filter(|r| r.features == FeatureKind::Random)
+                .collect(),
+        ),
+        ("constant", constants.iter().collect()),
+    ];
+    let mut csv = String::from(
+        "arm,run,final_return,falls_final_trials,falls_all_trials,walk_speed_mps_10_30s,walk_fell_30s\n",
+    );
+    let mut keys = json!({});
+    let mut finals_of = std::collections::BTreeMap::new();
+    let mut series = Vec::new();
+    for ((name, runs), color) in arms.iter().zip([BLUE, RED, RGBColor(90, 90, 90)]) {
+        let mut finals = Vec::new();
+        let (mut falls, mut speeds, mut falls_all) = (Vec::new(), Vec::new(), 0usize);
+        for r in runs {
+            let f = final_return(r);
+            let k = final_window(r.returns.len());
+            let fl = r.falls[r.falls.len().saturating_sub(k)..]
+                .iter()
+                .filter(|x| **x)
+                .count();
+            let all = r.falls.iter().filter(|x| **x).count();
+            csv.push_str(&format!(
+                "{name},{},{f},{fl},{all},{},{}\n",
+                r.run, r.walk_speed_10_30, r.walk_fell
+            ));
+            finals.push(f);
+            falls.push(fl as f64);
+            speeds.push(r.walk_speed_10_30);
+            falls_all += all;
+        }
+        if runs.is_empty() {
+            continue;
+        }
+        let (fm, fs) = mean_std(&finals);
+        let (sm, ss) = mean_std(&speeds);
+        let (lm, ls) = mean_std(&falls);
+        keys[format!("disturbed_final_return_{name}_mean")] = json!(fm);
+        keys[format!("disturbed_final_return_{name}_std")] = json!(fs);
+        keys[format!("disturbed_falls_{name}")] = json!(falls.iter().sum::<f64>() as usize);
+        keys[format!("disturbed_falls_{name}_per_run_mean")] = json!(lm);
+        keys[format!("disturbed_falls_{name}_per_run_std")] = json!(ls);
+        keys[format!("disturbed_falls_all_trials_{name}")] = json!(falls_all);
+        keys[format!("disturbed_speed_mps_10_30s_{name}_mean")] = json!(sm);
+        keys[format!("disturbed_speed_mps_10_30s_{name}_std")] = json!(ss);
+        keys[format!("disturbed_walk_falls_30s_{name}")] =
+            json!(runs.iter().filter(|r| r.walk_fell).count());
+        finals_of.insert(*name, finals);
+        let (pts, band) = curve(runs, trials, |r| &r.returns);
+        series.push(Series {
+            name: match *name {
+                "kdr" => "KDR feature",
+                "random" => "random feature",
+                _ => "constant A_walk",
+            },
+            points: pts,
+            band: Some(band),
+            color,
+            scatter: false,
+        });
+    }
+    keys["disturbed_final_trials"] = json!(final_window(trials));
+    if let (Some(a), Some(b)) = (finals_of.get("kdr"), finals_of.get("random")) {
+        keys["disturbed_p_value_kdr_vs_random"] = json!(crate::stats::welch_p(a, b));
+    }
+    if let Some(c) = constants.first().and_then(|r| r.constant_deg) {
+        keys["disturbed_constant_deg"] = json!(c);
+    }
+    std::fs::write(out.join("disturbed.csv"), csv)?;
+    line_plot(
+        &out.join("disturbed_learning_curves.png"),
+        "disturbed walking: learning curves under random pushes (mean ± std over runs)",
+        "trial",
+        "return",
+        &series,
+        None,
     )?;
-    println!("{}", serde_json::to_string_pretty(&summary)?);
-    println!("wrote {}", out.display());
-    Ok(())
+    Ok(keys)
 }
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn the_constant_sweep_walks_each_amplitude_from_the_same_starts_and_names_the_best() {
+        let dir = std::env::temp_dir().join(format!("cb-sweep-{}", std::process::id()));
+        let rows =
+            sweep_constant(&default_params(LearnTask::Walking), None, 1, 1, 2, 1, &dir).unwrap();
+        assert_eq!(rows.len(), 2);
+        // A wider step walks faster (0.037 against 0.056 m/s measured), and neither falls.
+        assert!(rows[1].speed_10_30[0] > rows[0].speed_10_30[0], "{rows:?}");
+        assert_eq!(rows[0].falls + rows[1].falls, 0);
+        let s: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
+        assert_eq!(s["best_constant_deg"], 1.0);
+        let csv = std::fs::read_to_string(dir.join("constant_sweep.csv")).unwrap();
+        assert_eq!(csv.lines().count(), 3);
+        assert!(dir.join("constant_sweep.png").exists());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_step_is_a_foot_taking_load_and_fig9_draws_the_model_at_each_snapshot() {
+        let mut feet = Steps::default();
+        // Standing; the right foot flickers off for 20 ms (no step), then swings 0.4 s and
+        // lands; the left swings and lands: two steps.
+        let loads = [
+            (0.0, [400.0, 400.0]),
+            (0.10, [0.0, 800.0]),
+            (0.12, [400.0, 400.0]),
+            (0.20, [0.0, 800.0]),
+            (0.60, [300.0, 500.0]),
+            (0.70, [800.0, 0.0]),
+            (1.10, [400.0, 400.0]),
+        ];
+        let steps: u64 = loads.iter().map(|(t, f)| feet.touchdowns(*t, *f)).sum();
+        assert_eq!(steps, 2);
+        let mut a = Snapshot::default();
+        a.base_pos = [0.0, 0.0, 0.86];
+        let mut b = a;
+        b.base_pos[0] = 0.4;
+        b.joint_pos[2] = 0.5;
+        let dir = std::env::temp_dir().join(format!("cb-fig9-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("fig9.png");
+        crate::plots::walk_strip(&p, "test", cb_logger::DEFAULT_URDF, &[a.state(), b.state()])
+            .unwrap();
+        assert!(std::fs::metadata(&p).unwrap().len() > 1000);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     use super::*;
 
     #[test]

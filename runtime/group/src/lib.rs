@@ -7,6 +7,8 @@
 //! * [`replay`]: a node fed its inputs from an MCAP log, its outputs compared with the logged
 //!   ones (`cb replay`).
 //! * [`plots`]: PNG plots beside the CSVs of a run folder or an experiment.
+//! * [`slurm`]: an experiment as a Slurm job array of shards and a merge job.
+//! * [`stats`]: Welch's t-test for the experiments' comparisons.
 //!
 //! `cb_runtime` schedules nodes and knows no process's logic; this crate knows the process
 //! crates and no IPC.
@@ -17,3 +19,5 @@ pub mod experiment;
 pub mod members;
 pub mod plots;
 pub mod replay;
+pub mod slurm;
+pub mod stats;

@@ -108,6 +108,13 @@ pub fn learner_args(spec: &MemberSpec) -> Result<LearnerArgs, MembersError> {
         .a)
 }
 
+/// The sim arguments of member `spec` (a `cb-sim`), parsed as the process parses them.
+pub fn sim_args(spec: &MemberSpec) -> Result<SimArgs, MembersError> {
+    Ok(SimCli::try_parse_from(&spec.args)
+        .map_err(|e| args_err(spec, e))?
+        .a)
+}
+
 /// The first member of `launch` that runs `binary` (by file name, wherever it lies).
 pub fn member_running<'a>(launch: &'a LaunchFile, binary: &str) -> Option<&'a MemberSpec> {
     launch.members.iter().find(|m| binary_name(m) == binary)
@@ -167,7 +174,7 @@ pub fn member_node(
                 .map_err(|e| args_err(spec, e))?
                 .a;
             let mut node =
-                LearnerNode::from_args(&a, run.group_seed(), run.trials, run.out.as_deref())
+                LearnerNode::from_args(&a, run.group_seed(), run.trials, run.out.as_deref(), false)
                     .map_err(|e| args_err(spec, e))?;
             node.set_verbose(run.verbose);
             Box::new(node)

@@ -153,11 +153,132 @@ pub fn line_plot(
     Ok(())
 }
 
+/// The pose of every link of the robot at one moment: a sensor state's base pose and joint
+/// angles through the URDF ([`cb_logger::kinematics`]). Returns (link, parent link, world
+/// position of the link's frame, world rotation) in the tree's order, root first.
+fn link_poses(
+    kin: &cb_logger::kinematics::Kinematics,
+    s: &cb_shm_types::SensorState,
+) -> Vec<(String, String, nalgebra::Isometry3<f64>)> {
+    use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+    let mut ts = Vec::new();
+    kin.transforms(s, &mut ts);
+    let mut world: std::collections::HashMap<&str, Isometry3<f64>> = Default::default();
+    let mut out = Vec::new();
+    for t in &ts {
+        let [x, y, z, w] = t.rotation;
+        let local = Isometry3::from_parts(
+            Translation3::new(t.translation[0], t.translation[1], t.translation[2]),
+            UnitQuaternion::from_quaternion(Quaternion::new(w, x, y, z)),
+        );
+        let pose = world.get(t.parent).map_or(local, |p| p * local);
+        world.insert(t.child, pose);
+        out.push((t.child.to_string(), t.parent.to_string(), pose));
+    }
+    out
+}
+
+/// Fig. 9: a side view (x forward, z up) of the robot at each of `poses` (sensor states of one
+/// walk), every link of the URDF `urdf` drawn as a stick from its parent's frame to its own,
+/// the torso up its z axis to its top and each foot as its sole; the right leg red, the left
+/// blue, later snapshots darker. A dashed line marks the start (the first pose's base x).
+pub fn walk_strip(
+    path: &Path,
+    title: &str,
+    urdf: &str,
+    poses: &[cb_shm_types::SensorState],
+) -> Result<()> {
+    use nalgebra::{Point3, Vector3};
+    let kin = cb_logger::kinematics::Kinematics::from_urdf(urdf)?;
+    // Drawn sizes from the model (assets/cb_biped.urdf): the torso's box is 0.71 m tall from
+    // its frame, a foot's sole 0.24 m long, centred 0.03 m ahead of and 0.08 m below its frame.
+    const TORSO_TOP_M: f64 = 0.71;
+    const SOLE: (f64, f64, f64) = (-0.09, 0.15, -0.08);
+    // (snapshot, side: 'r', 'l' or 't', the stick's two ends (x, z)).
+    type Stick = (usize, char, [(f64, f64); 2]);
+    let mut sticks: Vec<Stick> = Vec::new();
+    for (k, s) in poses.iter().enumerate() {
+        let links = link_poses(&kin, s);
+        for (link, parent, pose) in &links {
+            let side = link.chars().next().unwrap_or('t');
+            let at = pose * Point3::origin();
+            if let Some((_, _, pp)) = links.iter().find(|(l, _, _)| l == parent) {
+                let from = pp * Point3::origin();
+                sticks.push((k, side, [(from.x, from.z), (at.x, at.z)]));
+            }
+            if parent == cb_logger::kinematics::WORLD_FRAME {
+                let top = pose * Point3::from(Vector3::new(0.0, 0.0, TORSO_TOP_M));
+                sticks.push((k, 't', [(at.x, at.z), (top.x, top.z)]));
+            }
+            if link.ends_with("foot") {
+                let a = pose * Point3::new(SOLE.0, 0.0, SOLE.2);
+                let b = pose * Point3::new(SOLE.1, 0.0, SOLE.2);
+                sticks.push((k, side, [(a.x, a.z), (b.x, b.z)]));
+            }
+        }
+    }
+    let text = init_font();
+    let (x0, x1) = range(sticks.iter().flat_map(|(_, _, p)| [p[0].0, p[1].0]));
+    let (x0, x1) = (x0 - 0.2, x1 + 0.2);
+    let (z0, z1) = (0.0, 1.7);
+    // Metres to pixels alike on both axes, so the robot is not stretched.
+    let h = 420u32;
+    let w = (((x1 - x0) / (z1 - z0)) * f64::from(h - 60)).clamp(400.0, 2400.0) as u32 + 90;
+    let root = BitMapBackend::new(path, (w, h)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut builder = ChartBuilder::on(&root);
+    builder
+        .margin(15)
+        .x_label_area_size(if text { 35 } else { 5 })
+        .y_label_area_size(if text { 45 } else { 5 });
+    if text {
+        builder.caption(title, ("sans-serif", 18));
+    }
+    let mut chart = builder.build_cartesian_2d(x0..x1, z0..z1)?;
+    let mut mesh = chart.configure_mesh();
+    if text {
+        mesh.x_desc("x (m)").y_desc("z (m)");
+    } else {
+        mesh.x_labels(0).y_labels(0);
+    }
+    mesh.disable_x_mesh().disable_y_mesh().draw()?;
+    chart.draw_series(LineSeries::new(
+        vec![(x0, 0.0), (x1, 0.0)],
+        BLACK.stroke_width(1),
+    ))?;
+    if let Some(first) = poses.first() {
+        let x = first.base_pos[0];
+        chart.draw_series(DashedLineSeries::new(
+            vec![(x, z0), (x, z1)],
+            6,
+            4,
+            BLACK.stroke_width(1),
+        ))?;
+    }
+    let n = poses.len().max(1) as f64;
+    for (k, side, seg) in &sticks {
+        // Later snapshots darker: 0.35 → 1.0 opacity.
+        let alpha = 0.35 + 0.65 * (*k as f64 + 1.0) / n;
+        let color = match side {
+            'r' => RGBColor(200, 30, 30),
+            'l' => RGBColor(30, 60, 200),
+            _ => RGBColor(40, 40, 40),
+        };
+        chart.draw_series(std::iter::once(PathElement::new(
+            seg.to_vec(),
+            color.mix(alpha).stroke_width(2),
+        )))?;
+    }
+    root.present()?;
+    Ok(())
+}
+
 /// The plots of a run folder, drawn by `cb launch --out DIR` after the group ends from the CSVs
 /// the members wrote: `learning_curve.png` (from the learner's `learning_curve.csv`), and from
 /// its `sections.csv`: `section_psi_roll.png` (stepping, Fig. 5: ψ_roll at each section, with
-/// ψ_d) or `section_pitch_rate.png` (walking, Fig. 8), and `feature_vs_roll.png` (stepping,
-/// Fig. 4, on the learning phase's sections). Returns the files written.
+/// ψ_d) or `section_pitch_rate.png` (walking, Fig. 8); and `feature_vs_roll.png` (stepping,
+/// Fig. 4) from the learner's `feature_vs_roll.csv`: the exploration samples, as `cb
+/// experiment` plots them. Returns the files written.
 pub fn run_folder(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
     let mut written = Vec::new();
     let read = |name: &str| -> Option<Vec<Vec<String>>> {
@@ -250,43 +371,49 @@ pub fn run_folder(dir: &Path) -> Result<Vec<std::path::PathBuf>> {
             target,
         )?;
         written.push(p);
-        if !walking {
-            let pts: Vec<(f64, f64)> = rows
-                .iter()
-                .filter(learn)
-                .map(|r| (num(&r[10]), num(&r[5])))
-                .filter(|p| p.0.is_finite() && p.1.is_finite())
-                .collect();
-            if pts.len() > 2 {
-                let n = pts.len() as f64;
-                let (mx, my) = (
-                    pts.iter().map(|p| p.0).sum::<f64>() / n,
-                    pts.iter().map(|p| p.1).sum::<f64>() / n,
-                );
-                let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
-                for (x, y) in &pts {
-                    sxy += (x - mx) * (y - my);
-                    sxx += (x - mx) * (x - mx);
-                    syy += (y - my) * (y - my);
-                }
-                let r = sxy / (sxx * syy).sqrt().max(f64::MIN_POSITIVE);
-                let p = dir.join("feature_vs_roll.png");
-                line_plot(
-                    &p,
-                    &format!("Fig. 4: feature vs ψ_roll at the section (r = {r:.2})"),
-                    "feature x = Bᵀx^f",
-                    "ψ_roll (deg)",
-                    &[Series {
-                        name: "learning-phase sections",
-                        points: pts,
-                        band: None,
-                        color: BLUE,
-                        scatter: true,
-                    }],
-                    None,
-                )?;
-                written.push(p);
+    }
+    // Fig. 4 as `cb experiment` draws it: the exploration samples KDR was fitted on (the
+    // learner's `feature_vs_roll.csv`), not the learning sections, whose falls (ψ_roll near
+    // ±36°) would make the correlation.
+    if let Some(rows) = read("feature_vs_roll.csv") {
+        let pts: Vec<(f64, f64)> = rows
+            .iter()
+            .filter(|r| r.len() >= 2)
+            .map(|r| (num(&r[0]), num(&r[1])))
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .collect();
+        if pts.len() > 2 {
+            let n = pts.len() as f64;
+            let (mx, my) = (
+                pts.iter().map(|p| p.0).sum::<f64>() / n,
+                pts.iter().map(|p| p.1).sum::<f64>() / n,
+            );
+            let (mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0);
+            for (x, y) in &pts {
+                sxy += (x - mx) * (y - my);
+                sxx += (x - mx) * (x - mx);
+                syy += (y - my) * (y - my);
             }
+            let r = sxy / (sxx * syy).sqrt().max(f64::MIN_POSITIVE);
+            let p = dir.join("feature_vs_roll.png");
+            line_plot(
+                &p,
+                &format!(
+                    "Fig. 4: KDR feature vs ψ_roll, {} exploration samples (r = {r:.2})",
+                    pts.len()
+                ),
+                "feature x = Bᵀx^f",
+                "ψ_roll (deg)",
+                &[Series {
+                    name: "exploration samples (KDR's data)",
+                    points: pts,
+                    band: None,
+                    color: BLUE,
+                    scatter: true,
+                }],
+                None,
+            )?;
+            written.push(p);
         }
     }
     Ok(written)

@@ -149,15 +149,12 @@ fn read_log(path: &Path) -> Result<Log, ReplayError> {
         .map_err(|e| err(e.to_string()))?;
     for m in stream {
         let Ok(m) = m else { break };
-        let Some(schema) = &m.channel.schema else {
+        let Some(decoded) = cb_logger::payload::decode(&m.channel, &m.data) else {
             continue;
         };
-        let Some((fields, size)) = fields_of(&schema.name) else {
-            continue;
-        };
-        let bytes = json::decode(&m.data, fields, size)
-            .map_err(|e| err(format!("a {} message: {e}", schema.name)))?;
-        messages.push((schema.name.clone(), bytes));
+        let (type_name, bytes) =
+            decoded.map_err(|e| err(format!("a message of {}: {e}", m.channel.topic)))?;
+        messages.push((type_name.to_string(), bytes));
     }
     Ok(Log {
         messages,
@@ -340,6 +337,14 @@ fn replay_servo(
     if commands.is_empty() {
         return Err(ReplayError::Log("the log holds no joint command".into()));
     }
+    // The servo's last word (`Node::stop`: a damping command for its last state, with no
+    // oscillator sample of its own), when the logger caught it: replayed after the steps.
+    let closing = (commands.len() > oscillators.len()
+        && commands
+            .last()
+            .is_some_and(|c| c.mode == cb_shm_types::command_mode::SAFE_DAMPING))
+    .then(|| commands.pop())
+    .flatten();
     let mut bus = ReplayBus::for_node(node, usize::from(!policies.is_empty()));
     bus.collect::<JointCommand>();
     bus.collect::<OscillatorState>();
@@ -390,10 +395,26 @@ fn replay_servo(
                 skipped: 0,
             };
             let (mut ci, mut oi) = (0usize, 0usize);
-            // The log ends where the logger stopped: states past the last logged command got
-            // their answers after it.
-            let last = commands.last().map_or(0, |c| c.header.tick);
-            for (tick, s) in sensors.range(..=last) {
+            // The states the servo answered, in the order the sim sent them: a state the sim
+            // sent again (its tick unanswered for a while, at a start on a loaded machine)
+            // comes twice, with its own stamp, and was answered twice; one sent before the
+            // servo subscribed was never seen. A command names its state by stamp.
+            let answered: std::collections::HashSet<u64> =
+                commands.iter().map(|c| c.sensor_stamp_ns).collect();
+            let mut states: Vec<SensorState> = log
+                .of::<SensorState>()
+                .into_iter()
+                .filter(|s| answered.contains(&s.header.stamp_ns))
+                .collect();
+            states.sort_by_key(|s| s.header.seq);
+            // A state answered twice (re-sent by the sim while the group started on a loaded
+            // machine) was answered twice by the live runner's re-send of the same command; the
+            // replayed node answers each tick once, so each tick's first logged answer is the
+            // one compared.
+            let commands = first_per_tick(&commands, |c| c.header.tick);
+            let oscillators = first_per_tick(&oscillators, |o| o.header.tick);
+            for s in &states {
+                let tick = &s.header.tick;
                 bus.feed(*s);
                 loop {
                     let act = node.step(&cx, &mut bus)?;
@@ -422,6 +443,15 @@ fn replay_servo(
                 steps += 1;
             }
         }
+    }
+    if let Some(logged) = closing {
+        node.stop(&mut bus)?;
+        let out = bus.take();
+        c.check(
+            "command",
+            Some(&logged),
+            taken::<JointCommand>(&out).first(),
+        );
     }
     Ok(steps)
 }
@@ -473,4 +503,15 @@ fn replay_learner(log: &Log, node: &mut dyn Node, c: &mut Checker) -> Result<u64
         }
     }
     Ok(steps)
+}
+
+/// `v` without the entries whose tick repeats the one before (`tick` reads it).
+fn first_per_tick<T: Copy>(v: &[T], tick: impl Fn(&T) -> u64) -> Vec<T> {
+    let mut out: Vec<T> = Vec::with_capacity(v.len());
+    for x in v {
+        if out.last().is_none_or(|l| tick(l) != tick(x)) {
+            out.push(*x);
+        }
+    }
+    out
 }

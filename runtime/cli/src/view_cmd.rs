@@ -1,0 +1,387 @@
+//! `cb view --group G`: a running group's topics served live over the Foxglove WebSocket
+//! protocol (`foxglove.websocket.v1`), so that Foxglove or Lichtblick ("Open connection" →
+//! "Foxglove WebSocket", `ws://localhost:8765`) shows the robot moving while it runs.
+//!
+//! The same channels as a log: every payload topic in ROS 2 CDR (`cb_msgs/msg/X`),
+//! `/robot_description`, `/tf` with every link by forward kinematics, and `joint_states`. It
+//! joins the group as one more subscriber (publishers never wait for it); the 1 kHz topics and
+//! the channels derived from the sensor state are sent at every `--decimate`-th tick. Each
+//! channel's newest message is kept and sent to a client when it subscribes, so the robot
+//! description reaches a client that connects late.
+//!
+//! Protocol: <https://github.com/foxglove/ws-protocol> (v1): `serverInfo` and `advertise` as
+//! text frames, `subscribe`/`unsubscribe` from the client, messages as binary frames of opcode
+//! 0x01, the subscription id (u32 LE), the time (u64 LE, ns of robot time) and the CDR bytes.
+
+use anyhow::{bail, Context, Result};
+use cb_logger::kinematics::{Kinematics, LinkTransform};
+use cb_logger::{cdr, foxglove, Recorder};
+use cb_runtime::clock::{monotonic_ns, sleep_ns};
+use cb_runtime::ipc::default_prefix;
+use cb_runtime::{signals, supervisor};
+use cb_shm_types::describe::{fields_of, from_bytes, topic_of};
+use cb_shm_types::{
+    service_name, JointCommand, OscillatorState, Payload, SensorState, ALL_TYPE_NAMES, TICK_NS,
+};
+use serde_json::{json, Value};
+use std::collections::HashMap;
+use std::io::ErrorKind;
+use std::net::{TcpListener, TcpStream};
+use tungstenite::handshake::server::{Request, Response};
+use tungstenite::protocol::WebSocketConfig;
+use tungstenite::{Message, WebSocket};
+
+/// The WebSocket subprotocol of the Foxglove protocol.
+pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
+/// Opcode of a binary message-data frame (server → client).
+const OP_MESSAGE_DATA: u8 = 0x01;
+/// How often the loop drains the group and serves its clients, ns (chosen here: 1 ms).
+const POLL_NS: u64 = 1_000_000;
+/// Most bytes queued for one client before its messages are dropped (chosen here: 8 MiB, a
+/// few seconds of the decimated channels): a slow client loses messages, never the server.
+const MAX_QUEUED_BYTES: usize = 8 << 20;
+
+/// What `cb view` serves.
+#[derive(Debug, Clone)]
+pub struct ViewOptions {
+    /// The group.
+    pub group: String,
+    /// Address to listen on (`127.0.0.1:8765`).
+    pub bind: String,
+    /// Stop after this many seconds (default: at Ctrl-C).
+    pub duration: Option<f64>,
+    /// Send the 1 kHz topics and the derived channels at every Nth tick.
+    pub decimate: u64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Kind {
+    Payload(&'static str),
+    Tf,
+    JointStates,
+    RobotDescription,
+}
+
+struct Channel {
+    topic: String,
+    schema_name: String,
+    schema: String,
+    kind: Kind,
+}
+
+struct Client {
+    ws: WebSocket<TcpStream>,
+    /// Channel id → subscription id.
+    subs: HashMap<u32, u32>,
+    dropped: u64,
+}
+
+fn channels(group: &str, urdf: bool) -> Vec<Channel> {
+    let mut out = Vec::new();
+    for t in ALL_TYPE_NAMES {
+        let (Some(topic), Some((fields, _)), Some(schema_name)) =
+            (topic_of(t), fields_of(t), cdr::ros_type(t))
+        else {
+            continue;
+        };
+        out.push(Channel {
+            topic: service_name(group, topic),
+            schema_name,
+            schema: cdr::schema(t, fields),
+            kind: Kind::Payload(t),
+        });
+    }
+    out.push(Channel {
+        topic: format!("cb/{group}/joint_states"),
+        schema_name: foxglove::JOINT_STATE.into(),
+        schema: foxglove::joint_state_msg(),
+        kind: Kind::JointStates,
+    });
+    if urdf {
+        out.push(Channel {
+            topic: foxglove::TF_TOPIC.into(),
+            schema_name: foxglove::TF_MESSAGE.into(),
+            schema: foxglove::tf_message_msg(),
+            kind: Kind::Tf,
+        });
+        out.push(Channel {
+            topic: foxglove::ROBOT_DESCRIPTION_TOPIC.into(),
+            schema_name: foxglove::STRING.into(),
+            schema: foxglove::string_msg(),
+            kind: Kind::RobotDescription,
+        });
+    }
+    out
+}
+
+fn advertise(channels: &[Channel]) -> String {
+    let list: Vec<Value> = channels
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            json!({
+                "id": i as u32 + 1,
+                "topic": c.topic,
+                "encoding": cdr::MESSAGE_ENCODING,
+                "schemaName": c.schema_name,
+                "schema": c.schema,
+                "schemaEncoding": cdr::SCHEMA_ENCODING,
+            })
+        })
+        .collect();
+    json!({"op": "advertise", "channels": list}).to_string()
+}
+
+/// A message-data frame.
+fn frame(sub: u32, time_ns: u64, data: &[u8]) -> Vec<u8> {
+    let mut f = Vec::with_capacity(13 + data.len());
+    f.push(OP_MESSAGE_DATA);
+    f.extend_from_slice(&sub.to_le_bytes());
+    f.extend_from_slice(&time_ns.to_le_bytes());
+    f.extend_from_slice(data);
+    f
+}
+
+/// Queues `msg` for `c`; `false` when the client is gone.
+fn send(c: &mut Client, msg: Message) -> bool {
+    match c.ws.write(msg) {
+        Ok(()) => true,
+        Err(tungstenite::Error::WriteBufferFull(_)) => {
+            c.dropped += 1;
+            true
+        }
+        Err(tungstenite::Error::Io(e)) if e.kind() == ErrorKind::WouldBlock => true,
+        Err(_) => false,
+    }
+}
+
+/// Handles what a client sent; `false` when it is gone.
+fn read_client(c: &mut Client, latest: &HashMap<u32, (u64, Vec<u8>)>, n_channels: u32) -> bool {
+    loop {
+        match c.ws.read() {
+            Ok(Message::Text(t)) => {
+                let Ok(v) = serde_json::from_str::<Value>(&t) else {
+                    continue; // not JSON: ignored, as the protocol has no error reply for it
+                };
+                match v["op"].as_str() {
+                    Some("subscribe") => {
+                        for s in v["subscriptions"].as_array().into_iter().flatten() {
+                            let (Some(id), Some(ch)) = (s["id"].as_u64(), s["channelId"].as_u64())
+                            else {
+                                continue;
+                            };
+                            let ch = ch as u32;
+                            if ch == 0 || ch > n_channels {
+                                continue;
+                            }
+                            c.subs.insert(ch, id as u32);
+                            if let Some((t, data)) = latest.get(&ch) {
+                                if !send(c, Message::Binary(frame(id as u32, *t, data))) {
+                                    return false;
+                                }
+                            }
+                        }
+                    }
+                    Some("unsubscribe") => {
+                        for id in v["subscriptionIds"].as_array().into_iter().flatten() {
+                            c.subs.retain(|_, s| Some(u64::from(*s)) != id.as_u64());
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            Ok(Message::Close(_)) => return false,
+            Ok(_) => {}
+            Err(tungstenite::Error::Io(e)) if e.kind() == ErrorKind::WouldBlock => return true,
+            Err(_) => return false,
+        }
+    }
+}
+
+fn accept(stream: TcpStream, hello: &[String]) -> Result<Client> {
+    stream.set_nonblocking(false)?;
+    stream.set_read_timeout(Some(std::time::Duration::from_secs(2)))?;
+    let config = WebSocketConfig {
+        max_write_buffer_size: MAX_QUEUED_BYTES,
+        ..Default::default()
+    };
+    let callback = |req: &Request, mut resp: Response| {
+        let offered = req
+            .headers()
+            .get_all("Sec-WebSocket-Protocol")
+            .iter()
+            .filter_map(|h| h.to_str().ok())
+            .any(|h| h.split(',').any(|p| p.trim() == SUBPROTOCOL));
+        if offered {
+            resp.headers_mut().insert(
+                "Sec-WebSocket-Protocol",
+                tungstenite::http::HeaderValue::from_static(SUBPROTOCOL),
+            );
+        }
+        Ok(resp)
+    };
+    let mut ws = tungstenite::accept_hdr_with_config(stream, callback, Some(config))
+        .map_err(|e| anyhow::anyhow!("WebSocket handshake: {e}"))?;
+    ws.get_mut().set_nonblocking(true)?;
+    let mut c = Client {
+        ws,
+        subs: HashMap::new(),
+        dropped: 0,
+    };
+    for h in hello {
+        if !send(&mut c, Message::Text(h.clone())) {
+            bail!("the client left during the greeting");
+        }
+    }
+    Ok(c)
+}
+
+/// `cb view`: serves the group until Ctrl-C or `--duration`.
+pub fn view(o: &ViewOptions) -> Result<()> {
+    if let Some(d) = o.duration {
+        if !(d.is_finite() && d > 0.0) {
+            bail!("--duration {d}: must be a positive number of seconds");
+        }
+    }
+    if o.decimate == 0 {
+        bail!("--decimate 0: must be at least 1");
+    }
+    signals::install();
+    let group = &o.group;
+    let prefix = supervisor::read_state(group)
+        .as_ref()
+        .and_then(|s| s["prefix"].as_str().map(str::to_string))
+        .unwrap_or_else(|| default_prefix(group));
+    let urdf = cb_logger::DEFAULT_URDF;
+    let kin = Kinematics::from_urdf(urdf).context("the robot model")?;
+    let chans = channels(group, true);
+    let by_topic: HashMap<String, u32> = chans
+        .iter()
+        .enumerate()
+        .map(|(i, c)| (c.topic.clone(), i as u32 + 1))
+        .collect();
+    let id_of = |k: Kind| {
+        chans
+            .iter()
+            .position(|c| c.kind == k)
+            .map_or(0, |i| i as u32 + 1)
+    };
+    let (tf_id, js_id, rd_id) = (
+        id_of(Kind::Tf),
+        id_of(Kind::JointStates),
+        id_of(Kind::RobotDescription),
+    );
+    let mut recorder = Recorder::attach(group, &format!("cbview{}", std::process::id()), &prefix)
+        .with_context(|| format!("joining group `{group}`"))?;
+    let listener =
+        TcpListener::bind(&o.bind).with_context(|| format!("listening on {}", o.bind))?;
+    listener.set_nonblocking(true)?;
+    let addr = listener.local_addr()?;
+    let hello = vec![
+        json!({
+            "op": "serverInfo",
+            "name": format!("cb view {group}"),
+            "capabilities": [],
+            "supportedEncodings": [],
+            "metadata": {"group": group, "time": "robot time, ns (tick x 1 ms)"},
+            "sessionId": format!("{}-{}", std::process::id(), monotonic_ns()),
+        })
+        .to_string(),
+        advertise(&chans),
+    ];
+    println!(
+        "cb view: ws://{addr} (Foxglove: Open connection → Foxglove WebSocket), group `{group}`, {} channels; Ctrl-C to stop",
+        chans.len()
+    );
+    let mut latest: HashMap<u32, (u64, Vec<u8>)> = HashMap::new();
+    let mut buf = Vec::with_capacity(16 << 10);
+    cdr::Writer::new(&mut buf).string(urdf);
+    latest.insert(rd_id, (0, buf.clone()));
+    let mut clients: Vec<Client> = Vec::new();
+    let start = monotonic_ns();
+    let end = o.duration.map(|d| start + (d * 1e9) as u64);
+    let mut next_scan = start;
+    let mut robot_ns = 0u64;
+    let mut ts: Vec<LinkTransform<'_>> = Vec::with_capacity(kin.transform_count());
+    let every_tick = [
+        SensorState::TYPE_NAME,
+        JointCommand::TYPE_NAME,
+        OscillatorState::TYPE_NAME,
+    ];
+    while !signals::terminate_requested() && end.is_none_or(|e| monotonic_ns() < e) {
+        loop {
+            match listener.accept() {
+                Ok((stream, peer)) => match accept(stream, &hello) {
+                    Ok(c) => {
+                        eprintln!("[view] client {peer} connected");
+                        clients.push(c);
+                    }
+                    Err(e) => eprintln!("[view] client {peer}: {e:#}"),
+                },
+                Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                Err(e) => return Err(e).context("accepting a client"),
+            }
+        }
+        let n = chans.len() as u32;
+        clients.retain_mut(|c| read_client(c, &latest, n));
+        if monotonic_ns() >= next_scan {
+            recorder.rescan()?;
+            next_scan = monotonic_ns() + 1_000_000_000;
+        }
+        let mut out: Vec<(u32, u64, Vec<u8>)> = Vec::new();
+        recorder.poll_with(&mut |topic, type_name, bytes, _| {
+            let Some(&id) = by_topic.get(topic) else {
+                return Ok(());
+            };
+            let Some((fields, _)) = fields_of(type_name) else {
+                return Ok(());
+            };
+            let tick = u64::from_ne_bytes(bytes[..8].try_into().unwrap_or([0; 8]));
+            if every_tick.contains(&type_name) {
+                robot_ns = tick.saturating_mul(TICK_NS);
+                if !tick.is_multiple_of(o.decimate) {
+                    return Ok(());
+                }
+            }
+            let mut data = Vec::with_capacity(bytes.len() + 64);
+            cdr::encode(bytes, fields, &mut data);
+            out.push((id, robot_ns, data));
+            if let Some(s) =
+                from_bytes::<SensorState>(bytes).filter(|_| type_name == SensorState::TYPE_NAME)
+            {
+                let mut js = Vec::with_capacity(1024);
+                foxglove::joint_state_cdr(&s, robot_ns, kin.root(), &mut js);
+                out.push((js_id, robot_ns, js));
+                kin.transforms(&s, &mut ts);
+                let mut tf = Vec::with_capacity(2048);
+                foxglove::tf_message_cdr(&ts, robot_ns, &mut tf);
+                out.push((tf_id, robot_ns, tf));
+            }
+            Ok(())
+        })?;
+        for (id, t, data) in out {
+            clients.retain_mut(|c| match c.subs.get(&id) {
+                Some(&sub) => send(c, Message::Binary(frame(sub, t, &data))),
+                None => true,
+            });
+            latest.insert(id, (t, data));
+        }
+        clients.retain_mut(|c| match c.ws.flush() {
+            Ok(()) => true,
+            Err(tungstenite::Error::Io(e)) if e.kind() == ErrorKind::WouldBlock => true,
+            Err(_) => false,
+        });
+        sleep_ns(POLL_NS);
+    }
+    for mut c in clients {
+        if c.dropped > 0 {
+            eprintln!(
+                "[view] a client too slow for the group lost {} messages",
+                c.dropped
+            );
+        }
+        let _ = c.ws.close(None);
+        let _ = c.ws.flush();
+    }
+    Ok(())
+}
