@@ -606,6 +606,10 @@ impl Supervisor {
         let run_t0 = monotonic_ns();
         let mut next_progress = run_t0 + PROGRESS_EVERY_NS;
         loop {
+            // The round's time is taken before the beats are drained, so a pause of the
+            // supervisor itself (SIGSTOP, a preempted core) between draining and judging
+            // cannot make a member that beat meanwhile look silent.
+            let round_ns = monotonic_ns();
             self.drain_health(&mut health, &mut stats);
             monitor.poll(&mut monitor_bus);
             if let Some(hook) = &self.opts.progress {
@@ -629,7 +633,7 @@ impl Supervisor {
                     break;
                 }
             }
-            let mut end = self.watch_stalls();
+            let mut end = self.watch_stalls(round_ns);
             self.restart_due()?;
             for i in 0..self.members.len() {
                 let Some(child) = self.members[i].child.as_mut() else {
@@ -712,9 +716,10 @@ impl Supervisor {
     }
 
     /// The watchdog's round: marks members whose heartbeat is overdue as stalled and applies
-    /// the policies. Returns whether the group must stop (`on_stall = "stop"`).
-    fn watch_stalls(&mut self) -> bool {
-        let now = monotonic_ns();
+    /// the policies. `now` is the round's time, taken before its heartbeats were drained
+    /// (a beat drained after it counts as silence 0). Returns whether the group must stop
+    /// (`on_stall = "stop"`).
+    fn watch_stalls(&mut self, now: u64) -> bool {
         let mut stop = false;
         for i in 0..self.members.len() {
             let spec = &self.launch.members[self.members[i].idx];
