@@ -200,11 +200,12 @@ impl GroupContext {
 
     fn service<T: Payload>(
         &self,
+        topic: &str,
     ) -> Result<
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
         IpcError,
     > {
-        let name = self.service_name::<T>();
+        let name = service_name(&self.group, topic);
         let sname = ServiceName::new(&name).map_err(|e| IpcError::InvalidName {
             name: name.clone(),
             reason: format!("{e:?}"),
@@ -229,7 +230,13 @@ impl GroupContext {
 
     /// A publisher of `T` on `cb/<group>/<T::TOPIC>`.
     pub fn publisher<T: Payload>(&self) -> Result<Publisher<T>, IpcError> {
-        let service = self.service::<T>()?;
+        self.publisher_on::<T>(T::TOPIC)
+    }
+
+    /// A publisher of `T` on `cb/<group>/<topic>`, a topic other than `T`'s own (a bridge
+    /// that lands a remote topic beside the local one, `cb-zenoh`'s `--import A:B`).
+    pub fn publisher_on<T: Payload>(&self, topic: &str) -> Result<Publisher<T>, IpcError> {
+        let service = self.service::<T>(topic)?;
         let inner = service
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::DiscardData)
@@ -237,7 +244,7 @@ impl GroupContext {
             .create()
             .map_err(|e| IpcError::Port {
                 kind: "publisher",
-                service: self.service_name::<T>(),
+                service: service_name(&self.group, topic),
                 detail: format!("{e:?}"),
             })?;
         Ok(Publisher {
@@ -251,14 +258,23 @@ impl GroupContext {
     /// control loop that only wants the newest sample uses a small buffer; a logger the
     /// largest.
     pub fn subscriber<T: Payload>(&self, buffer: usize) -> Result<Subscriber<T>, IpcError> {
-        let service = self.service::<T>()?;
+        self.subscriber_on::<T>(T::TOPIC, buffer)
+    }
+
+    /// A subscriber of `T` on `cb/<group>/<topic>` (see [`GroupContext::publisher_on`]).
+    pub fn subscriber_on<T: Payload>(
+        &self,
+        topic: &str,
+        buffer: usize,
+    ) -> Result<Subscriber<T>, IpcError> {
+        let service = self.service::<T>(topic)?;
         let inner = service
             .subscriber_builder()
             .buffer_size(buffer.clamp(1, T::BUFFER))
             .create()
             .map_err(|e| IpcError::Port {
                 kind: "subscriber",
-                service: self.service_name::<T>(),
+                service: service_name(&self.group, topic),
                 detail: format!("{e:?}"),
             })?;
         Ok(Subscriber {

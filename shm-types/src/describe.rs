@@ -303,3 +303,60 @@ pub fn from_bytes<T: Payload>(bytes: &[u8]) -> Option<T> {
     // any bit pattern is a valid value; the read is unaligned-safe.
     Some(unsafe { core::ptr::read_unaligned(bytes.as_ptr().cast::<T>()) })
 }
+
+/// A 64-bit fingerprint of `T`'s layout: FNV-1a over its type name, its size and, for every
+/// field of the header and of [`Describe::FIELDS`], the name, scalar type, shape and offset.
+/// Two builds that agree on it agree on every byte of the payload, so a bridge between hosts
+/// (`cb-zenoh`) checks it at the far end as well as the versioned type name.
+pub fn layout_fingerprint<T: Describe>() -> u64 {
+    const FNV_OFFSET: u64 = 0xcbf2_9ce4_8422_2325;
+    const FNV_PRIME: u64 = 0x0100_0000_01b3;
+    fn eat(h: &mut u64, bytes: &[u8]) {
+        for b in bytes {
+            *h ^= u64::from(*b);
+            *h = h.wrapping_mul(FNV_PRIME);
+        }
+        // A separator, so ("ab","c") and ("a","bc") differ.
+        *h ^= 0xff;
+        *h = h.wrapping_mul(FNV_PRIME);
+    }
+    let mut h = FNV_OFFSET;
+    eat(&mut h, T::TYPE_NAME.as_bytes());
+    eat(&mut h, &(core::mem::size_of::<T>() as u64).to_le_bytes());
+    for f in HEADER_FIELDS.iter().chain(T::FIELDS) {
+        eat(&mut h, f.name.as_bytes());
+        let tag: u8 = match f.scalar {
+            Scalar::F64 => 1,
+            Scalar::U64 => 2,
+            Scalar::U32 => 3,
+            Scalar::Name => 4,
+        };
+        eat(&mut h, &[tag]);
+        for d in f.shape {
+            eat(&mut h, &(*d as u64).to_le_bytes());
+        }
+        eat(&mut h, &(f.offset as u64).to_le_bytes());
+    }
+    h
+}
+
+#[cfg(test)]
+mod fingerprint_tests {
+    use super::*;
+
+    #[test]
+    fn every_payload_has_its_own_fingerprint_and_it_is_stable_within_a_build() {
+        let mut seen = std::collections::HashSet::new();
+        macro_rules! each {
+            ($($t:ty),*) => {
+                $(
+                    let f = layout_fingerprint::<$t>();
+                    assert_eq!(f, layout_fingerprint::<$t>());
+                    assert!(seen.insert(f), "{} shares a fingerprint", <$t as Payload>::TYPE_NAME);
+                )*
+            };
+        }
+        crate::for_each_payload!(each);
+        assert_eq!(seen.len(), 11);
+    }
+}

@@ -1,0 +1,380 @@
+//! Two groups on one machine over a Zenoh TCP link on 127.0.0.1, as a robot's computer and a
+//! workstation: the robot's group runs the sim and the servo, the workstation's the learner,
+//! and `cb-zenoh` carries the soft topics between them (docs/SCALING.md).
+
+use cb_integration_tests::*;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// The tests of this file one at a time: each runs two groups, and the realtime figures are
+/// read without a second pair beside them.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
+
+/// A free TCP port on loopback (bound, read, released).
+fn free_tcp_port() -> u16 {
+    let l = std::net::TcpListener::bind("127.0.0.1:0").expect("bind");
+    l.local_addr().expect("addr").port()
+}
+
+/// `cb launch FILE` for `group`, in the background, with its own state folder and run folder.
+fn launch(file: &Path, group: &str, dir: &Path, extra: &[&str]) -> Child {
+    let mut args = vec![
+        "launch",
+        file.to_str().unwrap(),
+        "--group",
+        group,
+        "--out",
+        dir.to_str().unwrap(),
+        "--quiet",
+    ];
+    args.extend_from_slice(extra);
+    let mut c: Command = cb(&args);
+    c.env("CB_STATE_DIR", dir.join("state"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    c.spawn().expect("spawn cb launch")
+}
+
+/// Waits for `child` (at most `limit`), returning its success and stderr.
+fn finish(child: Child, limit: Duration, what: &str) -> (bool, String) {
+    let pid = child.id() as i32;
+    let t0 = Instant::now();
+    let waiter = std::thread::spawn(move || child.wait_with_output());
+    while !waiter.is_finished() {
+        if t0.elapsed() > limit {
+            // SAFETY: plain kill of our own child.
+            unsafe { libc::kill(pid, libc::SIGTERM) };
+            let o = waiter.join().unwrap().unwrap();
+            panic!(
+                "{what} did not end within {limit:?}: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let o = waiter.join().unwrap().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).into_owned();
+    eprintln!("--- {what} stderr\n{err}");
+    (o.status.success(), err)
+}
+
+/// The repository's split launch files, shortened (30 exploration samples, 3 trials) and on
+/// `port`, written into `dir`: (robot, workstation).
+fn split_files(dir: &Path, port: u16, mode: &str) -> (PathBuf, PathBuf) {
+    let read =
+        |f: &str| std::fs::read_to_string(repo_root().join("assets/launch").join(f)).unwrap();
+    let robot = read("stepping-robot.toml")
+        .replace("7447", &port.to_string())
+        .replace("0.0.0.0", "127.0.0.1")
+        .replace("mode = \"lockstep\"", &format!("mode = \"{mode}\""));
+    let ws = read("stepping-workstation.toml")
+        .replace("7447", &port.to_string())
+        .replace(
+            "\"--trials\", \"40\"",
+            "\"--explore\", \"30\", \"--trials\", \"3\"",
+        )
+        .replace("mode = \"lockstep\"", &format!("mode = \"{mode}\""));
+    assert!(
+        ws.contains("\"--trials\", \"3\""),
+        "the learner's arguments moved"
+    );
+    let (r, w) = (dir.join("robot.toml"), dir.join("workstation.toml"));
+    std::fs::write(&r, robot).unwrap();
+    std::fs::write(&w, ws).unwrap();
+    (r, w)
+}
+
+#[test]
+fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("zenoh-lockstep");
+    // The single group: stepping.toml shortened the same way.
+    let single_file = dir.join("single.toml");
+    let single = std::fs::read_to_string(repo_root().join("assets/launch/stepping.toml"))
+        .unwrap()
+        .replace(
+            "\"--trials\", \"40\"",
+            "\"--explore\", \"30\", \"--trials\", \"3\"",
+        );
+    std::fs::write(&single_file, single).unwrap();
+    let single_out = dir.join("single");
+    let o = run(cb(&[
+        "launch",
+        single_file.to_str().unwrap(),
+        "--group",
+        &unique_group("zsingle"),
+        "--out",
+        single_out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", dir.join("state")));
+    assert!(o.status.success(), "the single-group run failed");
+
+    let port = free_tcp_port();
+    let (robot_file, ws_file) = split_files(&dir, port, "lockstep");
+    let (robot_out, ws_out) = (dir.join("robot"), dir.join("workstation"));
+    // The workstation first, then the robot: the robot's sim waits for the far learner.
+    let ws = launch(&ws_file, &unique_group("zws"), &ws_out, &[]);
+    std::thread::sleep(Duration::from_millis(500));
+    let robot = launch(&robot_file, &unique_group("zrobot"), &robot_out, &[]);
+    let (ws_ok, ws_err) = finish(ws, Duration::from_secs(600), "the workstation group");
+    let (robot_ok, robot_err) = finish(robot, Duration::from_secs(60), "the robot group");
+    assert!(ws_ok, "the workstation group failed: {ws_err}");
+    // The robot's run ended with the workstation's (cb-zenoh --end-with-peer), cleanly.
+    assert!(robot_ok, "the robot group failed: {robot_err}");
+    assert!(
+        !robot_err.contains("no answer from the learner"),
+        "the servo gave up waiting for the far learner"
+    );
+
+    let read = |d: &Path, f: &str| {
+        std::fs::read_to_string(d.join(f))
+            .unwrap_or_else(|e| panic!("{}: {e}", d.join(f).display()))
+    };
+    let curve = read(&single_out, "learning_curve.csv");
+    assert_eq!(curve.lines().count(), 4, "3 trials: {curve}");
+    assert_eq!(
+        curve,
+        read(&ws_out, "learning_curve.csv"),
+        "the split run learned otherwise"
+    );
+    assert_eq!(
+        read(&single_out, "sections.csv"),
+        read(&ws_out, "sections.csv"),
+        "section by section (tick, ψ_roll, amplitude, reward, feature)"
+    );
+    // Every section crossed the link once, and every answer came back once.
+    let link = read_json(&robot_out.join("link-zenoh.json"));
+    let sections = read(&ws_out, "sections.csv").lines().count() as u64 - 1;
+    assert!(
+        link["sent"]["section"].as_u64().unwrap() >= sections,
+        "{link}"
+    );
+    assert!(
+        link["received"]["policy"].as_u64().unwrap() >= sections,
+        "{link}"
+    );
+    assert_eq!(link["rejected"]["policy"], 0, "{link}");
+    assert!(
+        link["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["what"] == "ended"),
+        "{link}"
+    );
+}
+
+#[test]
+fn section_to_policy_over_zenoh_is_measured_beside_the_local_path_in_one_realtime_run() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("zenoh-latency");
+    let port = free_tcp_port();
+    // The robot: sim, servo and a local learner that drives the servo; cb-zenoh sends the
+    // sections to a second, identical learner on the "workstation" and lands its answers on
+    // `policy_remote`, where they are timed beside the local learner's, section by section.
+    let learner = r#"binary = "cb-learner"
+args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "1000"]"#;
+    let robot = format!(
+        r#"group = "r"
+mode = "realtime"
+startup_timeout_s = 60.0
+
+[[member]]
+name = "learner"
+{learner}
+
+[[member]]
+name = "zenoh"
+binary = "cb-zenoh"
+args = ["--side", "robot", "--listen", "tcp/127.0.0.1:{port}", "--export", "section",
+        "--import", "policy:policy_remote", "--probe-local", "--wait-for-peer", "--wait-s", "50"]
+after = ["learner"]
+
+[[member]]
+name = "sim"
+binary = "cb-sim"
+clock_master = true
+after = ["zenoh"]
+
+[[member]]
+name = "servo"
+binary = "cb-servo"
+args = ["--params", "assets/params/stepping.toml"]
+after = ["sim"]
+"#
+    );
+    let ws = format!(
+        r#"group = "w"
+mode = "realtime"
+startup_timeout_s = 60.0
+
+[[member]]
+name = "zenoh"
+binary = "cb-zenoh"
+args = ["--side", "workstation", "--connect", "tcp/127.0.0.1:{port}", "--import", "section",
+        "--export", "sim_control,policy,learner_stats"]
+
+[[member]]
+name = "learner"
+{learner}
+after = ["zenoh"]
+"#
+    );
+    let (rf, wf) = (dir.join("robot.toml"), dir.join("ws.toml"));
+    std::fs::write(&rf, robot).unwrap();
+    std::fs::write(&wf, ws).unwrap();
+    let (robot_out, ws_out) = (dir.join("robot"), dir.join("workstation"));
+    let ws_group = unique_group("zlatws");
+    let ws = launch(&wf, &ws_group, &ws_out, &[]);
+    // 20 s by default; CB_ZENOH_LATENCY_S=120 for the figures of docs/SCALING.md.
+    let secs = std::env::var("CB_ZENOH_LATENCY_S").unwrap_or_else(|_| "20".into());
+    let robot = launch(
+        &rf,
+        &unique_group("zlatrobot"),
+        &robot_out,
+        &["--duration", &secs],
+    );
+    let limit = Duration::from_secs(100 + secs.parse::<u64>().unwrap_or(20));
+    let (robot_ok, robot_err) = finish(robot, limit, "the robot group");
+    let o = run(cb(&["stop", "--group", &ws_group]).env("CB_STATE_DIR", ws_out.join("state")));
+    assert!(o.status.success());
+    let _ = finish(ws, Duration::from_secs(30), "the workstation group");
+    assert!(robot_ok, "the robot group failed: {robot_err}");
+
+    let link = read_json(&robot_out.join("link-zenoh.json"));
+    eprintln!("link report: {link:#}");
+    let zenoh = &link["section_to_policy_link"];
+    let local = &link["section_to_policy_local"];
+    let n = |v: &serde_json::Value| v["n"].as_u64().unwrap_or(0);
+    // 20 s of stepping: about 13 sections, each answered by both learners.
+    assert!(n(zenoh) >= 5 && n(local) >= 5, "{link}");
+    let us = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
+    eprintln!(
+        "section→policy, realtime, one run: local p50 {:.0} µs p99 {:.0} µs; over Zenoh p50 {:.0} µs p99 {:.0} µs ({} / {} sections)",
+        us(local, "p50_us"),
+        us(local, "p99_us"),
+        us(zenoh, "p50_us"),
+        us(zenoh, "p99_us"),
+        n(local),
+        n(zenoh)
+    );
+    // Generous bounds only: both paths answer well inside a section (~0.6 s).
+    assert!(us(zenoh, "p50_us") < 100_000.0, "{link}");
+    assert!(us(local, "p50_us") < 100_000.0, "{link}");
+    // The histograms are in the latency report too, for `cb latency`-style tools.
+    let lat = read_json(&robot_out.join("latency-zenoh.json"));
+    assert!(lat["histograms"]["section_to_policy_zenoh"]["count"].as_u64() > Some(0));
+}
+
+#[test]
+fn a_cut_link_leaves_the_robot_stepping_on_nominal_and_the_robot_side_reports_it() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("zenoh-cut");
+    let port = free_tcp_port();
+    let (robot_file, ws_file) = split_files(&dir, port, "realtime");
+    // A long run: the cut comes first.
+    let ws_text = std::fs::read_to_string(&ws_file)
+        .unwrap()
+        .replace("\"--trials\", \"3\"", "\"--trials\", \"1000\"");
+    std::fs::write(&ws_file, ws_text).unwrap();
+    let (robot_out, ws_out) = (dir.join("robot"), dir.join("workstation"));
+    let (robot_group, ws_group) = (unique_group("zcutrobot"), unique_group("zcutws"));
+    let mut ws = launch(&ws_file, &ws_group, &ws_out, &[]);
+    let robot = launch(&robot_file, &robot_group, &robot_out, &["--duration", "60"]);
+    let ws_pids = member_pids(&ws_out.join("state"), &ws_group, 2, Duration::from_secs(60));
+    assert!(
+        wait_members_alive(
+            &robot_group,
+            &robot_out.join("state"),
+            4,
+            Duration::from_secs(60)
+        ),
+        "the robot group never came up"
+    );
+    // Some sections answered from afar first.
+    std::thread::sleep(Duration::from_secs(6));
+    // The cut: the workstation's bridge dies without a word, then the rest of its group.
+    // SAFETY: plain kills of processes this test started.
+    unsafe { libc::kill(pid_of(&ws_pids, "zenoh"), libc::SIGKILL) };
+    let cut = Instant::now();
+    unsafe { libc::kill(ws.id() as i32, libc::SIGKILL) };
+    unsafe { libc::kill(pid_of(&ws_pids, "learner"), libc::SIGKILL) };
+    let _ = ws.wait();
+    // What the dead workstation group left in shared memory: `cb stop` clears it.
+    let _ = run(cb(&["stop", "--group", &ws_group]).env("CB_STATE_DIR", ws_out.join("state")));
+    // The robot steps on: read its sections from its shared memory after the cut.
+    std::thread::sleep(Duration::from_secs(2));
+    let o = run(cb(&[
+        "topic",
+        "echo",
+        "--group",
+        &robot_group,
+        "section",
+        "--count",
+        "6",
+    ])
+    .env("CB_STATE_DIR", robot_out.join("state")));
+    assert!(
+        o.status.success(),
+        "the robot's sections stopped after the cut"
+    );
+    let sections: Vec<serde_json::Value> = String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str(l).ok())
+        .collect();
+    assert_eq!(sections.len(), 6);
+    assert!(cut.elapsed() < Duration::from_secs(30));
+    // Not fallen, and from the third section after the cut on the nominal amplitude
+    // (a_step_nominal_deg = 0 in assets/params/stepping.toml): the far policy expired.
+    for s in &sections {
+        assert_eq!(s["fallen"], 0, "the robot fell after the cut: {s}");
+    }
+    for s in &sections[2..] {
+        assert_eq!(s["u"].as_f64(), Some(0.0), "not on nominal: {s}");
+    }
+    // The robot's group is still running, and says the link went.
+    let o = run(cb(&["status", "--group", &robot_group, "--json"])
+        .env("CB_STATE_DIR", robot_out.join("state")));
+    let st: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_default();
+    let alive = st[0]["members"]
+        .as_array()
+        .map_or(0, |m| m.iter().filter(|m| m["alive"] == true).count());
+    assert_eq!(alive, 4, "{st}");
+    let o =
+        run(cb(&["stop", "--group", &robot_group]).env("CB_STATE_DIR", robot_out.join("state")));
+    assert!(o.status.success());
+    let (robot_ok, robot_err) = finish(robot, Duration::from_secs(30), "the robot group");
+    assert!(robot_ok, "{robot_err}");
+    assert!(
+        robot_err.contains("peer `workstation` lost"),
+        "the robot side did not report the cut: {robot_err}"
+    );
+    let link = read_json(&robot_out.join("link-zenoh.json"));
+    assert!(
+        link["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["what"] == "lost" && e["peer"] == "workstation"),
+        "{link}"
+    );
+    assert!(link["received"]["policy"].as_u64().unwrap() > 0, "{link}");
+}
+
+#[test]
+fn a_hard_topic_is_refused_with_the_reason_and_the_group_does_not_start() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let o = run(Command::new(bin("cb-zenoh"))
+        .args(["--export", "sensor", "--listen", "tcp/127.0.0.1:0"])
+        .env("CB_GROUP", unique_group("zhard")));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("`sensor` is a hard-loop topic") && err.contains("stays on one host"),
+        "{err}"
+    );
+    assert!(!err.contains("panicked"), "{err}");
+}
