@@ -291,6 +291,8 @@ impl Bridge {
                 .declare_publisher(key)
                 .allowed_destination(Locality::Remote)
                 .congestion_control(zenoh::qos::CongestionControl::Block)
+                // Not batched: a section or an answer goes out at once (a few a second).
+                .express(true)
                 .wait()
                 .map_err(z)?;
             outbound.push(Outbound {
