@@ -577,12 +577,29 @@ fn logged_lockstep_run(
             &member_pids(&state_dir, &group, 3, Duration::from_secs(20)),
             "logger",
         );
-        std::thread::sleep(Duration::from_secs(1));
+        // Once the whole group is up (the run is under way), not after a fixed delay: a fast
+        // machine runs the 20 s of robot time in about 2 s.
+        assert!(
+            wait_members_alive(&group, &state_dir, 3, Duration::from_secs(20)),
+            "the group never came up"
+        );
         // SAFETY: plain kill(2) on a member of our own group.
-        assert_eq!(unsafe { libc::kill(logger, libc::SIGSTOP) }, 0);
+        if unsafe { libc::kill(logger, libc::SIGSTOP) } != 0 {
+            let o = sup.wait_with_output().unwrap();
+            panic!(
+                "the logger (pid {logger}) was gone before it could be stopped: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
         std::thread::sleep(stopped);
         // SAFETY: as above.
-        assert_eq!(unsafe { libc::kill(logger, libc::SIGCONT) }, 0);
+        if unsafe { libc::kill(logger, libc::SIGCONT) } != 0 {
+            let o = sup.wait_with_output().unwrap();
+            panic!(
+                "the logger (pid {logger}) was gone before it could be resumed: {}",
+                String::from_utf8_lossy(&o.stderr)
+            );
+        }
     }
     let o = sup.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
@@ -652,9 +669,11 @@ fn a_lockstep_run_waits_for_a_stopped_logger_and_the_log_loses_nothing() {
 
 #[test]
 fn a_logger_silent_past_the_stall_limit_is_given_up_and_the_run_goes_on() {
-    // A stall limit of 1 s (the default is 5 s); stopped for 3 s.
+    // A stall limit of 1 s (the default is 5 s); stopped for 3 s. Once the sim gives the
+    // logger up it runs at full speed, so the run is long enough in robot time (90 s) to
+    // outlast the stop on a fast machine (20 s of robot time take about 2 s there).
     let LoggedRun { stderr, info, .. } =
-        logged_lockstep_run("loggone", 20.0, Some(Duration::from_secs(3)), Some(1_000));
+        logged_lockstep_run("loggone", 90.0, Some(Duration::from_secs(3)), Some(1_000));
     assert!(
         stderr.contains("no longer waited for"),
         "the sim did not give the logger up"
