@@ -37,9 +37,10 @@ fn the_servo_of_a_realtime_run_replays_identically_and_other_gains_are_caught() 
     assert!(ok, "{v}");
     assert_eq!(v["mismatches"], 0, "{v}");
     assert!(v["first_mismatch_tick"].is_null(), "{v}");
-    // Every period of 5 s at 1 kHz is a step (a few may be lost to start-up and overruns).
+    // Most periods of 5 s at 1 kHz are a step. Start-up and overruns take some: on a loaded
+    // 2-core machine (CI, beside another test's group) about 1 in 5, so the bound is generous.
     let ticks = v["ticks"].as_u64().unwrap();
-    assert!(ticks > 4000, "{v}");
+    assert!(ticks > 2500, "{v}");
     assert_eq!(v["mode"], "realtime");
     // Stiffer knees: the first command after the ramp starts moving them differs.
     let params = dir.join("stiff.toml");
