@@ -689,6 +689,30 @@ fn the_console_shows_a_header_and_a_progress_line_every_10_s_and_sections_only_w
     assert!(lines[0].contains("s left"), "{}", lines[0]);
 }
 
+/// Runs experiment `exp` (a closure over its run folder and extra arguments) whole into
+/// `dir/whole`, and as two shards of one run each merged into `dir/merged`: (whole, merged).
+fn whole_and_merged(
+    dir: &std::path::Path,
+    exp: impl Fn(&std::path::Path, &[&str]),
+) -> (std::path::PathBuf, std::path::PathBuf) {
+    let whole = dir.join("whole");
+    exp(&whole, &[]);
+    let (a, b) = (dir.join("a"), dir.join("b"));
+    exp(&a, &["--runs-from", "0", "--runs-to", "1"]);
+    exp(&b, &["--runs-from", "1", "--runs-to", "2"]);
+    let merged = dir.join("merged");
+    let o = run(cb(&[
+        "experiment",
+        "merge",
+        a.to_str().unwrap(),
+        b.to_str().unwrap(),
+        "--out",
+        merged.to_str().unwrap(),
+    ]));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (whole, merged)
+}
+
 #[test]
 fn two_shards_of_one_run_merge_into_what_one_experiment_of_two_runs_writes() {
     let dir = temp_dir("shards");
@@ -715,21 +739,9 @@ fn two_shards_of_one_run_merge_into_what_one_experiment_of_two_runs_writes() {
         let o = run(cb(&args));
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
-    let whole = dir.join("whole");
-    exp(&whole, &[]);
-    let (a, b) = (dir.join("a"), dir.join("b"));
-    exp(&a, &["--runs-from", "0", "--runs-to", "1"]);
-    exp(&b, &["--runs-from", "1", "--runs-to", "2"]);
-    let merged = dir.join("merged");
-    let o = run(cb(&[
-        "experiment",
-        "merge",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
-        merged.to_str().unwrap(),
-    ]));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (whole, merged) = whole_and_merged(&dir, exp);
+    // The first shard, for the refusals below.
+    let a = dir.join("a");
     assert_same_experiment(&whole, &merged);
     let want = experiment_files(&whole);
     assert!(want.iter().any(|p| p.ends_with("learning_curves.png")));
@@ -801,21 +813,7 @@ fn disturbed_walking_runs_kdr_random_and_the_constant_through_the_same_pushes_an
         let o = run(cb(&args));
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
-    let whole = dir.join("whole");
-    exp(&whole, &[]);
-    let (a, b) = (dir.join("a"), dir.join("b"));
-    exp(&a, &["--runs-from", "0", "--runs-to", "1"]);
-    exp(&b, &["--runs-from", "1", "--runs-to", "2"]);
-    let merged = dir.join("merged");
-    let o = run(cb(&[
-        "experiment",
-        "merge",
-        a.to_str().unwrap(),
-        b.to_str().unwrap(),
-        "--out",
-        merged.to_str().unwrap(),
-    ]));
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (whole, merged) = whole_and_merged(&dir, exp);
     // The constant baseline and the sweep merge as the learners do.
     assert_same_experiment(&whole, &merged);
     // Three arms of two runs each, the constant at 16°.

@@ -67,11 +67,12 @@ pub fn known_topics() -> Vec<&'static str> {
     v
 }
 
-fn type_of(topic: &str) -> Option<&'static str> {
+/// The payload carried on `topic`: its topic name (static) and versioned type name.
+fn payload_of(topic: &str) -> Option<(&'static str, &'static str)> {
     macro_rules! each {
         ($($t:ty),*) => {
             $(if topic == <$t as Payload>::TOPIC {
-                return Some(<$t as Payload>::TYPE_NAME);
+                return Some((<$t as Payload>::TOPIC, <$t as Payload>::TYPE_NAME));
             })*
         };
     }
@@ -84,8 +85,8 @@ fn route(spec: &str, rename: bool, allow_hard: bool) -> Result<Route, TopicError
         Some((w, l)) => (w.trim(), Some(l.trim())),
         None => (spec.trim(), None),
     };
-    let type_name = type_of(wire).ok_or_else(|| TopicError::Unknown(wire.to_string()))?;
-    let wire = cb_shm_types::describe::topic_of(type_name).unwrap_or("");
+    let (wire, type_name) =
+        payload_of(wire).ok_or_else(|| TopicError::Unknown(wire.to_string()))?;
     if GROUP_TOPICS.contains(&wire) {
         return Err(TopicError::Internal(wire.into()));
     }
