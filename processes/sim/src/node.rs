@@ -103,6 +103,8 @@ pub struct SimNode {
     last_seen_cmd_tick: u64,
     late: u64,
     waits: u64,
+    /// Realtime periods stepped (fewer than the ticks when periods were overrun and skipped).
+    steps: u64,
     out_of_order: u64,
 }
 
@@ -124,6 +126,7 @@ impl SimNode {
             last_seen_cmd_tick: 0,
             late: 0,
             waits: 0,
+            steps: 0,
             out_of_order: 0,
         }
     }
@@ -263,6 +266,7 @@ impl SimNode {
         self.ticks += 1 + cx.skipped;
         self.sent_ns = bus.publish(self.act.flagged(self.state), self.ticks)?;
         self.waits += u64::from(self.act.have_cmd);
+        self.steps += 1;
         self.awaiting = true;
         Ok(if self.ticks >= self.total_ticks {
             Activity::Done
@@ -334,8 +338,14 @@ impl Node for SimNode {
     fn counters(&self, bus: &dyn Bus) -> Vec<(&'static str, u64)> {
         vec![
             ("ticks", self.ticks),
-            ("late_commands", self.late),
+            // Read at the end of the run: a last wait still open (the run ended before its
+            // answer came) is late too, so timed + late covers every wait.
+            (
+                "late_commands",
+                self.late + u64::from(self.awaiting && self.act.have_cmd),
+            ),
             ("command_waits", self.waits),
+            ("realtime_steps", self.steps),
             ("out_of_order_commands", self.out_of_order),
             ("missed_commands", bus.missed::<JointCommand>()),
         ]
@@ -379,6 +389,7 @@ impl Node for SimNode {
             last_seen_cmd_tick: self.last_seen_cmd_tick,
             late: self.late,
             waits: self.waits,
+            steps: self.steps,
             out_of_order: self.out_of_order,
         }))
     }

@@ -349,6 +349,7 @@ pub fn figures(series: &[Series], counters: &Value, o: &LatencyOptions) -> Value
         "sim_overruns": counters["sim"]["overruns"],
         "late_commands": counters["sim"]["late_commands"],
         "command_waits": counters["sim"]["command_waits"],
+        "sim_steps": counters["sim"]["realtime_steps"],
         "sensor_timeouts": counters["servo"]["sensor_timeouts"],
         "lost_sensor": counters["servo"]["missed_sensor"],
         "lost_commands": counters["sim"]["missed_commands"],
