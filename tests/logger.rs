@@ -584,19 +584,17 @@ fn logged_lockstep_run(
             "the group never came up"
         );
         // SAFETY: plain kill(2) on a member of our own group.
-        if unsafe { libc::kill(logger, libc::SIGSTOP) } != 0 {
+        let signal = |sig| unsafe { libc::kill(logger, sig) } == 0;
+        let failed = if !signal(libc::SIGSTOP) {
+            Some("stopped")
+        } else {
+            std::thread::sleep(stopped);
+            (!signal(libc::SIGCONT)).then_some("resumed")
+        };
+        if let Some(what) = failed {
             let o = sup.wait_with_output().unwrap();
             panic!(
-                "the logger (pid {logger}) was gone before it could be stopped: {}",
-                String::from_utf8_lossy(&o.stderr)
-            );
-        }
-        std::thread::sleep(stopped);
-        // SAFETY: as above.
-        if unsafe { libc::kill(logger, libc::SIGCONT) } != 0 {
-            let o = sup.wait_with_output().unwrap();
-            panic!(
-                "the logger (pid {logger}) was gone before it could be resumed: {}",
+                "the logger (pid {logger}) was gone before it could be {what}: {}",
                 String::from_utf8_lossy(&o.stderr)
             );
         }
