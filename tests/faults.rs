@@ -37,8 +37,11 @@ fn every_fault_is_seen_and_leaves_no_orphan_no_shared_memory_and_no_fall() {
         };
         check(r["orphans"] == 0, "members left running");
         check(r["shm_left"] == 0, "shared memory left");
+        // A fall while the fault was in effect (until the member was back, and 1 s more).
+        // Falls after it are the run's own: the learner's exploration trials may end in
+        // falls, and a run that learns on differs from the undisturbed one in which.
         check(
-            r["falls"].as_u64().unwrap_or(0) <= r["baseline_falls"].as_u64().unwrap_or(0),
+            r["fault_falls"].as_u64().unwrap_or(0) == 0,
             "a fall the fault caused",
         );
         if r["mode"] == "lockstep" {

@@ -47,6 +47,49 @@ fn stepping_as_separate_processes_steps_without_falling_and_is_deterministic() {
 }
 
 #[test]
+fn a_fall_is_counted_once_and_put_in_the_summarys_timeline() {
+    // A roll amplitude four times the nominal one throws the robot over within a few
+    // seconds; with no learner nobody resets it, so it falls once and lies there.
+    let dir = temp_dir("fallgroup");
+    let params = dir.join("params.toml");
+    std::fs::write(
+        &params,
+        "task = \"stepping\"\na_hip_roll_deg = 20.0\na_ankle_roll_deg = 20.0\n",
+    )
+    .unwrap();
+    let nominal = std::fs::read_to_string(repo_root().join("assets/launch/stepping-nominal.toml"))
+        .unwrap()
+        .replace("assets/params/stepping.toml", params.to_str().unwrap());
+    let file = dir.join("group.toml");
+    std::fs::write(&file, nominal).unwrap();
+    let s = launch(file.to_str().unwrap(), "fall", "8");
+    assert_eq!(s["falls"], 1, "{s}");
+    let fell: Vec<&serde_json::Value> = s["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["member"] == "robot" && e["what"] == "fell")
+        .collect();
+    assert_eq!(fell.len(), 1, "{s}");
+    // The fall is stamped after the group was up, at a tick within the run.
+    let up = s["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|e| e["what"] == "up")
+        .and_then(|e| e["stamp_ns"].as_u64())
+        .unwrap();
+    assert!(fell[0]["stamp_ns"].as_u64().unwrap() >= up, "{s}");
+    let detail = fell[0]["detail"].as_str().unwrap();
+    let tick: u64 = detail
+        .split_whitespace()
+        .nth(4)
+        .and_then(|t| t.parse().ok())
+        .unwrap_or_else(|| panic!("no tick in {detail:?}"));
+    assert!(tick > 0 && tick <= 8000, "{detail}");
+}
+
+#[test]
 fn walking_as_separate_processes_walks_forward() {
     let s = launch("assets/launch/walking.toml", "walk", "20");
     assert_eq!(s["falls"], 0);

@@ -21,6 +21,7 @@ pub struct RunMonitor {
     first: Option<SensorState>,
     last: Option<SensorState>,
     falls: u64,
+    fall_ticks: Vec<u64>,
     was_fallen: bool,
     sections: u64,
     psi_roll: Vec<f64>,
@@ -52,6 +53,7 @@ impl RunMonitor {
             first: None,
             last: None,
             falls: 0,
+            fall_ticks: Vec::new(),
             was_fallen: false,
             sections: 0,
             psi_roll: Vec::new(),
@@ -71,6 +73,12 @@ impl RunMonitor {
             falls: self.falls,
             sections: self.sections,
         }
+    }
+
+    /// The tick (1 ms of robot time each, counted across resets) of every fall so far, in
+    /// order: the supervisor turns each new one into a `fell` event.
+    pub fn fall_ticks(&self) -> &[u64] {
+        &self.fall_ticks
     }
 
     fn close_trial(&mut self) {
@@ -99,6 +107,7 @@ impl RunMonitor {
             let fallen = s.flags & sensor_flags::FALLEN != 0;
             if fallen && !self.was_fallen {
                 self.falls += 1;
+                self.fall_ticks.push(s.header.tick);
                 // The trial lines say which trials fell; the moment only with --verbose.
                 if self.print_sections {
                     eprintln!("[cb] fall at t = {:.3} s", s.time_s);

@@ -136,7 +136,8 @@ pub struct Event {
     pub stamp_ns: u64,
     /// Member.
     pub member: String,
-    /// What happened ("started", "died", "restarted", "exited").
+    /// What happened ("started", "died", "restarted", "exited", "stalled", "recovered"; for
+    /// the member `robot`, "fell").
     pub what: String,
     /// Details (exit status).
     pub detail: String,
@@ -272,6 +273,8 @@ pub struct Supervisor {
     duration_s: Option<f64>,
     members: Vec<Member>,
     events: Vec<Event>,
+    /// Falls of the run monitor already turned into `fell` events.
+    falls_reported: usize,
     start_ns: u64,
     /// Why the run failed without an error of the supervisor's own (a stall with
     /// `on_stall = "stop"`).
@@ -317,6 +320,7 @@ impl Supervisor {
             duration_s,
             members,
             events: Vec::new(),
+            falls_reported: 0,
             start_ns: monotonic_ns(),
             failure: None,
         })
@@ -325,6 +329,25 @@ impl Supervisor {
     /// The group name in force.
     pub fn group(&self) -> &str {
         &self.group
+    }
+
+    /// A `fell` event (member `robot`) for each fall the monitor saw since the last call, so
+    /// the summary's timeline says when the robot fell beside what happened to the members.
+    fn record_falls(&mut self, monitor: &RunMonitor) {
+        let ticks = monitor.fall_ticks();
+        while self.falls_reported < ticks.len() {
+            let tick = ticks[self.falls_reported];
+            self.falls_reported += 1;
+            let n = self.falls_reported;
+            self.event(
+                "robot",
+                "fell",
+                format!(
+                    "fall {n} at tick {tick} ({:.3} s of robot time)",
+                    tick as f64 * 1e-3
+                ),
+            );
+        }
     }
 
     fn event(&mut self, member: &str, what: &str, detail: String) {
@@ -337,7 +360,7 @@ impl Supervisor {
         // One line per life-cycle event: the user sees deaths as they happen. On stderr, so a
         // tool whose stdout is JSON (`cb bench sim --json`) can run groups. A member's start
         // only with --verbose: the launch header names the members, `cb status` their pids.
-        if e.what != "started" || self.opts.print_sections {
+        if (e.what != "started" && e.what != "fell") || self.opts.print_sections {
             eprintln!("[cb] {} {}: {} {}", self.group, e.member, e.what, e.detail);
         }
         self.events.push(e);
@@ -612,6 +635,7 @@ impl Supervisor {
             let round_ns = monotonic_ns();
             self.drain_health(&mut health, &mut stats);
             monitor.poll(&mut monitor_bus);
+            self.record_falls(&monitor);
             if let Some(hook) = &self.opts.progress {
                 let now = monotonic_ns();
                 if now >= next_progress {
@@ -712,6 +736,7 @@ impl Supervisor {
         sleep_ns(20_000_000);
         self.drain_health(&mut health, &mut stats);
         monitor.poll(&mut monitor_bus);
+        self.record_falls(&monitor);
         Ok(monitor.to_json(&monitor_bus))
     }
 

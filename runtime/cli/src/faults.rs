@@ -26,6 +26,10 @@ pub const WARMUP_S: f64 = 1.5;
 pub const STOP_S: f64 = 2.0;
 /// How long the group is watched after the fault (after the SIGCONT), s (chosen here).
 pub const OBSERVE_S: f64 = 2.0;
+/// How long after the member is back a fall still counts as the fault's, s of wall time
+/// (chosen here: the gait a fault threw off falls within a step or two of its return; 1 s is
+/// 1 s of robot time in realtime and 5–15 s in lockstep).
+pub const FALL_GRACE_S: f64 = 1.0;
 
 /// One fault.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -165,6 +169,11 @@ pub struct Row {
     pub status: String,
     /// Falls in the run, from the supervisor's monitor.
     pub falls: Option<u64>,
+    /// Falls the fault caused: those from the fault until the member was back (restarted,
+    /// heartbeat back, or its SIGCONT), or to the run's end where it did not come back, and
+    /// [`FALL_GRACE_S`] more; from the summary's `fell` events. The other falls are the run's
+    /// own: a learner's exploration trials end in falls by design.
+    pub fault_falls: Option<u64>,
     /// Falls in the undisturbed run of the same setup and mode.
     pub baseline_falls: Option<u64>,
     /// Whether the logger's file ended properly.
@@ -369,6 +378,27 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
         Some(Fault::Stop) => after(&["recovered"], resume_ns),
         _ => after(&["restarted"], fault_ns),
     };
+    let fault_falls = case.fault.map(|f| {
+        let back_ns = match f {
+            Fault::Stop => events
+                .iter()
+                .filter(|e| case.target.is_some_and(|t| e["member"] == t))
+                .filter(|e| e["what"] == "recovered")
+                .filter_map(|e| e["stamp_ns"].as_u64())
+                .find(|s| *s >= resume_ns)
+                .unwrap_or(resume_ns),
+            Fault::Kill | Fault::Term => {
+                recovery_ms.map_or(u64::MAX, |ms| fault_ns + (ms * 1e6) as u64)
+            }
+        };
+        let until = back_ns.saturating_add((FALL_GRACE_S * 1e9) as u64);
+        events
+            .iter()
+            .filter(|e| e["member"] == "robot" && e["what"] == "fell")
+            .filter_map(|e| e["stamp_ns"].as_u64())
+            .filter(|s| (fault_ns..=until).contains(s))
+            .count() as u64
+    });
     let ended = events
         .iter()
         .find(|e| e["member"] == "group" && e["what"] == "stopping")
@@ -425,6 +455,7 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
             .and_then(|s| s["status"].as_str().map(String::from))
             .unwrap_or_else(|| "-".into()),
         falls: summary.as_ref().and_then(|s| s["falls"].as_u64()),
+        fault_falls: summary.as_ref().and(fault_falls),
         baseline_falls: None,
         log_finished,
         log_messages,
@@ -446,11 +477,11 @@ fn ms(v: Option<f64>) -> String {
 /// The rows as a Markdown table.
 pub fn markdown(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| setup | mode | target | fault | detected, ms | back, ms | run ended by | status | falls (undisturbed) | log finished | log messages | log lost | orphans | /dev/shm after stop |\n|---|---|---|---|---:|---:|---|---|---|---|---:|---:|---:|---:|\n",
+        "| setup | mode | target | fault | detected, ms | back, ms | run ended by | status | falls: the fault's, all (undisturbed) | log finished | log messages | log lost | orphans | /dev/shm after stop |\n|---|---|---|---|---:|---:|---|---|---|---|---:|---:|---:|---:|\n",
     );
     for r in rows {
         s.push_str(&format!(
-            "| {:?} | {} | {} | {} | {} | {} | {} | {} | {} ({}) | {} | {} | {} | {} | {} |\n",
+            "| {:?} | {} | {} | {} | {} | {} | {} | {} | {}, {} ({}) | {} | {} | {} | {} | {} |\n",
             r.setup,
             r.mode,
             r.target,
@@ -459,6 +490,7 @@ pub fn markdown(rows: &[Row]) -> String {
             ms(r.recovery_ms),
             r.ended,
             r.status,
+            opt(&r.fault_falls),
             opt(&r.falls),
             opt(&r.baseline_falls),
             r.log_finished
@@ -519,7 +551,7 @@ pub fn run(args: FaultArgs) -> Result<()> {
         let done = i + 1;
         let per = (monotonic_ns() - t0) as f64 * 1e-9 / done as f64;
         eprintln!(
-            "[faults] {done}/{} {:?} {} {} {}: detected {} ms, back {} ms, {}, falls {}, orphans {}, shm {} ({:.0} s left)",
+            "[faults] {done}/{} {:?} {} {} {}: detected {} ms, back {} ms, {}, falls {} (the fault's {}), orphans {}, shm {} ({:.0} s left)",
             cases.len(),
             r.setup,
             r.mode,
@@ -529,6 +561,7 @@ pub fn run(args: FaultArgs) -> Result<()> {
             ms(r.recovery_ms),
             r.ended,
             opt(&r.falls),
+            opt(&r.fault_falls),
             r.orphans,
             r.shm_left,
             per * (cases.len() - done) as f64
@@ -572,6 +605,7 @@ struct CsvRow {
     ended: String,
     status: String,
     falls: Option<u64>,
+    fault_falls: Option<u64>,
     baseline_falls: Option<u64>,
     log_finished: Option<bool>,
     log_messages: Option<u64>,
@@ -593,6 +627,7 @@ impl From<&Row> for CsvRow {
             ended: r.ended.clone(),
             status: r.status.clone(),
             falls: r.falls,
+            fault_falls: r.fault_falls,
             baseline_falls: r.baseline_falls,
             log_finished: r.log_finished,
             log_messages: r.log_messages,
