@@ -172,7 +172,7 @@ pub struct Row {
     /// Falls the fault caused: those from the fault until the member was back (restarted,
     /// heartbeat back, or its SIGCONT), or to the run's end where it did not come back, and
     /// [`FALL_GRACE_S`] more; from the summary's `fell` events. The other falls are the run's
-    /// own: a learner's exploration trials end in falls by design.
+    /// own: a learner's exploration trials may end in falls.
     pub fault_falls: Option<u64>,
     /// Falls in the undisturbed run of the same setup and mode.
     pub baseline_falls: Option<u64>,
