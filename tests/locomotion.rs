@@ -180,7 +180,9 @@ optional = true
             if nominal.is_none() && o.policy_active == 0 {
                 nominal = Some(o.a_step);
             }
-            if let Some(k) = kill_tick {
+            // Samples from before the kill may still be queued (published between this
+            // drain and the policy answer): they are not "after".
+            if let Some(k) = kill_tick.filter(|k| o.header.tick >= *k) {
                 after.push((o.header.tick - k, o.a_step, o.policy_active));
             }
         }
@@ -706,8 +708,10 @@ fn the_console_shows_a_header_and_a_progress_line_every_10_s_and_sections_only_w
         "assets/launch/stepping-nominal.toml",
         "--mode",
         "realtime",
+        // 13 s: the line comes 10 s after the group is up, and the sim's robot time starts
+        // before that (a slow start-up of the servo eats into the run's end).
         "--duration",
-        "11",
+        "13",
         "--group",
         &group,
     ]));
@@ -725,9 +729,9 @@ fn the_console_shows_a_header_and_a_progress_line_every_10_s_and_sections_only_w
     );
     let lines: Vec<&str> = stderr
         .lines()
-        .filter(|l| l.starts_with("[cb] 1") && l.contains("/11 s of robot time"))
+        .filter(|l| l.starts_with("[cb] 1") && l.contains("/13 s of robot time"))
         .collect();
-    assert_eq!(lines.len(), 1, "one progress line in 11 s: {stderr}");
+    assert_eq!(lines.len(), 1, "one progress line in 13 s: {stderr}");
     assert!(lines[0].contains("x real time"), "{}", lines[0]);
     assert!(lines[0].contains("s left"), "{}", lines[0]);
 }

@@ -67,7 +67,9 @@ fn topic_list_echo_and_hz_read_a_running_realtime_group() {
     }
     assert_eq!(lines[0]["joint_pos"].as_array().unwrap().len(), 10);
 
-    // hz: the sim's 1 kHz, from the publisher's stamps (generous bounds: a loaded CI machine).
+    // hz: the sim's 1 kHz, from the publisher's stamps. Generous bounds: on a loaded 2-core
+    // machine the realtime sim skips overrun periods and publishes nothing for them (one in
+    // four was seen on a slow day), so the rate can fall well below 1 kHz without a fault.
     let o = topic(&[
         "hz",
         "--group",
@@ -81,8 +83,8 @@ fn topic_list_echo_and_hz_read_a_running_realtime_group() {
     let hz: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     let rate = hz["rate_hz"].as_f64().unwrap();
     eprintln!("cb topic hz: {hz}");
-    assert!((800.0..1200.0).contains(&rate), "{rate} Hz");
-    assert!(hz["samples"].as_u64().unwrap() > 2000, "{hz}");
+    assert!((500.0..1200.0).contains(&rate), "{rate} Hz");
+    assert!(hz["samples"].as_u64().unwrap() > 1000, "{hz}");
 
     // A topic the group does not have is a clear error naming the ones it has.
     let o = topic(&["hz", "--group", &group, "nosuch", "--duration", "1"]);
