@@ -20,7 +20,7 @@ pub struct RunMonitor {
     print_sections: bool,
     first: Option<SensorState>,
     last: Option<SensorState>,
-    falls: u64,
+    /// The tick of each fall, in order (the falls are its length).
     fall_ticks: Vec<u64>,
     was_fallen: bool,
     sections: u64,
@@ -52,7 +52,6 @@ impl RunMonitor {
             print_sections,
             first: None,
             last: None,
-            falls: 0,
             fall_ticks: Vec::new(),
             was_fallen: false,
             sections: 0,
@@ -70,7 +69,7 @@ impl RunMonitor {
         RunProgress {
             robot_s: self.last.map_or(0.0, |s| s.header.tick as f64 * 1e-3),
             trials: self.trials,
-            falls: self.falls,
+            falls: self.fall_ticks.len() as u64,
             sections: self.sections,
         }
     }
@@ -106,7 +105,6 @@ impl RunMonitor {
             }
             let fallen = s.flags & sensor_flags::FALLEN != 0;
             if fallen && !self.was_fallen {
-                self.falls += 1;
                 self.fall_ticks.push(s.header.tick);
                 // The trial lines say which trials fell; the moment only with --verbose.
                 if self.print_sections {
@@ -170,7 +168,7 @@ impl RunMonitor {
         json!({
             "sim_seconds": sim_seconds,
             "ticks": self.last.map_or(0, |s| s.header.tick),
-            "falls": self.falls,
+            "falls": self.fall_ticks.len(),
             "sections": self.sections,
             "avg_forward_speed_mps": speed,
             "forward_distance_m": self.distance_m,

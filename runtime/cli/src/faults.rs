@@ -360,38 +360,34 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
         .as_ref()
         .and_then(|s| s["events"].as_array().cloned())
         .unwrap_or_default();
-    let after = |what: &[&str], from: u64| {
+    // The target's first event of one of `what` at or after `from`, ns.
+    let stamp_after = |what: &[&str], from: u64| {
         events
             .iter()
             .filter(|e| case.target.is_some_and(|t| e["member"] == t))
             .filter(|e| what.iter().any(|w| e["what"] == *w))
             .filter_map(|e| e["stamp_ns"].as_u64())
             .find(|s| *s >= from)
-            .map(|s| (s - from) as f64 * 1e-6)
     };
+    let ms_since = |from: u64| move |s: u64| (s - from) as f64 * 1e-6;
     let detection_ms = if supervisor_hit {
         members_gone_ms
     } else {
-        after(&["died", "exited", "stalled"], fault_ns)
+        stamp_after(&["died", "exited", "stalled"], fault_ns).map(ms_since(fault_ns))
     };
-    let recovery_ms = match case.fault {
-        Some(Fault::Stop) => after(&["recovered"], resume_ns),
-        _ => after(&["restarted"], fault_ns),
+    // The member back: restarted, or (SIGSTOP) beating again after its SIGCONT.
+    let (back_from, back_ns) = match case.fault {
+        Some(Fault::Stop) => (resume_ns, stamp_after(&["recovered"], resume_ns)),
+        _ => (fault_ns, stamp_after(&["restarted"], fault_ns)),
     };
+    let recovery_ms = back_ns.map(ms_since(back_from));
     let fault_falls = case.fault.map(|f| {
-        let back_ns = match f {
-            Fault::Stop => events
-                .iter()
-                .filter(|e| case.target.is_some_and(|t| e["member"] == t))
-                .filter(|e| e["what"] == "recovered")
-                .filter_map(|e| e["stamp_ns"].as_u64())
-                .find(|s| *s >= resume_ns)
-                .unwrap_or(resume_ns),
-            Fault::Kill | Fault::Term => {
-                recovery_ms.map_or(u64::MAX, |ms| fault_ns + (ms * 1e6) as u64)
-            }
-        };
-        let until = back_ns.saturating_add((FALL_GRACE_S * 1e9) as u64);
+        // Not back: to the SIGCONT for a SIGSTOP, to the run's end for a death.
+        let back = back_ns.unwrap_or(match f {
+            Fault::Stop => resume_ns,
+            Fault::Kill | Fault::Term => u64::MAX,
+        });
+        let until = back.saturating_add((FALL_GRACE_S * 1e9) as u64);
         events
             .iter()
             .filter(|e| e["member"] == "robot" && e["what"] == "fell")
