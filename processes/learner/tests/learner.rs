@@ -122,6 +122,32 @@ fn predictability_credits_the_state_column_the_next_target_depends_on() {
 }
 
 #[test]
+fn the_shipped_learner_settings_load_over_the_walking_defaults() {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/learner/walking-long-trials.toml");
+    let base = LearnerConfig::new(LearnTask::Walking, FeatureKind::Kdr, 1);
+    let c = base
+        .with_overrides(&std::fs::read_to_string(path).unwrap())
+        .unwrap();
+    assert_eq!(c.sections_per_trial, 30);
+    assert_eq!(c.ac.u_range, [0.0, 20.0]);
+    assert_eq!(c.ac.actor_delta_clip, Some(5.0));
+    assert!(c.ac.bound_mean);
+    // Nothing else moves: the probe differs from the defaults in these four settings only.
+    let back = LearnerConfig {
+        sections_per_trial: base.sections_per_trial,
+        ac: cb_learner::actor_critic::AcConfig {
+            u_range: base.ac.u_range,
+            actor_delta_clip: base.ac.actor_delta_clip,
+            bound_mean: base.ac.bound_mean,
+            ..c.ac.clone()
+        },
+        ..c.clone()
+    };
+    assert_eq!(back, base);
+}
+
+#[test]
 fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
     let base = LearnerConfig::new(LearnTask::Walking, FeatureKind::Kdr, 4);
     let c = base

@@ -194,6 +194,12 @@ fn the_shipped_parameter_files_load() {
     assert_eq!(s, ServoParams::stepping());
     let w = ServoParams::load(&root.join("walking.toml")).unwrap();
     assert_eq!(w, ServoParams::walking());
+    // The long-trial probe's file (docs/EXPERIMENTS.md) differs from walking only in A_walk's
+    // range, so the probe compares like with like.
+    let mut wide = ServoParams::load(&root.join("walking-20deg.toml")).unwrap();
+    assert_eq!(wide.a_walk_range_deg, [0.0, 20.0]);
+    wide.a_walk_range_deg = w.a_walk_range_deg;
+    assert_eq!(wide, w);
     let e = ServoParams::parse("task = \"stepping\"\nomega = 3.0\n", "x.toml")
         .unwrap_err()
         .to_string();
