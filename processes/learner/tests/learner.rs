@@ -134,16 +134,11 @@ fn the_shipped_learner_settings_load_over_the_walking_defaults() {
     assert_eq!(c.ac.actor_delta_clip, Some(5.0));
     assert!(c.ac.bound_mean);
     // Nothing else moves: the probe differs from the defaults in these four settings only.
-    let back = LearnerConfig {
-        sections_per_trial: base.sections_per_trial,
-        ac: cb_learner::actor_critic::AcConfig {
-            u_range: base.ac.u_range,
-            actor_delta_clip: base.ac.actor_delta_clip,
-            bound_mean: base.ac.bound_mean,
-            ..c.ac.clone()
-        },
-        ..c.clone()
-    };
+    let mut back = c;
+    back.sections_per_trial = base.sections_per_trial;
+    back.ac.u_range = base.ac.u_range;
+    back.ac.actor_delta_clip = base.ac.actor_delta_clip;
+    back.ac.bound_mean = base.ac.bound_mean;
     assert_eq!(back, base);
 }
 
