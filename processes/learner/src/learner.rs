@@ -79,6 +79,12 @@ pub struct LearnerConfig {
     pub kdr_with_action: bool,
     /// Scale of the rewards inside the TD updates.
     pub reward_scale: f64,
+    /// The reward the TD updates see at a fall, unscaled (the paper's: −1, Sec. IV, the
+    /// default). A trial's reported return always counts a fall as the paper's −1, whatever
+    /// this is, so that returns stay comparable: a larger penalty changes only what the
+    /// learner learns from. Chosen per experiment (`--learner`), not by default.
+    #[serde(default = "default_fall_reward")]
+    pub fall_reward: f64,
     /// Actor-critic settings (u in degrees).
     pub ac: AcConfig,
     /// Seed (exploration, policy noise, random projection).
@@ -152,6 +158,7 @@ impl LearnerConfig {
                 LearnTask::Stepping => 1000.0,
                 LearnTask::Walking => 300.0,
             },
+            fall_reward: PAPER_FALL_REWARD,
             ac,
             seed,
         }
@@ -206,6 +213,9 @@ impl LearnerConfig {
         {
             return bad("ac.actor_delta_clip must be finite and positive when given");
         }
+        if !(self.fall_reward.is_finite() && self.fall_reward <= 0.0) {
+            return bad("fall_reward must be finite and not positive");
+        }
         if !(self.explore_sd_deg.is_finite() && self.explore_sd_deg >= 0.0) {
             return bad("explore_sd_deg must be finite and non-negative");
         }
@@ -245,6 +255,13 @@ fn default_kdr_eps() -> f64 {
 }
 
 /// `true`, for serde defaults.
+/// The paper's reward at a fall (Sec. IV, after eqs. 10 and 11).
+pub const PAPER_FALL_REWARD: f64 = -1.0;
+
+fn default_fall_reward() -> f64 {
+    PAPER_FALL_REWARD
+}
+
 fn default_true() -> bool {
     true
 }
@@ -470,12 +487,23 @@ impl Learner {
         }
     }
 
-    /// The reward of a section (eqs. 10, 11; −1 at a fall), unscaled.
+    /// The reward of a section (eqs. 10, 11; −1 at a fall), unscaled: what a trial's return
+    /// counts.
     pub fn reward(&self, s: &SectionSample) -> f64 {
         if s.fallen != 0 {
-            return -1.0;
+            return PAPER_FALL_REWARD;
         }
         self.reward_of_target(self.target(s))
+    }
+
+    /// The reward the TD updates learn from, unscaled: [`reward`](Self::reward), except
+    /// [`LearnerConfig::fall_reward`] at a fall.
+    fn training_reward(&self, r: f64, fallen: bool) -> f64 {
+        if fallen {
+            self.cfg.fall_reward
+        } else {
+            r
+        }
     }
 
     /// The reward (unscaled) of a section whose target (ψ_roll or dψ_pitch/dt) is `y`, the
@@ -658,6 +686,7 @@ impl Learner {
             return Ok(self.hold(u, r, fallen, end, x));
         }
         let scale = self.cfg.reward_scale;
+        let r_train = self.training_reward(r, fallen);
         let mut rng = self.rng();
         let ac = self
             .ac
@@ -666,7 +695,7 @@ impl Learner {
         // The first section of a trial has no predecessor: its reward belongs to no action.
         let td = if self.section_in_trial > 1 || fallen {
             self.trial_return += r;
-            ac.learn(r * scale, &x, fallen)
+            ac.learn(r_train * scale, &x, fallen)
         } else {
             0.0
         };

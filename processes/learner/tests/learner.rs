@@ -191,11 +191,59 @@ fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
         ("[ac]\nactor_delta_clip = 0.0", "actor_delta_clip"),
         ("kdr_eps = 0.0", "kdr_eps"),
         ("explore_skip_sections = 19", "explore_skip_sections"),
+        ("fall_reward = 2.0", "fall_reward"),
+        ("fall_reward = inf", "learner settings"),
         ("this is = = not toml", "learner settings"),
     ] {
         let e = base.with_overrides(bad).unwrap_err().to_string();
         assert!(e.contains(says), "{bad:?} gave {e:?}");
     }
+}
+
+#[test]
+fn a_fall_penalty_changes_what_the_learner_learns_from_not_the_return_it_reports() {
+    // The same learner twice, the paper's fall reward (−1) and −20, through the same
+    // exploration and one learning trial of three standing sections and a fall.
+    let run = |fall_reward: f64| {
+        let mut cfg = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Random, 7);
+        cfg.n_explore = 40;
+        cfg.fall_reward = fall_reward;
+        cfg.validate().unwrap();
+        let mut l = Learner::new(cfg);
+        let mut k = 0;
+        while l.ac.is_none() {
+            drive(&mut l, 1, k);
+            k += 1;
+        }
+        let d: Vec<_> = [false, false, false, true]
+            .into_iter()
+            .enumerate()
+            .map(|(i, fallen)| l.on_section(&section(k + i as u64, 3.0, fallen)).unwrap())
+            .collect();
+        (d, l)
+    };
+    let (paper, a) = run(-1.0);
+    let (harsh, b) = run(-20.0);
+    assert_eq!(
+        LearnerConfig::new(LearnTask::Stepping, FeatureKind::Kdr, 1).fall_reward,
+        -1.0
+    );
+    // Identical up to the fall; there the TD error is lower by exactly 19 scaled rewards.
+    for (p, h) in paper.iter().zip(&harsh).take(3) {
+        assert_eq!((p.td_error, p.u_deg), (h.td_error, h.u_deg));
+    }
+    let gap = paper[3].td_error - harsh[3].td_error;
+    let want = 19.0 * a.cfg.reward_scale;
+    assert!((gap - want).abs() < 1e-9 * want, "{gap} against {want}");
+    // The critic learned from it ...
+    assert_ne!(
+        a.ac.as_ref().unwrap().critic.weights,
+        b.ac.as_ref().unwrap().critic.weights
+    );
+    // ... but both report the fall as the paper's −1: the same reward, the same return.
+    assert_eq!((paper[3].reward, harsh[3].reward), (-1.0, -1.0));
+    assert_eq!(a.returns, b.returns);
+    assert_eq!(paper[3].trial_return, harsh[3].trial_return);
 }
 
 #[test]

@@ -196,9 +196,10 @@ enum Cmd {
         /// unless `--params` is given.
         #[arg(long)]
         launch: Option<PathBuf>,
-        /// Walking: instead of learning, walk every constant A_walk from 0 to 20° (`--sweep-max-deg`) in 1° steps
-        /// from the learners' evaluation resets (`--runs` of them, 30 s each): the baseline a
-        /// learned walk must beat.
+        /// Walking: instead of learning, walk every constant A_walk from 0 to 20° in 1° steps
+        /// (`--sweep-min-deg`, `--sweep-step-deg`, `--sweep-max-deg`) from the learners'
+        /// evaluation resets (`--runs` of them, 30 s each): the baseline a learned walk must
+        /// beat.
         #[arg(long)]
         sweep_constant: bool,
         /// Walking: `pushes` pushes the torso at random times after every reset, in the
@@ -217,6 +218,13 @@ enum Cmd {
         /// Walking: the constant sweep's top amplitude, degrees (0° to it in 1° steps).
         #[arg(long, default_value_t = cb_group::experiment::SWEEP_MAX_DEG)]
         sweep_max_deg: u32,
+        /// With `--sweep-constant`: the sweep's lowest amplitude, degrees.
+        #[arg(long, default_value_t = 0.0, requires = "sweep_constant")]
+        sweep_min_deg: f64,
+        /// With `--sweep-constant`: the sweep's spacing, degrees (e.g. 0.25 about the best
+        /// constant).
+        #[arg(long, default_value_t = 1.0, requires = "sweep_constant")]
+        sweep_step_deg: f64,
         /// Run the experiment as a Slurm job array, one shard per array task, and a merge job
         /// after them (`sbatch`; prints the job ids; docs/SCALING.md). The `cb` binary and
         /// `--out` must be on a file system every node sees.
@@ -728,6 +736,8 @@ fn run_cli() -> Result<()> {
             push_impulse,
             constant_deg,
             sweep_max_deg,
+            sweep_min_deg,
+            sweep_step_deg,
             slurm,
             partition,
             array_parallelism,
@@ -763,7 +773,12 @@ fn run_cli() -> Result<()> {
                     params.as_deref(),
                     launch.as_deref(),
                 )?;
-                return ex::sweep_constant(&params, pushes, seed, runs, jobs, sweep_max_deg, &out)
+                let grid = ex::SweepGrid {
+                    min_deg: sweep_min_deg,
+                    step_deg: sweep_step_deg,
+                    max_deg: f64::from(sweep_max_deg),
+                };
+                return ex::sweep_constant(&params, pushes, seed, runs, jobs, grid, &out)
                     .map(|_| ());
             }
             let args = ex::ExperimentArgs {

@@ -817,31 +817,110 @@ pub struct SweepRow {
     pub speed_first_20: Vec<f64>,
     /// Walks that fell.
     pub falls: usize,
+    /// Whether each walk fell, in the order of `speed_10_30` (empty in shards written before
+    /// it was kept).
+    #[serde(default)]
+    pub fell: Vec<bool>,
 }
 
-/// The constant sweep's walks: every constant amplitude from 0 to `max_deg` in 1° steps (the
-/// servo's A_walk range widened to it), each walked for [`SWEEP_WALK_S`] from the resets of
-/// the learners' evaluations of runs `runs` (group seeds `seed + r`, the same perturbed starts
-/// as their Fig. 9 walks), pushed by `pushes` if given.
+impl SweepRow {
+    /// The mean speed over 10–30 s of the walks that did not fall, m/s: how fast the gait is
+    /// at this amplitude when it stays up (`None` if every walk fell or the falls were not
+    /// kept per walk).
+    pub fn standing_speed_10_30(&self) -> Option<f64> {
+        let up: Vec<f64> = self
+            .speed_10_30
+            .iter()
+            .zip(&self.fell)
+            .filter(|(_, &f)| !f)
+            .map(|(v, _)| *v)
+            .collect();
+        (self.fell.len() == self.speed_10_30.len() && !up.is_empty()).then(|| mean_std(&up).0)
+    }
+}
+
+/// The constant amplitudes a sweep walks, degrees: `min_deg` to `max_deg` in steps of
+/// `step_deg`. The experiments' sweep is 0–20° in 1° steps ([`SweepGrid::default`]); a finer
+/// grid about the best constant (`cb experiment walking --sweep-constant --sweep-min-deg 15
+/// --sweep-step-deg 0.25 --sweep-max-deg 18`) says whether an amplitude between the whole
+/// degrees walks faster without falling.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepGrid {
+    /// The lowest amplitude, degrees.
+    pub min_deg: f64,
+    /// The spacing, degrees (> 0).
+    pub step_deg: f64,
+    /// The highest amplitude, degrees (walked if it lies on the grid).
+    pub max_deg: f64,
+}
+
+impl Default for SweepGrid {
+    fn default() -> Self {
+        Self {
+            min_deg: 0.0,
+            step_deg: 1.0,
+            max_deg: f64::from(SWEEP_MAX_DEG),
+        }
+    }
+}
+
+impl SweepGrid {
+    /// 0° to `max_deg` in 1° steps.
+    pub fn up_to(max_deg: u32) -> Self {
+        Self {
+            max_deg: f64::from(max_deg),
+            ..Self::default()
+        }
+    }
+
+    /// The amplitudes, degrees, lowest first; refused unless `0 ≤ min ≤ max`, the step is
+    /// positive and there are at most 1 000 of them.
+    pub fn amplitudes(&self) -> Result<Vec<f64>> {
+        let Self {
+            min_deg,
+            step_deg,
+            max_deg,
+        } = *self;
+        let ok = [min_deg, step_deg, max_deg].iter().all(|v| v.is_finite())
+            && 0.0 <= min_deg
+            && min_deg <= max_deg
+            && step_deg > 0.0;
+        if !ok {
+            anyhow::bail!("the constant sweep needs 0 ≤ min ≤ max and a positive step (got {min_deg}:{step_deg}:{max_deg}°)");
+        }
+        // A hair of tolerance so that 15 + 12·0.25 reaches 18.
+        let n = ((max_deg - min_deg) / step_deg + 1e-9).floor() as usize + 1;
+        if n > 1000 {
+            anyhow::bail!("the constant sweep would walk {n} amplitudes; at most 1000");
+        }
+        Ok((0..n).map(|i| min_deg + i as f64 * step_deg).collect())
+    }
+}
+
+/// The constant sweep's walks: every constant amplitude of `grid` (the servo's A_walk range
+/// widened to its top), each walked for [`SWEEP_WALK_S`] from the resets of the learners'
+/// evaluations of runs `runs` (group seeds `seed + r`, the same perturbed starts as their
+/// Fig. 9 walks), pushed by `pushes` if given.
 pub fn sweep_rows(
     params: &ServoParams,
     pushes: Option<Pushes>,
     seed: u64,
     runs: std::ops::Range<usize>,
     jobs: usize,
-    max_deg: u32,
+    grid: SweepGrid,
 ) -> Result<Vec<SweepRow>> {
+    let amplitudes = grid.amplitudes()?;
     // The servo clamps a policy's A_walk to its range (0–16° for walking): widened here to the
     // sweep's top, or the amplitudes above it would all walk as its top.
-    let params = &sweep_params(params, max_deg);
-    let cases: Vec<(u32, usize)> = (0..=max_deg)
+    let params = &sweep_params(params, grid.max_deg);
+    let cases: Vec<(usize, usize)> = (0..amplitudes.len())
         .flat_map(|a| runs.clone().map(move |r| (a, r)))
         .collect();
     let bar = ProgressBar::with_draw_target(Some(cases.len() as u64), ProgressDrawTarget::stderr());
     let walks = par_map(
         &cases,
         jobs,
-        |(a, r)| format!("constant {a}° from the reset of run {r}"),
+        |&(a, r)| format!("constant {}° from the reset of run {r}", amplitudes[a]),
         |&(a, r)| {
             let (_, trace, fell, _) = evaluate(
                 LearnTask::Walking,
@@ -850,7 +929,7 @@ pub fn sweep_rows(
                 eval_seed(seed.wrapping_add(r as u64)),
                 usize::MAX,
                 SWEEP_WALK_S,
-                Policy::Constant(f64::from(a)),
+                Policy::Constant(amplitudes[a]),
             )?;
             bar.inc(1);
             Ok((
@@ -861,7 +940,7 @@ pub fn sweep_rows(
         },
     )?;
     bar.finish_and_clear();
-    Ok((0..=max_deg)
+    Ok((0..amplitudes.len())
         .map(|a| {
             let of_a: Vec<&(f64, f64, bool)> = cases
                 .iter()
@@ -870,19 +949,20 @@ pub fn sweep_rows(
                 .map(|(_, w)| w)
                 .collect();
             SweepRow {
-                amplitude_deg: f64::from(a),
+                amplitude_deg: amplitudes[a],
                 speed_10_30: of_a.iter().map(|w| w.0).collect(),
                 speed_first_20: of_a.iter().map(|w| w.1).collect(),
                 falls: of_a.iter().filter(|w| w.2).count(),
+                fell: of_a.iter().map(|w| w.2).collect(),
             }
         })
         .collect())
 }
 
 /// The servo parameters of a sweep up to `max_deg`: A_walk's range widened to it.
-fn sweep_params(params: &ServoParams, max_deg: u32) -> ServoParams {
+fn sweep_params(params: &ServoParams, max_deg: f64) -> ServoParams {
     let mut params = params.clone();
-    params.a_walk_range_deg[1] = params.a_walk_range_deg[1].max(f64::from(max_deg));
+    params.a_walk_range_deg[1] = params.a_walk_range_deg[1].max(max_deg);
     params
 }
 
@@ -899,13 +979,16 @@ fn best_constant(rows: &[SweepRow]) -> Option<&SweepRow> {
 /// summary keys (`best_constant_deg`, `best_constant_speed_mps_10_30s`, ...).
 fn write_sweep(rows: &[SweepRow], out: &Path, pushed: bool) -> Result<serde_json::Value> {
     let mut csv = String::from(
-        "amplitude_deg,speed_mps_10_30s_mean,speed_mps_10_30s_std,speed_mps_first_20s_mean,falls,walks\n",
+        "amplitude_deg,speed_mps_10_30s_mean,speed_mps_10_30s_std,speed_mps_first_20s_mean,falls,walks,speed_mps_10_30s_standing_mean\n",
     );
     for r in rows {
         let (m, sd) = mean_std(&r.speed_10_30);
         let (m20, _) = mean_std(&r.speed_first_20);
+        let up = r
+            .standing_speed_10_30()
+            .map_or(String::new(), |v| v.to_string());
         csv.push_str(&format!(
-            "{},{m},{sd},{m20},{},{}\n",
+            "{},{m},{sd},{m20},{},{},{up}\n",
             r.amplitude_deg,
             r.falls,
             r.speed_10_30.len()
@@ -966,6 +1049,7 @@ fn write_sweep(rows: &[SweepRow], out: &Path, pushed: bool) -> Result<serde_json
         "sweep_speed_mps_10_30s": rows.iter().map(|r| mean_std(&r.speed_10_30).0).collect::<Vec<_>>(),
         "sweep_speed_mps_first_20s": rows.iter().map(|r| mean_std(&r.speed_first_20).0).collect::<Vec<_>>(),
         "sweep_falls": rows.iter().map(|r| r.falls).collect::<Vec<_>>(),
+        "sweep_speed_mps_10_30s_standing": rows.iter().map(SweepRow::standing_speed_10_30).collect::<Vec<_>>(),
         "best_constant_deg": best.map(|b| b.amplitude_deg),
         "best_constant_speed_mps_10_30s": best.map(|b| mean_std(&b.speed_10_30).0),
         "best_constant_speed_mps_first_20s": best.map(|b| mean_std(&b.speed_first_20).0),
@@ -981,16 +1065,18 @@ pub fn sweep_constant(
     seed: u64,
     runs: usize,
     jobs: usize,
-    max_deg: u32,
+    grid: SweepGrid,
     out: &Path,
 ) -> Result<Vec<SweepRow>> {
     let t0 = Instant::now();
+    grid.amplitudes()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let rows = sweep_rows(params, pushes, seed, 0..runs, jobs, max_deg)?;
+    let rows = sweep_rows(params, pushes, seed, 0..runs, jobs, grid)?;
     let mut summary = json!({
         "task": "walking",
         "sweep": "constant A_walk",
-        "servo_a_walk_range_deg": sweep_params(params, max_deg).a_walk_range_deg,
+        "sweep_grid_deg": [grid.min_deg, grid.step_deg, grid.max_deg],
+        "servo_a_walk_range_deg": sweep_params(params, grid.max_deg).a_walk_range_deg,
         "pushes": pushes.map(pushes_json),
         "seed": seed,
     });
@@ -1361,7 +1447,14 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     reporter.stop();
     // Walking: every constant amplitude from the same starts, the baseline to beat.
     let sweep = if task == LearnTask::Walking {
-        sweep_rows(&setup.params, pushes, seed, from..to, jobs, sweep_max_deg)?
+        sweep_rows(
+            &setup.params,
+            pushes,
+            seed,
+            from..to,
+            jobs,
+            SweepGrid::up_to(sweep_max_deg),
+        )?
     } else {
         Vec::new()
     };
@@ -1633,6 +1726,7 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<()> {
             a.speed_10_30.extend(&b.speed_10_30);
             a.speed_first_20.extend(&b.speed_first_20);
             a.falls += b.falls;
+            a.fell.extend(&b.fell);
         }
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
@@ -2284,14 +2378,84 @@ fn write_disturbed(
 mod tests {
 
     #[test]
+    fn a_sweep_grid_lists_its_amplitudes_and_refuses_an_empty_or_endless_one() {
+        assert_eq!(
+            SweepGrid::up_to(2).amplitudes().unwrap(),
+            vec![0.0, 1.0, 2.0]
+        );
+        let fine = SweepGrid {
+            min_deg: 15.0,
+            step_deg: 0.25,
+            max_deg: 18.0,
+        };
+        let a = fine.amplitudes().unwrap();
+        assert_eq!(a.len(), 13);
+        assert_eq!((a[0], a[2], a[12]), (15.0, 15.5, 18.0));
+        assert_eq!(SweepGrid::default().amplitudes().unwrap().len(), 21);
+        // The standing speed leaves out the walks that fell, and is none when all did.
+        let row = SweepRow {
+            amplitude_deg: 17.0,
+            speed_10_30: vec![0.31, 0.05, 0.29],
+            speed_first_20: vec![0.2; 3],
+            falls: 1,
+            fell: vec![false, true, false],
+        };
+        assert!((row.standing_speed_10_30().unwrap() - 0.30).abs() < 1e-12);
+        let all_fell = SweepRow {
+            fell: vec![true; 3],
+            ..row.clone()
+        };
+        assert_eq!(all_fell.standing_speed_10_30(), None);
+        let old_shard = SweepRow {
+            fell: Vec::new(),
+            ..row
+        };
+        assert_eq!(old_shard.standing_speed_10_30(), None);
+        for bad in [
+            SweepGrid {
+                step_deg: 0.0,
+                ..fine
+            },
+            SweepGrid {
+                min_deg: 19.0,
+                ..fine
+            },
+            SweepGrid {
+                min_deg: -1.0,
+                ..fine
+            },
+            SweepGrid {
+                step_deg: f64::NAN,
+                ..fine
+            },
+            SweepGrid {
+                step_deg: 1e-4,
+                ..fine
+            },
+        ] {
+            assert!(bad.amplitudes().is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
     fn the_constant_sweep_walks_each_amplitude_from_the_same_starts_and_names_the_best() {
         let dir = std::env::temp_dir().join(format!("cb-sweep-{}", std::process::id()));
-        let rows =
-            sweep_constant(&default_params(LearnTask::Walking), None, 1, 1, 2, 1, &dir).unwrap();
+        let rows = sweep_constant(
+            &default_params(LearnTask::Walking),
+            None,
+            1,
+            1,
+            2,
+            SweepGrid::up_to(1),
+            &dir,
+        )
+        .unwrap();
         assert_eq!(rows.len(), 2);
         // A wider step walks faster (0.037 against 0.056 m/s measured), and neither falls.
         assert!(rows[1].speed_10_30[0] > rows[0].speed_10_30[0], "{rows:?}");
         assert_eq!(rows[0].falls + rows[1].falls, 0);
+        assert_eq!(rows[1].fell, vec![false]);
+        assert_eq!(rows[1].standing_speed_10_30(), Some(rows[1].speed_10_30[0]));
         let s: serde_json::Value =
             serde_json::from_slice(&std::fs::read(dir.join("summary.json")).unwrap()).unwrap();
         assert_eq!(s["best_constant_deg"], 1.0);
