@@ -140,6 +140,23 @@ fn the_shipped_learner_settings_load_over_the_walking_defaults() {
     back.ac.actor_delta_clip = base.ac.actor_delta_clip;
     back.ac.bound_mean = base.ac.bound_mean;
     assert_eq!(back, base);
+    // The offset probe's file: the long trials and the bounded actor, the range to 21° and a
+    // fall's training reward −3; nothing else.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../../assets/learner/walking-offset1.toml");
+    let mut c = base
+        .with_overrides(&std::fs::read_to_string(path).unwrap())
+        .unwrap();
+    assert_eq!(c.sections_per_trial, 30);
+    assert_eq!(c.ac.u_range, [0.0, 21.0]);
+    assert_eq!(c.fall_reward, -3.0);
+    assert!(c.ac.bound_mean);
+    c.sections_per_trial = base.sections_per_trial;
+    c.ac.u_range = base.ac.u_range;
+    c.fall_reward = base.fall_reward;
+    c.ac.actor_delta_clip = base.ac.actor_delta_clip;
+    c.ac.bound_mean = base.ac.bound_mean;
+    assert_eq!(c, base);
 }
 
 #[test]

@@ -200,6 +200,13 @@ fn the_shipped_parameter_files_load() {
     assert_eq!(wide.a_walk_range_deg, [0.0, 20.0]);
     wide.a_walk_range_deg = w.a_walk_range_deg;
     assert_eq!(wide, w);
+    // The offset probe's file changes the swing ankle's offset and the range, nothing else.
+    let mut off = ServoParams::load(&root.join("walking-offset1.toml")).unwrap();
+    assert_eq!(off.a_walk_range_deg, [0.0, 21.0]);
+    assert_eq!(off.walk_ankle_offset_deg, -1.0);
+    off.a_walk_range_deg = w.a_walk_range_deg;
+    off.walk_ankle_offset_deg = w.walk_ankle_offset_deg;
+    assert_eq!(off, w);
     let e = ServoParams::parse("task = \"stepping\"\nomega = 3.0\n", "x.toml")
         .unwrap_err()
         .to_string();
