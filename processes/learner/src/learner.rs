@@ -254,14 +254,15 @@ fn default_kdr_eps() -> f64 {
     KdrOptions::default().eps
 }
 
-/// `true`, for serde defaults.
 /// The paper's reward at a fall (Sec. IV, after eqs. 10 and 11).
 pub const PAPER_FALL_REWARD: f64 = -1.0;
 
+/// [`PAPER_FALL_REWARD`], for serde defaults.
 fn default_fall_reward() -> f64 {
     PAPER_FALL_REWARD
 }
 
+/// `true`, for serde defaults.
 fn default_true() -> bool {
     true
 }
