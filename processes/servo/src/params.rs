@@ -81,6 +81,13 @@ pub struct ServoParams {
     pub walk_start_s: f64,
     /// Walking: A_walk ramps in over this time, s.
     pub walk_ramp_s: f64,
+    /// Walking: time constant of a first-order low-pass between the commanded A_walk and the
+    /// one the pattern uses, s; 0 switches at once, as the paper's amplitude, constant between
+    /// sections (eq. 10), does. A section-to-section change of A_walk otherwise steps both
+    /// legs' desired hip and ankle pitch by ΔA·sin(φ + δ) within one tick. A constant
+    /// command walks the same either way once the filter has settled (chosen here; 0 by
+    /// default, docs/EXPERIMENTS.md "Smoothing the amplitude").
+    pub walk_amplitude_tau_s: f64,
     /// Cut-off of the low-pass filter on the COP and ψ rates, Hz.
     pub rate_filter_hz: f64,
     /// Torso balance [k_θ, k_ω] (rad per rad, rad per rad/s): the stance leg's desired hip
@@ -153,6 +160,7 @@ impl ServoParams {
             ramp_s: 2.0,
             walk_start_s: 4.0,
             walk_ramp_s: 6.0,
+            walk_amplitude_tau_s: 0.0,
             rate_filter_hz: 10.0,
             torso_feedback: [0.0, 0.0],
             torso_pitch_ref: 0.0,
@@ -250,6 +258,9 @@ impl ServoParams {
         ];
         if all.iter().any(|v| !v.is_finite() || *v <= 0.0) {
             return Err("omega_c, k_c, dt, ramp_s and rate_filter_hz must be positive".into());
+        }
+        if !self.walk_amplitude_tau_s.is_finite() || self.walk_amplitude_tau_s < 0.0 {
+            return Err("walk_amplitude_tau_s must be finite and non-negative".into());
         }
         if self
             .torso_feedback

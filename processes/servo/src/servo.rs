@@ -113,6 +113,9 @@ pub struct Servo {
     last_sensor: Option<SensorState>,
     stale_ticks: u64,
     policy: Option<(PolicyCommand, u64)>,
+    /// A_walk in force after the low-pass of `walk_amplitude_tau_s` (before the walk ramp),
+    /// rad; the command itself when τ = 0.
+    walk_smoothed: f64,
     policy_clamped: u64,
     section_index: u64,
     last_section_t: f64,
@@ -140,6 +143,7 @@ impl Servo {
             last_sensor: None,
             stale_ticks: 0,
             policy: None,
+            walk_smoothed: p.a_walk_nominal_deg.to_radians(),
             policy_clamped: 0,
             section_index: 0,
             last_section_t: f64::NEG_INFINITY,
@@ -206,8 +210,10 @@ impl Servo {
         self.policy = Some((cmd, self.tick));
     }
 
-    /// The amplitudes in force now, rad, and whether a policy command supplies them.
-    pub fn amplitudes(&self) -> (Amplitudes, bool) {
+    /// Advances A_walk's low-pass by `dt` s towards the command in force and returns the
+    /// amplitudes in force now, rad, and whether a fresh policy command supplies them. With
+    /// `walk_amplitude_tau_s = 0` A_walk is the command itself.
+    fn advance_amplitudes(&mut self, dt: f64) -> (Amplitudes, bool) {
         let p = &self.p;
         let ramp = (self.t / p.ramp_s).clamp(0.0, 1.0);
         let fresh = self.policy.filter(|(c, at)| {
@@ -221,6 +227,12 @@ impl Servo {
                 p.a_walk_nominal_deg.to_radians(),
             ),
         };
+        self.walk_smoothed = if p.walk_amplitude_tau_s > 0.0 {
+            let k = (dt / p.walk_amplitude_tau_s).min(1.0);
+            self.walk_smoothed + k * (walk - self.walk_smoothed)
+        } else {
+            walk
+        };
         let walk_ramp = if p.task == Task::Walking {
             ((self.t - p.walk_start_s) / p.walk_ramp_s.max(1e-9)).clamp(0.0, 1.0)
         } else {
@@ -232,7 +244,7 @@ impl Servo {
                 ankle_roll: ramp * p.a_ankle_roll_deg.to_radians(),
                 pitch: ramp * p.a_pitch_deg.to_radians(),
                 step: ramp * step,
-                walk: walk_ramp * walk,
+                walk: walk_ramp * self.walk_smoothed,
             },
             fresh.is_some(),
         )
@@ -257,6 +269,7 @@ impl Servo {
         self.fall_reported = false;
         self.shifted = true;
         self.policy = None;
+        self.walk_smoothed = self.p.a_walk_nominal_deg.to_radians();
     }
 
     /// The command that leaves the robot safe when the servo stops: damping (`kd_safe`) of the
@@ -351,7 +364,7 @@ impl Servo {
         };
         let pitch_rate = pivot_pitch_rate(&s, self.com_x_rate.update(s.com[0]), com_dz);
 
-        let (amp, policy_active) = self.amplitudes();
+        let (amp, policy_active) = self.advance_amplitudes(dt);
         let mut desired = desired_angles(&self.p, &amp, &self.osc.phase);
         add_torso_balance(
             &self.p,
@@ -591,5 +604,63 @@ mod tests {
             } + rate;
             assert_eq!(x[k], want, "{name}");
         }
+    }
+
+    /// A_walk in force after `ticks` more ticks of a standing sensor sample.
+    fn a_walk_after(servo: &mut Servo, ticks: usize) -> f64 {
+        let s = state([0.0, 0.0, 0.8], [0.0, 0.0]);
+        let mut a = f64::NAN;
+        for _ in 0..ticks {
+            a = servo.step(Some(&s)).oscillator.a_walk;
+        }
+        a
+    }
+
+    #[test]
+    fn the_walk_amplitude_switches_at_once_by_default_and_follows_a_low_pass_with_a_tau() {
+        let mut p = ServoParams::walking();
+        (p.walk_start_s, p.walk_ramp_s) = (0.0, 0.1);
+        let (nominal, target) = (p.a_walk_nominal_deg.to_radians(), 12f64.to_radians());
+        let command = PolicyCommand {
+            header: Default::default(),
+            section_index: 0,
+            a_step: p.a_step_nominal_deg.to_radians(),
+            a_walk: target,
+            request_reset: 0,
+            reset_seed: 0,
+        };
+        // The paper's switch: the next tick runs the commanded amplitude.
+        let mut instant = Servo::new(p.clone());
+        assert!((a_walk_after(&mut instant, 200) - nominal).abs() < 1e-12);
+        instant.set_policy(command);
+        assert!((a_walk_after(&mut instant, 1) - target).abs() < 1e-12);
+
+        // τ = 0.2 s: 63 % of the step after 0.2 s, settled (< 0.1 % of it) after 2 s.
+        p.walk_amplitude_tau_s = 0.2;
+        let mut smooth = Servo::new(p);
+        assert!((a_walk_after(&mut smooth, 200) - nominal).abs() < 1e-12);
+        smooth.set_policy(command);
+        let step = target - nominal;
+        let first = a_walk_after(&mut smooth, 1) - nominal;
+        assert!(first > 0.0 && first < 0.01 * step, "{first}");
+        let at_tau = (a_walk_after(&mut smooth, 199) - nominal) / step;
+        assert!((at_tau - 0.632).abs() < 0.01, "{at_tau}");
+        let settled = a_walk_after(&mut smooth, 1800);
+        assert!((settled - target).abs() < 1e-3 * step, "{settled}");
+        // A restart starts the filter over at the nominal amplitude (the policy is cleared).
+        smooth.restart();
+        let back = a_walk_after(&mut smooth, 200);
+        assert!((back - nominal).abs() < 1e-12, "{back} vs {nominal}");
+    }
+
+    #[test]
+    fn a_negative_or_non_finite_walk_amplitude_tau_is_refused() {
+        for bad in ["-0.1", "nan", "inf"] {
+            let src = format!("task = \"walking\"\nwalk_amplitude_tau_s = {bad}\n");
+            let e = ServoParams::parse(&src, "test").unwrap_err().to_string();
+            assert!(e.contains("walk_amplitude_tau_s"), "{bad}: {e}");
+        }
+        let ok = ServoParams::parse("task = \"walking\"\nwalk_amplitude_tau_s = 0.2\n", "t");
+        assert_eq!(ok.unwrap().walk_amplitude_tau_s, 0.2);
     }
 }

@@ -11,9 +11,10 @@ pub fn env_f64(key: &str) -> Option<f64> {
 /// Servo parameters: `PARAMS=FILE` (a `cb-servo --params` file) or the walking defaults, with
 /// single values overridden by RAMP, START (walk ramp-in length and start, s), OFFSET (walking
 /// ankle offset, deg), APITCH, AROLL (A_pitch; hip and ankle A_roll, deg), AWALK (nominal
-/// A_walk, deg), KPA (both ankles' pitch k_p, N·m/rad), KT, KW (torso balance gains; `KT=0
-/// KW=0`: off), TREF (its pitch reference, rad), KA, KAV (ankle strategy gains, rad/rad and
-/// rad per m/s), KDA (both ankles' pitch k_d), KPR, KDR (both ankles' roll k_p, k_d).
+/// A_walk, deg), TAU (A_walk's smoothing time constant, s), KPA (both ankles' pitch k_p,
+/// N·m/rad), KT, KW (torso balance gains; `KT=0 KW=0`: off), TREF (its pitch reference, rad),
+/// KA, KAV (ankle strategy gains, rad/rad and rad per m/s), KDA (both ankles' pitch k_d), KPR,
+/// KDR (both ankles' roll k_p, k_d).
 pub fn servo_params_from_env() -> anyhow::Result<ServoParams> {
     let mut p = match std::env::var("PARAMS") {
         Ok(f) => ServoParams::load(std::path::Path::new(&f))?,
@@ -25,6 +26,7 @@ pub fn servo_params_from_env() -> anyhow::Result<ServoParams> {
         }
     };
     set("RAMP", &mut p.walk_ramp_s);
+    set("TAU", &mut p.walk_amplitude_tau_s);
     set("START", &mut p.walk_start_s);
     set("OFFSET", &mut p.walk_ankle_offset_deg);
     set("APITCH", &mut p.a_pitch_deg);
