@@ -65,7 +65,9 @@ fn main() -> anyhow::Result<()> {
                         break;
                     }
                     let x = [s.base_lin_vel[0], s.base_rpy[1], s.base_ang_vel[1]];
-                    hist.push([sec.time_s, x[1], x[2], x[0]]);
+                    if trace {
+                        hist.push([sec.time_s, x[1], x[2], x[0]]);
+                    }
                     let kind = usize::from(x[2] < SECTION_KIND_RATE);
                     let (m, seen) = &mut mean[kind];
                     let fb = if sec.time_s > 10.0 && *seen {
