@@ -173,6 +173,36 @@ fn a_malformed_launch_file_names_the_field_and_a_missing_binary_names_the_binary
     assert!(err.contains("cb-no-such-member"), "{err}");
 }
 
+/// `cb launch` of the main job by a `cb` whose members are not built beside it (as after a
+/// build of only some packages) names the missing member's package and the exact build line,
+/// with `--release` only for a release `cb`, and starts nothing.
+#[test]
+fn a_member_that_is_not_built_is_named_with_its_package_and_the_build_command() {
+    let dir = temp_dir("unbuilt");
+    for (folder, flag) in [("release", " --release"), ("debug", "")] {
+        let alone = dir.join(folder);
+        std::fs::create_dir_all(&alone).unwrap();
+        let cb_copy = alone.join("cb");
+        std::fs::copy(bin("cb"), &cb_copy).unwrap();
+        let mut c = std::process::Command::new(&cb_copy);
+        c.args(["launch", "assets/launch/stepping.toml", "--quiet"])
+            .current_dir(repo_root())
+            .env("PATH", "/usr/bin:/bin")
+            .env("CB_STATE_DIR", dir.join("state"));
+        let o = run(c);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("binary `cb-logger` not found")
+                && err.contains("hint: `cb-logger` is built by package `cb-logger`")
+                && err.contains(&format!("`cargo build{flag} -p cb-logger`")),
+            "{folder}: {err}"
+        );
+        if flag.is_empty() {
+            assert!(!err.contains("--release"), "{err}");
+        }
+    }
+}
 #[test]
 fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
     let dir = temp_dir("status");

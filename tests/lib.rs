@@ -3,11 +3,15 @@
 //! The tests run the real binaries (`cb`, `cb-ticker`, `cb-echo`, `cb-sim`, `cb-servo`) from
 //! the same target folder as the test executable, so build them first:
 //! `cargo build --workspace && cargo test --workspace` (the README's test command).
-//! Every test uses its own group name, and so its own iceoryx2 prefix and state file: tests
-//! run in parallel without seeing each other.
+//! Every file of this folder is a module of one test binary (`main.rs`), and every test uses
+//! its own group name, and so its own iceoryx2 prefix and state file, and its own folder:
+//! tests of all files run side by side without seeing each other ([`unique_group`] and
+//! [`temp_dir`] refuse a tag that two tests picked).
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::Mutex;
 
 /// The target folder holding the workspace's binaries (`target/debug`).
 pub fn bin_dir() -> PathBuf {
@@ -38,13 +42,35 @@ pub fn repo_root() -> PathBuf {
         .to_path_buf()
 }
 
+/// Claims `tag` of `kind` for the calling test. Every test file is a module of one test
+/// binary, so two tests that picked the same tag would share a group or a folder while they
+/// run side by side: the second one to claim it fails here, naming both. A test may claim its
+/// own tag again (helpers recompute names).
+fn claim(kind: &str, tag: &str) {
+    static CLAIMED: Mutex<BTreeMap<String, String>> = Mutex::new(BTreeMap::new());
+    let me = std::thread::current()
+        .name()
+        .unwrap_or("<unnamed thread>")
+        .to_string();
+    let mut claimed = CLAIMED.lock().unwrap_or_else(|e| e.into_inner());
+    let owner = claimed
+        .entry(format!("{kind} {tag}"))
+        .or_insert_with(|| me.clone());
+    assert_eq!(
+        *owner, me,
+        "{kind} tag `{tag}` is used by two tests of this binary: give one of them another"
+    );
+}
+
 /// A group name unique to this test process and `tag`.
 pub fn unique_group(tag: &str) -> String {
+    claim("group", tag);
     format!("t{}{}", std::process::id(), tag)
 }
 
 /// A fresh temporary folder for one test.
 pub fn temp_dir(tag: &str) -> PathBuf {
+    claim("folder", tag);
     let d = std::env::temp_dir().join(format!("cbtest-{}-{tag}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("temp dir");

@@ -1,4 +1,4 @@
-//! Where a fit's time goes: `cargo run --release -p cb-kdr --example profile [N] [d]`.
+//! Where a fit's time goes: `cargo run --release -p cb-kdr --features probes --example profile [N] [d]`.
 //! Times the gKDR start, one objective value, one value-and-gradient, and the whole fit, with
 //! the iteration count, on the benchmark's synthetic data (M = 26).
 

@@ -1,6 +1,6 @@
 //! Landmark cap against time and subspace error on the benchmark's large-N problem
 //! ([`cb_kdr::benchmark_problem`]; seed 0 is `cb bench kdr`'s data), both routes run to
-//! convergence as in the benchmark: `cargo run --release -p cb-kdr --example ranksweep [N]
+//! convergence as in the benchmark: `cargo run --release -p cb-kdr --features probes --example ranksweep [N]
 //! [seeds] [iterations]` (caps from `CAPS=100,150`, default 60..200).
 use cb_kdr::*;
 use nalgebra::DMatrix;

@@ -1,4 +1,4 @@
-//! In-process sim + servo, for tuning: `cargo run --release -p cb-servo --example tune -- stepping 30`
+//! In-process sim + servo, for tuning: `cargo run --release -p cb-servo --features probes --example tune -- stepping 30`
 use cb_physics::Sim;
 use cb_servo::{Servo, ServoParams};
 fn main() {

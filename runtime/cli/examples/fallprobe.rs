@@ -1,5 +1,5 @@
 //! Falls in 20-section walking trials from perturbed resets, with per-section amplitude noise:
-//! `cargo run --release -p cb-cli --example fallprobe -- MEAN_DEG SD_DEG [TRIALS]`, servo
+//! `cargo run --release -p cb-cli --features probes --example fallprobe -- MEAN_DEG SD_DEG [TRIALS]`, servo
 //! parameters from the environment (`common::servo_params_from_env`: PARAMS=FILE, OFFSET,
 //! APITCH, AROLL, RAMP, START, KPA, KT/KW (`KT=0 KW=0`: torso balance off), TREF), and PERT:
 //! reset perturbation, UMAX: largest amplitude, default 8° (with a stepping PARAMS file the

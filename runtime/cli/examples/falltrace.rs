@@ -1,7 +1,7 @@
 //! Trace of a walking trial from a perturbed reset (0.01 rad, as `cb experiment`): every
 //! 0.25 s, base pitch, the feet's pitch, COM velocity, COM–COP offset, foot forces, base roll
 //! and ψ_roll (rad).
-//! `cargo run --release -p cb-cli --example falltrace -- SEED`; `KT=0 KW=0` turns the torso
+//! `cargo run --release -p cb-cli --features probes --example falltrace -- SEED`; `KT=0 KW=0` turns the torso
 //! balance off (seed 1006 then falls at 11.4 s), `AWALK=6` sets the nominal A_walk (with both:
 //! session 4's gait, seed 1006 falls at 8.1 s); `PARAMS=FILE` starts from a servo parameter
 //! file instead of the walking defaults (and the other overrides of

@@ -16,7 +16,7 @@
 //! (base x from the first section after 10 s to 30 s), and how often a back-off fired; with
 //! `TRACE` set, each walk's last sections (time, pitch, pitch rate, forward velocity) on stderr.
 //! `PARAMS=assets/params/walking-offset1.toml SEEDS=20 FB_P=-60 cargo run --release -p cb-cli
-//! --example feedbackprobe -- 20.5` (docs/EXPERIMENTS.md, "State feedback at the cliff").
+//! --features probes --example feedbackprobe -- 20.5` (docs/EXPERIMENTS.md, "State feedback at the cliff").
 mod common;
 
 use cb_servo::Servo;

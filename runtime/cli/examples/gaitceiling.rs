@@ -3,7 +3,7 @@
 //! walks that stay up: the step period (section to section), the step length (base x advance
 //! per section), their ratio, the hip pitch swing (range of the joint angle, both legs), and
 //! the share of ticks at which a hip or knee pitch torque is at its effort limit (300 N·m).
-//! `cargo run --release -p cb-cli --example gaitceiling -- [A_DEG ...]` (default 12 14 16
+//! `cargo run --release -p cb-cli --features probes --example gaitceiling -- [A_DEG ...]` (default 12 14 16
 //! 16.5 17 18 19 20); servo parameters from the environment as the other probes
 //! (`common::servo_params_from_env`), SEEDS resets each (default 6).
 mod common;

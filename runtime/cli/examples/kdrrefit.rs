@@ -4,7 +4,7 @@
 //! fit found (the `feature` column, rebuilt by least squares on the standardised state), a
 //! refit with many random starts, and the direction that best reproduces ψ_roll(k) linearly.
 //! A lower J is a better fit; if the ψ_roll direction has the lower J, the optimiser missed it.
-//! `cargo run --release -p cb-cli --example kdrrefit -- DIR/exploration.csv RUN [RESTARTS] [SEED]` (SEED: the run's
+//! `cargo run --release -p cb-cli --features probes --example kdrrefit -- DIR/exploration.csv RUN [RESTARTS] [SEED]` (SEED: the run's
 //! learner seed, `--seed S` of the experiment × 1000 + RUN)
 use anyhow::{bail, Context};
 use cb_kdr::{fit, KdrOptions, Objective, Standardizer};

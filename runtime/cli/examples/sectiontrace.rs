@@ -4,7 +4,7 @@
 //! the COP every 10 ms. `SD=0.5` sets A_step at each section to a draw from N(0°, 0.5°), as
 //! the stepping learner's exploration does with `explore_sd_deg = 0.5`; `DRAWS=N` stops after N draws (the nominal
 //! amplitude then applies again, as after a learner's death).
-//! `PARAMS=assets/params/stepping.toml cargo run --release -p cb-cli --example sectiontrace --
+//! `PARAMS=assets/params/stepping.toml cargo run --release -p cb-cli --features probes --example sectiontrace --
 //! SEED SECONDS` (without `PARAMS` the walking defaults, as in the other probes; the other
 //! overrides of `common::servo_params_from_env` apply too).
 mod common;

@@ -1,5 +1,5 @@
 //! dψ_pitch/dt at the walking section at fixed A_walk, two estimators, four reset seeds:
-//! `cargo run --release -p cb-cli --example walkprobe`. "old" is the 10 Hz filtered difference
+//! `cargo run --release -p cb-cli --features probes --example walkprobe`. "old" is the 10 Hz filtered difference
 //! of ψ_pitch (the servo's estimate before session 5); "pivot-fixed" is the servo's estimate
 //! now, the pendulum's rotation about the COP (`cb_servo::pivot_pitch_rate`), recomputed here
 //! from the sensor states; base v_x is the sim's ground truth. Sections after 12 s of 60 s.

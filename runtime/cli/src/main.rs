@@ -3,6 +3,7 @@
 mod bench_hw;
 mod bench_ipc;
 mod bench_sim;
+mod build_hint;
 mod estop;
 mod faults;
 mod group;
@@ -548,6 +549,9 @@ fn main() -> std::process::ExitCode {
             eprintln!("error: {e}");
             for cause in e.chain().skip(1) {
                 eprintln!("  caused by: {cause}");
+            }
+            if let Some(h) = build_hint::hint(&e) {
+                eprintln!("  hint: {h}");
             }
             if std::env::var("CB_BACKTRACE").is_ok_and(|v| v == "1") {
                 eprintln!("{}", e.backtrace());
