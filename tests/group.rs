@@ -203,6 +203,98 @@ fn a_member_that_is_not_built_is_named_with_its_package_and_the_build_command() 
         }
     }
 }
+
+/// Another local user who made the state directory first (mode 0777) could plant pids for
+/// `cb stop` or links for the supervisor: `cb launch` refuses the directory by name and starts
+/// nothing.
+#[test]
+fn a_state_directory_writable_by_others_is_refused_by_name() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = temp_dir("sharedstate");
+    let state = dir.join("state");
+    std::fs::create_dir_all(&state).unwrap();
+    std::fs::set_permissions(&state, std::fs::Permissions::from_mode(0o777)).unwrap();
+    let lf = ping_launch(
+        &dir,
+        &unique_group("sharedstate"),
+        "lockstep",
+        &["--ticks", "2000"],
+    );
+    let o = run(cb(&["launch", lf.to_str().unwrap(), "--quiet"]).env("CB_STATE_DIR", &state));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&state.display().to_string())
+            && err.contains("not private")
+            && err.contains("0777"),
+        "{err}"
+    );
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        !err.contains("members, mode") && !out.contains("members, mode"),
+        "the group started: {out}{err}"
+    );
+    // The same directory made private is taken.
+    std::fs::set_permissions(&state, std::fs::Permissions::from_mode(0o700)).unwrap();
+    let o = run(cb(&["launch", lf.to_str().unwrap(), "--quiet"]).env("CB_STATE_DIR", &state));
+    assert!(o.status.success());
+}
+
+/// A state file that names a process the group did not start (planted, or a pid the kernel
+/// gave to another process since) makes `cb stop` refuse to signal it, as supervisor and as
+/// orphaned member alike; the process lives on.
+#[test]
+fn stop_never_signals_a_pid_that_is_not_the_process_the_group_recorded() {
+    use std::os::unix::fs::DirBuilderExt;
+    let dir = temp_dir("plantedpid");
+    let state = dir.join("state");
+    std::fs::DirBuilder::new()
+        .mode(0o700)
+        .create(&state)
+        .unwrap();
+    let mut victim = std::process::Command::new("sleep")
+        .arg("30")
+        .spawn()
+        .unwrap();
+    let pid = victim.id();
+    let group = unique_group("plantedpid");
+    let file = state.join(format!("{group}.json"));
+    // As supervisor: no start time recorded, or a wrong one.
+    for start in ["null", "1"] {
+        std::fs::write(
+            &file,
+            format!(
+                r#"{{"group":"{group}","prefix":"cb_{group}_","supervisor_pid":{pid},"supervisor_start":{start},"members":[]}}"#
+            ),
+        )
+        .unwrap();
+        let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state));
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("not signalled"), "{err}");
+        assert!(
+            victim.try_wait().unwrap().is_none(),
+            "the process was signalled"
+        );
+    }
+    // As a member of a group whose supervisor is gone.
+    std::fs::write(
+        &file,
+        format!(
+            r#"{{"group":"{group}","prefix":"cb_{group}_","supervisor_pid":999999999,"members":[{{"name":"a","pid":{pid},"pid_start":1}}]}}"#
+        ),
+    )
+    .unwrap();
+    let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state));
+    assert!(o.status.success());
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(
+        victim.try_wait().unwrap().is_none(),
+        "the process was signalled"
+    );
+    let _ = victim.kill();
+    let _ = victim.wait();
+}
 #[test]
 fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
     let dir = temp_dir("status");

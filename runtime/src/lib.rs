@@ -35,6 +35,7 @@ pub mod rt;
 pub mod runner;
 pub mod seed;
 pub mod signals;
+pub mod state_dir;
 pub mod supervisor;
 
 pub use histogram::Histogram;

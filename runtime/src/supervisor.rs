@@ -19,6 +19,7 @@ use crate::launch::{LaunchError, LaunchFile, MemberClass, Mode, OnStall, Restart
 use crate::monitor::{RunMonitor, RunProgress};
 use crate::node::Node as _;
 use crate::signals;
+use crate::state_dir::{self as private_dir, same_process, StateDirError};
 use cb_shm_types::{decode_name, Heartbeat, LoopStats};
 use iceoryx2::prelude::*;
 use serde_json::{json, Value};
@@ -71,6 +72,9 @@ pub enum SupervisorError {
         /// Why.
         reason: String,
     },
+    /// The state directory is not private to this user.
+    #[error(transparent)]
+    StateDir(#[from] StateDirError),
     /// The group is already running under another supervisor.
     #[error("group `{group}` is already running (supervisor pid {pid}); `cb stop --group {group}` first")]
     AlreadyRunning {
@@ -148,6 +152,9 @@ struct Member {
     binary: PathBuf,
     child: Option<Child>,
     pid: i32,
+    /// The start time of `pid` (`/proc/<pid>/stat`), recorded beside it in the state file so
+    /// that `cb stop` signals only this process and never a later holder of the pid.
+    pid_start: Option<u64>,
     restarts: u32,
     exit: Option<ExitStatus>,
     last_stats: Option<LoopStats>,
@@ -164,17 +171,16 @@ struct Member {
     restart_at: Option<u64>,
 }
 
-/// Where `cb status` and `cb stop` find a running group: `$CB_STATE_DIR` or
-/// `/tmp/cb-state`, one JSON file per group.
-pub fn state_dir() -> PathBuf {
-    std::env::var_os("CB_STATE_DIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("/tmp/cb-state"))
+pub use crate::state_dir::state_dir;
+
+/// The state file of `group`, in [`state_dir`].
+pub fn state_file(group: &str) -> PathBuf {
+    state_dir().join(state_file_name(group))
 }
 
-/// The state file of `group`.
-pub fn state_file(group: &str) -> PathBuf {
-    state_dir().join(format!("{group}.json"))
+/// The name of `group`'s state file.
+fn state_file_name(group: &str) -> String {
+    format!("{group}.json")
 }
 
 /// Whether process `pid` exists and is not a zombie (exited, not yet reaped by its parent).
@@ -300,6 +306,7 @@ impl Supervisor {
                 binary,
                 child: None,
                 pid: 0,
+                pid_start: None,
                 restarts: 0,
                 exit: None,
                 last_stats: None,
@@ -407,6 +414,7 @@ impl Supervisor {
         })?;
         let m = &mut self.members[i];
         m.pid = child.id() as i32;
+        m.pid_start = private_dir::process_start(m.pid);
         m.child = Some(child);
         m.exit = None;
         m.first_beat = false;
@@ -463,6 +471,7 @@ impl Supervisor {
                 json!({
                     "name": self.name(i),
                     "pid": self.members[i].pid,
+                    "pid_start": self.members[i].pid_start,
                     "restarts": self.members[i].restarts,
                     "running": self.members[i].child.is_some(),
                     "stalled": self.members[i].stalled_since.is_some(),
@@ -477,15 +486,16 @@ impl Supervisor {
             "mode": self.mode.to_string(),
             "prefix": self.prefix,
             "supervisor_pid": std::process::id(),
+            "supervisor_start": private_dir::process_start(std::process::id() as i32),
             "launch_file": self.launch.path.display().to_string(),
             "members": members,
         });
-        let dir = state_dir();
-        let _ = std::fs::create_dir_all(&dir);
-        let tmp = dir.join(format!(".{}.json.tmp", self.group));
-        if std::fs::write(&tmp, serde_json::to_vec_pretty(&v).unwrap_or_default()).is_ok() {
-            let _ = std::fs::rename(&tmp, state_file(&self.group));
-        }
+        // The directory was made private by `run`; a write that fails leaves the last state.
+        let _ = private_dir::write_file(
+            &state_dir(),
+            &state_file_name(&self.group),
+            &serde_json::to_vec_pretty(&v).unwrap_or_default(),
+        );
     }
 
     /// Runs the group to its end: the clock master's clean exit, the duration (realtime, or no
@@ -493,10 +503,16 @@ impl Supervisor {
     /// stops every member and cleans up before it returns the summary.
     pub fn run(mut self) -> Result<Value, SupervisorError> {
         signals::install();
-        if let Ok(txt) = std::fs::read_to_string(state_file(&self.group)) {
+        let dir = state_dir();
+        private_dir::ensure_private(&dir)?;
+        if let Ok(txt) = private_dir::read_file(&dir, &state_file_name(&self.group)) {
             if let Ok(v) = serde_json::from_str::<Value>(&txt) {
                 let pid = v["supervisor_pid"].as_i64().unwrap_or(0) as i32;
-                if pid != std::process::id() as i32 && pid_alive(pid) {
+                // A pid now held by another process is a stale file, not a running group.
+                if pid != std::process::id() as i32
+                    && pid_alive(pid)
+                    && same_process(pid, v["supervisor_start"].as_u64())
+                {
                     return Err(SupervisorError::AlreadyRunning {
                         group: self.group.clone(),
                         pid,
@@ -932,14 +948,24 @@ impl Supervisor {
 
 /// Sends SIGTERM to the supervisor of `group` and waits up to `timeout_ns` for it to go.
 /// Returns its pid.
+/// Signals nothing whose pid is no longer the process the state file recorded.
 pub fn stop_group(group: &str, timeout_ns: u64) -> Result<StopReport, String> {
+    let dir = state_dir();
+    private_dir::check_private(&dir).map_err(|e| e.to_string())?;
     let p = state_file(group);
-    let txt = std::fs::read_to_string(&p)
+    let txt = private_dir::read_file(&dir, &state_file_name(group))
         .map_err(|_| format!("group `{group}` is not running (no {})", p.display()))?;
     let v: Value = serde_json::from_str(&txt).map_err(|e| format!("{}: {e}", p.display()))?;
     let pid = v["supervisor_pid"].as_i64().unwrap_or(0) as i32;
     if !pid_alive(pid) {
         return Ok(stop_orphans(group, &v, pid));
+    }
+    if !same_process(pid, v["supervisor_start"].as_u64()) {
+        return Err(format!(
+            "{}: pid {pid} is not the supervisor this file recorded (its start time differs, \
+             or the file has none): not signalled; remove the file if the group is gone",
+            p.display()
+        ));
     }
     // SAFETY: plain kill.
     unsafe { libc::kill(pid, libc::SIGTERM) };
@@ -984,9 +1010,10 @@ fn stop_orphans(group: &str, state: &Value, supervisor_pid: i32) -> StopReport {
         .as_array()
         .map(|m| {
             m.iter()
-                .filter_map(|m| m["pid"].as_i64())
-                .map(|p| p as i32)
-                .filter(|p| *p > 0 && pid_alive(*p))
+                .filter_map(|m| Some((m["pid"].as_i64()? as i32, m["pid_start"].as_u64())))
+                // Only the processes the group recorded: a recycled pid is left alone.
+                .filter(|&(p, start)| p > 0 && pid_alive(p) && same_process(p, start))
+                .map(|(p, _)| p)
                 .collect()
         })
         .unwrap_or_default();
@@ -1022,14 +1049,21 @@ fn stop_orphans(group: &str, state: &Value, supervisor_pid: i32) -> StopReport {
 }
 
 /// Reads the state file of `group` (for `cb status`).
+/// `None` also when the state directory is not private to this user.
 pub fn read_state(group: &str) -> Option<Value> {
-    let txt = std::fs::read_to_string(state_file(group)).ok()?;
+    let dir = state_dir();
+    private_dir::check_private(&dir).ok()?;
+    let txt = private_dir::read_file(&dir, &state_file_name(group)).ok()?;
     serde_json::from_str(&txt).ok()
 }
 
 /// Every group with a state file.
 pub fn running_groups() -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(state_dir())
+    let dir = state_dir();
+    if private_dir::check_private(&dir).is_err() {
+        return Vec::new();
+    }
+    let mut v: Vec<String> = std::fs::read_dir(&dir)
         .map(|rd| {
             rd.filter_map(|e| e.ok())
                 .filter_map(|e| {

@@ -1,0 +1,216 @@
+//! The state directory: one JSON file per running group, where `cb status`, `cb stop` and the
+//! other commands find a group's supervisor, its members' pids and its iceoryx2 prefix.
+//!
+//! It is private to the user who runs the groups: `$CB_STATE_DIR`, else
+//! `$XDG_RUNTIME_DIR/cb`, else `/tmp/cb-state-<uid>`, created with mode 0700. A directory
+//! that is a symlink, is owned by another user, or is writable by group or others is refused
+//! with an error that names it (another local user who made it first could otherwise plant
+//! pids for `cb stop` to signal, or links for the supervisor to write through). Files are
+//! written to a fresh temporary opened with `O_NOFOLLOW | O_EXCL` and renamed into place, and
+//! read with `O_NOFOLLOW`.
+//!
+//! A recorded pid is signalled only while it is still the process that was recorded: each pid
+//! is stored with its start time (`/proc/<pid>/stat`, field 22), and [`same_process`] compares
+//! the two, so a pid recycled by the kernel or planted in a state file is never signalled.
+
+use std::io::{Read, Write};
+use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt, PermissionsExt};
+use std::path::{Path, PathBuf};
+
+/// What is wrong with the state directory.
+#[derive(Debug, thiserror::Error)]
+pub enum StateDirError {
+    /// It could not be created or read.
+    #[error("state directory {path}: {source}")]
+    Io {
+        /// The directory.
+        path: PathBuf,
+        /// The OS error.
+        source: std::io::Error,
+    },
+    /// It is not a private directory of this user.
+    #[error(
+        "state directory {path} is not private to this user ({why}): remove it, or set \
+         CB_STATE_DIR to a directory of your own with mode 0700"
+    )]
+    NotPrivate {
+        /// The directory.
+        path: PathBuf,
+        /// What is wrong: a symlink, another owner, or the mode.
+        why: String,
+    },
+}
+
+/// The state directory: `$CB_STATE_DIR`, else `$XDG_RUNTIME_DIR/cb`, else
+/// `/tmp/cb-state-<uid>`. Not created or checked here: see [`ensure_private`].
+pub fn state_dir() -> PathBuf {
+    if let Some(d) = std::env::var_os("CB_STATE_DIR").filter(|d| !d.is_empty()) {
+        return PathBuf::from(d);
+    }
+    if let Some(d) = std::env::var_os("XDG_RUNTIME_DIR").filter(|d| !d.is_empty()) {
+        return PathBuf::from(d).join("cb");
+    }
+    // SAFETY: geteuid has no preconditions.
+    let uid = unsafe { libc::geteuid() };
+    PathBuf::from(format!("/tmp/cb-state-{uid}"))
+}
+
+/// Creates `dir` (mode 0700, parents as needed) if it is missing, then checks that it is a
+/// directory (not a symlink to one) owned by this user and not writable by group or others.
+pub fn ensure_private(dir: &Path) -> Result<(), StateDirError> {
+    if std::fs::symlink_metadata(dir).is_err() {
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(dir)
+            .map_err(|source| StateDirError::Io {
+                path: dir.to_path_buf(),
+                source,
+            })?;
+    }
+    check_private(dir)
+}
+
+/// Checks, without creating anything, that `dir` is a private directory of this user.
+pub fn check_private(dir: &Path) -> Result<(), StateDirError> {
+    let md = std::fs::symlink_metadata(dir).map_err(|source| StateDirError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let refuse = |why: String| {
+        Err(StateDirError::NotPrivate {
+            path: dir.to_path_buf(),
+            why,
+        })
+    };
+    if md.file_type().is_symlink() {
+        return refuse("a symlink".into());
+    }
+    if !md.is_dir() {
+        return refuse("not a directory".into());
+    }
+    // SAFETY: geteuid has no preconditions.
+    let uid = unsafe { libc::geteuid() };
+    if md.uid() != uid {
+        return refuse(format!("owned by uid {}, not {uid}", md.uid()));
+    }
+    let mode = md.permissions().mode() & 0o777;
+    if mode & 0o022 != 0 {
+        return refuse(format!("mode {mode:04o}, writable by group or others"));
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to `dir/name` through a fresh temporary in `dir` (`O_CREAT | O_EXCL |
+/// O_NOFOLLOW`, mode 0600) renamed over it, so no reader sees half a file and no link planted
+/// in the directory is followed.
+pub fn write_file(dir: &Path, name: &str, bytes: &[u8]) -> std::io::Result<()> {
+    let tmp = dir.join(format!(".{name}.tmp"));
+    // A temporary left by a crash (or a planted link: unlink does not follow it).
+    let _ = std::fs::remove_file(&tmp);
+    let mut f = std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .mode(0o600)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(&tmp)?;
+    f.write_all(bytes)?;
+    drop(f);
+    std::fs::rename(&tmp, dir.join(name))
+}
+
+/// Reads `dir/name`, refusing to follow a symlink.
+pub fn read_file(dir: &Path, name: &str) -> std::io::Result<String> {
+    let mut f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW)
+        .open(dir.join(name))?;
+    let mut s = String::new();
+    f.read_to_string(&mut s)?;
+    Ok(s)
+}
+
+/// The start time of process `pid`, in clock ticks since boot (`/proc/<pid>/stat`, field 22),
+/// or `None` when there is no such process.
+pub fn process_start(pid: i32) -> Option<u64> {
+    if pid <= 0 {
+        return None;
+    }
+    let st = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // "pid (comm) S ppid ...": fields from the state on, after the last ')' (comm may hold
+    // spaces and parentheses); the start time is field 22, the 20th of these.
+    let (_, rest) = st.rsplit_once(')')?;
+    rest.split_whitespace().nth(19)?.parse().ok()
+}
+
+/// Whether `pid` is still the process that was recorded with start time `recorded_start`: a
+/// state file without a start time, or a pid now held by a later process, is not.
+pub fn same_process(pid: i32, recorded_start: Option<u64>) -> bool {
+    match (recorded_start, process_start(pid)) {
+        (Some(r), Some(now)) => r == now,
+        _ => false,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("cb-state-test-{}-{tag}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn a_missing_directory_is_made_private_and_a_shared_or_linked_one_is_refused() {
+        let d = scratch("mk").join("nested");
+        ensure_private(&d).unwrap();
+        let mode = std::fs::metadata(&d).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode, 0o700);
+
+        std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o777)).unwrap();
+        let e = ensure_private(&d).unwrap_err().to_string();
+        assert!(
+            e.contains(&d.display().to_string()) && e.contains("0777"),
+            "{e}"
+        );
+
+        std::fs::set_permissions(&d, std::fs::Permissions::from_mode(0o700)).unwrap();
+        let link = d.with_file_name("link");
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink(&d, &link).unwrap();
+        let e = ensure_private(&link).unwrap_err().to_string();
+        assert!(e.contains("symlink"), "{e}");
+        let _ = std::fs::remove_dir_all(d.parent().unwrap());
+    }
+
+    #[test]
+    fn a_file_is_written_whole_and_a_planted_link_is_neither_followed_nor_read() {
+        let d = scratch("write");
+        ensure_private(&d).unwrap();
+        let victim = d.join("victim");
+        std::fs::write(&victim, b"keep").unwrap();
+        // A link where the temporary goes, and one in the file's place.
+        std::os::unix::fs::symlink(&victim, d.join(".g.json.tmp")).unwrap();
+        std::os::unix::fs::symlink(&victim, d.join("g.json")).unwrap();
+        assert!(read_file(&d, "g.json").is_err(), "a link was read");
+        write_file(&d, "g.json", b"{}").unwrap();
+        assert_eq!(std::fs::read(&victim).unwrap(), b"keep");
+        assert_eq!(read_file(&d, "g.json").unwrap(), "{}");
+        let md = std::fs::symlink_metadata(d.join("g.json")).unwrap();
+        assert!(md.is_file() && md.permissions().mode() & 0o777 == 0o600);
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_pid_is_the_same_process_only_with_its_own_start_time() {
+        let me = std::process::id() as i32;
+        let start = process_start(me);
+        assert!(start.is_some());
+        assert!(same_process(me, start));
+        assert!(!same_process(me, start.map(|s| s + 1)));
+        assert!(!same_process(me, None));
+        assert!(!same_process(-1, start));
+    }
+}
