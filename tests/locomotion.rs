@@ -98,6 +98,23 @@ fn walking_as_separate_processes_walks_forward() {
     assert!(v > 0.08, "{v} m/s");
 }
 
+/// Waits (up to 5 s) until process `pid` is stopped by a signal (`T` in /proc/<pid>/stat).
+fn wait_stopped(pid: i32) {
+    let t0 = std::time::Instant::now();
+    while t0.elapsed() < std::time::Duration::from_secs(5) {
+        let st = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        if st
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.trim_start().chars().next())
+            == Some('T')
+        {
+            return;
+        }
+        std::thread::sleep(std::time::Duration::from_micros(200));
+    }
+    panic!("process {pid} did not stop");
+}
+
 #[test]
 fn a_learner_killed_mid_run_leaves_the_servo_stepping_on_the_nominal_amplitude() {
     use cb_shm_types::{OscillatorState, PolicyCommand, SectionSample};
@@ -188,9 +205,22 @@ optional = true
         }
         if let (None, Some(n)) = (kill_tick, nominal) {
             while let Ok(Some(p)) = policy.receive() {
-                // Mid-run (exploring): kill it after an answer near the nominal amplitude.
+                // Mid-run (exploring): kill it after an answer near the nominal amplitude, and
+                // before its next answer. On a busy machine this loop may see the answer late,
+                // after the learner has answered again, so the learner is stopped first and
+                // killed only if no later answer came before the stop.
                 if (p.a_step - n).abs() < 0.5f64.to_radians() && p.request_reset == 0 {
-                    // SAFETY: plain kill of the learner child.
+                    // SAFETY: plain signals to the learner child.
+                    assert_eq!(unsafe { libc::kill(learner_pid, libc::SIGSTOP) }, 0);
+                    wait_stopped(learner_pid);
+                    let mut answered_again = false;
+                    while let Ok(Some(_)) = policy.receive() {
+                        answered_again = true;
+                    }
+                    if answered_again {
+                        assert_eq!(unsafe { libc::kill(learner_pid, libc::SIGCONT) }, 0);
+                        continue;
+                    }
                     assert_eq!(unsafe { libc::kill(learner_pid, libc::SIGKILL) }, 0);
                     kill_tick = Some(p.header.tick);
                     break;
