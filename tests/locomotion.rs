@@ -98,16 +98,11 @@ fn walking_as_separate_processes_walks_forward() {
     assert!(v > 0.08, "{v} m/s");
 }
 
-/// Waits (up to 5 s) until process `pid` is stopped by a signal (`T` in /proc/<pid>/stat).
+/// Waits (up to 5 s) until process `pid` is stopped by a signal.
 fn wait_stopped(pid: i32) {
     let t0 = std::time::Instant::now();
     while t0.elapsed() < std::time::Duration::from_secs(5) {
-        let st = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-        if st
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.trim_start().chars().next())
-            == Some('T')
-        {
+        if cb_runtime::process::state(pid) == Some('T') {
             return;
         }
         std::thread::sleep(std::time::Duration::from_micros(200));

@@ -29,6 +29,7 @@ pub mod monitor;
 pub mod node;
 pub mod pacing;
 pub mod periodic;
+pub mod process;
 pub mod report;
 pub mod robot;
 pub mod rt;

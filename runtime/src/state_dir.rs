@@ -9,9 +9,9 @@
 //! written to a fresh temporary opened with `O_NOFOLLOW | O_EXCL` and renamed into place, and
 //! read with `O_NOFOLLOW`.
 //!
-//! A recorded pid is signalled only while it is still the process that was recorded: each pid
-//! is stored with its start time (`/proc/<pid>/stat`, field 22), and [`same_process`] compares
-//! the two, so a pid recycled by the kernel or planted in a state file is never signalled.
+//! Each pid in a state file is stored with its start time, and is signalled only while it is
+//! still that process ([`crate::process::same_process`]), so a pid recycled by the kernel or
+//! planted in a state file is never signalled.
 
 use std::io::{Read, Write};
 use std::os::unix::fs::{DirBuilderExt, MetadataExt, OpenOptionsExt, PermissionsExt};
@@ -130,28 +130,6 @@ pub fn read_file(dir: &Path, name: &str) -> std::io::Result<String> {
     Ok(s)
 }
 
-/// The start time of process `pid`, in clock ticks since boot (`/proc/<pid>/stat`, field 22),
-/// or `None` when there is no such process.
-pub fn process_start(pid: i32) -> Option<u64> {
-    if pid <= 0 {
-        return None;
-    }
-    let st = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // "pid (comm) S ppid ...": fields from the state on, after the last ')' (comm may hold
-    // spaces and parentheses); the start time is field 22, the 20th of these.
-    let (_, rest) = st.rsplit_once(')')?;
-    rest.split_whitespace().nth(19)?.parse().ok()
-}
-
-/// Whether `pid` is still the process that was recorded with start time `recorded_start`: a
-/// state file without a start time, or a pid now held by a later process, is not.
-pub fn same_process(pid: i32, recorded_start: Option<u64>) -> bool {
-    match (recorded_start, process_start(pid)) {
-        (Some(r), Some(now)) => r == now,
-        _ => false,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -201,16 +179,5 @@ mod tests {
         let md = std::fs::symlink_metadata(d.join("g.json")).unwrap();
         assert!(md.is_file() && md.permissions().mode() & 0o777 == 0o600);
         let _ = std::fs::remove_dir_all(&d);
-    }
-
-    #[test]
-    fn a_pid_is_the_same_process_only_with_its_own_start_time() {
-        let me = std::process::id() as i32;
-        let start = process_start(me);
-        assert!(start.is_some());
-        assert!(same_process(me, start));
-        assert!(!same_process(me, start.map(|s| s + 1)));
-        assert!(!same_process(me, None));
-        assert!(!same_process(-1, start));
     }
 }

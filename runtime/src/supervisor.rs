@@ -18,8 +18,9 @@ use crate::ipc::{default_prefix, group_config, GroupContext, IpcError, Subscribe
 use crate::launch::{LaunchError, LaunchFile, MemberClass, Mode, OnStall, RestartPolicy};
 use crate::monitor::{RunMonitor, RunProgress};
 use crate::node::Node as _;
+use crate::process::{self, same_process};
 use crate::signals;
-use crate::state_dir::{self as private_dir, same_process, StateDirError};
+use crate::state_dir::{self as private_dir, StateDirError};
 use cb_shm_types::{decode_name, Heartbeat, LoopStats};
 use iceoryx2::prelude::*;
 use serde_json::{json, Value};
@@ -183,21 +184,7 @@ fn state_file_name(group: &str) -> String {
     format!("{group}.json")
 }
 
-/// Whether process `pid` exists and is not a zombie (exited, not yet reaped by its parent).
-pub fn pid_alive(pid: i32) -> bool {
-    // SAFETY: signal 0 only checks existence and permission.
-    if pid <= 0 || unsafe { libc::kill(pid, 0) } != 0 {
-        return false;
-    }
-    // /proc/<pid>/stat: "pid (comm) S ..."; the state letter follows the last ')'.
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(st) => st
-            .rsplit_once(')')
-            .and_then(|(_, rest)| rest.trim_start().chars().next())
-            .is_some_and(|c| c != 'Z' && c != 'X'),
-        Err(_) => true,
-    }
-}
+pub use crate::process::pid_alive;
 
 /// Describes an exit status: "exit code 0" or "signal 9 (SIGKILL)".
 pub fn describe_exit(st: &ExitStatus) -> String {
@@ -414,7 +401,7 @@ impl Supervisor {
         })?;
         let m = &mut self.members[i];
         m.pid = child.id() as i32;
-        m.pid_start = private_dir::process_start(m.pid);
+        m.pid_start = process::start_time(m.pid);
         m.child = Some(child);
         m.exit = None;
         m.first_beat = false;
@@ -486,7 +473,7 @@ impl Supervisor {
             "mode": self.mode.to_string(),
             "prefix": self.prefix,
             "supervisor_pid": std::process::id(),
-            "supervisor_start": private_dir::process_start(std::process::id() as i32),
+            "supervisor_start": process::start_time(std::process::id() as i32),
             "launch_file": self.launch.path.display().to_string(),
             "members": members,
         });
@@ -505,19 +492,17 @@ impl Supervisor {
         signals::install();
         let dir = state_dir();
         private_dir::ensure_private(&dir)?;
-        if let Ok(txt) = private_dir::read_file(&dir, &state_file_name(&self.group)) {
-            if let Ok(v) = serde_json::from_str::<Value>(&txt) {
-                let pid = v["supervisor_pid"].as_i64().unwrap_or(0) as i32;
-                // A pid now held by another process is a stale file, not a running group.
-                if pid != std::process::id() as i32
-                    && pid_alive(pid)
-                    && same_process(pid, v["supervisor_start"].as_u64())
-                {
-                    return Err(SupervisorError::AlreadyRunning {
-                        group: self.group.clone(),
-                        pid,
-                    });
-                }
+        if let Ok(v) = load_state(&self.group) {
+            let pid = v["supervisor_pid"].as_i64().unwrap_or(0) as i32;
+            // A pid now held by another process is a stale file, not a running group.
+            if pid != std::process::id() as i32
+                && pid_alive(pid)
+                && same_process(pid, v["supervisor_start"].as_u64())
+            {
+                return Err(SupervisorError::AlreadyRunning {
+                    group: self.group.clone(),
+                    pid,
+                });
             }
         }
         if let Some(out) = &self.opts.out {
@@ -947,15 +932,11 @@ impl Supervisor {
 }
 
 /// Sends SIGTERM to the supervisor of `group` and waits up to `timeout_ns` for it to go.
-/// Returns its pid.
-/// Signals nothing whose pid is no longer the process the state file recorded.
+/// Returns its pid. Signals nothing whose pid is no longer the process the state file
+/// recorded.
 pub fn stop_group(group: &str, timeout_ns: u64) -> Result<StopReport, String> {
-    let dir = state_dir();
-    private_dir::check_private(&dir).map_err(|e| e.to_string())?;
+    let v = load_state(group)?;
     let p = state_file(group);
-    let txt = private_dir::read_file(&dir, &state_file_name(group))
-        .map_err(|_| format!("group `{group}` is not running (no {})", p.display()))?;
-    let v: Value = serde_json::from_str(&txt).map_err(|e| format!("{}: {e}", p.display()))?;
     let pid = v["supervisor_pid"].as_i64().unwrap_or(0) as i32;
     if !pid_alive(pid) {
         return Ok(stop_orphans(group, &v, pid));
@@ -1048,13 +1029,21 @@ fn stop_orphans(group: &str, state: &Value, supervisor_pid: i32) -> StopReport {
     }
 }
 
-/// Reads the state file of `group` (for `cb status`).
-/// `None` also when the state directory is not private to this user.
-pub fn read_state(group: &str) -> Option<Value> {
+/// `group`'s state file, parsed: read from a state directory private to this user, without
+/// following a link; the error says which of these failed.
+fn load_state(group: &str) -> Result<Value, String> {
     let dir = state_dir();
-    private_dir::check_private(&dir).ok()?;
-    let txt = private_dir::read_file(&dir, &state_file_name(group)).ok()?;
-    serde_json::from_str(&txt).ok()
+    private_dir::check_private(&dir).map_err(|e| e.to_string())?;
+    let p = state_file(group);
+    let txt = private_dir::read_file(&dir, &state_file_name(group))
+        .map_err(|_| format!("group `{group}` is not running (no {})", p.display()))?;
+    serde_json::from_str(&txt).map_err(|e| format!("{}: {e}", p.display()))
+}
+
+/// Reads the state file of `group` (for `cb status`); `None` also when the state directory
+/// is not private to this user.
+pub fn read_state(group: &str) -> Option<Value> {
+    load_state(group).ok()
 }
 
 /// Every group with a state file.
