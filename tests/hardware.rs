@@ -27,7 +27,7 @@ fn hw_launch(
 [[member]]
 name = "robot-emu"
 binary = "cb-robot-emu"
-args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"]
+args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"{key}]
 clock_master = true
 rt_priority = 80
 "#
@@ -38,7 +38,7 @@ rt_priority = 80
 [[member]]
 name = "hw-bridge"
 binary = "cb-hw-bridge"
-args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"]
+args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}", "--allow-reset"{key}]
 {after}rt_priority = 80
 "#,
         after = if with_robot {

@@ -293,14 +293,14 @@ mode = "lockstep"
 [[member]]
 name = "robot-emu"
 binary = "cb-robot-emu"
-args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"]
+args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}", "--key-file", "{{run_key}}"]
 clock_master = true
 after = ["learner"]
 
 [[member]]
 name = "hw-bridge"
 binary = "cb-hw-bridge"
-args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"]
+args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}", "--key-file", "{{run_key}}", "--allow-reset"]
 after = ["robot-emu"]
 {}"#,
         unique_group("reprohw"),

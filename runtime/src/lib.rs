@@ -33,6 +33,7 @@ pub mod process;
 pub mod report;
 pub mod robot;
 pub mod rt;
+pub mod run_key;
 pub mod runner;
 pub mod seed;
 pub mod signals;

@@ -396,6 +396,13 @@ pub trait Node: Send {
         Vec::new()
     }
 
+    /// Counters that must stay zero in a healthy run (packets a link refused as forged or
+    /// stale, …): any non-zero one makes the run `degraded`, with an event naming it. Written
+    /// to the latency report as `alarms`. Default: none.
+    fn alarms(&self) -> Vec<(&'static str, u64)> {
+        Vec::new()
+    }
+
     /// Whether, as a lockstep clock master, it waits for the group's recorders
     /// ([`crate::pacing`]).
     fn paced(&self) -> bool {

@@ -53,6 +53,28 @@ pub fn write(
     Ok(p)
 }
 
+/// Adds `alarms` to `member`'s report in `dir` (creating a report with only them if it has
+/// none): the counters the supervisor reads to mark a run `degraded`.
+pub fn write_alarms(dir: &Path, member: &str, alarms: &[(&str, u64)]) -> std::io::Result<PathBuf> {
+    std::fs::create_dir_all(dir)?;
+    let p = report_path(dir, member);
+    let mut v = match std::fs::read(&p) {
+        Ok(b) => serde_json::from_slice(&b).map_err(std::io::Error::other)?,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => json!({"member": member}),
+        Err(e) => return Err(e),
+    };
+    let mut a = Map::new();
+    for (name, n) in alarms {
+        a.insert((*name).into(), Value::from(*n));
+    }
+    v["alarms"] = Value::Object(a);
+    std::fs::write(
+        &p,
+        serde_json::to_vec_pretty(&v).map_err(std::io::Error::other)?,
+    )?;
+    Ok(p)
+}
+
 /// Writes the report of a member driven by `lp`: its wake-up, jitter and compute histograms
 /// and its cycle and overrun counts, then the member's own `histograms` and `counters`.
 pub fn write_loop(

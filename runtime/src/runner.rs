@@ -201,6 +201,10 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
             }
             None => {}
         }
+        let alarms = node.alarms();
+        if !alarms.is_empty() {
+            report::write_alarms(dir, &env.member, &alarms).map_err(RunError::Report)?;
+        }
     }
     // The ports go before the node's closing work: peers see it gone (a servo stops waiting
     // for a learner that computes its last statistics).

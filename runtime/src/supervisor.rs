@@ -272,6 +272,8 @@ pub struct Supervisor {
     /// Why the run failed without an error of the supervisor's own (a stall with
     /// `on_stall = "stop"`).
     failure: Option<String>,
+    /// The run's secret, where a member's arguments name `{run_key}` ([`crate::run_key`]).
+    run_key: Option<PathBuf>,
 }
 
 impl Supervisor {
@@ -317,6 +319,7 @@ impl Supervisor {
             falls_reported: 0,
             start_ns: monotonic_ns(),
             failure: None,
+            run_key: None,
         })
     }
 
@@ -363,18 +366,21 @@ impl Supervisor {
     fn spawn(&mut self, i: usize) -> Result<(), SupervisorError> {
         let spec = self.launch.members[self.members[i].idx].clone();
         let mut cmd = Command::new(&self.members[i].binary);
-        cmd.args(&spec.args)
-            .env("CB_GROUP", &self.group)
-            .env("CB_MEMBER", &spec.name.0)
-            .env("CB_MODE", self.mode.to_string())
-            .env(
-                "CB_VERBOSE",
-                if self.opts.print_sections { "1" } else { "0" },
-            )
-            .env("CB_IOX_PREFIX", &self.prefix)
-            .env("CB_LAUNCH", &self.launch.path)
-            .env("CB_RESTART", self.members[i].restarts.to_string())
-            .stdin(Stdio::null());
+        cmd.args(crate::run_key::substitute(
+            &spec.args,
+            self.run_key.as_deref(),
+        ))
+        .env("CB_GROUP", &self.group)
+        .env("CB_MEMBER", &spec.name.0)
+        .env("CB_MODE", self.mode.to_string())
+        .env(
+            "CB_VERBOSE",
+            if self.opts.print_sections { "1" } else { "0" },
+        )
+        .env("CB_IOX_PREFIX", &self.prefix)
+        .env("CB_LAUNCH", &self.launch.path)
+        .env("CB_RESTART", self.members[i].restarts.to_string())
+        .stdin(Stdio::null());
         if let Some(d) = self.duration_s {
             cmd.env("CB_DURATION_S", d.to_string());
         }
@@ -518,11 +524,23 @@ impl Supervisor {
                 self.group
             );
         }
+        if crate::run_key::wanted(self.launch.members.iter().flat_map(|m| m.args.iter())) {
+            let p = crate::run_key::create(&dir, &self.group).map_err(|source| {
+                SupervisorError::Io {
+                    path: dir.join(format!("{}.run-key", self.group)),
+                    source,
+                }
+            })?;
+            self.run_key = Some(p);
+        }
         self.start_ns = monotonic_ns();
         let result = self.run_inner();
         // Whatever happened, stop everyone, then clean.
         self.stop_all();
         let _ = std::fs::remove_file(state_file(&self.group));
+        if let Some(p) = self.run_key.take() {
+            let _ = std::fs::remove_file(p);
+        }
         let (result, monitor_json) = match result {
             Ok(m) => (Ok(()), m),
             Err(e) => (Err(e), Value::Null),
@@ -534,7 +552,8 @@ impl Supervisor {
             .err()
             .map(|e| e.to_string())
             .or_else(|| self.failure.clone());
-        let summary = self.summary(monitor_json, error);
+        let alarms = self.collect_alarms();
+        let summary = self.summary(monitor_json, error, alarms);
         if let Some(out) = &self.opts.out {
             let p = out.join("summary.json");
             std::fs::write(&p, serde_json::to_vec_pretty(&summary).unwrap_or_default()).map_err(
@@ -852,7 +871,39 @@ impl Supervisor {
         }
     }
 
-    fn summary(&self, monitor: Value, error: Option<String>) -> Value {
+    /// Each member's alarms (non-zero counters of [`crate::node::Node::alarms`], from its
+    /// report in the run folder), each member with one an event. A run with an alarm ends
+    /// `degraded`.
+    fn collect_alarms(&mut self) -> Value {
+        let Some(out) = self.opts.out.clone() else {
+            return Value::Null;
+        };
+        let mut all = serde_json::Map::new();
+        for i in 0..self.members.len() {
+            let name = self.name(i);
+            let Ok(text) = std::fs::read(crate::report::report_path(&out, &name)) else {
+                continue;
+            };
+            let Ok(v) = serde_json::from_slice::<Value>(&text) else {
+                continue;
+            };
+            let Some(Value::Object(a)) = v.get("alarms") else {
+                continue;
+            };
+            let raised: Vec<String> = a
+                .iter()
+                .filter(|(_, n)| n.as_u64().unwrap_or(0) > 0)
+                .map(|(k, n)| format!("{k} {n}"))
+                .collect();
+            if !raised.is_empty() {
+                self.event(&name, "refused", raised.join(", "));
+                all.insert(name, Value::Object(a.clone()));
+            }
+        }
+        Value::Object(all)
+    }
+
+    fn summary(&self, monitor: Value, error: Option<String>, alarms: Value) -> Value {
         let mut members = BTreeMap::new();
         for i in 0..self.members.len() {
             let m = &self.members[i];
@@ -904,7 +955,8 @@ impl Supervisor {
             self.members[i].stalls > 0
                 && self.launch.members[self.members[i].idx].class() == MemberClass::Hard
         });
-        let status = match (&error, hard_stalled) {
+        let alarmed = alarms.as_object().is_some_and(|a| !a.is_empty());
+        let status = match (&error, hard_stalled || alarmed) {
             (Some(_), _) => "failed",
             (None, true) => "degraded",
             (None, false) => "ok",
@@ -915,6 +967,7 @@ impl Supervisor {
             "launch_file": self.launch.path.display().to_string(),
             "status": status,
             "stalled": stalled,
+            "alarms": alarms,
             "error": error,
             "wall_s": (monotonic_ns() - self.start_ns) as f64 * 1e-9,
             "members": members,

@@ -119,6 +119,9 @@ pub mod sensor_flags {
     pub const ESTOP: u32 = 1 << 4;
     /// An external push (a disturbance the sim applies) acts on the torso at this tick.
     pub const PUSHED: u32 = 1 << 5;
+    /// The bridge refused a reset request since the last reset (the robot does not accept
+    /// them, `--allow-reset` absent): the learner's trial must not wait for it.
+    pub const RESET_REFUSED: u32 = 1 << 6;
 }
 
 /// What the robot (simulated or real) senses at one tick. Published by `sim` or `hw-bridge`
@@ -385,6 +388,9 @@ pub struct Heartbeat {
 pub mod sim_command {
     /// Reset the robot to its rest posture (perturbed by `perturbation`, seeded by `seed`).
     pub const RESET: u32 = 1;
+    /// Release the robot's latched e-stop (the bridge sends it when its own e-stop is
+    /// released; a robot controller latches its e-stop on a command flagged `ESTOP`).
+    pub const ESTOP_RELEASE: u32 = 2;
 }
 
 /// A request to the simulator (or emulated robot), e.g. a reset between trials.

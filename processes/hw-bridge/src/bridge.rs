@@ -92,6 +92,8 @@ pub struct Bridge {
     fresh_ns: Option<u64>,
     watchdog: bool,
     estop: bool,
+    /// A reset was refused and no reset has come since (states carry `RESET_REFUSED`).
+    reset_refused: bool,
     counters: BridgeCounters,
 }
 
@@ -107,6 +109,7 @@ impl Bridge {
             fresh_ns: None,
             watchdog: false,
             estop: false,
+            reset_refused: false,
             counters: BridgeCounters::default(),
         }
     }
@@ -126,6 +129,12 @@ impl Bridge {
         self.estop
     }
 
+    /// A reset request was refused: states say so (`RESET_REFUSED`) until the robot's reset
+    /// count moves.
+    pub fn note_refused_reset(&mut self) {
+        self.reset_refused = true;
+    }
+
     /// Engages or releases the (latched) e-stop.
     pub fn set_estop(&mut self, engaged: bool) {
         self.estop = engaged;
@@ -142,6 +151,9 @@ impl Bridge {
     /// added to the robot's.
     pub fn on_state(&mut self, s: &SensorState) -> SensorState {
         self.counters.states += 1;
+        if self.state.is_some_and(|p| p.reset_count != s.reset_count) {
+            self.reset_refused = false;
+        }
         self.state = Some(*s);
         let mut out = *s;
         out.flags |= sensor_flags::HARDWARE;
@@ -150,6 +162,9 @@ impl Bridge {
         }
         if self.estop {
             out.flags |= sensor_flags::ESTOP;
+        }
+        if self.reset_refused {
+            out.flags |= sensor_flags::RESET_REFUSED;
         }
         out.rejected_commands += self.counters.rejected_commands;
         out

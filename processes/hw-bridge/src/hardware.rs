@@ -7,7 +7,7 @@
 //! a vendor SDK) is one more implementation of this trait. [`UdpRobot`] implements it for the
 //! CB wire protocol of [`crate::protocol`].
 
-use crate::link::{LinkConfig, LinkCounters, LinkError, UdpLink};
+use crate::link::{LinkAuth, LinkConfig, LinkCounters, LinkError, UdpLink};
 use crate::protocol::{Packet, PacketKind, WireCommand};
 use cb_shm_types::{SensorState, SimControl};
 use std::net::SocketAddr;
@@ -39,11 +39,13 @@ pub struct UdpRobot {
 }
 
 impl UdpRobot {
-    /// Binds `local` and talks to the controller at `robot` (robot id `robot_id`).
+    /// Binds `local` and talks to the controller at `robot` (robot id `robot_id`), with `key`
+    /// over v2 (the bridge opens the sessions), or unkeyed v1 between loopback addresses.
     pub fn bind(
         local: SocketAddr,
         robot: SocketAddr,
         robot_id: u32,
+        key: Option<cb_wire::LinkKey>,
     ) -> Result<Self, HardwareError> {
         Ok(Self {
             link: UdpLink::bind(LinkConfig {
@@ -51,8 +53,17 @@ impl UdpRobot {
                 peer: robot,
                 robot_id,
                 accept: &[PacketKind::Sensor],
+                auth: key.map(|key| LinkAuth {
+                    key,
+                    role: cb_wire::Role::Initiator,
+                }),
             })?,
         })
+    }
+
+    /// Whether the link is authenticated and a session is open (v2), or unkeyed (v1).
+    pub fn ready(&self) -> bool {
+        self.link.ready()
     }
 
     /// The bound local address.

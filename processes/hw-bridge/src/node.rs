@@ -13,7 +13,9 @@ use crate::limits::Limits;
 use cb_runtime::clock::monotonic_ns;
 use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext, Timing};
 use cb_runtime::{Histogram, Mode};
-use cb_shm_types::{estop_command, member_state, EStop, JointCommand, SensorState, SimControl};
+use cb_shm_types::{
+    estop_command, member_state, sim_command, EStop, JointCommand, SensorState, SimControl,
+};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -45,6 +47,8 @@ const ARRIVAL_WINDOW_NS: u64 = 200_000;
 const SILENCE_NS: u64 = 100_000_000;
 /// Queue length of the bridge's inputs, samples (chosen here: a few ms of commands).
 const INPUT_DEPTH: usize = 64;
+/// At most one reset per this many robot ticks (1 s; docs/HARDWARE.md, "Resets").
+pub const RESET_MIN_TICKS: u64 = 1_000;
 
 /// When the robot's next state is due: the last arrival plus a running mean of the intervals.
 /// Polling (instead of sleeping) from shortly before it saves a wake-up per tick; in lockstep
@@ -107,6 +111,15 @@ pub struct BridgeArgs {
     /// Damping gain of safe commands, N·m·s/rad.
     #[arg(long, default_value_t = BridgeConfig::default().damping)]
     pub damping: f64,
+    /// The link key (32 bytes, mode 0600; `cb key new PATH`): the link speaks the
+    /// authenticated v2 protocol. Without it the link is unkeyed and loopback only.
+    #[arg(long)]
+    pub key_file: Option<PathBuf>,
+    /// The robot accepts resets between trials (the emulator does; a real robot's launch file
+    /// says so only where someone stands by it). Without it `sim_control` resets are refused
+    /// and counted.
+    #[arg(long)]
+    pub allow_reset: bool,
 }
 
 /// Errors of the bridge's arguments.
@@ -115,6 +128,9 @@ pub enum BridgeArgsError {
     /// The URDF is bad.
     #[error(transparent)]
     Limits(#[from] crate::limits::LimitsError),
+    /// The key file is refused.
+    #[error(transparent)]
+    Key(#[from] cb_wire::KeyError),
     /// A value is out of range.
     #[error("{0}")]
     Value(String),
@@ -124,6 +140,14 @@ pub enum BridgeArgsError {
 pub struct BridgeNode {
     core: Bridge,
     args: BridgeArgs,
+    key: Option<cb_wire::LinkKey>,
+    /// Robot tick of the last reset forwarded (`None`: none yet).
+    last_reset_tick: Option<u64>,
+    /// A reset that came within [`RESET_MIN_TICKS`] of the last, forwarded once that passed.
+    deferred_reset: Option<SimControl>,
+    refused_resets: u64,
+    deferred_resets: u64,
+    forwarded_resets: u64,
     /// Bound at the first step, right before the loop: states the robot sends earlier are
     /// refused by the kernel (counted as its send errors) instead of queuing up as stale data.
     hw: Option<UdpRobot>,
@@ -160,6 +184,19 @@ impl BridgeNode {
                 args.damping
             )));
         }
+        let key = match &args.key_file {
+            Some(p) => Some(cb_wire::LinkKey::load(p)?),
+            None => None,
+        };
+        if key.is_none() && !(args.listen.ip().is_loopback() && args.robot.ip().is_loopback()) {
+            return Err(BridgeArgsError::Value(
+                cb_wire::LinkError::Unauthenticated {
+                    local: args.listen,
+                    peer: args.robot,
+                }
+                .to_string(),
+            ));
+        }
         let core = Bridge::new(
             BridgeConfig {
                 watchdog_ns: (watchdog_ms * 1e6) as u64,
@@ -170,6 +207,12 @@ impl BridgeNode {
         Ok(Self {
             core,
             args,
+            key,
+            last_reset_tick: None,
+            deferred_reset: None,
+            refused_resets: 0,
+            deferred_resets: 0,
+            forwarded_resets: 0,
             hw: None,
             robot_to_publish: Histogram::new(),
             turnaround: Histogram::new(),
@@ -183,10 +226,37 @@ impl BridgeNode {
         })
     }
 
+    fn reset_due(&self) -> bool {
+        self.last_reset_tick
+            .is_none_or(|t| self.last_tick.saturating_sub(t) >= RESET_MIN_TICKS)
+    }
+
+    fn forward_reset(&mut self, hw: &mut UdpRobot, r: &SimControl) -> Result<(), NodeError> {
+        self.last_reset_tick = Some(self.last_tick);
+        self.forwarded_resets += 1;
+        hw.request(self.last_tick, r).map_err(NodeError::other)
+    }
+
+    /// A `sim_control` request: a reset goes to the robot only with `--allow-reset`, at most
+    /// one per [`RESET_MIN_TICKS`] (a later one waits); anything else is refused.
+    fn request(&mut self, hw: &mut UdpRobot, r: &SimControl) -> Result<(), NodeError> {
+        if r.command != sim_command::RESET || !self.args.allow_reset {
+            self.refused_resets += 1;
+            self.core.note_refused_reset();
+            return Ok(());
+        }
+        if self.reset_due() && self.deferred_reset.is_none() {
+            self.forward_reset(hw, r)
+        } else {
+            self.deferred_resets += 1;
+            self.deferred_reset = Some(*r);
+            Ok(())
+        }
+    }
+
     fn turn(&mut self, bus: &mut dyn Bus, hw: &mut UdpRobot) -> Result<Activity, NodeError> {
         let err = NodeError::other;
-        let core = &mut self.core;
-        let awaiting = core.awaiting_command();
+        let awaiting = self.core.awaiting_command();
         let mut busy = false;
         let timeout = if awaiting {
             0
@@ -198,7 +268,7 @@ impl BridgeNode {
             self.arrival.note(monotonic_ns());
             busy = true;
             stepped = true;
-            let out = core.on_state(&s);
+            let out = self.core.on_state(&s);
             self.published_ns = bus.publish(out, s.header.tick)?;
             self.robot_to_publish
                 .record(self.published_ns.saturating_sub(s.header.stamp_ns));
@@ -217,9 +287,9 @@ impl BridgeNode {
             // first, as it reaches the sim (so lockstep runs are the same on both). Drained
             // here, after the command was seen, the request is certain to be queued already.
             while let Some(r) = bus.receive::<SimControl>()? {
-                hw.request(self.last_tick, &r).map_err(err)?;
+                self.request(hw, &r)?;
             }
-            if let Some(w) = core.on_command(&c, monotonic_ns()) {
+            if let Some(w) = self.core.on_command(&c, monotonic_ns()) {
                 hw.write(&w).map_err(err)?;
                 if w.sensor_stamp_ns != 0 {
                     self.turnaround
@@ -228,12 +298,25 @@ impl BridgeNode {
             }
         }
         while let Some(r) = bus.receive::<SimControl>()? {
-            hw.request(self.last_tick, &r).map_err(err)?;
+            self.request(hw, &r)?;
+        }
+        if let Some(r) = self.deferred_reset {
+            if self.reset_due() {
+                self.deferred_reset = None;
+                self.forward_reset(hw, &r)?;
+            }
         }
         while let Some(e) = bus.receive::<EStop>()? {
-            core.set_estop(e.engage == estop_command::ENGAGE);
+            let engage = e.engage == estop_command::ENGAGE;
+            if self.core.estop_engaged() && !engage {
+                // The robot latches its own e-stop on an ESTOP command; only this releases it.
+                let mut c = SimControl::default();
+                c.command = sim_command::ESTOP_RELEASE;
+                hw.request(self.last_tick, &c).map_err(err)?;
+            }
+            self.core.set_estop(engage);
         }
-        if let Some(w) = core.poll(monotonic_ns()) {
+        if let Some(w) = self.core.poll(monotonic_ns()) {
             hw.write(&w).map_err(err)?;
         }
         if !busy && !awaiting && timeout == 0 {
@@ -278,8 +361,13 @@ impl Node for BridgeNode {
     fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
         let mut hw = match self.hw.take() {
             Some(hw) => hw,
-            None => UdpRobot::bind(self.args.listen, self.args.robot, self.args.robot_id)
-                .map_err(|e| NodeError::Node(format!("opening the robot link: {e}")))?,
+            None => UdpRobot::bind(
+                self.args.listen,
+                self.args.robot,
+                self.args.robot_id,
+                self.key.clone(),
+            )
+            .map_err(|e| NodeError::Node(format!("opening the robot link: {e}")))?,
         };
         let r = self.turn(bus, &mut hw);
         self.hw = Some(hw);
@@ -315,8 +403,19 @@ impl Node for BridgeNode {
             c.extend(hw.counters().named().iter().map(|&(k, v)| (k, v)));
         }
         c.push(("robot_silences", self.silences));
+        c.push(("forwarded_resets", self.forwarded_resets));
+        c.push(("deferred_resets", self.deferred_resets));
+        c.push(("refused_resets", self.refused_resets));
+        c.push(("authenticated", u64::from(self.key.is_some())));
         c.push(("missed_commands", bus.missed::<JointCommand>()));
         c
+    }
+
+    fn alarms(&self) -> Vec<(&'static str, u64)> {
+        self.hw
+            .as_ref()
+            .map(|h| h.counters().alarms().to_vec())
+            .unwrap_or_default()
     }
 
     fn finish(&mut self) -> Result<Option<String>, NodeError> {
@@ -324,7 +423,7 @@ impl Node for BridgeNode {
         let link = self.hw.as_ref().map(|h| h.counters()).unwrap_or_default();
         Ok(Some(format!(
             "{} states, {} commands forwarded, {} watchdog ({} trips), {} e-stop, {} clamped, \
-             {} rejected; link: {} packets dropped ({} out of order, {} bad CRC, {} foreign)",
+             {} rejected; link: {} packets dropped ({} out of window, {} bad CRC or tag, {} foreign)",
             bridge.states,
             bridge.forwarded,
             bridge.watchdog_commands,
@@ -333,8 +432,8 @@ impl Node for BridgeNode {
             bridge.clamped_commands,
             bridge.rejected_commands,
             link.dropped(),
-            link.out_of_order,
-            link.bad_crc,
+            link.out_of_window,
+            link.bad_crc + link.bad_mac,
             link.foreign_source + link.wrong_robot,
         )))
     }

@@ -6,13 +6,20 @@
 //!
 //! * realtime: the controller's 1 kHz loop. Each period applies the newest command received,
 //!   steps, sends the state; the runner then waits up to 0.5 ms for that tick's command (its
-//!   arrival is the hardware-loop round trip). With no command for 20 ticks the robot is held
-//!   passively ([`cb_physics::Actuation`], as in `cb-sim`).
+//!   arrival is the hardware-loop round trip). Its own watchdog: with no valid command for
+//!   `--watchdog-ms` (20) the robot is held passively ([`cb_physics::Sim::hold_torque`]),
+//!   counted, until a fresh command comes.
 //! * lockstep: sends the state of tick k and steps once the command of tick k arrives
 //!   (re-sending the state every 100 ms while none comes: time stands still), like `cb-sim`.
 //!
-//! A reset request (control packet) replaces the next step, as in `cb-sim`. At exit the
-//! latency report holds the round-trip histogram and what it received, by kind of command.
+//! What the emulator does on its own is the contract for a real robot's controller
+//! (docs/HARDWARE.md, "What the robot does on its own"): every command's torques are clamped
+//! to the URDF's efforts and cut at its joint limits (the sim's parser, [`cb_physics::Model`]);
+//! a command flagged `ESTOP` latches the robot's own e-stop (damping, whatever comes next) until
+//! an authenticated `ESTOP_RELEASE` control packet; a reset request (control packet) replaces
+//! the next step, as in `cb-sim`. With `--key-file` the link is authenticated (v2, the robot
+//! answers the bridge's handshake). At exit the latency report holds the round-trip histogram
+//! and what it received, by kind of command.
 
 #![deny(missing_docs)]
 
@@ -22,8 +29,8 @@ use cb_runtime::node::{
     Activity, Answer, Answered, Bus, Node, NodeError, Ports, StepContext, Timing,
 };
 use cb_runtime::{Histogram, Mode};
-use cb_shm_types::{SensorState, SimControl};
-use cb_wire::link::{LinkConfig, UdpLink};
+use cb_shm_types::{sim_command, SensorState, SimControl, N_JOINTS};
+use cb_wire::link::{LinkAuth, LinkConfig, UdpLink};
 use cb_wire::protocol::{command_flags, Packet, PacketKind, WireCommand};
 use std::net::SocketAddr;
 
@@ -40,6 +47,14 @@ pub struct EmuArgs {
     /// Robot id on the link.
     #[arg(long, default_value_t = cb_wire::DEFAULT_ROBOT_ID)]
     pub robot_id: u32,
+    /// The link key (32 bytes, mode 0600; `cb key new PATH`): authenticated v2. Without it the
+    /// link is unkeyed and loopback only.
+    #[arg(long)]
+    pub key_file: Option<std::path::PathBuf>,
+    /// The robot's own command watchdog, ms: realtime, no valid command for this long → the
+    /// passive hold.
+    #[arg(long, default_value_t = cb_physics::HOLD_AFTER_TICKS as f64)]
+    pub watchdog_ms: f64,
     #[command(flatten)]
     #[allow(missing_docs)]
     pub sim: cb_physics::SimArgs,
@@ -65,6 +80,18 @@ struct Received {
     longest_gap_ns: u64,
     last_ns: u64,
     in_watchdog: bool,
+    /// Commands whose torques the robot clamped or cut itself.
+    robot_clamped: u64,
+    /// Entries into the robot's own watchdog hold.
+    robot_watchdog_trips: u64,
+    /// Ticks held by it.
+    robot_watchdog_ticks: u64,
+    /// Times the robot latched its own e-stop.
+    robot_estop_latches: u64,
+    /// Ticks under it.
+    robot_estop_ticks: u64,
+    /// Authenticated e-stop releases taken.
+    estop_releases: u64,
 }
 
 impl Received {
@@ -106,17 +133,34 @@ pub struct EmuNode {
     started: bool,
     lockstep: bool,
     sent_ns: u64,
+    watchdog_ticks: u64,
+    held: bool,
 }
 
 impl EmuNode {
     /// The controller of `sim` on the UDP link `args` describe, stopping after `duration_s`
     /// of robot time (`None`: when stopped).
     pub fn new(sim: Sim, args: &EmuArgs, duration_s: Option<f64>) -> Result<Self, NodeError> {
+        let key = match &args.key_file {
+            Some(p) => Some(cb_wire::LinkKey::load(p).map_err(|e| NodeError::Node(e.to_string()))?),
+            None => None,
+        };
+        if !(args.watchdog_ms.is_finite() && args.watchdog_ms >= 1.0) {
+            return Err(NodeError::Node(format!(
+                "--watchdog-ms {}: must be at least 1 ms",
+                args.watchdog_ms
+            )));
+        }
+        let watchdog_ticks = (args.watchdog_ms * 1e-3 / sim.config().dt).round() as u64;
         let link = UdpLink::bind(LinkConfig {
             local: args.listen,
             peer: args.bridge,
             robot_id: args.robot_id,
             accept: &[PacketKind::Command, PacketKind::Control],
+            auth: key.map(|key| LinkAuth {
+                key,
+                role: cb_wire::Role::Responder,
+            }),
         })
         .map_err(|e| NodeError::Node(format!("opening the controller's UDP port: {e}")))?;
         let total_ticks = duration_s.map_or(u64::MAX, |d| (d / sim.config().dt).round() as u64);
@@ -133,7 +177,54 @@ impl EmuNode {
             started: false,
             lockstep: false,
             sent_ns: 0,
+            watchdog_ticks,
+            held: false,
         })
+    }
+
+    /// The robot's own rules on a received command: it latches its e-stop on `ESTOP`, and
+    /// clamps the torques to the URDF's efforts, cutting those that push a joint further past
+    /// a limit. Returns the torques it will apply.
+    fn guard(&mut self, w: &WireCommand) -> [f64; N_JOINTS] {
+        if w.flags & command_flags::ESTOP != 0 && !self.act.estop {
+            self.act.estop = true;
+            self.got.robot_estop_latches += 1;
+        }
+        let mut t = w.torque;
+        let limits = &self.sim.model().limits;
+        let mut changed = false;
+        for i in 0..N_JOINTS {
+            let l = &limits[i];
+            let q = self.state.joint_pos[i];
+            let mut x = if t[i].is_finite() {
+                t[i].clamp(-l.effort, l.effort)
+            } else {
+                0.0
+            };
+            if (q >= l.upper && x > 0.0) || (q <= l.lower && x < 0.0) {
+                x = 0.0;
+            }
+            changed |= x != t[i];
+            t[i] = x;
+        }
+        self.got.robot_clamped += u64::from(changed);
+        if self.act.estop {
+            Sim::damping_torque(&self.state, cb_physics::ESTOP_KD)
+        } else {
+            t
+        }
+    }
+
+    /// A control packet: an e-stop release now, a reset at the next step.
+    fn control(&mut self, c: SimControl) {
+        if c.command == sim_command::ESTOP_RELEASE {
+            if self.act.estop {
+                self.got.estop_releases += 1;
+            }
+            self.act.estop = false;
+        } else {
+            self.pending_reset = Some(c);
+        }
     }
 
     /// A pending reset replaces the step: true when it did.
@@ -167,7 +258,7 @@ impl EmuNode {
         let cmd = match self.link.recv(RESEND_NS).map_err(NodeError::other)? {
             Some(Packet::Command(_, w)) if w.tick == self.ticks => w,
             Some(Packet::Control(_, c)) => {
-                self.pending_reset = Some(c);
+                self.control(c);
                 return Ok(Activity::Idle);
             }
             Some(_) => return Ok(Activity::Idle),
@@ -181,8 +272,10 @@ impl EmuNode {
         let now = monotonic_ns();
         self.round_trip.record(now.saturating_sub(self.sent_ns));
         self.got.note(&cmd, now);
+        let torque = self.guard(&cmd);
+        self.got.robot_estop_ticks += u64::from(self.act.estop);
         if !self.reset_if_asked()? {
-            self.state = self.sim.step(&cmd.torque);
+            self.state = self.sim.step(&torque);
         }
         self.ticks += 1;
         self.send()?;
@@ -191,7 +284,28 @@ impl EmuNode {
 
     fn take_command(&mut self, c: &WireCommand, now: u64) {
         self.got.note(c, now);
-        self.act.command(c.torque, self.ticks);
+        let t = self.guard(c);
+        self.act.command(t, self.ticks);
+    }
+
+    /// Realtime: the torque of this tick under the robot's own watchdog and e-stop.
+    fn actuate(&mut self) -> [f64; N_JOINTS] {
+        if self.act.estop {
+            self.got.robot_estop_ticks += 1;
+            return Sim::damping_torque(&self.state, cb_physics::ESTOP_KD);
+        }
+        let fresh = self.act.have_cmd
+            && self.ticks.saturating_sub(self.act.last_cmd_tick) <= self.watchdog_ticks;
+        if fresh {
+            self.held = false;
+            return self.act.torque;
+        }
+        if self.act.have_cmd && !self.held {
+            self.got.robot_watchdog_trips += 1;
+        }
+        self.held = true;
+        self.got.robot_watchdog_ticks += u64::from(self.act.have_cmd);
+        self.sim.hold_torque(&self.state)
     }
 
     fn realtime_step(&mut self, cx: &StepContext) -> Result<Activity, NodeError> {
@@ -199,12 +313,12 @@ impl EmuNode {
         while let Some(p) = self.link.recv(0).map_err(NodeError::other)? {
             match p {
                 Packet::Command(_, c) => self.take_command(&c, monotonic_ns()),
-                Packet::Control(_, c) => self.pending_reset = Some(c),
-                Packet::Sensor(..) => {}
+                Packet::Control(_, c) => self.control(c),
+                Packet::Sensor(..) | Packet::Hello(..) => {}
             }
         }
         if !self.reset_if_asked()? {
-            let t = self.act.torque(&self.sim, &self.state, self.ticks);
+            let t = self.actuate();
             self.state = self.sim.step(&t);
         }
         self.ticks += 1 + cx.skipped;
@@ -264,7 +378,7 @@ impl Node for EmuNode {
                 })
             }
             Ok(Some(Packet::Control(_, c))) => {
-                self.pending_reset = Some(c);
+                self.control(c);
                 None
             }
             _ => None,
@@ -297,9 +411,20 @@ impl Node for EmuNode {
             ("resent_states", g.resent_states),
             ("watchdog_gap_ns", g.watchdog_gap_ns),
             ("longest_command_gap_ns", g.longest_gap_ns),
+            ("robot_clamped_commands", g.robot_clamped),
+            ("robot_watchdog_trips", g.robot_watchdog_trips),
+            ("robot_watchdog_ticks", g.robot_watchdog_ticks),
+            ("robot_estop_latches", g.robot_estop_latches),
+            ("robot_estop_ticks", g.robot_estop_ticks),
+            ("estop_releases", g.estop_releases),
+            ("authenticated", u64::from(self.link.authenticated())),
         ];
         c.extend(self.link.counters().named().iter().map(|&(k, v)| (k, v)));
         c
+    }
+
+    fn alarms(&self) -> Vec<(&'static str, u64)> {
+        self.link.counters().alarms().to_vec()
     }
 
     fn finish(&mut self) -> Result<Option<String>, NodeError> {

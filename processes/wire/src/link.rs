@@ -2,13 +2,20 @@
 //! receives only valid, in-order packets of the expected kind from the configured peer, and
 //! counts every datagram it drops and why.
 //!
+//! With a key ([`LinkAuth`]) the link speaks v2: it opens sessions ([`crate::session`]), tags
+//! every packet and takes only packets whose tag verifies, before it believes anything in them.
+//! Without one it speaks v1 (CRC only) and binds only when both its address and the peer's are
+//! loopback: an unkeyed link off the machine is an error ([`LinkError::Unauthenticated`]).
+//!
 //! Used by the bridge (its peer is the robot controller) and by `cb-robot-emu` (its peer is the
 //! bridge). Sending and receiving never allocate: the buffers live in the link.
 
+use crate::key::LinkKey;
 use crate::protocol::{
-    decode, encode_command, encode_control, encode_sensor, sensor_is_finite, DecodeError, Packet,
-    PacketHeader, PacketKind, WireCommand, MAX_LEN,
+    encode_command_sealed, encode_control_sealed, encode_sensor_sealed, open, sensor_is_finite,
+    DecodeError, Framing, Packet, PacketHeader, PacketKind, Seal, WireCommand, MAX_LEN,
 };
+use crate::session::{Outcome, Refusal, Role, Session};
 use cb_shm_types::{SensorState, SimControl};
 use std::net::{SocketAddr, UdpSocket};
 use std::os::fd::AsRawFd;
@@ -24,20 +31,30 @@ pub enum LinkError {
         /// Why.
         source: std::io::Error,
     },
+    /// An unkeyed link with an address off this machine.
+    #[error("the robot link {local} ↔ {peer} has no key, and an unkeyed link may only join two loopback addresses: give both ends --key-file PATH (one key, made with `cb key new PATH`, copied to the other host), or bind 127.0.0.1")]
+    Unauthenticated {
+        /// The local address.
+        local: SocketAddr,
+        /// The peer's.
+        peer: SocketAddr,
+    },
     /// The socket failed (not a would-block).
     #[error("UDP socket: {0}")]
     Io(#[from] std::io::Error),
 }
 
 /// What a link received, sent and dropped. Every datagram received lands in exactly one of
-/// `accepted` or a drop counter.
+/// `accepted`, `handshakes` or a drop counter.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct LinkCounters {
     /// Datagrams received.
     pub received: u64,
     /// Valid packets handed to the caller.
     pub accepted: u64,
-    /// Shorter than a header and a CRC.
+    /// Handshake messages taken (v2).
+    pub handshakes: u64,
+    /// Shorter than a header and a trailer.
     pub truncated: u64,
     /// Wrong magic.
     pub bad_magic: u64,
@@ -47,22 +64,34 @@ pub struct LinkCounters {
     pub unknown_kind: u64,
     /// Length field, datagram and kind disagree.
     pub bad_length: u64,
-    /// CRC mismatch.
+    /// CRC mismatch (v1).
     pub bad_crc: u64,
+    /// A tag that does not verify (v2): a forgery, or another key.
+    pub bad_mac: u64,
+    /// A packet of an earlier session (v2), or an answer to a hello no longer open.
+    pub stale_session: u64,
+    /// A hello that is not the step this end expects (v2).
+    pub bad_hello: u64,
+    /// Opening hellos beyond one per `session::ANSWER_MIN_INTERVAL_NS` (v2).
+    pub hello_limited: u64,
     /// Valid, but not from the configured peer address.
     pub foreign_source: u64,
     /// Valid, from the peer, but for another robot id.
     pub wrong_robot: u64,
     /// Valid, but a kind this end does not accept (a command sent to the bridge).
     pub wrong_kind: u64,
-    /// Sequence number not above the last accepted one (replayed, duplicated, reordered).
-    pub out_of_order: u64,
+    /// Sequence number not above the highest accepted (replayed, duplicated, reordered).
+    pub out_of_window: u64,
     /// A sensor packet holding NaN or infinity.
     pub non_finite: u64,
     /// Packets sent.
     pub sent: u64,
     /// Sends the kernel refused (peer not listening: ECONNREFUSED, buffer full).
     pub send_errors: u64,
+    /// Data packets not sent because no session was open yet (v2).
+    pub unsent_no_session: u64,
+    /// Sessions opened (v2).
+    pub sessions: u64,
 }
 
 impl LinkCounters {
@@ -74,18 +103,23 @@ impl LinkCounters {
             + self.unknown_kind
             + self.bad_length
             + self.bad_crc
+            + self.bad_mac
+            + self.stale_session
+            + self.bad_hello
+            + self.hello_limited
             + self.foreign_source
             + self.wrong_robot
             + self.wrong_kind
-            + self.out_of_order
+            + self.out_of_window
             + self.non_finite
     }
 
     /// Every counter with its name (for reports).
-    pub fn named(&self) -> [(&'static str, u64); 16] {
+    pub fn named(&self) -> [(&'static str, u64); 23] {
         [
             ("received", self.received),
             ("accepted", self.accepted),
+            ("handshakes", self.handshakes),
             ("dropped", self.dropped()),
             ("truncated", self.truncated),
             ("bad_magic", self.bad_magic),
@@ -93,13 +127,30 @@ impl LinkCounters {
             ("unknown_kind", self.unknown_kind),
             ("bad_length", self.bad_length),
             ("bad_crc", self.bad_crc),
+            ("bad_mac", self.bad_mac),
+            ("stale_session", self.stale_session),
+            ("bad_hello", self.bad_hello),
+            ("hello_limited", self.hello_limited),
             ("foreign_source", self.foreign_source),
             ("wrong_robot", self.wrong_robot),
             ("wrong_kind", self.wrong_kind),
-            ("out_of_order", self.out_of_order),
+            ("out_of_window", self.out_of_window),
             ("non_finite", self.non_finite),
             ("sent", self.sent),
             ("send_errors", self.send_errors),
+            ("unsent_no_session", self.unsent_no_session),
+            ("sessions", self.sessions),
+        ]
+    }
+
+    /// The refusals that make a run `degraded`: forged packets (`bad_mac`), packets of an
+    /// earlier session (`stale_session`), and refused packets of the live one
+    /// (`out_of_window`).
+    pub fn alarms(&self) -> [(&'static str, u64); 3] {
+        [
+            ("bad_mac", self.bad_mac),
+            ("stale_session", self.stale_session),
+            ("out_of_window", self.out_of_window),
         ]
     }
 
@@ -113,10 +164,29 @@ impl LinkCounters {
             DecodeError::BadCrc { .. } => self.bad_crc += 1,
         }
     }
+
+    fn refused(&mut self, r: Refusal) {
+        match r {
+            Refusal::BadMac => self.bad_mac += 1,
+            Refusal::StaleSession => self.stale_session += 1,
+            Refusal::BadHello => self.bad_hello += 1,
+            Refusal::HelloLimited => self.hello_limited += 1,
+            Refusal::OutOfWindow => self.out_of_window += 1,
+        }
+    }
+}
+
+/// The key of an authenticated link and this end's side of its handshake.
+#[derive(Debug, Clone)]
+pub struct LinkAuth {
+    /// The pre-shared link key.
+    pub key: LinkKey,
+    /// Initiator (the bridge) or responder (the robot).
+    pub role: Role,
 }
 
 /// Configuration of a [`UdpLink`].
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct LinkConfig {
     /// Local address to bind.
     pub local: SocketAddr,
@@ -126,35 +196,52 @@ pub struct LinkConfig {
     pub robot_id: u32,
     /// The kinds this end accepts from the peer.
     pub accept: &'static [PacketKind],
+    /// The key (v2); `None`: unkeyed v1, loopback only.
+    pub auth: Option<LinkAuth>,
 }
 
 /// One end of the link.
 pub struct UdpLink {
     socket: UdpSocket,
     cfg: LinkConfig,
+    session: Option<Session>,
     tx_seq: u64,
     rx_last_seq: u64,
     counters: LinkCounters,
     rx: [u8; 2048],
     tx: [u8; MAX_LEN],
+    last_tx_len: usize,
 }
 
 impl UdpLink {
-    /// Binds the local address (non-blocking socket).
+    /// Binds the local address (non-blocking socket). Refuses an unkeyed link that is not
+    /// loopback on both ends.
     pub fn bind(cfg: LinkConfig) -> Result<Self, LinkError> {
+        if cfg.auth.is_none() && !(cfg.local.ip().is_loopback() && cfg.peer.ip().is_loopback()) {
+            return Err(LinkError::Unauthenticated {
+                local: cfg.local,
+                peer: cfg.peer,
+            });
+        }
         let socket = UdpSocket::bind(cfg.local).map_err(|source| LinkError::Bind {
             addr: cfg.local,
             source,
         })?;
         socket.set_nonblocking(true)?;
+        let session = cfg
+            .auth
+            .as_ref()
+            .map(|a| Session::new(a.role, a.key.bytes(), cfg.robot_id));
         Ok(Self {
             socket,
             cfg,
+            session,
             tx_seq: 0,
             rx_last_seq: 0,
             counters: LinkCounters::default(),
             rx: [0; 2048],
             tx: [0; MAX_LEN],
+            last_tx_len: 0,
         })
     }
 
@@ -168,23 +255,59 @@ impl UdpLink {
         &self.counters
     }
 
+    /// Whether the link is authenticated (v2).
+    pub fn authenticated(&self) -> bool {
+        self.session.is_some()
+    }
+
+    /// v2: whether a session is open (data can flow). v1: always.
+    pub fn ready(&self) -> bool {
+        self.session.as_ref().is_none_or(|s| s.current_id() != 0)
+    }
+
+    /// The bytes of the last datagram sent (tests that replay a capture).
+    pub fn last_sent(&self) -> &[u8] {
+        &self.tx[..self.last_tx_len]
+    }
+
     /// Changes the peer (a robot-emu told where the bridge is only once it is up).
     pub fn set_peer(&mut self, peer: SocketAddr) {
         self.cfg.peer = peer;
     }
 
-    fn next_header(&mut self, kind: PacketKind, tick: u64) -> PacketHeader {
-        self.tx_seq += 1;
-        PacketHeader {
-            kind,
-            robot_id: self.cfg.robot_id,
-            seq: self.tx_seq,
-            tick,
-            stamp_ns: cb_runtime::clock::monotonic_ns(),
-        }
+    /// The header and the seal of the next data packet; `None` (counted) when no session is
+    /// open.
+    fn next(&mut self, kind: PacketKind, tick: u64) -> Option<(PacketHeader, Seal<'_>)> {
+        let stamp_ns = cb_runtime::clock::monotonic_ns();
+        let robot_id = self.cfg.robot_id;
+        let (session, seq, seal) = match &mut self.session {
+            None => {
+                self.tx_seq += 1;
+                (0, self.tx_seq, Seal::Crc)
+            }
+            Some(s) => match s.next_tx() {
+                Some((id, seq, key)) => (id, seq, Seal::Mac(key)),
+                None => {
+                    self.counters.unsent_no_session += 1;
+                    return None;
+                }
+            },
+        };
+        Some((
+            PacketHeader {
+                kind,
+                robot_id,
+                session,
+                seq,
+                tick,
+                stamp_ns,
+            },
+            seal,
+        ))
     }
 
     fn send(&mut self, len: usize) -> Result<(), LinkError> {
+        self.last_tx_len = len;
         match self.socket.send_to(&self.tx[..len], self.cfg.peer) {
             Ok(_) => {
                 self.counters.sent += 1;
@@ -204,31 +327,56 @@ impl UdpLink {
         }
     }
 
-    /// Sends the sensor state of `tick`; returns the packet's send stamp (ns).
+    /// Sends the sensor state of `tick`; returns the packet's send stamp (ns), also when no
+    /// session is open yet and nothing went out.
     pub fn send_sensor(&mut self, tick: u64, s: &SensorState) -> Result<u64, LinkError> {
-        let h = self.next_header(PacketKind::Sensor, tick);
-        let n = encode_sensor(&mut self.tx, &h, s);
+        let mut tx = [0u8; MAX_LEN];
+        let Some((h, seal)) = self.next(PacketKind::Sensor, tick) else {
+            return Ok(cb_runtime::clock::monotonic_ns());
+        };
+        let n = encode_sensor_sealed(&mut tx, &h, s, seal);
+        self.tx[..n].copy_from_slice(&tx[..n]);
         self.send(n)?;
         Ok(h.stamp_ns)
     }
 
-    /// Sends a command.
+    /// Sends a command (not sent, and counted, while no session is open).
     pub fn send_command(&mut self, c: &WireCommand) -> Result<(), LinkError> {
-        let h = self.next_header(PacketKind::Command, c.tick);
-        let n = encode_command(&mut self.tx, &h, c);
+        let mut tx = [0u8; MAX_LEN];
+        let Some((h, seal)) = self.next(PacketKind::Command, c.tick) else {
+            return Ok(());
+        };
+        let n = encode_command_sealed(&mut tx, &h, c, seal);
+        self.tx[..n].copy_from_slice(&tx[..n]);
         self.send(n)
     }
 
-    /// Sends a control request.
+    /// Sends a control request (not sent, and counted, while no session is open).
     pub fn send_control(&mut self, tick: u64, c: &SimControl) -> Result<(), LinkError> {
-        let h = self.next_header(PacketKind::Control, tick);
-        let n = encode_control(&mut self.tx, &h, c);
+        let mut tx = [0u8; MAX_LEN];
+        let Some((h, seal)) = self.next(PacketKind::Control, tick) else {
+            return Ok(());
+        };
+        let n = encode_control_sealed(&mut tx, &h, c, seal);
+        self.tx[..n].copy_from_slice(&tx[..n]);
         self.send(n)
+    }
+
+    /// v2 initiator: sends the hello or confirmation due now, if any.
+    fn handshake(&mut self) -> Result<(), LinkError> {
+        let Some(s) = &mut self.session else {
+            return Ok(());
+        };
+        if let Some(n) = s.poll(cb_runtime::clock::monotonic_ns(), &mut self.tx) {
+            self.send(n)?;
+        }
+        Ok(())
     }
 
     /// The next valid packet, waiting at most `timeout_ns` (0: only what is queued). Invalid
-    /// datagrams are counted and skipped.
+    /// datagrams are counted and skipped; handshake messages are answered here.
     pub fn recv(&mut self, timeout_ns: u64) -> Result<Option<Packet>, LinkError> {
+        self.handshake()?;
         let t0 = if timeout_ns > 0 {
             cb_runtime::clock::monotonic_ns()
         } else {
@@ -237,7 +385,7 @@ impl UdpLink {
         loop {
             match self.socket.recv_from(&mut self.rx) {
                 Ok((n, src)) => {
-                    if let Some(p) = self.check(n, src) {
+                    if let Some(p) = self.check(n, src)? {
                         return Ok(Some(p));
                     }
                 }
@@ -249,7 +397,14 @@ impl UdpLink {
                     if waited >= timeout_ns {
                         return Ok(None);
                     }
-                    self.poll_readable(timeout_ns - waited)?;
+                    // Wake for the next hello too, while a handshake is under way.
+                    let wait = if self.ready() {
+                        timeout_ns - waited
+                    } else {
+                        (timeout_ns - waited).min(crate::session::HELLO_INTERVAL_NS)
+                    };
+                    self.poll_readable(wait)?;
+                    self.handshake()?;
                 }
                 // A previous send to a closed port reports ECONNREFUSED on the next receive.
                 Err(e) if e.kind() == std::io::ErrorKind::ConnectionRefused => {
@@ -283,42 +438,80 @@ impl UdpLink {
         Ok(())
     }
 
-    fn check(&mut self, n: usize, src: SocketAddr) -> Option<Packet> {
+    fn check(&mut self, n: usize, src: SocketAddr) -> Result<Option<Packet>, LinkError> {
         self.counters.received += 1;
-        let p = match decode(&self.rx[..n]) {
-            Ok(p) => p,
+        let framing = if self.session.is_some() {
+            Framing::Mac
+        } else {
+            Framing::Crc
+        };
+        let frame = match open(&self.rx[..n], framing) {
+            Ok(f) => f,
             Err(e) => {
                 self.counters.count(&e);
-                return None;
+                return Ok(None);
+            }
+        };
+        // Cheap before the tag: only the peer's address is looked at further.
+        if src != self.cfg.peer {
+            self.counters.foreign_source += 1;
+            return Ok(None);
+        }
+        let p = match &mut self.session {
+            None => {
+                if let Err(e) = frame.check_crc() {
+                    self.counters.count(&e);
+                    return Ok(None);
+                }
+                let p = frame.parse();
+                if p.header().robot_id == self.cfg.robot_id
+                    && self.cfg.accept.contains(&p.header().kind)
+                {
+                    if p.header().seq <= self.rx_last_seq {
+                        self.counters.out_of_window += 1;
+                        return Ok(None);
+                    }
+                    self.rx_last_seq = p.header().seq;
+                }
+                p
+            }
+            Some(s) => {
+                let before = s.opened;
+                let out = s.on_frame(&frame, cb_runtime::clock::monotonic_ns(), &mut self.tx);
+                self.counters.sessions += s.opened - before;
+                match out {
+                    Outcome::Data(p) => p,
+                    Outcome::Handshake { reply, .. } => {
+                        self.counters.handshakes += 1;
+                        if let Some(len) = reply {
+                            self.send(len)?;
+                        }
+                        return Ok(None);
+                    }
+                    Outcome::Refused(r) => {
+                        self.counters.refused(r);
+                        return Ok(None);
+                    }
+                }
             }
         };
         let h = *p.header();
-        if src != self.cfg.peer {
-            self.counters.foreign_source += 1;
-            return None;
-        }
         if h.robot_id != self.cfg.robot_id {
             self.counters.wrong_robot += 1;
-            return None;
+            return Ok(None);
         }
         if !self.cfg.accept.contains(&h.kind) {
             self.counters.wrong_kind += 1;
-            return None;
-        }
-        if h.seq <= self.rx_last_seq {
-            self.counters.out_of_order += 1;
-            return None;
+            return Ok(None);
         }
         if let Packet::Sensor(_, s) = &p {
             if !sensor_is_finite(s) {
-                // Its sequence number still counts: a replay of it is out of order.
-                self.rx_last_seq = h.seq;
+                // Its sequence number still counts: a replay of it is out of the window.
                 self.counters.non_finite += 1;
-                return None;
+                return Ok(None);
             }
         }
-        self.rx_last_seq = h.seq;
         self.counters.accepted += 1;
-        Some(p)
+        Ok(Some(p))
     }
 }

@@ -1,39 +1,54 @@
-//! The CB robot wire protocol, version 1: fixed-layout little-endian UDP datagrams.
+//! The CB robot wire protocol: fixed-layout little-endian UDP datagrams, in two framings.
 //!
-//! Every packet is a 40-byte [`PacketHeader`], a body whose layout the header's kind fixes, and
-//! a CRC-32 (IEEE 802.3, the zlib/Ethernet polynomial) of everything before it:
+//! **v2** (authenticated, [`VERSION_V2`]) is what a link with a key speaks: a 48-byte header that
+//! names the session, the body, and a 16-byte HMAC-SHA256 tag ([`crate::mac`]) over everything
+//! before it. **v1** ([`VERSION_V1`]) is the unkeyed framing: a 40-byte header, the body and a
+//! CRC-32 (IEEE 802.3, the zlib/Ethernet polynomial); a link speaks it only between loopback
+//! addresses ([`crate::link`]).
 //!
-//! | offset | size | field      | meaning                                                   |
-//! |-------:|-----:|------------|-----------------------------------------------------------|
-//! | 0      | 4    | magic      | `"CBHW"` (0x43 0x42 0x48 0x57)                            |
-//! | 4      | 2    | version    | [`VERSION`]                                               |
-//! | 6      | 1    | kind       | [`PacketKind`]: 1 sensor, 2 command, 3 control            |
-//! | 7      | 1    | reserved   | zero                                                      |
-//! | 8      | 2    | length     | whole packet, bytes (header + body + CRC)                 |
-//! | 10     | 2    | reserved   | zero                                                      |
-//! | 12     | 4    | robot_id   | which robot this link serves (both directions)            |
-//! | 16     | 8    | seq        | per-sender sequence number, from 1, +1 per packet sent    |
-//! | 24     | 8    | tick       | control tick (1 ms) the packet belongs to                 |
-//! | 32     | 8    | stamp_ns   | sender's `CLOCK_MONOTONIC` when it sent the packet, ns    |
-//! | 40     | …    | body       | [`SENSOR_BODY_LEN`], [`COMMAND_BODY_LEN`] or [`CONTROL_BODY_LEN`] |
-//! | end−4  | 4    | crc32      | of bytes `0 .. end−4`                                     |
+//! | offset v2 | offset v1 | size | field      | meaning                                              |
+//! |----------:|----------:|-----:|------------|------------------------------------------------------|
+//! | 0         | 0         | 4    | magic      | `"CBHW"` (0x43 0x42 0x48 0x57)                       |
+//! | 4         | 4         | 2    | version    | 2 or 1                                               |
+//! | 6         | 6         | 1    | kind       | [`PacketKind`]: 1 sensor, 2 command, 3 control, 4 hello (v2) |
+//! | 7         | 7         | 1    | reserved   | zero                                                 |
+//! | 8         | 8         | 2    | length     | whole packet, bytes (header + body + trailer)        |
+//! | 10        | 10        | 2    | reserved   | zero                                                 |
+//! | 12        | 12        | 4    | robot_id   | which robot this link serves (both directions)       |
+//! | 16        | —         | 8    | session    | v2: the session's public id ([`crate::mac::SessionKey`]); 0 in a hello |
+//! | 24        | 16        | 8    | seq        | per-sender sequence number, from 1, +1 per packet (per session in v2) |
+//! | 32        | 24        | 8    | tick       | control tick (1 ms) the packet belongs to            |
+//! | 40        | 32        | 8    | stamp_ns   | sender's `CLOCK_MONOTONIC` when it sent the packet, ns |
+//! | 48        | 40        | …    | body       | [`SENSOR_BODY_LEN`], [`COMMAND_BODY_LEN`], [`CONTROL_BODY_LEN`] or [`HELLO_BODY_LEN`] |
+//! | end−16    | end−4     | 16/4 | trailer    | v2: HMAC-SHA256 tag, first 16 bytes; v1: CRC-32, of bytes `0 .. end−trailer` |
 //!
 //! The bodies are the fields of `cb.SensorState.v1`, `cb.JointCommand.v1` and
 //! `cb.SimControl.v1` after their shared-memory headers, in the same order and units; see
-//! `docs/HARDWARE.md` for the tables. A receiver checks, in this order: length ≥ header + CRC,
-//! magic, version, kind, length field = datagram length = the kind's length, CRC. Only then does
-//! it look at the source, the robot id and the sequence number ([`crate::link`]).
+//! `docs/HARDWARE.md` for the tables. A hello's body is the sender's nonce (32 bytes) and the
+//! nonce it answers (32 bytes, zero in the first hello); [`crate::session`] runs the handshake.
+//!
+//! A receiver checks, in this order: length ≥ header + trailer, magic, version, kind, length
+//! field = datagram length = the kind's length ([`open`]); then the trailer (v1: the CRC in
+//! [`decode`]; v2: the tag, by the link, with the key of the session the header names). Only a
+//! packet whose trailer checks is parsed ([`Frame::parse`]); only then does the link look at the
+//! source, the robot id and the sequence number.
 
 use cb_shm_types::{Header, JointCommand, SensorState, SimControl, N_JOINTS};
 
 /// The four magic bytes every packet starts with.
 pub const MAGIC: [u8; 4] = *b"CBHW";
-/// The protocol version this build speaks. A change of any layout bumps it.
-pub const VERSION: u16 = 1;
-/// Bytes of the packet header.
+/// The unkeyed framing: CRC-32 trailer, no session.
+pub const VERSION_V1: u16 = 1;
+/// The authenticated framing: session id in the header, HMAC tag trailer.
+pub const VERSION_V2: u16 = 2;
+/// Bytes of the v1 packet header.
 pub const HEADER_LEN: usize = 40;
-/// Bytes of the trailing CRC-32.
+/// Bytes of the v2 packet header (v1's and the session id).
+pub const HEADER_LEN_V2: usize = 48;
+/// Bytes of the v1 trailing CRC-32.
 pub const CRC_LEN: usize = 4;
+/// Bytes of the v2 trailing tag (HMAC-SHA256 truncated to 128 bits, as RFC 2104 §5 allows).
+pub const TAG_LEN: usize = 16;
 /// Bytes of a sensor body: 60 `f64` (robot time, joints, base, feet, COP, COM, ground truth),
 /// then `flags: u32`, `reset_count: u32`, `rejected_commands: u64`.
 pub const SENSOR_BODY_LEN: usize = 60 * 8 + 4 + 4 + 8;
@@ -42,20 +57,22 @@ pub const SENSOR_BODY_LEN: usize = 60 * 8 + 4 + 4 + 8;
 pub const COMMAND_BODY_LEN: usize = 8 + N_JOINTS * 8 + 4 + 4;
 /// Bytes of a control body: `command: u32`, `seed: u32`, `perturbation: f64`.
 pub const CONTROL_BODY_LEN: usize = 4 + 4 + 8;
-/// Bytes of a whole sensor packet (540).
+/// Bytes of a hello body: the sender's nonce, the nonce answered.
+pub const HELLO_BODY_LEN: usize = 32 + 32;
+/// Bytes of a whole v1 sensor packet (540).
 pub const SENSOR_LEN: usize = HEADER_LEN + SENSOR_BODY_LEN + CRC_LEN;
-/// Bytes of a whole command packet (140).
+/// Bytes of a whole v1 command packet (140).
 pub const COMMAND_LEN: usize = HEADER_LEN + COMMAND_BODY_LEN + CRC_LEN;
-/// Bytes of a whole control packet (60).
+/// Bytes of a whole v1 control packet (60).
 pub const CONTROL_LEN: usize = HEADER_LEN + CONTROL_BODY_LEN + CRC_LEN;
-/// The largest packet; a receive buffer of this size holds any valid one.
-pub const MAX_LEN: usize = SENSOR_LEN;
+/// The largest packet of either framing; a receive buffer of this size holds any valid one.
+pub const MAX_LEN: usize = HEADER_LEN_V2 + SENSOR_BODY_LEN + TAG_LEN;
 
 /// Bits of a command packet's `flags`: why the bridge sent what it sent.
 pub mod command_flags {
     /// The command watchdog fired: these are damping torques, not the servo's.
     pub const WATCHDOG: u32 = 1 << 0;
-    /// The e-stop is engaged: damping torques.
+    /// The e-stop is engaged: damping torques. The robot latches its own e-stop on it.
     pub const ESTOP: u32 = 1 << 1;
     /// At least one torque was clamped to an effort limit or cut at a joint limit.
     pub const CLAMPED: u32 = 1 << 2;
@@ -71,8 +88,47 @@ pub enum PacketKind {
     Sensor = 1,
     /// Bridge → robot: the joint torques for one tick.
     Command = 2,
-    /// Bridge → robot: a request (reset between trials).
+    /// Bridge → robot: a request (reset between trials, e-stop release).
     Control = 3,
+    /// Either way, v2 only: the session handshake ([`crate::session`]).
+    Hello = 4,
+}
+
+/// The framing of a packet.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Framing {
+    /// v1: 40-byte header, CRC-32.
+    Crc,
+    /// v2: 48-byte header with the session id, 16-byte tag.
+    Mac,
+}
+
+impl Framing {
+    /// The version number on the wire.
+    pub const fn version(self) -> u16 {
+        match self {
+            Self::Crc => VERSION_V1,
+            Self::Mac => VERSION_V2,
+        }
+    }
+    /// Bytes of the header.
+    pub const fn header_len(self) -> usize {
+        match self {
+            Self::Crc => HEADER_LEN,
+            Self::Mac => HEADER_LEN_V2,
+        }
+    }
+    /// Bytes of the trailer.
+    pub const fn trailer_len(self) -> usize {
+        match self {
+            Self::Crc => CRC_LEN,
+            Self::Mac => TAG_LEN,
+        }
+    }
+    /// The whole length of a packet of `kind` in this framing.
+    pub const fn packet_len(self, kind: PacketKind) -> usize {
+        self.header_len() + kind.body_len() + self.trailer_len()
+    }
 }
 
 impl PacketKind {
@@ -82,17 +138,24 @@ impl PacketKind {
             1 => Some(Self::Sensor),
             2 => Some(Self::Command),
             3 => Some(Self::Control),
+            4 => Some(Self::Hello),
             _ => None,
         }
     }
 
-    /// The whole packet length of this kind, bytes.
-    pub const fn packet_len(self) -> usize {
+    /// Bytes of this kind's body.
+    pub const fn body_len(self) -> usize {
         match self {
-            Self::Sensor => SENSOR_LEN,
-            Self::Command => COMMAND_LEN,
-            Self::Control => CONTROL_LEN,
+            Self::Sensor => SENSOR_BODY_LEN,
+            Self::Command => COMMAND_BODY_LEN,
+            Self::Control => CONTROL_BODY_LEN,
+            Self::Hello => HELLO_BODY_LEN,
         }
+    }
+
+    /// The whole v1 packet length of this kind, bytes.
+    pub const fn packet_len(self) -> usize {
+        Framing::Crc.packet_len(self)
     }
 }
 
@@ -103,6 +166,8 @@ pub struct PacketHeader {
     pub kind: PacketKind,
     /// Robot id of the link.
     pub robot_id: u32,
+    /// v2: the session's public id (0 in a hello); v1: 0 (not on the wire).
+    pub session: u64,
     /// Sender's sequence number.
     pub seq: u64,
     /// Control tick.
@@ -127,6 +192,15 @@ pub struct WireCommand {
     pub flags: u32,
 }
 
+/// A handshake message ([`crate::session`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Hello {
+    /// The sender's fresh random nonce for this handshake.
+    pub nonce: [u8; 32],
+    /// The peer's nonce this hello answers; zero in the opening hello.
+    pub echo: [u8; 32],
+}
+
 /// A decoded packet.
 // Decoded on the stack in the hard loop: boxing the large variant would allocate per packet.
 #[allow(clippy::large_enum_variant)]
@@ -138,13 +212,18 @@ pub enum Packet {
     Command(PacketHeader, WireCommand),
     /// A control request.
     Control(PacketHeader, SimControl),
+    /// A handshake message (v2).
+    Hello(PacketHeader, Hello),
 }
 
 impl Packet {
     /// The packet's header.
     pub fn header(&self) -> &PacketHeader {
         match self {
-            Packet::Sensor(h, _) | Packet::Command(h, _) | Packet::Control(h, _) => h,
+            Packet::Sensor(h, _)
+            | Packet::Command(h, _)
+            | Packet::Control(h, _)
+            | Packet::Hello(h, _) => h,
         }
     }
 }
@@ -152,7 +231,7 @@ impl Packet {
 /// Why a datagram is not a valid packet. Each is counted by the receiver.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
 pub enum DecodeError {
-    /// Shorter than a header and a CRC.
+    /// Shorter than a header and a trailer.
     #[error("truncated: {len} bytes, a packet has at least {}", HEADER_LEN + CRC_LEN)]
     Truncated {
         /// Datagram length, bytes.
@@ -161,13 +240,15 @@ pub enum DecodeError {
     /// The first four bytes are not [`MAGIC`].
     #[error("bad magic {0:02x?}")]
     BadMagic([u8; 4]),
-    /// Another protocol version.
-    #[error("protocol version {got}, this build speaks {VERSION}")]
+    /// Another protocol version than the link speaks.
+    #[error("protocol version {got}, this link speaks {want}")]
     BadVersion {
         /// The version in the packet.
         got: u16,
+        /// The version the link speaks.
+        want: u16,
     },
-    /// An unknown kind byte.
+    /// An unknown kind byte (or a hello in v1).
     #[error("unknown packet kind {0}")]
     UnknownKind(u8),
     /// The length field, the datagram length and the kind's length disagree.
@@ -180,7 +261,7 @@ pub enum DecodeError {
         /// What the kind needs.
         expected: usize,
     },
-    /// The CRC does not match.
+    /// The CRC does not match (v1).
     #[error("CRC mismatch: packet {got:08x}, computed {computed:08x}")]
     BadCrc {
         /// CRC in the packet.
@@ -254,96 +335,311 @@ impl Reader<'_> {
     }
 }
 
-fn write_header(w: &mut Writer<'_>, h: &PacketHeader) {
+fn write_header(w: &mut Writer<'_>, h: &PacketHeader, f: Framing) {
     w.bytes(&MAGIC);
-    w.u16(VERSION);
+    w.u16(f.version());
     w.u8(h.kind as u8);
     w.u8(0);
-    w.u16(h.kind.packet_len() as u16);
+    w.u16(f.packet_len(h.kind) as u16);
     w.u16(0);
     w.u32(h.robot_id);
+    if f == Framing::Mac {
+        w.u64(h.session);
+    }
     w.u64(h.seq);
     w.u64(h.tick);
     w.u64(h.stamp_ns);
 }
 
-fn finish(buf: &mut [u8], len: usize) -> usize {
+/// Writes the v1 CRC of `buf[..len − 4]` into its last four bytes; returns `len`.
+pub(crate) fn finish_crc(buf: &mut [u8], len: usize) -> usize {
     let crc = crc32fast::hash(&buf[..len - CRC_LEN]);
     buf[len - CRC_LEN..len].copy_from_slice(&crc.to_le_bytes());
     len
 }
 
-/// Encodes a sensor packet into `buf` (at least [`SENSOR_LEN`] bytes); returns its length.
+/// How a packet is sealed: the v1 CRC, or the v2 tag with a key.
+#[derive(Clone, Copy)]
+pub enum Seal<'a> {
+    /// v1: CRC-32.
+    Crc,
+    /// v2: the tag of this key (a session's, or the hello key).
+    Mac(&'a crate::mac::MacKey),
+}
+
+impl Seal<'_> {
+    fn framing(&self) -> Framing {
+        match self {
+            Seal::Crc => Framing::Crc,
+            Seal::Mac(_) => Framing::Mac,
+        }
+    }
+    fn finish(&self, buf: &mut [u8], len: usize) -> usize {
+        match self {
+            Seal::Crc => finish_crc(buf, len),
+            Seal::Mac(k) => {
+                let tag = k.tag(&buf[..len - TAG_LEN]);
+                buf[len - TAG_LEN..len].copy_from_slice(&tag);
+                len
+            }
+        }
+    }
+}
+
+fn sealed(
+    buf: &mut [u8],
+    h: &PacketHeader,
+    seal: Seal<'_>,
+    body: impl FnOnce(&mut Writer<'_>),
+) -> usize {
+    let f = seal.framing();
+    let len = f.packet_len(h.kind);
+    let mut w = Writer { buf, at: 0 };
+    write_header(&mut w, h, f);
+    body(&mut w);
+    debug_assert_eq!(w.at, len - f.trailer_len());
+    seal.finish(w.buf, len)
+}
+
+/// Encodes a sensor packet into `buf` (at least [`MAX_LEN`] bytes); returns its length.
 /// `h.kind` must be [`PacketKind::Sensor`]; the state's own header is not sent.
-pub fn encode_sensor(buf: &mut [u8], h: &PacketHeader, s: &SensorState) -> usize {
+pub fn encode_sensor_sealed(
+    buf: &mut [u8],
+    h: &PacketHeader,
+    s: &SensorState,
+    seal: Seal<'_>,
+) -> usize {
     debug_assert_eq!(h.kind, PacketKind::Sensor);
-    let mut w = Writer { buf, at: 0 };
-    write_header(&mut w, h);
-    w.f64(s.time_s);
-    w.f64s(&s.joint_pos);
-    w.f64s(&s.joint_vel);
-    w.f64s(&s.joint_torque);
-    w.f64s(&s.base_rpy);
-    w.f64s(&s.base_rpy_rate);
-    w.f64s(&s.base_ang_vel);
-    w.f64s(&s.foot_force);
-    w.f64s(&s.foot_cop[0]);
-    w.f64s(&s.foot_cop[1]);
-    w.f64s(&s.cop);
-    w.f64s(&s.com);
-    w.f64s(&s.com_vel);
-    w.f64s(&s.base_pos);
-    w.f64s(&s.base_lin_vel);
-    w.u32(s.flags);
-    w.u32(s.reset_count);
-    w.u64(s.rejected_commands);
-    debug_assert_eq!(w.at, SENSOR_LEN - CRC_LEN);
-    finish(w.buf, SENSOR_LEN)
+    sealed(buf, h, seal, |w| {
+        w.f64(s.time_s);
+        w.f64s(&s.joint_pos);
+        w.f64s(&s.joint_vel);
+        w.f64s(&s.joint_torque);
+        w.f64s(&s.base_rpy);
+        w.f64s(&s.base_rpy_rate);
+        w.f64s(&s.base_ang_vel);
+        w.f64s(&s.foot_force);
+        w.f64s(&s.foot_cop[0]);
+        w.f64s(&s.foot_cop[1]);
+        w.f64s(&s.cop);
+        w.f64s(&s.com);
+        w.f64s(&s.com_vel);
+        w.f64s(&s.base_pos);
+        w.f64s(&s.base_lin_vel);
+        w.u32(s.flags);
+        w.u32(s.reset_count);
+        w.u64(s.rejected_commands);
+    })
 }
 
-/// Encodes a command packet into `buf` (at least [`COMMAND_LEN`] bytes); returns its length.
-pub fn encode_command(buf: &mut [u8], h: &PacketHeader, c: &WireCommand) -> usize {
+/// Encodes a command packet into `buf`; returns its length.
+pub fn encode_command_sealed(
+    buf: &mut [u8],
+    h: &PacketHeader,
+    c: &WireCommand,
+    seal: Seal<'_>,
+) -> usize {
     debug_assert_eq!(h.kind, PacketKind::Command);
-    let mut w = Writer { buf, at: 0 };
-    write_header(&mut w, h);
-    w.u64(c.sensor_stamp_ns);
-    w.f64s(&c.torque);
-    w.u32(c.mode);
-    w.u32(c.flags);
-    debug_assert_eq!(w.at, COMMAND_LEN - CRC_LEN);
-    finish(w.buf, COMMAND_LEN)
+    sealed(buf, h, seal, |w| {
+        w.u64(c.sensor_stamp_ns);
+        w.f64s(&c.torque);
+        w.u32(c.mode);
+        w.u32(c.flags);
+    })
 }
 
-/// Encodes a control packet into `buf` (at least [`CONTROL_LEN`] bytes); returns its length.
-pub fn encode_control(buf: &mut [u8], h: &PacketHeader, c: &SimControl) -> usize {
+/// Encodes a control packet into `buf`; returns its length.
+pub fn encode_control_sealed(
+    buf: &mut [u8],
+    h: &PacketHeader,
+    c: &SimControl,
+    seal: Seal<'_>,
+) -> usize {
     debug_assert_eq!(h.kind, PacketKind::Control);
-    let mut w = Writer { buf, at: 0 };
-    write_header(&mut w, h);
-    w.u32(c.command);
-    w.u32(c.seed);
-    w.f64(c.perturbation);
-    debug_assert_eq!(w.at, CONTROL_LEN - CRC_LEN);
-    finish(w.buf, CONTROL_LEN)
+    sealed(buf, h, seal, |w| {
+        w.u32(c.command);
+        w.u32(c.seed);
+        w.f64(c.perturbation);
+    })
 }
 
-/// Decodes and checks one datagram. Never panics, whatever the bytes.
-pub fn decode(d: &[u8]) -> Result<Packet, DecodeError> {
+/// Encodes a v2 hello into `buf`, tagged with the hello key; returns its length.
+pub fn encode_hello(
+    buf: &mut [u8],
+    h: &PacketHeader,
+    m: &Hello,
+    key: &crate::mac::MacKey,
+) -> usize {
+    debug_assert_eq!(h.kind, PacketKind::Hello);
+    sealed(buf, h, Seal::Mac(key), |w| {
+        w.bytes(&m.nonce);
+        w.bytes(&m.echo);
+    })
+}
+
+/// Encodes a v1 sensor packet (CRC); returns its length.
+pub fn encode_sensor(buf: &mut [u8], h: &PacketHeader, s: &SensorState) -> usize {
+    encode_sensor_sealed(buf, h, s, Seal::Crc)
+}
+
+/// Encodes a v1 command packet (CRC); returns its length.
+pub fn encode_command(buf: &mut [u8], h: &PacketHeader, c: &WireCommand) -> usize {
+    encode_command_sealed(buf, h, c, Seal::Crc)
+}
+
+/// Encodes a v1 control packet (CRC); returns its length.
+pub fn encode_control(buf: &mut [u8], h: &PacketHeader, c: &SimControl) -> usize {
+    encode_control_sealed(buf, h, c, Seal::Crc)
+}
+
+/// A datagram whose framing checked out (length, magic, version, kind), its trailer not yet.
+#[derive(Debug, Clone, Copy)]
+pub struct Frame<'a> {
+    bytes: &'a [u8],
+    framing: Framing,
+    kind: PacketKind,
+}
+
+impl<'a> Frame<'a> {
+    /// The packet's kind (not yet authenticated).
+    pub fn kind(&self) -> PacketKind {
+        self.kind
+    }
+    /// The framing.
+    pub fn framing(&self) -> Framing {
+        self.framing
+    }
+    /// v2: the session id the header names (not yet authenticated); v1: 0.
+    pub fn session(&self) -> u64 {
+        match self.framing {
+            Framing::Crc => 0,
+            Framing::Mac => u64::from_le_bytes(self.bytes[16..24].try_into().unwrap_or([0; 8])),
+        }
+    }
+    /// The bytes the trailer covers.
+    pub fn covered(&self) -> &'a [u8] {
+        &self.bytes[..self.bytes.len() - self.framing.trailer_len()]
+    }
+    /// The trailer's bytes.
+    pub fn trailer(&self) -> &'a [u8] {
+        &self.bytes[self.bytes.len() - self.framing.trailer_len()..]
+    }
+    /// v1: checks the CRC.
+    pub fn check_crc(&self) -> Result<(), DecodeError> {
+        let t = self.trailer();
+        let got = u32::from_le_bytes([t[0], t[1], t[2], t[3]]);
+        let computed = crc32fast::hash(self.covered());
+        if got == computed {
+            Ok(())
+        } else {
+            Err(DecodeError::BadCrc { got, computed })
+        }
+    }
+    /// v2: whether the tag is `key`'s (constant time).
+    pub fn check_tag(&self, key: &crate::mac::MacKey) -> bool {
+        key.verify(self.covered(), self.trailer())
+    }
+
+    /// Parses the header and body. Call only once the trailer checked.
+    pub fn parse(&self) -> Packet {
+        let mut r = Reader {
+            buf: self.bytes,
+            at: 12,
+        };
+        let robot_id = r.u32();
+        let session = match self.framing {
+            Framing::Crc => 0,
+            Framing::Mac => r.u64(),
+        };
+        let h = PacketHeader {
+            kind: self.kind,
+            robot_id,
+            session,
+            seq: r.u64(),
+            tick: r.u64(),
+            stamp_ns: r.u64(),
+        };
+        let shm_header = Header {
+            tick: h.tick,
+            stamp_ns: h.stamp_ns,
+            seq: h.seq,
+        };
+        match self.kind {
+            PacketKind::Sensor => {
+                let mut s = SensorState::default();
+                s.header = shm_header;
+                s.time_s = r.f64();
+                s.joint_pos = r.f64s();
+                s.joint_vel = r.f64s();
+                s.joint_torque = r.f64s();
+                s.base_rpy = r.f64s();
+                s.base_rpy_rate = r.f64s();
+                s.base_ang_vel = r.f64s();
+                s.foot_force = r.f64s();
+                s.foot_cop = [r.f64s(), r.f64s()];
+                s.cop = r.f64s();
+                s.com = r.f64s();
+                s.com_vel = r.f64s();
+                s.base_pos = r.f64s();
+                s.base_lin_vel = r.f64s();
+                s.flags = r.u32();
+                s.reset_count = r.u32();
+                s.rejected_commands = r.u64();
+                Packet::Sensor(h, s)
+            }
+            PacketKind::Command => Packet::Command(
+                h,
+                WireCommand {
+                    tick: h.tick,
+                    sensor_stamp_ns: r.u64(),
+                    torque: r.f64s(),
+                    mode: r.u32(),
+                    flags: r.u32(),
+                },
+            ),
+            PacketKind::Control => {
+                let mut c = SimControl::default();
+                c.header = shm_header;
+                c.command = r.u32();
+                c.seed = r.u32();
+                c.perturbation = r.f64();
+                Packet::Control(h, c)
+            }
+            PacketKind::Hello => Packet::Hello(
+                h,
+                Hello {
+                    nonce: r.take(),
+                    echo: r.take(),
+                },
+            ),
+        }
+    }
+}
+
+/// Checks a datagram's framing for a link that speaks `framing`: length, magic, version, kind
+/// and length field, in that order. Never panics, whatever the bytes.
+pub fn open(d: &[u8], framing: Framing) -> Result<Frame<'_>, DecodeError> {
     if d.len() < HEADER_LEN + CRC_LEN {
         return Err(DecodeError::Truncated { len: d.len() });
     }
-    let mut r = Reader { buf: d, at: 0 };
-    let magic: [u8; 4] = r.take();
+    let magic: [u8; 4] = [d[0], d[1], d[2], d[3]];
     if magic != MAGIC {
         return Err(DecodeError::BadMagic(magic));
     }
-    let version = u16::from_le_bytes(r.take());
-    if version != VERSION {
-        return Err(DecodeError::BadVersion { got: version });
+    let version = u16::from_le_bytes([d[4], d[5]]);
+    if version != framing.version() {
+        return Err(DecodeError::BadVersion {
+            got: version,
+            want: framing.version(),
+        });
     }
-    let [kind_byte, _reserved] = r.take::<2>();
-    let kind = PacketKind::from_u8(kind_byte).ok_or(DecodeError::UnknownKind(kind_byte))?;
-    let field = u16::from_le_bytes(r.take()) as usize;
-    let expected = kind.packet_len();
+    let kind = match PacketKind::from_u8(d[6]) {
+        Some(PacketKind::Hello) if framing == Framing::Crc => None,
+        k => k,
+    }
+    .ok_or(DecodeError::UnknownKind(d[6]))?;
+    let field = u16::from_le_bytes([d[8], d[9]]) as usize;
+    let expected = framing.packet_len(kind);
     if field != expected || d.len() != expected {
         return Err(DecodeError::BadLength {
             field,
@@ -351,74 +647,18 @@ pub fn decode(d: &[u8]) -> Result<Packet, DecodeError> {
             expected,
         });
     }
-    let got = u32::from_le_bytes([
-        d[expected - 4],
-        d[expected - 3],
-        d[expected - 2],
-        d[expected - 1],
-    ]);
-    let computed = crc32fast::hash(&d[..expected - CRC_LEN]);
-    if got != computed {
-        return Err(DecodeError::BadCrc { got, computed });
-    }
-    let _reserved: [u8; 2] = r.take();
-    let h = PacketHeader {
+    Ok(Frame {
+        bytes: d,
+        framing,
         kind,
-        robot_id: r.u32(),
-        seq: r.u64(),
-        tick: r.u64(),
-        stamp_ns: r.u64(),
-    };
-    Ok(match kind {
-        PacketKind::Sensor => {
-            let mut s = SensorState::default();
-            s.header = Header {
-                tick: h.tick,
-                stamp_ns: h.stamp_ns,
-                seq: h.seq,
-            };
-            s.time_s = r.f64();
-            s.joint_pos = r.f64s();
-            s.joint_vel = r.f64s();
-            s.joint_torque = r.f64s();
-            s.base_rpy = r.f64s();
-            s.base_rpy_rate = r.f64s();
-            s.base_ang_vel = r.f64s();
-            s.foot_force = r.f64s();
-            s.foot_cop = [r.f64s(), r.f64s()];
-            s.cop = r.f64s();
-            s.com = r.f64s();
-            s.com_vel = r.f64s();
-            s.base_pos = r.f64s();
-            s.base_lin_vel = r.f64s();
-            s.flags = r.u32();
-            s.reset_count = r.u32();
-            s.rejected_commands = r.u64();
-            Packet::Sensor(h, s)
-        }
-        PacketKind::Command => Packet::Command(
-            h,
-            WireCommand {
-                tick: h.tick,
-                sensor_stamp_ns: r.u64(),
-                torque: r.f64s(),
-                mode: r.u32(),
-                flags: r.u32(),
-            },
-        ),
-        PacketKind::Control => {
-            let mut c = SimControl::default();
-            c.header = Header {
-                tick: h.tick,
-                stamp_ns: h.stamp_ns,
-                seq: h.seq,
-            };
-            c.command = r.u32();
-            c.seed = r.u32();
-            c.perturbation = r.f64();
-            Packet::Control(h, c)
-        }
     })
+}
+
+/// Decodes and checks one v1 datagram (framing, then CRC). Never panics, whatever the bytes.
+pub fn decode(d: &[u8]) -> Result<Packet, DecodeError> {
+    let f = open(d, Framing::Crc)?;
+    f.check_crc()?;
+    Ok(f.parse())
 }
 
 /// Whether every number a sensor state carries is finite.
@@ -465,6 +705,7 @@ mod tests {
         PacketHeader {
             kind,
             robot_id: 7,
+            session: 0,
             seq: 42,
             tick: 1234,
             stamp_ns: 99_000,
@@ -600,7 +841,7 @@ mod tests {
         assert!(matches!(decode(&b), Err(DecodeError::BadMagic(_))));
         let mut b = good.clone();
         b[4] = 2;
-        assert_eq!(decode(&b), Err(DecodeError::BadVersion { got: 2 }));
+        assert_eq!(decode(&b), Err(DecodeError::BadVersion { got: 2, want: 1 }));
         let mut b = good.clone();
         b[6] = 9;
         assert_eq!(decode(&b), Err(DecodeError::UnknownKind(9)));
@@ -626,7 +867,7 @@ mod tests {
         for _ in 0..5_000 {
             rng.fill(&mut buf[..SENSOR_LEN]);
             buf[..4].copy_from_slice(&MAGIC);
-            buf[4..6].copy_from_slice(&VERSION.to_le_bytes());
+            buf[4..6].copy_from_slice(&VERSION_V1.to_le_bytes());
             buf[6] = 1;
             buf[8..10].copy_from_slice(&(SENSOR_LEN as u16).to_le_bytes());
             assert!(matches!(
@@ -673,6 +914,7 @@ mod fuzz {
         let h = |kind| PacketHeader {
             kind,
             robot_id: 7,
+            session: 0,
             seq: 42,
             tick: 1234,
             stamp_ns: 99_000,
@@ -724,7 +966,7 @@ mod fuzz {
             let mut p = cb_runtime::fuzz::mutate(&packets()[which], &edits);
             if fix_crc && p.len() >= CRC_LEN {
                 let n = p.len();
-                finish(&mut p, n);
+                finish_crc(&mut p, n);
             }
             if let Ok(pk) = decode(&p) {
                 // Whatever decodes has the length of its kind.
@@ -732,6 +974,7 @@ mod fuzz {
                     PacketKind::Sensor => SENSOR_LEN,
                     PacketKind::Command => COMMAND_LEN,
                     PacketKind::Control => CONTROL_LEN,
+                    PacketKind::Hello => usize::MAX,
                 };
                 prop_assert_eq!(p.len(), want);
             }

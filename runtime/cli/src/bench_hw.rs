@@ -26,14 +26,14 @@ mode = "realtime"
 [[member]]
 name = "robot-emu"
 binary = "cb-robot-emu"
-args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"]
+args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"{key}]
 clock_master = true
 rt_priority = 80
 
 [[member]]
 name = "hw-bridge"
 binary = "cb-hw-bridge"
-args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"]
+args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"{key}]
 after = ["robot-emu"]
 rt_priority = 80
 
@@ -59,12 +59,19 @@ fn read_report(dir: &Path, member: &str) -> Result<Value> {
     Ok(serde_json::from_str(&txt)?)
 }
 
-/// Runs the hardware group for `seconds`; returns its series and counters.
-fn hardware_run(seconds: f64, out: &Path) -> Result<(Vec<Series>, Value)> {
+/// Runs the hardware group for `seconds`, its link authenticated (v2, the run's key) or not
+/// (v1); returns its series and counters.
+fn hardware_run(seconds: f64, out: &Path, auth: bool) -> Result<(Vec<Series>, Value)> {
     let (robot, bridge) = free_ports()?;
+    let key = if auth {
+        format!(", \"--key-file\", \"{}\"", cb_runtime::run_key::PLACEHOLDER)
+    } else {
+        String::new()
+    };
     let text = HW_LAUNCH
         .replace("{robot}", &robot.to_string())
-        .replace("{bridge}", &bridge.to_string());
+        .replace("{bridge}", &bridge.to_string())
+        .replace("{key}", &key);
     let lf = LaunchFile::parse(&text, Path::new("<cb bench hw>"))?;
     let sup = Supervisor::new(
         lf,
@@ -81,29 +88,30 @@ fn hardware_run(seconds: f64, out: &Path) -> Result<(Vec<Series>, Value)> {
     let br = read_report(out, "hw-bridge")?;
     let servo = read_report(out, "servo")?;
     let h = |v: &Value, k: &str| latency::histogram_from_report(&v["histograms"][k]);
+    let n = |a: &'static str, b: &'static str| if auth { a } else { b };
     let series = vec![
         Series {
-            name: "hw_round_trip",
+            name: n("hw_round_trip", "hw_v1_round_trip"),
             what: "robot-emu sends a state → its command back at robot-emu (UDP, bridge, servo)",
             hist: h(&emu, "tick_to_cmd"),
         },
         Series {
-            name: "hw_robot_to_publish",
+            name: n("hw_robot_to_publish", "hw_v1_robot_to_publish"),
             what: "robot-emu sends a state → the bridge has published it",
             hist: h(&br, "robot_to_publish"),
         },
         Series {
-            name: "hw_bridge_turnaround",
+            name: n("hw_bridge_turnaround", "hw_v1_bridge_turnaround"),
             what: "bridge publishes a state → forwards its command (servo path)",
             hist: h(&br, "turnaround"),
         },
         Series {
-            name: "hw_servo_wakeup",
+            name: n("hw_servo_wakeup", "hw_v1_servo_wakeup"),
             what: "servo wake-up latency, hardware path",
             hist: h(&servo, "wakeup"),
         },
         Series {
-            name: "hw_robot_wakeup",
+            name: n("hw_robot_wakeup", "hw_v1_robot_wakeup"),
             what: "robot-emu wake-up latency",
             hist: h(&emu, "wakeup"),
         },
@@ -133,7 +141,9 @@ pub fn run(seconds: f64, out: Option<PathBuf>, as_json: bool) -> Result<()> {
         priority: 80,
         udp_samples: 20_000,
     })?;
-    let (hw_series, hw) = hardware_run(seconds, &out.join("hw"))?;
+    let (v1_series, v1) = hardware_run(seconds, &out.join("hw-v1"), false)?;
+    let (hw_series, hw) = hardware_run(seconds, &out.join("hw"), true)?;
+    let macs = mac_cost();
     let mut series: Vec<Series> = Vec::new();
     for s in sim_series {
         let name = match s.name {
@@ -145,9 +155,13 @@ pub fn run(seconds: f64, out: Option<PathBuf>, as_json: bool) -> Result<()> {
         series.push(Series { name, ..s });
     }
     series.extend(hw_series);
+    series.extend(v1_series);
+    series.extend(macs);
     let find = |n: &str| &series.iter().find(|s| s.name == n).expect("series").hist;
     let (hwh, simh) = (find("hw_round_trip"), find("sim_tick_to_cmd"));
+    let v1h = find("hw_v1_round_trip");
     let ratio = |p: f64| hwh.percentile(p) as f64 / (simh.percentile(p).max(1)) as f64;
+    let auth_ratio = |p: f64| hwh.percentile(p) as f64 / (v1h.percentile(p).max(1)) as f64;
     let mut v = stats::merge(
         &series
             .iter()
@@ -172,6 +186,13 @@ pub fn run(seconds: f64, out: Option<PathBuf>, as_json: bool) -> Result<()> {
         "sim_overruns": sim_counters["sim"]["overruns"],
         "hw_servo_realtime": hw["servo"]["realtime"],
         "hw_group_status": hw["group_status"],
+        "auth_ratio_p50": auth_ratio(50.0),
+        "auth_ratio_p99": auth_ratio(99.0),
+        "auth_ratio_p999": auth_ratio(99.9),
+        "hw_v1_group_status": v1["group_status"],
+        "hw_v1_dropped_packets": v1["robot"]["dropped"].as_u64().unwrap_or(0)
+            + v1["bridge"]["dropped"].as_u64().unwrap_or(0),
+        "hw_sessions": hw["bridge"]["sessions"],
     });
     v = stats::merge(&[v, extra]);
     latency::write_csv(&out.join("bench-hw.csv"), &series)?;
@@ -180,6 +201,7 @@ pub fn run(seconds: f64, out: Option<PathBuf>, as_json: bool) -> Result<()> {
         &series,
         &[
             "hw_round_trip",
+            "hw_v1_round_trip",
             "sim_tick_to_cmd",
             "hw_bridge_turnaround",
             "hw_robot_to_publish",
@@ -208,6 +230,15 @@ pub fn run(seconds: f64, out: Option<PathBuf>, as_json: bool) -> Result<()> {
         v["added_us_p99"].as_f64().unwrap_or(f64::NAN),
     );
     println!(
+        "authenticated / unauthenticated hardware loop: p50 {:.2}x, p99 {:.2}x, p99.9 {:.2}x \
+         (v2 tags {} ns per sensor packet at p50, v1 CRC {} ns)",
+        v["auth_ratio_p50"].as_f64().unwrap_or(f64::NAN),
+        v["auth_ratio_p99"].as_f64().unwrap_or(f64::NAN),
+        v["auth_ratio_p999"].as_f64().unwrap_or(f64::NAN),
+        find("mac_tag_sensor").percentile(50.0),
+        find("crc_sensor").percentile(50.0),
+    );
+    println!(
         "hardware path: {} ticks, {} round trips, {} packets dropped, {} watchdog commands, \
          overruns robot {} servo {} (sim path: sim {} servo {})",
         v["hw_ticks"],
@@ -225,4 +256,79 @@ pub fn run(seconds: f64, out: Option<PathBuf>, as_json: bool) -> Result<()> {
         out.join("bench-hw.png").display()
     );
     Ok(())
+}
+
+/// Packets timed per operation of [`mac_cost`] (chosen here: 0.1 s of work).
+const MAC_SAMPLES: usize = 100_000;
+
+/// The cost of sealing and checking one packet: the v2 tag of a sensor packet (580 bytes) and
+/// its check at the receiver, the tag of a command (160 bytes), and v1's CRC-32 of a sensor
+/// packet, each timed call by call.
+fn mac_cost() -> Vec<Series> {
+    use cb_runtime::clock::monotonic_ns;
+    use cb_wire::protocol::{self, Framing, PacketHeader, PacketKind, Seal, WireCommand};
+    let key = cb_wire::mac::MacKey::new(&[0x5a; 32]);
+    let h = |kind| PacketHeader {
+        kind,
+        robot_id: 1,
+        session: 7,
+        seq: 1,
+        tick: 1,
+        stamp_ns: 1,
+    };
+    let mut buf = [0u8; protocol::MAX_LEN];
+    let s = cb_shm_types::SensorState::default();
+    let c = WireCommand {
+        tick: 1,
+        sensor_stamp_ns: 1,
+        torque: [1.0; cb_shm_types::N_JOINTS],
+        mode: 0,
+        flags: 0,
+    };
+    let time = |f: &mut dyn FnMut(&mut [u8]) -> usize| {
+        let mut buf = [0u8; protocol::MAX_LEN];
+        let mut hist = cb_runtime::Histogram::new();
+        let mut sink = 0usize;
+        for _ in 0..MAC_SAMPLES {
+            let t0 = monotonic_ns();
+            sink = sink.wrapping_add(f(&mut buf));
+            hist.record(monotonic_ns() - t0);
+        }
+        std::hint::black_box(sink);
+        hist
+    };
+    let tag_sensor = time(&mut |b| {
+        protocol::encode_sensor_sealed(b, &h(PacketKind::Sensor), &s, Seal::Mac(&key))
+    });
+    let tag_command = time(&mut |b| {
+        protocol::encode_command_sealed(b, &h(PacketKind::Command), &c, Seal::Mac(&key))
+    });
+    let crc_sensor = time(&mut |b| protocol::encode_sensor(b, &h(PacketKind::Sensor), &s));
+    let n = protocol::encode_sensor_sealed(&mut buf, &h(PacketKind::Sensor), &s, Seal::Mac(&key));
+    let packet = buf[..n].to_vec();
+    let verify = time(&mut |_| {
+        protocol::open(&packet, Framing::Mac).map_or(0, |f| usize::from(f.check_tag(&key)))
+    });
+    vec![
+        Series {
+            name: "mac_tag_sensor",
+            what: "v2: encode and tag a sensor packet (580 B), ns",
+            hist: tag_sensor,
+        },
+        Series {
+            name: "mac_check_sensor",
+            what: "v2: open and check a sensor packet's tag, ns",
+            hist: verify,
+        },
+        Series {
+            name: "mac_tag_command",
+            what: "v2: encode and tag a command packet (160 B), ns",
+            hist: tag_command,
+        },
+        Series {
+            name: "crc_sensor",
+            what: "v1: encode a sensor packet with its CRC-32 (540 B), ns",
+            hist: crc_sensor,
+        },
+    ]
 }

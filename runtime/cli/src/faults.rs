@@ -128,7 +128,7 @@ after = ["logger", "learner"]
 [[member]]
 name = "robot-emu"
 binary = "cb-robot-emu"
-args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"]
+args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}", "--key-file", "{{run_key}}"]
 clock_master = true
 rt_priority = 80
 after = ["logger", "learner"]
@@ -136,7 +136,7 @@ after = ["logger", "learner"]
 [[member]]
 name = "hw-bridge"
 binary = "cb-hw-bridge"
-args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"]
+args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}", "--key-file", "{{run_key}}", "--allow-reset"]
 after = ["robot-emu"]
 rt_priority = 80
 {}"#,

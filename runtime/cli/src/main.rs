@@ -14,7 +14,7 @@ mod stats;
 mod topic_cmd;
 mod view_cmd;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 
@@ -290,6 +290,11 @@ enum Cmd {
         #[command(subcommand)]
         cmd: TopicCmd,
     },
+    /// Robot link keys (docs/SECURITY.md).
+    Key {
+        #[command(subcommand)]
+        cmd: KeyCmd,
+    },
     /// Real-time latency test of a group against the machine's own baseline in the same run:
     /// tick-to-command, wake-up, jitter, compute, one-way IPC; CSV, PNG and a pass/fail line.
     Latency {
@@ -418,6 +423,17 @@ enum TopicCmd {
         /// Only the final figures, as one JSON object.
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum KeyCmd {
+    /// Writes a fresh link key: 32 random bytes, mode 0600, never over an existing file. Give
+    /// the same file (copied by a private channel) to the bridge's and the robot's
+    /// `--key-file`.
+    New {
+        /// Where to write it.
+        path: PathBuf,
     },
 }
 
@@ -620,6 +636,16 @@ fn run_cli() -> Result<()> {
             duration,
             decimate,
         }),
+        Cmd::Key {
+            cmd: KeyCmd::New { path },
+        } => {
+            cb_wire::LinkKey::create(&path).with_context(|| "cb key new".to_string())?;
+            println!(
+                "wrote {} (32 random bytes, mode 0600): give it to both ends as --key-file",
+                path.display()
+            );
+            Ok(())
+        }
         Cmd::Topic { cmd } => match cmd {
             TopicCmd::List { group, json } => topic_cmd::list(&group, json),
             TopicCmd::Echo {
