@@ -10,7 +10,9 @@ use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// A launch file: robot-emu + hw-bridge + servo (or only the bridge), in `mode`.
+/// A launch file: robot-emu + hw-bridge + servo (or only the bridge), in `mode`, the link
+/// authenticated with the run's key when `with_robot` (the test is the robot otherwise, and
+/// speaks unkeyed v1).
 fn hw_launch(
     dir: &Path,
     group: &str,
@@ -20,6 +22,11 @@ fn hw_launch(
     servo_optional: bool,
 ) -> PathBuf {
     let (robot, bridge) = ports;
+    let key = if with_robot {
+        ", \"--key-file\", \"{run_key}\""
+    } else {
+        ""
+    };
     let mut txt = format!("group = \"{group}\"\nmode = \"{mode}\"\n");
     if with_robot {
         txt.push_str(&format!(
@@ -275,6 +282,7 @@ fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_brid
         let h = PacketHeader {
             kind: PacketKind::Sensor,
             robot_id,
+            session: 0,
             seq,
             tick: seq,
             stamp_ns: monotonic_ns(),
@@ -310,7 +318,7 @@ fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_brid
             }
             3 if !valid_packets.is_empty() => {
                 let j = rng.gen_range(0..valid_packets.len());
-                (&robot, valid_packets[j].clone(), "out_of_order")
+                (&robot, valid_packets[j].clone(), "out_of_window")
             }
             4 => {
                 seq += 1;
@@ -338,6 +346,7 @@ fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_brid
                 let h = PacketHeader {
                     kind: PacketKind::Command,
                     robot_id: 1,
+                    session: 0,
                     seq,
                     tick: seq,
                     stamp_ns: 0,
@@ -382,8 +391,18 @@ fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_brid
         }
         std::thread::sleep(Duration::from_millis(5));
     }
-    assert!(sup.wait().unwrap().success(), "the bridge's group failed");
+    // Replays were refused: the run says so (degraded, exit status 1), and it did not fail.
+    assert!(
+        !sup.wait().unwrap().success(),
+        "a run with refusals is not ok"
+    );
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["status"], "degraded", "{}", summary["error"]);
     let c = counters(&out, "hw-bridge");
+    assert_eq!(
+        summary["alarms"]["hw-bridge"]["out_of_window"],
+        c["out_of_window"]
+    );
     eprintln!("sent {sent:?}\nbridge counted {c}");
     assert_eq!(got.len() as u64, want, "valid states published");
     assert!(got.windows(2).all(|w| w[0] < w[1]), "published in order");
@@ -470,4 +489,313 @@ fn the_sim_honours_the_estop_too_and_bad_bridge_settings_are_clear_errors() {
     let o = run(std::process::Command::new(bin("cb-hw-bridge")).args(["--watchdog-ms", "0"]));
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--watchdog-ms"));
+}
+
+/// A key file others can read is refused by both ends, naming the file and the fix; an unkeyed
+/// link off loopback is an error, not a warning.
+#[test]
+fn an_open_key_file_and_an_unkeyed_off_machine_link_are_refused() {
+    use std::os::unix::fs::PermissionsExt;
+    let dir = temp_dir("keymode");
+    let key = dir.join("robot.key");
+    let o = run(cb(&["key", "new", key.to_str().unwrap()]));
+    assert!(o.status.success(), "cb key new");
+    assert_eq!(
+        std::fs::metadata(&key).unwrap().permissions().mode() & 0o777,
+        0o600
+    );
+    assert!(
+        !run(cb(&["key", "new", key.to_str().unwrap()]))
+            .status
+            .success(),
+        "a key is never overwritten"
+    );
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+    for b in ["cb-hw-bridge", "cb-robot-emu"] {
+        let o = run(std::process::Command::new(bin(b))
+            .args(["--key-file", key.to_str().unwrap()])
+            .env("CB_GROUP", unique_group(&format!("keymode{}", &b[3..5]))));
+        assert!(!o.status.success(), "{b} took a 0644 key");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains(key.to_str().unwrap()) && err.contains("chmod 600"),
+            "{b}: {err}"
+        );
+    }
+    let o = run(std::process::Command::new(bin("cb-hw-bridge")).args([
+        "--listen",
+        "0.0.0.0:0",
+        "--robot",
+        "192.0.2.1:47001",
+    ]));
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("no key") && err.contains("--key-file"),
+        "{err}"
+    );
+}
+
+/// Sends `payload` as a UDP datagram from `127.0.0.1:src_port` to `127.0.0.1:dst_port`
+/// through a raw socket (root): a forger on this machine using the bridge's own address.
+fn send_spoofed(raw: i32, src_port: u16, dst_port: u16, payload: &[u8]) {
+    let mut d = Vec::with_capacity(8 + payload.len());
+    d.extend_from_slice(&src_port.to_be_bytes());
+    d.extend_from_slice(&dst_port.to_be_bytes());
+    d.extend_from_slice(&((8 + payload.len()) as u16).to_be_bytes());
+    d.extend_from_slice(&[0, 0]); // no checksum (IPv4 allows it)
+    d.extend_from_slice(payload);
+    let addr = libc::sockaddr_in {
+        sin_family: libc::AF_INET as libc::sa_family_t,
+        sin_port: 0,
+        sin_addr: libc::in_addr {
+            s_addr: u32::from_ne_bytes([127, 0, 0, 1]),
+        },
+        sin_zero: [0; 8],
+    };
+    // SAFETY: a valid buffer and address of the given sizes.
+    let r = unsafe {
+        libc::sendto(
+            raw,
+            d.as_ptr().cast(),
+            d.len(),
+            0,
+            (&addr as *const libc::sockaddr_in).cast(),
+            std::mem::size_of::<libc::sockaddr_in>() as u32,
+        )
+    };
+    assert_eq!(
+        r as usize,
+        d.len(),
+        "raw send: {}",
+        std::io::Error::last_os_error()
+    );
+}
+
+/// The attack of the issue that made the link authenticated: a realtime stepping group, and
+/// after a few seconds a second program sends 4 000 command packets with the bridge's source
+/// address, valid framing, 250 N·m on every joint and sequence numbers from 2^63. The robot
+/// stays up, the genuine link goes on, every forgery is counted as `bad_mac`, and the run says
+/// `degraded` with an event naming them.
+#[test]
+fn spoofed_commands_from_the_bridges_address_are_refused_and_the_robot_stays_up() {
+    use cb_wire::protocol::{encode_command_sealed, PacketHeader, PacketKind, Seal, WireCommand};
+    let dir = temp_dir("spoof");
+    let group = unique_group("spoof");
+    let (robot_port, bridge_port) = free_udp_ports();
+    let lf = hw_launch(
+        &dir,
+        &group,
+        "realtime",
+        (robot_port, bridge_port),
+        true,
+        false,
+    );
+    let out = dir.join("run");
+    let state_dir = dir.join("state");
+    let mut sup = cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--duration",
+        "10",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .spawn()
+    .unwrap();
+    assert!(wait_members_alive(
+        &group,
+        &state_dir,
+        3,
+        Duration::from_secs(20)
+    ));
+    std::thread::sleep(Duration::from_secs(3));
+    // SAFETY: plain socket call.
+    let raw = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, libc::IPPROTO_UDP) };
+    assert!(
+        raw >= 0,
+        "a raw socket needs root: {}",
+        std::io::Error::last_os_error()
+    );
+    let key = cb_wire::mac::MacKey::new(&[0xA5; 32]);
+    let mut buf = [0u8; cb_wire::protocol::MAX_LEN];
+    const FORGED: u64 = 4_000;
+    for i in 0..FORGED {
+        let h = PacketHeader {
+            kind: PacketKind::Command,
+            robot_id: cb_wire::DEFAULT_ROBOT_ID,
+            session: i.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1,
+            seq: (1 << 63) + i,
+            tick: i,
+            stamp_ns: 0,
+        };
+        let c = WireCommand {
+            tick: i,
+            sensor_stamp_ns: 0,
+            torque: [250.0; N_JOINTS],
+            mode: 0,
+            flags: 0,
+        };
+        let n = encode_command_sealed(&mut buf, &h, &c, Seal::Mac(&key));
+        send_spoofed(raw, bridge_port, robot_port, &buf[..n]);
+        if i % 100 == 99 {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+    // SAFETY: the socket opened above.
+    unsafe { libc::close(raw) };
+    let st = sup.wait().unwrap();
+    let s = read_json(&out.join("summary.json"));
+    let emu = counters(&out, "robot-emu");
+    eprintln!(
+        "robot {emu}\nsummary status {} events {}",
+        s["status"], s["events"]
+    );
+    assert_eq!(s["falls"], 0, "the robot fell");
+    assert_eq!(emu["bad_mac"], FORGED, "every forgery counted as a bad tag");
+    assert_eq!(emu["out_of_window"], 0, "a genuine packet refused");
+    assert_eq!(emu["sessions"], 1, "no second session");
+    let (ticks, commands) = (
+        emu["ticks"].as_u64().unwrap(),
+        emu["commands"].as_u64().unwrap(),
+    );
+    assert!(
+        commands * 10 >= ticks * 9,
+        "{commands} commands in {ticks} ticks"
+    );
+    assert_eq!(s["status"], "degraded");
+    assert!(!st.success() || s["status"] == "degraded");
+    let ev = s["events"].as_array().unwrap();
+    assert!(
+        ev.iter().any(|e| e["what"] == "refused"
+            && e["member"] == "robot-emu"
+            && e["detail"]
+                .as_str()
+                .unwrap()
+                .contains(&format!("bad_mac {FORGED}"))),
+        "{ev:?}"
+    );
+}
+
+/// A command captured in one session and replayed into the next is refused and counted as
+/// `stale_session`; the live session's commands go on. The test is the bridge (a v2 initiator
+/// with the group's key); `cb-robot-emu` is the robot.
+#[test]
+fn a_command_of_an_earlier_session_replayed_into_a_new_one_is_refused_as_stale() {
+    use cb_wire::{LinkAuth, LinkConfig, LinkKey, Role, UdpLink};
+    let dir = temp_dir("replay-session");
+    let group = unique_group("replaysess");
+    let key_path = dir.join("link.key");
+    assert!(run(cb(&["key", "new", key_path.to_str().unwrap()]))
+        .status
+        .success());
+    let bridge = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let bridge_addr = bridge.local_addr().unwrap();
+    drop(bridge);
+    let (robot_port, _) = free_udp_ports();
+    let lf = dir.join("robot.toml");
+    std::fs::write(
+        &lf,
+        format!(
+            r#"group = "{group}"
+mode = "realtime"
+
+[[member]]
+name = "robot-emu"
+binary = "cb-robot-emu"
+args = ["--listen", "127.0.0.1:{robot_port}", "--bridge", "{bridge_addr}", "--key-file", "{}"]
+clock_master = true
+"#,
+            key_path.display()
+        ),
+    )
+    .unwrap();
+    let out = dir.join("run");
+    let state_dir = dir.join("state");
+    let mut sup = cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--duration",
+        "6",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .spawn()
+    .unwrap();
+    assert!(wait_members_alive(
+        &group,
+        &state_dir,
+        1,
+        Duration::from_secs(20)
+    ));
+    let key = LinkKey::load(&key_path).unwrap();
+    let open = |key: &LinkKey| {
+        let mut l = UdpLink::bind(LinkConfig {
+            local: bridge_addr,
+            peer: format!("127.0.0.1:{robot_port}").parse().unwrap(),
+            robot_id: cb_wire::DEFAULT_ROBOT_ID,
+            accept: &[PacketKind::Sensor],
+            auth: Some(LinkAuth {
+                key: key.clone(),
+                role: Role::Initiator,
+            }),
+        })
+        .unwrap();
+        // The robot's states of the new session arrive once it took the confirmation.
+        let t0 = std::time::Instant::now();
+        while l.counters().accepted < 5 && t0.elapsed() < Duration::from_secs(5) {
+            let _ = l.recv(10_000_000).unwrap();
+        }
+        assert!(l.counters().accepted >= 5, "no session: {:?}", l.counters());
+        l
+    };
+    let command = |tick: u64| WireCommand {
+        tick,
+        sensor_stamp_ns: 0,
+        torque: [0.0; N_JOINTS],
+        mode: 0,
+        flags: 0,
+    };
+    let mut first = open(&key);
+    let mut captured = Vec::new();
+    for t in 0..50 {
+        first.send_command(&command(t)).unwrap();
+        captured.push(first.last_sent().to_vec());
+    }
+    drop(first);
+    let mut second = open(&key);
+    // SAFETY: plain socket call.
+    let raw = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, libc::IPPROTO_UDP) };
+    assert!(
+        raw >= 0,
+        "a raw socket needs root: {}",
+        std::io::Error::last_os_error()
+    );
+    for p in &captured {
+        // From the bridge's address, as a capture replayed by someone on its path would be.
+        send_spoofed(raw, bridge_addr.port(), robot_port, p);
+    }
+    // SAFETY: the socket opened above.
+    unsafe { libc::close(raw) };
+    for t in 0..50 {
+        second.send_command(&command(1000 + t)).unwrap();
+        let _ = second.recv(0);
+    }
+    drop(second);
+    let _ = sup.wait().unwrap();
+    let emu = counters(&out, "robot-emu");
+    eprintln!("robot {emu}");
+    assert_eq!(emu["sessions"], 2);
+    assert_eq!(emu["stale_session"], 50, "every replayed command");
+    assert_eq!(emu["bad_mac"], 0);
+    assert!(
+        emu["commands"].as_u64().unwrap() >= 50,
+        "the live session's commands"
+    );
+    let s = read_json(&out.join("summary.json"));
+    assert_eq!(s["status"], "degraded");
 }

@@ -107,10 +107,16 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
     }
     match summary["status"].as_str() {
         Some("ok") => {}
-        Some("degraded") => bail!(
-            "the run is degraded: hard member(s) stalled: {}",
-            summary["stalled"]
-        ),
+        Some("degraded") => {
+            let mut why = Vec::new();
+            if summary["stalled"].as_array().is_some_and(|a| !a.is_empty()) {
+                why.push(format!("hard member(s) stalled: {}", summary["stalled"]));
+            }
+            if let Some(a) = summary["alarms"].as_object().filter(|a| !a.is_empty()) {
+                why.push(format!("packets refused: {}", Value::Object(a.clone())));
+            }
+            bail!("the run is degraded: {}", why.join("; "))
+        }
         _ => bail!("the run failed: {}", summary["error"]),
     }
     Ok(())
