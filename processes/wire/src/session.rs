@@ -66,6 +66,8 @@ pub enum Refusal {
 }
 
 /// What [`Session::on_frame`] made of a datagram.
+// Returned on the stack in the hard loop: boxing the packet would allocate per packet.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug)]
 pub enum Outcome {
     /// A data packet of the current session, tag and window checked.
