@@ -592,3 +592,96 @@ mod tests {
         s.on_frame(&open(d, Framing::Mac).unwrap(), now, out)
     }
 }
+
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use crate::protocol::{encode_command_sealed, open, Framing, Seal, WireCommand, MAX_LEN};
+    use proptest::prelude::*;
+
+    /// An initiator and a responder with an open session, and one sealed command of it.
+    fn live() -> (Session, Session, Vec<u8>) {
+        let k = [5u8; 32];
+        let (mut i, mut r) = (
+            Session::new(Role::Initiator, &k, 1),
+            Session::new(Role::Responder, &k, 1),
+        );
+        let (mut a, mut b) = ([0u8; MAX_LEN], [0u8; MAX_LEN]);
+        let n = i.poll(1, &mut a).unwrap();
+        let Outcome::Handshake { reply: Some(m), .. } =
+            r.on_frame(&open(&a[..n], Framing::Mac).unwrap(), 1, &mut b)
+        else {
+            panic!()
+        };
+        let Outcome::Handshake { reply: Some(c), .. } =
+            i.on_frame(&open(&b[..m], Framing::Mac).unwrap(), 1, &mut a)
+        else {
+            panic!()
+        };
+        let _ = r.on_frame(&open(&a[..c], Framing::Mac).unwrap(), 1, &mut b);
+        let (session, seq, key) = i.next_tx().unwrap();
+        let h = PacketHeader {
+            kind: PacketKind::Command,
+            robot_id: 1,
+            session,
+            seq,
+            tick: 9,
+            stamp_ns: 0,
+        };
+        let c = WireCommand {
+            tick: 9,
+            sensor_stamp_ns: 0,
+            torque: [2.0; 10],
+            mode: 0,
+            flags: 0,
+        };
+        let n = encode_command_sealed(&mut a, &h, &c, Seal::Mac(key));
+        (i, r, a[..n].to_vec())
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(cb_runtime::fuzz::seed()),
+            cases: cb_runtime::fuzz::cases(5_000),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
+        #[test]
+        fn any_datagram_into_either_end_is_refused_or_taken_never_a_panic(
+            bytes in prop::collection::vec(any::<u8>(), 0..700),
+            responder in any::<bool>(),
+        ) {
+            let (mut i, mut r, _) = live();
+            let s = if responder { &mut r } else { &mut i };
+            let mut out = [0u8; MAX_LEN];
+            if let Ok(f) = open(&bytes, Framing::Mac) {
+                let got = s.on_frame(&f, 2, &mut out);
+                prop_assert!(!matches!(got, Outcome::Data(_)), "random bytes taken as data");
+            }
+        }
+
+        #[test]
+        fn a_mangled_packet_of_the_live_session_is_never_taken(
+            edits in prop::collection::vec((any::<usize>(), 0u8..6, any::<u8>()), 1..8),
+            seq_edge in prop::sample::select(vec![0u64, 1, 2, u64::MAX - 1, u64::MAX, 1 << 63]),
+            set_seq in any::<bool>(),
+        ) {
+            let (_i, mut r, packet) = live();
+            let mut p = cb_runtime::fuzz::mutate(&packet, &edits);
+            if set_seq && p.len() >= 32 {
+                p[24..32].copy_from_slice(&seq_edge.to_le_bytes());
+            }
+            let mut out = [0u8; MAX_LEN];
+            if p != packet {
+                if let Ok(f) = open(&p, Framing::Mac) {
+                    let got = r.on_frame(&f, 2, &mut out);
+                    prop_assert!(!matches!(got, Outcome::Data(_)), "a mangled packet taken");
+                }
+            }
+            // The genuine packet still passes: nothing the forgeries did moved the window.
+            let got = r.on_frame(&open(&packet, Framing::Mac).unwrap(), 3, &mut out);
+            prop_assert!(matches!(got, Outcome::Data(_)));
+        }
+    }
+}

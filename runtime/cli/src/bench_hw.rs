@@ -312,22 +312,22 @@ fn mac_cost() -> Vec<Series> {
     vec![
         Series {
             name: "mac_tag_sensor",
-            what: "v2: encode and tag a sensor packet (580 B), ns",
+            what: "v2: encode and tag a sensor packet (580 B)",
             hist: tag_sensor,
         },
         Series {
             name: "mac_check_sensor",
-            what: "v2: open and check a sensor packet's tag, ns",
+            what: "v2: open and check a sensor packet's tag",
             hist: verify,
         },
         Series {
             name: "mac_tag_command",
-            what: "v2: encode and tag a command packet (160 B), ns",
+            what: "v2: encode and tag a command packet (160 B)",
             hist: tag_command,
         },
         Series {
             name: "crc_sensor",
-            what: "v1: encode a sensor packet with its CRC-32 (540 B), ns",
+            what: "v1: encode a sensor packet with its CRC-32 (540 B)",
             hist: crc_sensor,
         },
     ]
