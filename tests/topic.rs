@@ -111,7 +111,8 @@ fn cdr_string(b: &[u8], at: usize) -> (String, usize) {
 /// `cb view` serves a running realtime group over the Foxglove WebSocket protocol: a client
 /// (tungstenite, offering `foxglove.websocket.v1`) gets the server info and the channels,
 /// subscribes, and decodes one message of each kind: a cb payload, `/tf`, `joint_states` and
-/// `/robot_description`.
+/// `/robot_description`. A silent connection delays no one, a foreign browser origin is
+/// refused, and clients are capped.
 #[test]
 fn cb_view_serves_the_robot_model_and_every_topic_over_the_foxglove_websocket_protocol() {
     use tungstenite::client::IntoClientRequest;
@@ -234,6 +235,66 @@ fn cb_view_serves_the_robot_model_and_every_topic_over_the_foxglove_websocket_pr
     // The robot description: the URDF, sent on subscription though published once.
     let (urdf, _) = cdr_string(&got[&13].1[4..], 0);
     assert!(urdf.contains("<robot") && urdf.contains("r_ankle_roll"));
+
+    // A client that opens a connection and never finishes its handshake delays nobody: the
+    // sensor messages (every 20th tick: 20 ms apart) keep coming. (The loop used to do each
+    // handshake itself, with a 2 s timeout.)
+    let mut gaps = |ws: &mut tungstenite::WebSocket<_>| {
+        let t0 = std::time::Instant::now();
+        let (mut last, mut worst, mut n) = (std::time::Instant::now(), Duration::ZERO, 0);
+        while t0.elapsed() < Duration::from_millis(1500) {
+            if let Message::Binary(b) = ws.read().unwrap() {
+                if u32::from_le_bytes(b[1..5].try_into().unwrap()) == 10 {
+                    worst = worst.max(last.elapsed());
+                    last = std::time::Instant::now();
+                    n += 1;
+                }
+            }
+        }
+        (worst, n)
+    };
+    let (alone, _) = gaps(&mut ws);
+    let silent = std::net::TcpStream::connect(&bind).unwrap();
+    let (worst, n) = gaps(&mut ws);
+    eprintln!(
+        "largest gap between sensor messages: {:.1} ms with a silent client pending, {:.1} ms \
+         without, in the 1.5 s before ({n} messages; nominal 20 ms)",
+        worst.as_secs_f64() * 1e3,
+        alone.as_secs_f64() * 1e3
+    );
+    assert!(n >= 20, "{n} sensor messages in 1.5 s");
+    assert!(
+        worst < Duration::from_millis(150),
+        "a silent client stalled the others: {worst:?}"
+    );
+    // Its handshake slot frees as soon as it goes.
+    drop(silent);
+    std::thread::sleep(Duration::from_millis(300));
+    // A page of another site, through the user's browser, is refused; a local one is served.
+    let with_origin = |origin: &str| {
+        let mut r = req.clone();
+        r.headers_mut().insert("Origin", origin.parse().unwrap());
+        tungstenite::connect(r)
+    };
+    match with_origin("http://evil.example") {
+        Err(tungstenite::Error::Http(resp)) => assert_eq!(resp.status(), 403),
+        Err(e) => panic!("refused, but not with 403: {e}"),
+        Ok(_) => panic!("a foreign origin was served"),
+    }
+    let mut kept = vec![
+        with_origin("http://localhost:3000")
+            .expect("a local page is served")
+            .0,
+    ];
+    // At most 8 clients: ws, the local page, 6 more; the 9th is closed at once.
+    for _ in 0..6 {
+        kept.push(tungstenite::connect(req.clone()).expect("within the cap").0);
+    }
+    assert!(
+        tungstenite::connect(req.clone()).is_err(),
+        "a 9th client was served"
+    );
+    drop(kept);
     let _ = ws.close(None);
     let _ = view.kill();
     let _ = view.wait();

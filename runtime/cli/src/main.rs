@@ -284,6 +284,10 @@ enum Cmd {
         /// Send the 1 kHz topics and the robot model channels at every Nth tick.
         #[arg(long, default_value_t = 20)]
         decimate: u64,
+        /// A browser origin to serve besides the local ones, exactly as the browser sends it
+        /// (e.g. `https://app.foxglove.dev`); repeatable.
+        #[arg(long = "allow-origin")]
+        allow_origins: Vec<String>,
     },
     /// A running group's topics from shared memory, as `ros2 topic`: list, echo, hz.
     Topic {
@@ -630,11 +634,13 @@ fn run_cli() -> Result<()> {
             bind,
             duration,
             decimate,
+            allow_origins,
         } => view_cmd::view(&view_cmd::ViewOptions {
             group,
             bind,
             duration,
             decimate,
+            allow_origins,
         }),
         Cmd::Key {
             cmd: KeyCmd::New { path },

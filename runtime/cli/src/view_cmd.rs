@@ -9,6 +9,13 @@
 //! channel's newest message is kept and sent to a client when it subscribes, so the robot
 //! description reaches a client that connects late.
 //!
+//! Who may connect: at most [`MAX_CLIENTS`] clients; each handshake runs on a thread of its
+//! own with a [`HANDSHAKE_TIMEOUT`], so a client that never finishes it delays nobody; a browser
+//! page whose `Origin` is not local (`http(s)://localhost`, `127.0.0.1`, `[::1]`, any port) is
+//! refused with 403 unless `--allow-origin` names it exactly (a page on another site must not
+//! read the robot's telemetry through the user's browser). Clients that send no `Origin`
+//! (Foxglove's desktop app, scripts) are not browsers' pages and are served.
+//!
 //! Protocol: <https://github.com/foxglove/ws-protocol> (v1): `serverInfo` and `advertise` as
 //! text frames, `subscribe`/`unsubscribe` from the client, messages as binary frames of opcode
 //! 0x01, the subscription id (u32 LE), the time (u64 LE, ns of robot time) and the CDR bytes.
@@ -41,6 +48,12 @@ const POLL_NS: u64 = 1_000_000;
 /// few seconds of the decimated channels): a slow client loses messages, never the server.
 const MAX_QUEUED_BYTES: usize = 8 << 20;
 
+/// Most clients served at once, handshakes under way included (chosen here: a lab's screens;
+/// each costs the loop a copy of every message).
+pub const MAX_CLIENTS: usize = 8;
+/// Longest a client may take to finish its WebSocket handshake (chosen here).
+pub const HANDSHAKE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
+
 /// What `cb view` serves.
 #[derive(Debug, Clone)]
 pub struct ViewOptions {
@@ -52,6 +65,32 @@ pub struct ViewOptions {
     pub duration: Option<f64>,
     /// Send the 1 kHz topics and the derived channels at every Nth tick.
     pub decimate: u64,
+    /// Browser origins served besides the local ones, exactly as the browser sends them
+    /// (`https://app.foxglove.dev`).
+    pub allow_origins: Vec<String>,
+}
+
+/// Whether a browser `Origin` may connect: a local one, or one `allowed` names exactly.
+pub fn origin_allowed(origin: &str, allowed: &[String]) -> bool {
+    if allowed.iter().any(|a| a == origin) {
+        return true;
+    }
+    let Some(rest) = origin
+        .strip_prefix("http://")
+        .or_else(|| origin.strip_prefix("https://"))
+    else {
+        return false;
+    };
+    let host = if let Some(v6) = rest.strip_prefix('[') {
+        v6.split(']').next().map(|h| format!("[{h}]"))
+    } else {
+        rest.split(':').next().map(str::to_string)
+    };
+    let tail_ok = |h: &str| {
+        let t = &rest[h.len()..];
+        t.is_empty() || (t.starts_with(':') && t[1..].chars().all(|c| c.is_ascii_digit()))
+    };
+    matches!(host.as_deref(), Some(h @ ("localhost" | "127.0.0.1" | "[::1]")) if tail_ok(h))
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -198,14 +237,27 @@ fn read_client(c: &mut Client, latest: &HashMap<u32, (u64, Vec<u8>)>, n_channels
     }
 }
 
-fn accept(stream: TcpStream, hello: &[String]) -> Result<Client> {
+/// The WebSocket handshake of one connection, on its own thread: blocking, with
+/// [`HANDSHAKE_TIMEOUT`] on reads and writes.
+fn handshake(stream: TcpStream, allowed: &[String]) -> Result<WebSocket<TcpStream>> {
     stream.set_nonblocking(false)?;
-    stream.set_read_timeout(Some(std::time::Duration::from_secs(2)))?;
+    stream.set_read_timeout(Some(HANDSHAKE_TIMEOUT))?;
+    stream.set_write_timeout(Some(HANDSHAKE_TIMEOUT))?;
     let config = WebSocketConfig {
         max_write_buffer_size: MAX_QUEUED_BYTES,
         ..Default::default()
     };
     let callback = |req: &Request, mut resp: Response| {
+        if let Some(origin) = req.headers().get("Origin") {
+            let o = origin.to_str().unwrap_or("");
+            if !origin_allowed(o, allowed) {
+                let mut r = tungstenite::http::Response::new(Some(format!(
+                    "origin {o} is not served: cb view serves local pages, and those --allow-origin names"
+                )));
+                *r.status_mut() = tungstenite::http::StatusCode::FORBIDDEN;
+                return Err(r);
+            }
+        }
         let offered = req
             .headers()
             .get_all("Sec-WebSocket-Protocol")
@@ -220,9 +272,14 @@ fn accept(stream: TcpStream, hello: &[String]) -> Result<Client> {
         }
         Ok(resp)
     };
-    let mut ws = tungstenite::accept_hdr_with_config(stream, callback, Some(config))
+    let ws = tungstenite::accept_hdr_with_config(stream, callback, Some(config))
         .map_err(|e| anyhow::anyhow!("WebSocket handshake: {e}"))?;
-    ws.get_mut().set_nonblocking(true)?;
+    ws.get_ref().set_nonblocking(true)?;
+    Ok(ws)
+}
+
+/// A client whose handshake finished: greeted, ready for the loop.
+fn greet(ws: WebSocket<TcpStream>, hello: &[String]) -> Result<Client> {
     let mut c = Client {
         ws,
         subs: HashMap::new(),
@@ -308,18 +365,36 @@ pub fn view(o: &ViewOptions) -> Result<()> {
         JointCommand::TYPE_NAME,
         OscillatorState::TYPE_NAME,
     ];
+    type Shaken = (std::net::SocketAddr, Result<WebSocket<TcpStream>>);
+    let (done_tx, done_rx) = std::sync::mpsc::channel::<Shaken>();
+    let mut shaking = 0usize;
     while !signals::terminate_requested() && end.is_none_or(|e| monotonic_ns() < e) {
         loop {
             match listener.accept() {
-                Ok((stream, peer)) => match accept(stream, &hello) {
-                    Ok(c) => {
-                        eprintln!("[view] client {peer} connected");
-                        clients.push(c);
+                Ok((stream, peer)) => {
+                    if clients.len() + shaking >= MAX_CLIENTS {
+                        eprintln!("[view] client {peer} refused: {MAX_CLIENTS} clients already");
+                        drop(stream);
+                        continue;
                     }
-                    Err(e) => eprintln!("[view] client {peer}: {e:#}"),
-                },
+                    shaking += 1;
+                    let (tx, allowed) = (done_tx.clone(), o.allow_origins.clone());
+                    std::thread::spawn(move || {
+                        let _ = tx.send((peer, handshake(stream, &allowed)));
+                    });
+                }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => break,
                 Err(e) => return Err(e).context("accepting a client"),
+            }
+        }
+        while let Ok((peer, r)) = done_rx.try_recv() {
+            shaking -= 1;
+            match r.and_then(|ws| greet(ws, &hello)) {
+                Ok(c) => {
+                    eprintln!("[view] client {peer} connected");
+                    clients.push(c);
+                }
+                Err(e) => eprintln!("[view] client {peer}: {e:#}"),
             }
         }
         let n = chans.len() as u32;
@@ -384,4 +459,39 @@ pub fn view(o: &ViewOptions) -> Result<()> {
         let _ = c.ws.flush();
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::origin_allowed;
+
+    #[test]
+    fn local_origins_pass_and_others_only_when_named() {
+        let none: Vec<String> = Vec::new();
+        for o in [
+            "http://localhost",
+            "http://localhost:3000",
+            "https://127.0.0.1:8080",
+            "http://[::1]:5173",
+        ] {
+            assert!(origin_allowed(o, &none), "{o}");
+        }
+        for o in [
+            "http://evil.example",
+            "http://localhost.evil.example",
+            "http://127.0.0.1.evil.example:80",
+            "http://localhost:80@evil.example",
+            "null",
+            "file://",
+            "https://app.foxglove.dev",
+        ] {
+            assert!(!origin_allowed(o, &none), "{o}");
+        }
+        let named = vec!["https://app.foxglove.dev".to_string()];
+        assert!(origin_allowed("https://app.foxglove.dev", &named));
+        assert!(!origin_allowed(
+            "https://app.foxglove.dev.evil.example",
+            &named
+        ));
+    }
 }
