@@ -4,7 +4,8 @@
 //! * [`protocol`], [`link`]: the CB wire protocol and its UDP end (from `cb-wire`, which the
 //!   robot's side shares).
 //! * [`hardware`]: [`HardwareInterface`], ros2_control's `read`/`write` seam; [`UdpRobot`].
-//! * [`limits`]: joint and effort limits from the URDF.
+//! * [`limits`]: joint and effort limits from the URDF (`cb-limits`, shared with the sim and
+//!   the robot's controller).
 //! * [`bridge`]: [`Bridge`], the safety core (watchdog, limits, e-stop); no IPC, no sockets.
 //! * [`node`]: [`BridgeNode`], the bridge as a node of the group; `main.rs` hands it to the
 //!   runner.
@@ -16,7 +17,7 @@
 
 pub mod bridge;
 pub mod hardware;
-pub mod limits;
+pub use cb_limits as limits;
 pub mod node;
 
 pub use cb_wire::{link, protocol};

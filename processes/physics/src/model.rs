@@ -1,6 +1,6 @@
 //! The robot model: the URDF, checked against the joints the control core expects.
 
-use cb_shm_types::{JOINT_NAMES, N_JOINTS};
+use cb_shm_types::N_JOINTS;
 use std::path::Path;
 
 /// Errors loading the model.
@@ -22,26 +22,10 @@ pub enum ModelError {
         /// The parser's message.
         detail: String,
     },
-    /// A joint the controller needs is missing.
-    #[error("{file}: joint `{joint}` is missing (the model needs {expected})")]
-    MissingJoint {
-        /// File.
-        file: String,
-        /// The missing joint.
-        joint: String,
-        /// Every joint expected.
-        expected: String,
-    },
-    /// A joint is not revolute, or has no usable limits.
-    #[error("{file}: joint `{joint}`: {detail}")]
-    BadJoint {
-        /// File.
-        file: String,
-        /// Joint.
-        joint: String,
-        /// What is wrong.
-        detail: String,
-    },
+    /// The joints the controller needs are missing, or their limits unusable (one parser of
+    /// them: `cb-limits`).
+    #[error(transparent)]
+    Limits(#[from] cb_limits::LimitsError),
     /// A link needed for contact or the floating base is missing.
     #[error("{file}: link `{link}` is missing")]
     MissingLink {
@@ -52,18 +36,8 @@ pub enum ModelError {
     },
 }
 
-/// Limits of one actuated joint, from the URDF.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct JointLimits {
-    /// Lower position limit, rad.
-    pub lower: f64,
-    /// Upper position limit, rad.
-    pub upper: f64,
-    /// Effort (torque) limit, N·m.
-    pub effort: f64,
-    /// Velocity limit, rad/s.
-    pub velocity: f64,
-}
+/// Limits of one actuated joint, from the URDF ([`cb_limits::JointLimit`]).
+pub use cb_limits::JointLimit as JointLimits;
 
 /// Names of the floating-base link and the two feet ([`cb_shm_types::foot`] order).
 pub const BASE_LINK: &str = "torso";
@@ -77,7 +51,7 @@ pub struct Model {
     pub urdf: String,
     /// The parsed robot.
     pub robot: rapier3d_urdf::urdf_rs::Robot,
-    /// Limits per joint, in [`JOINT_NAMES`] order.
+    /// Limits per joint, in `JOINT_NAMES` order.
     pub limits: [JointLimits; N_JOINTS],
     /// Where it came from (for messages).
     pub source: String,
@@ -100,47 +74,7 @@ impl Model {
                 file: source.into(),
                 detail: e.to_string(),
             })?;
-        let mut limits = [JointLimits {
-            lower: 0.0,
-            upper: 0.0,
-            effort: 0.0,
-            velocity: 0.0,
-        }; N_JOINTS];
-        for (i, name) in JOINT_NAMES.iter().enumerate() {
-            let j = robot
-                .joints
-                .iter()
-                .find(|j| j.name == *name)
-                .ok_or_else(|| ModelError::MissingJoint {
-                    file: source.into(),
-                    joint: (*name).into(),
-                    expected: JOINT_NAMES.join(", "),
-                })?;
-            if !matches!(j.joint_type, rapier3d_urdf::urdf_rs::JointType::Revolute) {
-                return Err(ModelError::BadJoint {
-                    file: source.into(),
-                    joint: (*name).into(),
-                    detail: format!("must be revolute, is {:?}", j.joint_type),
-                });
-            }
-            let l = &j.limit;
-            if !(l.lower < l.upper && l.effort > 0.0 && l.velocity > 0.0) {
-                return Err(ModelError::BadJoint {
-                    file: source.into(),
-                    joint: (*name).into(),
-                    detail: format!(
-                        "needs lower < upper and positive effort and velocity limits (got {} {} {} {})",
-                        l.lower, l.upper, l.effort, l.velocity
-                    ),
-                });
-            }
-            limits[i] = JointLimits {
-                lower: l.lower,
-                upper: l.upper,
-                effort: l.effort,
-                velocity: l.velocity,
-            };
-        }
+        let limits = cb_limits::Limits::from_robot(&robot, source)?.0;
         for link in std::iter::once(BASE_LINK).chain(FOOT_LINKS) {
             if !robot.links.iter().any(|l| l.name == link) {
                 return Err(ModelError::MissingLink {

@@ -14,7 +14,7 @@
 //!
 //! What the emulator does on its own is the contract for a real robot's controller
 //! (docs/HARDWARE.md, "What the robot does on its own"): every command's torques are clamped
-//! to the URDF's efforts and cut at its joint limits (the sim's parser, [`cb_physics::Model`]);
+//! to the URDF's efforts and cut at its joint limits (`cb-limits`, the one parser the sim and the bridge use too);
 //! a command flagged `ESTOP` latches the robot's own e-stop (damping, whatever comes next) until
 //! an authenticated `ESTOP_RELEASE` control packet; a reset request (control packet) replaces
 //! the next step, as in `cb-sim`. With `--key-file` the link is authenticated (v2, the robot
@@ -135,6 +135,8 @@ pub struct EmuNode {
     sent_ns: u64,
     watchdog_ticks: u64,
     held: bool,
+    /// The URDF's limits (the sim's model's, parsed by `cb-limits`).
+    limits: cb_limits::Limits,
 }
 
 impl EmuNode {
@@ -151,6 +153,7 @@ impl EmuNode {
                 args.watchdog_ms
             )));
         }
+        let limits = cb_limits::Limits(sim.model().limits);
         let watchdog_ticks = (args.watchdog_ms * 1e-3 / sim.config().dt).round() as u64;
         let link = UdpLink::bind(LinkConfig {
             local: args.listen,
@@ -179,6 +182,7 @@ impl EmuNode {
             sent_ns: 0,
             watchdog_ticks,
             held: false,
+            limits,
         })
     }
 
@@ -191,22 +195,7 @@ impl EmuNode {
             self.got.robot_estop_latches += 1;
         }
         let mut t = w.torque;
-        let limits = &self.sim.model().limits;
-        let mut changed = false;
-        for i in 0..N_JOINTS {
-            let l = &limits[i];
-            let q = self.state.joint_pos[i];
-            let mut x = if t[i].is_finite() {
-                t[i].clamp(-l.effort, l.effort)
-            } else {
-                0.0
-            };
-            if (q >= l.upper && x > 0.0) || (q <= l.lower && x < 0.0) {
-                x = 0.0;
-            }
-            changed |= x != t[i];
-            t[i] = x;
-        }
+        let changed = self.limits.clamp(&mut t, &self.state.joint_pos);
         self.got.robot_clamped += u64::from(changed);
         if self.act.estop {
             Sim::damping_torque(&self.state, cb_physics::ESTOP_KD)

@@ -1,4 +1,10 @@
-//! Joint and effort limits of the robot, read from its URDF (urdf-rs), for the bridge's clamp.
+//! The robot's joint limits, read from its URDF (urdf-rs): the one parser of them. The sim's
+//! model (`cb_physics::Model`), the hardware bridge's clamp and the robot controller's own cut
+//! (`cb-robot-emu`) all take their limits from here, so the three can never disagree.
+//!
+//! Depends on `cb-shm-types` (the joint names and their order) and `urdf-rs`.
+
+#![deny(missing_docs)]
 
 use cb_shm_types::{JOINT_NAMES, N_JOINTS};
 use std::path::Path;
@@ -32,8 +38,18 @@ pub enum LimitsError {
         /// Every joint needed.
         expected: String,
     },
+    /// A joint the servo drives is not revolute.
+    #[error("{file}: joint `{joint}`: must be revolute, is {kind}")]
+    NotRevolute {
+        /// The file.
+        file: String,
+        /// The joint.
+        joint: String,
+        /// Its type.
+        kind: String,
+    },
     /// A joint's limits are unusable.
-    #[error("{file}: joint `{joint}`: needs lower < upper and a positive effort limit (got lower {lower}, upper {upper}, effort {effort})")]
+    #[error("{file}: joint `{joint}`: needs lower < upper and positive, finite effort and velocity limits (got lower {lower}, upper {upper}, effort {effort}, velocity {velocity})")]
     BadLimit {
         /// The file.
         file: String,
@@ -45,6 +61,8 @@ pub enum LimitsError {
         upper: f64,
         /// Effort limit, N·m.
         effort: f64,
+        /// Velocity limit, rad/s.
+        velocity: f64,
     },
 }
 
@@ -57,6 +75,8 @@ pub struct JointLimit {
     pub upper: f64,
     /// Effort limit, N·m (|τ| ≤ effort).
     pub effort: f64,
+    /// Velocity limit, rad/s.
+    pub velocity: f64,
 }
 
 /// The limits of the ten joints, in `JOINT_NAMES` order.
@@ -79,10 +99,18 @@ impl Limits {
             file: source.into(),
             detail: e.to_string(),
         })?;
+        Self::from_robot(&robot, source)
+    }
+
+    /// Reads them from a parsed URDF; `source` names it in errors. Every joint of
+    /// `JOINT_NAMES` must be there, revolute, with lower < upper and positive, finite effort
+    /// and velocity limits.
+    pub fn from_robot(robot: &urdf_rs::Robot, source: &str) -> Result<Self, LimitsError> {
         let mut out = [JointLimit {
             lower: 0.0,
             upper: 0.0,
             effort: 0.0,
+            velocity: 0.0,
         }; N_JOINTS];
         for (i, name) in JOINT_NAMES.iter().enumerate() {
             let j = robot
@@ -94,32 +122,51 @@ impl Limits {
                     joint: (*name).into(),
                     expected: JOINT_NAMES.join(", "),
                 })?;
+            if !matches!(j.joint_type, urdf_rs::JointType::Revolute) {
+                return Err(LimitsError::NotRevolute {
+                    file: source.into(),
+                    joint: (*name).into(),
+                    kind: format!("{:?}", j.joint_type),
+                });
+            }
             let l = &j.limit;
-            if !(l.lower < l.upper && l.effort > 0.0 && l.effort.is_finite()) {
+            if !(l.lower < l.upper
+                && l.effort > 0.0
+                && l.effort.is_finite()
+                && l.velocity > 0.0
+                && l.velocity.is_finite())
+            {
                 return Err(LimitsError::BadLimit {
                     file: source.into(),
                     joint: (*name).into(),
                     lower: l.lower,
                     upper: l.upper,
                     effort: l.effort,
+                    velocity: l.velocity,
                 });
             }
             out[i] = JointLimit {
                 lower: l.lower,
                 upper: l.upper,
                 effort: l.effort,
+                velocity: l.velocity,
             };
         }
         Ok(Self(out))
     }
 
-    /// Clamps `torque` in place: each to ±effort, and a torque pushing a joint that is at or
-    /// beyond a position limit further out is cut to zero. Returns whether anything changed.
+    /// Clamps `torque` in place: each to ±effort (a non-finite one to zero), and a torque
+    /// pushing a joint that is at or beyond a position limit further out is cut to zero.
+    /// Returns whether anything changed.
     pub fn clamp(&self, torque: &mut [f64; N_JOINTS], joint_pos: &[f64; N_JOINTS]) -> bool {
         let mut changed = false;
         for i in 0..N_JOINTS {
             let l = &self.0[i];
-            let mut t = torque[i].clamp(-l.effort, l.effort);
+            let mut t = if torque[i].is_finite() {
+                torque[i].clamp(-l.effort, l.effort)
+            } else {
+                0.0
+            };
             if (joint_pos[i] >= l.upper && t > 0.0) || (joint_pos[i] <= l.lower && t < 0.0) {
                 t = 0.0;
             }
@@ -135,6 +182,22 @@ mod tests {
     use super::*;
 
     const URDF: &str = include_str!("../../../assets/cb_biped.urdf");
+
+    #[test]
+    fn a_prismatic_joint_and_a_zero_velocity_limit_are_refused() {
+        let e = Limits::parse(
+            &URDF.replacen("type=\"revolute\"", "type=\"prismatic\"", 1),
+            "cb.urdf",
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("revolute"), "{e}");
+        let v = URDF.find("velocity=\"").unwrap();
+        let end = v + 10 + URDF[v + 10..].find('"').unwrap();
+        let bad = format!("{}velocity=\"0{}", &URDF[..v], &URDF[end..]);
+        let e = Limits::parse(&bad, "cb.urdf").unwrap_err().to_string();
+        assert!(e.contains("velocity 0"), "{e}");
+    }
 
     #[test]
     fn the_cb_urdf_gives_ten_limits_and_they_clamp() {
