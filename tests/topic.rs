@@ -239,7 +239,7 @@ fn cb_view_serves_the_robot_model_and_every_topic_over_the_foxglove_websocket_pr
     // A client that opens a connection and never finishes its handshake delays nobody: the
     // sensor messages (every 20th tick: 20 ms apart) keep coming. (The loop used to do each
     // handshake itself, with a 2 s timeout.)
-    let mut gaps = |ws: &mut tungstenite::WebSocket<_>| {
+    let gaps = |ws: &mut tungstenite::WebSocket<_>| {
         let t0 = std::time::Instant::now();
         let (mut last, mut worst, mut n) = (std::time::Instant::now(), Duration::ZERO, 0);
         while t0.elapsed() < Duration::from_millis(1500) {
