@@ -14,5 +14,6 @@ mod latency;
 mod locomotion;
 mod logger;
 mod replay;
+mod robotlink;
 mod slurm;
 mod topic;
