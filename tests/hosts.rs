@@ -1,6 +1,8 @@
-//! Two groups on one machine over a Zenoh TCP link on 127.0.0.1, as a robot's computer and a
+//! Two groups on one machine over a Zenoh link on 127.0.0.1, as a robot's computer and a
 //! workstation: the robot's group runs the sim and the servo, the workstation's the learner,
-//! and `cb-zenoh` carries the soft topics between them (docs/SCALING.md).
+//! and `cb-zenoh` carries the soft topics between them (docs/SCALING.md). The shipped split
+//! files speak mutual TLS with access control (docs/SECURITY.md); the realtime figures use
+//! loopback TCP.
 
 use cb_integration_tests::*;
 use std::path::{Path, PathBuf};
@@ -61,16 +63,36 @@ fn finish(child: Child, limit: Duration, what: &str) -> (bool, String) {
 }
 
 /// The repository's split launch files, shortened (30 exploration samples, 3 trials) and on
-/// `port`, written into `dir`: (robot, workstation).
+/// `port`, with certificates made by `cb certs new` in `dir/certs`, written into `dir`:
+/// (robot, workstation).
 fn split_files(dir: &Path, port: u16, mode: &str) -> (PathBuf, PathBuf) {
+    let certs = dir.join("certs");
+    if !certs.join("ca.crt").exists() {
+        let o = run(cb(&[
+            "certs",
+            "new",
+            "--out",
+            certs.to_str().unwrap(),
+            "--names",
+            "robot,workstation,intruder",
+        ]));
+        assert!(
+            o.status.success(),
+            "cb certs new: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+    let certs = format!("\"{}/", certs.display());
     let read =
         |f: &str| std::fs::read_to_string(repo_root().join("assets/launch").join(f)).unwrap();
     let robot = read("stepping-robot.toml")
         .replace("7447", &port.to_string())
         .replace("0.0.0.0", "127.0.0.1")
+        .replace("\"certs/", &certs)
         .replace("mode = \"lockstep\"", &format!("mode = \"{mode}\""));
     let ws = read("stepping-workstation.toml")
         .replace("7447", &port.to_string())
+        .replace("\"certs/", &certs)
         .replace(
             "\"--trials\", \"40\"",
             "\"--explore\", \"30\", \"--trials\", \"3\"",
@@ -119,6 +141,40 @@ fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
     let ws = launch(&ws_file, &unique_group("zws"), &ws_out, &[]);
     std::thread::sleep(Duration::from_millis(500));
     let robot = launch(&robot_file, &unique_group("zrobot"), &robot_out, &[]);
+    // Four intruders on the robot's port while the run goes: plain TCP, TLS without a
+    // certificate, TLS with a certificate of another CA, and TLS with a certificate of the
+    // lab's CA whose name is not the workstation's (it gets a session: the access control
+    // must stop it). Each puts 1 000 policy answers, 10 resets and a goodbye in the
+    // workstation's name, as valid envelopes.
+    let other = dir.join("other-ca");
+    assert!(run(cb(&["certs", "new", "--out", other.to_str().unwrap()]))
+        .status
+        .success());
+    let intruders: Vec<_> = [
+        (format!("tcp/127.0.0.1:{port}"), None),
+        (
+            format!("tls/127.0.0.1:{port}"),
+            Some((dir.join("certs/ca.crt"), None)),
+        ),
+        (
+            format!("tls/127.0.0.1:{port}"),
+            Some((dir.join("certs/ca.crt"), Some(other.join("workstation")))),
+        ),
+        (
+            format!("tls/127.0.0.1:{port}"),
+            Some((dir.join("certs/ca.crt"), Some(dir.join("certs/intruder")))),
+        ),
+    ]
+    .into_iter()
+    .map(|(endpoint, tls)| std::thread::spawn(move || intrude(&endpoint, tls)))
+    .collect();
+    let sessions: Vec<bool> = intruders.into_iter().map(|t| t.join().unwrap()).collect();
+    eprintln!("intruders that opened a session (tcp, no cert, other CA, lab CA as `intruder`): {sessions:?}");
+    assert_eq!(
+        sessions,
+        [false, false, false, true],
+        "only the lab-CA intruder gets a session"
+    );
     let (ws_ok, ws_err) = finish(ws, Duration::from_secs(600), "the workstation group");
     let (robot_ok, robot_err) = finish(robot, Duration::from_secs(60), "the robot group");
     assert!(ws_ok, "the workstation group failed: {ws_err}");
@@ -165,6 +221,85 @@ fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
             .any(|e| e["what"] == "ended"),
         "{link}"
     );
+    // Nothing of the intruders arrived: the robot received exactly what the workstation sent
+    // (and its run ended with the workstation's, sections equal above, not at a forged bye).
+    let ws_link = read_json(&ws_out.join("link-zenoh.json"));
+    for t in ["policy", "sim_control", "learner_stats"] {
+        assert_eq!(
+            link["received"][t], ws_link["sent"][t],
+            "{t}: {link} vs {ws_link}"
+        );
+        assert_eq!(link["rejected"][t], 0, "{t}");
+    }
+}
+
+/// A Zenoh client that connects to `endpoint` (with the lab CA and, if given, the certificate
+/// and key at `<prefix>.crt` / `<prefix>.key`) and puts 1 000 policy answers, 10 resets and a
+/// goodbye in the workstation's name, as valid envelopes, over about 2 s. Returns whether it
+/// had a session with the robot's bridge.
+fn intrude(endpoint: &str, tls: Option<(PathBuf, Option<PathBuf>)>) -> bool {
+    use zenoh::Wait;
+    let mut c = zenoh::Config::default();
+    let set = |c: &mut zenoh::Config, k: &str, v: String| c.insert_json5(k, &v).unwrap();
+    set(&mut c, "mode", "\"peer\"".into());
+    set(&mut c, "scouting/multicast/enabled", "false".into());
+    set(
+        &mut c,
+        "connect/endpoints",
+        serde_json::json!([endpoint]).to_string(),
+    );
+    set(&mut c, "connect/timeout_ms", "2000".into());
+    set(&mut c, "connect/exit_on_failure", "false".into());
+    if let Some((ca, cert)) = &tls {
+        let q = |p: &Path| serde_json::json!(p.display().to_string()).to_string();
+        set(&mut c, "transport/link/tls/root_ca_certificate", q(ca));
+        set(
+            &mut c,
+            "transport/link/tls/verify_name_on_connect",
+            "false".into(),
+        );
+        if let Some(prefix) = cert {
+            set(
+                &mut c,
+                "transport/link/tls/connect_certificate",
+                q(&prefix.with_extension("crt")),
+            );
+            set(
+                &mut c,
+                "transport/link/tls/connect_private_key",
+                q(&prefix.with_extension("key")),
+            );
+            set(&mut c, "transport/link/tls/enable_mtls", "true".into());
+        }
+    }
+    let Ok(s) = zenoh::open(c).wait() else {
+        return false; // refused before a session: nothing to send through
+    };
+    let t0 = Instant::now();
+    while s.info().peers_zid().wait().next().is_none() && t0.elapsed() < Duration::from_secs(3) {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let connected = s.info().peers_zid().wait().next().is_some();
+    let mut buf = Vec::new();
+    let mut p = cb_shm_types::PolicyCommand::default();
+    p.a_step = 0.5;
+    for i in 0..1000 {
+        p.header.seq = 1_000_000 + i;
+        cb_zenoh::envelope::encode(&p, &mut buf);
+        let _ = s.put("cb/policy", buf.clone()).wait();
+        if i % 100 == 0 {
+            std::thread::sleep(Duration::from_millis(200));
+        }
+    }
+    let mut r = cb_shm_types::SimControl::default();
+    r.command = cb_shm_types::sim_command::RESET;
+    for _ in 0..10 {
+        cb_zenoh::envelope::encode(&r, &mut buf);
+        let _ = s.put("cb/sim_control", buf.clone()).wait();
+    }
+    let _ = s.put("cb/bye/workstation", Vec::<u8>::new()).wait();
+    let _ = s.close().wait();
+    connected
 }
 
 #[test]

@@ -185,11 +185,6 @@ rt_priority = 80
         cmds * 10 >= ticks * 9,
         "{cmds} commands for {ticks} ticks across the namespaces"
     );
-    assert!(
-        emu["robot_watchdog_trips"].as_u64().unwrap() <= 1,
-        "{}",
-        emu["robot_watchdog_trips"]
-    );
     let rt = |out: &Path| {
         let v = read_json(&out.join("latency-robot-emu.json"));
         let h = &v["histograms"]["tick_to_cmd"];

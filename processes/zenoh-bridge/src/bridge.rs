@@ -47,6 +47,8 @@ pub struct BridgeOptions {
     /// Also measure section→policy on the local `policy` topic (beside a received one that
     /// lands under another name).
     pub probe_local: bool,
+    /// Mutual TLS and access control ([`crate::security`]); `None`: loopback `tcp/` only.
+    pub tls: Option<crate::security::Tls>,
 }
 
 /// Errors of the bridge.
@@ -61,6 +63,9 @@ pub enum BridgeError {
     /// A link or side name that cannot be a key chunk.
     #[error("`{0}`: a link or side name is 1-64 characters of [A-Za-z0-9_-]")]
     Name(String),
+    /// Endpoints or TLS settings refused.
+    #[error(transparent)]
+    Security(#[from] crate::security::SecurityError),
 }
 
 fn z(e: impl std::fmt::Display) -> BridgeError {
@@ -257,9 +262,26 @@ fn check_chunk(s: &str) -> Result<(), BridgeError> {
 }
 
 /// The Zenoh configuration of a bridge: peer mode, the given endpoints, no multicast
-/// scouting (a bridge talks to the host it is told, not whatever answers on the LAN).
-pub fn zenoh_config(listen: &[String], connect: &[String]) -> Result<zenoh::Config, BridgeError> {
+/// scouting (a bridge talks to the host it is told, not whatever answers on the LAN), and with
+/// TLS, mutual authentication and the access control of [`crate::security`].
+pub fn zenoh_config(opts: &BridgeOptions) -> Result<zenoh::Config, BridgeError> {
+    let (listen, connect) = (&opts.listen, &opts.connect);
+    let all: Vec<String> = listen.iter().chain(connect).cloned().collect();
+    crate::security::check_endpoints(&all, opts.tls.as_ref())?;
     let mut c = zenoh::Config::default();
+    if let Some(t) = &opts.tls {
+        for (k, v) in crate::security::tls_json(t) {
+            c.insert_json5(k, &v).map_err(z)?;
+        }
+        let acl = crate::security::acl_json(
+            &opts.link,
+            &opts.side,
+            &opts.exports,
+            &opts.imports,
+            &t.peer_name,
+        );
+        c.insert_json5("access_control", &acl).map_err(z)?;
+    }
     let list = |v: &[String]| serde_json::to_string(v).unwrap_or_else(|_| "[]".into());
     c.insert_json5("mode", "\"peer\"").map_err(z)?;
     c.insert_json5("scouting/multicast/enabled", "false")
@@ -281,9 +303,7 @@ impl Bridge {
     pub fn open(ctx: GroupContext, opts: BridgeOptions) -> Result<Self, BridgeError> {
         check_chunk(&opts.link)?;
         check_chunk(&opts.side)?;
-        let session = zenoh::open(zenoh_config(&opts.listen, &opts.connect)?)
-            .wait()
-            .map_err(z)?;
+        let session = zenoh::open(zenoh_config(&opts)?).wait().map_err(z)?;
         let mut outbound = Vec::new();
         for r in &opts.exports {
             let key = format!("{}/{}", opts.link, r.wire);

@@ -64,6 +64,18 @@ struct Args {
     /// How long `--wait-for-peer` waits, s.
     #[arg(long, default_value_t = 60.0)]
     wait_s: f64,
+    /// The lab CA's certificate (PEM; `cb certs new`): mutual TLS on `tls/` endpoints.
+    #[arg(long)]
+    tls_ca: Option<std::path::PathBuf>,
+    /// This end's certificate (PEM), signed by the CA.
+    #[arg(long)]
+    tls_cert: Option<std::path::PathBuf>,
+    /// This end's private key (PEM).
+    #[arg(long)]
+    tls_key: Option<std::path::PathBuf>,
+    /// The common name of the peer's certificate: the only subject the access control allows.
+    #[arg(long)]
+    peer_name: Option<String>,
 }
 
 fn main() -> Result<()> {
@@ -89,6 +101,18 @@ fn main() -> Result<()> {
         exports,
         imports,
         probe_local: args.probe_local,
+        tls: match (&args.tls_ca, &args.tls_cert, &args.tls_key, &args.peer_name) {
+            (Some(ca), Some(cert), Some(key), Some(peer)) => Some(cb_zenoh::security::Tls {
+                ca: ca.clone(),
+                cert: cert.clone(),
+                key: key.clone(),
+                peer_name: peer.clone(),
+            }),
+            (None, None, None, None) => None,
+            _ => anyhow::bail!(
+                "--tls-ca, --tls-cert, --tls-key and --peer-name go together (cb certs new --out DIR writes the files)"
+            ),
+        },
     };
     let ctx = env.connect().context("joining the group")?;
     let mut hb = Heartbeater::new(&ctx)?;

@@ -4,6 +4,7 @@ mod bench_hw;
 mod bench_ipc;
 mod bench_sim;
 mod build_hint;
+mod certs;
 mod estop;
 mod faults;
 mod group;
@@ -299,6 +300,11 @@ enum Cmd {
         #[command(subcommand)]
         cmd: KeyCmd,
     },
+    /// Certificates of a Zenoh link: a lab CA and one per side (docs/SECURITY.md).
+    Certs {
+        #[command(subcommand)]
+        cmd: CertsCmd,
+    },
     /// Real-time latency test of a group against the machine's own baseline in the same run:
     /// tick-to-command, wake-up, jitter, compute, one-way IPC; CSV, PNG and a pass/fail line.
     Latency {
@@ -427,6 +433,20 @@ enum TopicCmd {
         /// Only the final figures, as one JSON object.
         #[arg(long)]
         json: bool,
+    },
+}
+
+#[derive(Subcommand)]
+enum CertsCmd {
+    /// Writes ca.crt/ca.key and NAME.crt/NAME.key for each name into a new directory (0700;
+    /// keys 0600), with openssl.
+    New {
+        /// The directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// The sides, comma separated: each certificate's common name.
+        #[arg(long, value_delimiter = ',', default_value = "robot,workstation")]
+        names: Vec<String>,
     },
 }
 
@@ -642,6 +662,9 @@ fn run_cli() -> Result<()> {
             decimate,
             allow_origins,
         }),
+        Cmd::Certs {
+            cmd: CertsCmd::New { out, names },
+        } => certs::new(&out, &names),
         Cmd::Key {
             cmd: KeyCmd::New { path },
         } => {
