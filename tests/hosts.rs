@@ -231,6 +231,77 @@ fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
         );
         assert_eq!(link["rejected"][t], 0, "{t}");
     }
+
+    // Two hosts for real: the robot's group in one network namespace, the workstation's in
+    // another, joined by a veth pair on a private /24, over the same mutual TLS. The split run
+    // is again the single group's, byte for byte.
+    let ns = Namespaces::new("z");
+    let nsdir = dir.join("ns");
+    std::fs::create_dir_all(&nsdir).unwrap();
+    let (rf, wf) = split_files(&nsdir, 7447, "lockstep");
+    let at = |f: &Path, from: &str, to: &str| {
+        let t = std::fs::read_to_string(f).unwrap().replace(from, to);
+        std::fs::write(f, t).unwrap();
+    };
+    at(
+        &rf,
+        "tls/127.0.0.1:7447",
+        &format!("tls/{}:7447", ns.addr(1)),
+    );
+    at(
+        &wf,
+        "tls/127.0.0.1:7447",
+        &format!("tls/{}:7447", ns.addr(1)),
+    );
+    let (r_out, w_out) = (nsdir.join("robot"), nsdir.join("workstation"));
+    let start = |ns_name: &str, f: &Path, group: &str, out: &Path| {
+        cb_in(
+            ns_name,
+            &[
+                "launch",
+                f.to_str().unwrap(),
+                "--group",
+                group,
+                "--out",
+                out.to_str().unwrap(),
+                "--quiet",
+            ],
+        )
+        .env("CB_STATE_DIR", out.join("state"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("ip netns exec cb launch")
+    };
+    let ws = start(&ns.b, &wf, &unique_group("znsws"), &w_out);
+    std::thread::sleep(Duration::from_millis(500));
+    let robot = start(&ns.a, &rf, &unique_group("znsrobot"), &r_out);
+    let (ws_ok, ws_err) = finish(
+        ws,
+        Duration::from_secs(600),
+        "the workstation group (namespace b)",
+    );
+    let (robot_ok, robot_err) = finish(
+        robot,
+        Duration::from_secs(60),
+        "the robot group (namespace a)",
+    );
+    assert!(
+        ws_ok && robot_ok,
+        "across namespaces: {ws_err}\n{robot_err}"
+    );
+    let rl = read_json(&r_out.join("link-zenoh.json"));
+    eprintln!(
+        "across two namespaces over TLS: robot link {}",
+        rl["received"]
+    );
+    for f in ["sections.csv", "learning_curve.csv"] {
+        assert_eq!(
+            read(&single_out, f),
+            read(&w_out, f),
+            "{f} across two namespaces"
+        );
+    }
 }
 
 /// A Zenoh client that connects to `endpoint` (with the lab CA and, if given, the certificate

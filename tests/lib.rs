@@ -289,3 +289,70 @@ pub fn assert_same_experiment(whole: &std::path::Path, merged: &std::path::Path)
         }
     }
 }
+
+/// Runs `ip ARGS`, asserting it succeeds.
+pub fn ip(args: &[&str]) {
+    let o = run(std::process::Command::new("ip").args(args));
+    assert!(
+        o.status.success(),
+        "ip {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// Two network namespaces joined by a veth pair: `a` holds 10.X.0.1, `b` 10.X.0.2. Removed on drop.
+pub struct Namespaces {
+    /// The first namespace's name.
+    pub a: String,
+    /// The second's.
+    pub b: String,
+}
+
+impl Namespaces {
+    /// Creates them (root), tagged `tag` (one letter).
+    pub fn new(tag: &str) -> Self {
+        let id = std::process::id() % 200 + 20;
+        let (a, b) = (format!("cb{tag}{id}a"), format!("cb{tag}{id}b"));
+        let (va, vb) = (format!("v{tag}{id}a"), format!("v{tag}{id}b"));
+        let _ = run(std::process::Command::new("ip").args(["netns", "del", &a]));
+        let _ = run(std::process::Command::new("ip").args(["netns", "del", &b]));
+        ip(&["netns", "add", &a]);
+        ip(&["netns", "add", &b]);
+        ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb]);
+        ip(&["link", "set", &va, "netns", &a]);
+        ip(&["link", "set", &vb, "netns", &b]);
+        for (ns, dev, addr) in [
+            (&a, &va, format!("10.{id}.0.1/24")),
+            (&b, &vb, format!("10.{id}.0.2/24")),
+        ] {
+            ip(&["-n", ns, "addr", "add", &addr, "dev", dev]);
+            ip(&["-n", ns, "link", "set", dev, "up"]);
+            ip(&["-n", ns, "link", "set", "lo", "up"]);
+        }
+        Self { a, b }
+    }
+
+    /// The address of end `which` (1: in `a`, 2: in `b`).
+    pub fn addr(&self, which: u8) -> String {
+        format!("10.{}.0.{which}", std::process::id() % 200 + 20)
+    }
+}
+
+impl Drop for Namespaces {
+    fn drop(&mut self) {
+        // Deleting a namespace removes its end of the veth pair, and with it the other end.
+        let _ = run(std::process::Command::new("ip").args(["netns", "del", &self.a]));
+        let _ = run(std::process::Command::new("ip").args(["netns", "del", &self.b]));
+    }
+}
+
+/// `cb launch` inside namespace `ns`.
+pub fn cb_in(ns: &str, args: &[&str]) -> std::process::Command {
+    let mut c = std::process::Command::new("ip");
+    c.args(["netns", "exec", ns])
+        .arg(bin("cb"))
+        .args(args)
+        .current_dir(repo_root());
+    c
+}

@@ -15,68 +15,6 @@ fn counters(out: &Path, member: &str) -> serde_json::Value {
     read_json(&out.join(format!("latency-{member}.json")))["counters"].clone()
 }
 
-fn ip(args: &[&str]) {
-    let o = run(std::process::Command::new("ip").args(args));
-    assert!(
-        o.status.success(),
-        "ip {}: {}",
-        args.join(" "),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-/// Two namespaces joined by a veth pair: `a` holds 10.X.0.1, `b` 10.X.0.2. Removed on drop.
-struct Namespaces {
-    a: String,
-    b: String,
-}
-
-impl Namespaces {
-    fn new(tag: &str) -> Self {
-        let id = std::process::id() % 200 + 20;
-        let (a, b) = (format!("cb{tag}{id}a"), format!("cb{tag}{id}b"));
-        let (va, vb) = (format!("v{tag}{id}a"), format!("v{tag}{id}b"));
-        let _ = run(std::process::Command::new("ip").args(["netns", "del", &a]));
-        let _ = run(std::process::Command::new("ip").args(["netns", "del", &b]));
-        ip(&["netns", "add", &a]);
-        ip(&["netns", "add", &b]);
-        ip(&["link", "add", &va, "type", "veth", "peer", "name", &vb]);
-        ip(&["link", "set", &va, "netns", &a]);
-        ip(&["link", "set", &vb, "netns", &b]);
-        for (ns, dev, addr) in [
-            (&a, &va, format!("10.{id}.0.1/24")),
-            (&b, &vb, format!("10.{id}.0.2/24")),
-        ] {
-            ip(&["-n", ns, "addr", "add", &addr, "dev", dev]);
-            ip(&["-n", ns, "link", "set", dev, "up"]);
-            ip(&["-n", ns, "link", "set", "lo", "up"]);
-        }
-        Self { a, b }
-    }
-
-    fn addr(&self, which: u8) -> String {
-        format!("10.{}.0.{which}", std::process::id() % 200 + 20)
-    }
-}
-
-impl Drop for Namespaces {
-    fn drop(&mut self) {
-        // Deleting a namespace removes its end of the veth pair, and with it the other end.
-        let _ = run(std::process::Command::new("ip").args(["netns", "del", &self.a]));
-        let _ = run(std::process::Command::new("ip").args(["netns", "del", &self.b]));
-    }
-}
-
-/// `cb launch` inside namespace `ns`.
-fn cb_in(ns: &str, args: &[&str]) -> std::process::Command {
-    let mut c = std::process::Command::new("ip");
-    c.args(["netns", "exec", ns])
-        .arg(bin("cb"))
-        .args(args)
-        .current_dir(repo_root());
-    c
-}
-
 /// The robot in namespace a (10.X.0.1), the bridge's group (bridge + servo) in namespace b
 /// (10.X.0.2), over the authenticated link with a provisioned key, realtime, 8 s. The robot
 /// stays up, one session, every tick answered, nothing refused; and the round trip across the

@@ -188,3 +188,57 @@ mod tests {
         assert!(decode::<SectionSample>(&long_name).is_err());
     }
 }
+
+#[cfg(test)]
+mod fuzz {
+    use super::*;
+    use cb_shm_types::{Payload, PolicyCommand, SectionSample, SimControl};
+    use proptest::prelude::*;
+
+    fn samples() -> Vec<Vec<u8>> {
+        let mut out = Vec::new();
+        let mut b = Vec::new();
+        encode(&SectionSample::default(), &mut b);
+        out.push(b.clone());
+        encode(&PolicyCommand::default(), &mut b);
+        out.push(b.clone());
+        encode(&SimControl::default(), &mut b);
+        out.push(b);
+        out
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig {
+            rng_seed: proptest::test_runner::RngSeed::Fixed(cb_runtime::fuzz::seed()),
+            cases: cb_runtime::fuzz::cases(10_000),
+            failure_persistence: None,
+            ..ProptestConfig::default()
+        })]
+
+        #[test]
+        fn any_bytes_decode_or_are_refused_never_a_panic(
+            bytes in prop::collection::vec(any::<u8>(), 0..400)
+        ) {
+            let _ = decode::<PolicyCommand>(&bytes);
+            let _ = decode::<SimControl>(&bytes);
+            let _ = decode::<SectionSample>(&bytes);
+        }
+
+        #[test]
+        fn a_mangled_envelope_is_refused_unless_it_keeps_its_type_and_layout(
+            which in 0usize..3,
+            edits in prop::collection::vec((any::<usize>(), 0u8..6, any::<u8>()), 1..8),
+        ) {
+            let good = &samples()[which];
+            let p = cb_runtime::fuzz::mutate(good, &edits);
+            // Whatever decodes as a policy answer has a policy answer's header, name and
+            // fingerprint: a mangled reset or section never passes for one.
+            if decode::<PolicyCommand>(&p).is_ok() {
+                let n = usize::from(p[12]);
+                prop_assert_eq!(&p[..4], &MAGIC[..]);
+                prop_assert_eq!(&p[4..12], &layout_fingerprint::<PolicyCommand>().to_le_bytes()[..]);
+                prop_assert_eq!(&p[13..13 + n], PolicyCommand::TYPE_NAME.as_bytes());
+            }
+        }
+    }
+}
