@@ -572,7 +572,7 @@ fn send_spoofed(raw: i32, src_port: u16, dst_port: u16, payload: &[u8]) {
     );
 }
 
-/// The attack of the issue that made the link authenticated: a realtime stepping group, and
+/// Spoofing from the bridge's address: a realtime stepping group, and
 /// after a few seconds a second program sends 4 000 command packets with the bridge's source
 /// address, valid framing, 250 N·m on every joint and sequence numbers from 2^63. The robot
 /// stays up, the genuine link goes on, every forgery is counted as `bad_mac`, and the run says

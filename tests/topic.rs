@@ -237,8 +237,8 @@ fn cb_view_serves_the_robot_model_and_every_topic_over_the_foxglove_websocket_pr
     assert!(urdf.contains("<robot") && urdf.contains("r_ankle_roll"));
 
     // A client that opens a connection and never finishes its handshake delays nobody: the
-    // sensor messages (every 20th tick: 20 ms apart) keep coming. (The loop used to do each
-    // handshake itself, with a 2 s timeout.)
+    // sensor messages (every 20th tick: 20 ms apart) keep coming; a handshake done on the
+    // serving loop would stall it for the 2 s timeout.
     let gaps = |ws: &mut tungstenite::WebSocket<_>| {
         let t0 = std::time::Instant::now();
         let (mut last, mut worst, mut n) = (std::time::Instant::now(), Duration::ZERO, 0);

@@ -188,15 +188,8 @@ impl BridgeNode {
             Some(p) => Some(cb_wire::LinkKey::load(p)?),
             None => None,
         };
-        if key.is_none() && !(args.listen.ip().is_loopback() && args.robot.ip().is_loopback()) {
-            return Err(BridgeArgsError::Value(
-                cb_wire::LinkError::Unauthenticated {
-                    local: args.listen,
-                    peer: args.robot,
-                }
-                .to_string(),
-            ));
-        }
+        cb_wire::link::check_addresses(args.listen, args.robot, key.is_some())
+            .map_err(|e| BridgeArgsError::Value(e.to_string()))?;
         let core = Bridge::new(
             BridgeConfig {
                 watchdog_ns: (watchdog_ms * 1e6) as u64,

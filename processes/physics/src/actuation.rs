@@ -35,16 +35,33 @@ impl Actuation {
         self.estop = e.engage == estop_command::ENGAGE;
     }
 
+    /// Whether the newest command is at most `hold_after` ticks old at `tick`.
+    pub fn fresh(&self, tick: u64, hold_after: u64) -> bool {
+        self.have_cmd && tick.saturating_sub(self.last_cmd_tick) <= hold_after
+    }
+
     /// The torque for the step at `tick` from `state`: damping under the e-stop; the newest
-    /// command while it is at most [`HOLD_AFTER_TICKS`] old; else the passive hold.
-    pub fn torque(&self, sim: &Sim, state: &SensorState, tick: u64) -> [f64; N_JOINTS] {
+    /// command while it is [`Actuation::fresh`] within `hold_after` ticks; else the passive
+    /// hold.
+    pub fn torque_holding_after(
+        &self,
+        sim: &Sim,
+        state: &SensorState,
+        tick: u64,
+        hold_after: u64,
+    ) -> [f64; N_JOINTS] {
         if self.estop {
             Sim::damping_torque(state, ESTOP_KD)
-        } else if self.have_cmd && tick.saturating_sub(self.last_cmd_tick) <= HOLD_AFTER_TICKS {
+        } else if self.fresh(tick, hold_after) {
             self.torque
         } else {
             sim.hold_torque(state)
         }
+    }
+
+    /// [`Actuation::torque_holding_after`] with the sim's [`HOLD_AFTER_TICKS`].
+    pub fn torque(&self, sim: &Sim, state: &SensorState, tick: u64) -> [f64; N_JOINTS] {
+        self.torque_holding_after(sim, state, tick, HOLD_AFTER_TICKS)
     }
 
     /// The state as published: flagged while the e-stop is engaged.

@@ -277,24 +277,20 @@ impl EmuNode {
         self.act.command(t, self.ticks);
     }
 
-    /// Realtime: the torque of this tick under the robot's own watchdog and e-stop.
+    /// Realtime: the torque of this tick under the robot's own watchdog and e-stop, counted.
     fn actuate(&mut self) -> [f64; N_JOINTS] {
+        let fresh = self.act.fresh(self.ticks, self.watchdog_ticks);
         if self.act.estop {
             self.got.robot_estop_ticks += 1;
-            return Sim::damping_torque(&self.state, cb_physics::ESTOP_KD);
+        } else {
+            if !fresh && self.act.have_cmd {
+                self.got.robot_watchdog_trips += u64::from(!self.held);
+                self.got.robot_watchdog_ticks += 1;
+            }
+            self.held = !fresh;
         }
-        let fresh = self.act.have_cmd
-            && self.ticks.saturating_sub(self.act.last_cmd_tick) <= self.watchdog_ticks;
-        if fresh {
-            self.held = false;
-            return self.act.torque;
-        }
-        if self.act.have_cmd && !self.held {
-            self.got.robot_watchdog_trips += 1;
-        }
-        self.held = true;
-        self.got.robot_watchdog_ticks += u64::from(self.act.have_cmd);
-        self.sim.hold_torque(&self.state)
+        self.act
+            .torque_holding_after(&self.sim, &self.state, self.ticks, self.watchdog_ticks)
     }
 
     fn realtime_step(&mut self, cx: &StepContext) -> Result<Activity, NodeError> {

@@ -200,6 +200,17 @@ pub struct LinkConfig {
     pub auth: Option<LinkAuth>,
 }
 
+/// An unkeyed link may join only two loopback addresses ([`LinkError::Unauthenticated`]);
+/// a keyed one any. [`UdpLink::bind`] checks it; a member checks it early with this, before
+/// it joins its group.
+pub fn check_addresses(local: SocketAddr, peer: SocketAddr, keyed: bool) -> Result<(), LinkError> {
+    if keyed || (local.ip().is_loopback() && peer.ip().is_loopback()) {
+        Ok(())
+    } else {
+        Err(LinkError::Unauthenticated { local, peer })
+    }
+}
+
 /// One end of the link.
 pub struct UdpLink {
     socket: UdpSocket,
@@ -217,12 +228,7 @@ impl UdpLink {
     /// Binds the local address (non-blocking socket). Refuses an unkeyed link that is not
     /// loopback on both ends.
     pub fn bind(cfg: LinkConfig) -> Result<Self, LinkError> {
-        if cfg.auth.is_none() && !(cfg.local.ip().is_loopback() && cfg.peer.ip().is_loopback()) {
-            return Err(LinkError::Unauthenticated {
-                local: cfg.local,
-                peer: cfg.peer,
-            });
-        }
+        check_addresses(cfg.local, cfg.peer, cfg.auth.is_some())?;
         let socket = UdpSocket::bind(cfg.local).map_err(|source| LinkError::Bind {
             addr: cfg.local,
             source,
@@ -275,11 +281,16 @@ impl UdpLink {
         self.cfg.peer = peer;
     }
 
-    /// The header and the seal of the next data packet; `None` (counted) when no session is
-    /// open.
-    fn next(&mut self, kind: PacketKind, tick: u64) -> Option<(PacketHeader, Seal<'_>)> {
+    /// Encodes the next data packet of `kind` straight into the send buffer (`encode` writes
+    /// the body under the header and seal it is given) and sends it; returns its send stamp,
+    /// `None` (counted) when no session is open and nothing went out.
+    fn send_data(
+        &mut self,
+        kind: PacketKind,
+        tick: u64,
+        encode: impl FnOnce(&mut [u8], &PacketHeader, Seal<'_>) -> usize,
+    ) -> Result<Option<u64>, LinkError> {
         let stamp_ns = cb_runtime::clock::monotonic_ns();
-        let robot_id = self.cfg.robot_id;
         let (session, seq, seal) = match &mut self.session {
             None => {
                 self.tx_seq += 1;
@@ -289,21 +300,21 @@ impl UdpLink {
                 Some((id, seq, key)) => (id, seq, Seal::Mac(key)),
                 None => {
                     self.counters.unsent_no_session += 1;
-                    return None;
+                    return Ok(None);
                 }
             },
         };
-        Some((
-            PacketHeader {
-                kind,
-                robot_id,
-                session,
-                seq,
-                tick,
-                stamp_ns,
-            },
-            seal,
-        ))
+        let h = PacketHeader {
+            kind,
+            robot_id: self.cfg.robot_id,
+            session,
+            seq,
+            tick,
+            stamp_ns,
+        };
+        let n = encode(&mut self.tx, &h, seal);
+        self.send(n)?;
+        Ok(Some(stamp_ns))
     }
 
     fn send(&mut self, len: usize) -> Result<(), LinkError> {
@@ -330,36 +341,26 @@ impl UdpLink {
     /// Sends the sensor state of `tick`; returns the packet's send stamp (ns), also when no
     /// session is open yet and nothing went out.
     pub fn send_sensor(&mut self, tick: u64, s: &SensorState) -> Result<u64, LinkError> {
-        let mut tx = [0u8; MAX_LEN];
-        let Some((h, seal)) = self.next(PacketKind::Sensor, tick) else {
-            return Ok(cb_runtime::clock::monotonic_ns());
-        };
-        let n = encode_sensor_sealed(&mut tx, &h, s, seal);
-        self.tx[..n].copy_from_slice(&tx[..n]);
-        self.send(n)?;
-        Ok(h.stamp_ns)
+        let sent = self.send_data(PacketKind::Sensor, tick, |b, h, seal| {
+            encode_sensor_sealed(b, h, s, seal)
+        })?;
+        Ok(sent.unwrap_or_else(cb_runtime::clock::monotonic_ns))
     }
 
     /// Sends a command (not sent, and counted, while no session is open).
     pub fn send_command(&mut self, c: &WireCommand) -> Result<(), LinkError> {
-        let mut tx = [0u8; MAX_LEN];
-        let Some((h, seal)) = self.next(PacketKind::Command, c.tick) else {
-            return Ok(());
-        };
-        let n = encode_command_sealed(&mut tx, &h, c, seal);
-        self.tx[..n].copy_from_slice(&tx[..n]);
-        self.send(n)
+        self.send_data(PacketKind::Command, c.tick, |b, h, seal| {
+            encode_command_sealed(b, h, c, seal)
+        })
+        .map(drop)
     }
 
     /// Sends a control request (not sent, and counted, while no session is open).
     pub fn send_control(&mut self, tick: u64, c: &SimControl) -> Result<(), LinkError> {
-        let mut tx = [0u8; MAX_LEN];
-        let Some((h, seal)) = self.next(PacketKind::Control, tick) else {
-            return Ok(());
-        };
-        let n = encode_control_sealed(&mut tx, &h, c, seal);
-        self.tx[..n].copy_from_slice(&tx[..n]);
-        self.send(n)
+        self.send_data(PacketKind::Control, tick, |b, h, seal| {
+            encode_control_sealed(b, h, c, seal)
+        })
+        .map(drop)
     }
 
     /// v2 initiator: sends the hello or confirmation due now, if any.
