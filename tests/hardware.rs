@@ -646,6 +646,22 @@ fn spoofed_commands_from_the_bridges_address_are_refused_and_the_robot_stays_up(
     }
     // SAFETY: the socket opened above.
     unsafe { libc::close(raw) };
+    // While the run goes, `cb status` shows the refusals (the loop statistics, once a second).
+    let t0 = std::time::Instant::now();
+    let live = loop {
+        let o = run(cb(&["status", "--group", &group, "--json"]).env("CB_STATE_DIR", &state_dir));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_default();
+        let refused = v[0]["members"]
+            .as_array()
+            .and_then(|m| m.iter().find(|m| m["name"] == "robot-emu"))
+            .and_then(|m| m["refused"].as_u64())
+            .unwrap_or(0);
+        if refused >= FORGED || t0.elapsed() > Duration::from_secs(4) {
+            break refused;
+        }
+        std::thread::sleep(Duration::from_millis(200));
+    };
+    assert_eq!(live, FORGED, "cb status while the run goes");
     let st = sup.wait().unwrap();
     let s = read_json(&out.join("summary.json"));
     let emu = counters(&out, "robot-emu");
@@ -798,4 +814,60 @@ clock_master = true
     );
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["status"], "degraded");
+}
+
+#[test]
+fn a_robot_that_takes_no_resets_does_not_hold_up_the_learner() {
+    // The learner behind a bridge without `--allow-reset`: every reset it asks for is refused,
+    // the sections say so (RESET_REFUSED), and each trial goes on from where the robot stands
+    // instead of waiting for a reset that never comes. (A robot that has fallen stays down:
+    // someone must stand it up, and its trials wait for that.)
+    let dir = temp_dir("hwnoreset");
+    let group = unique_group("hwnoreset");
+    let lf = hw_launch(&dir, &group, "lockstep", free_udp_ports(), true, false);
+    let txt = std::fs::read_to_string(&lf)
+        .unwrap()
+        .replace(", \"--allow-reset\"", "")
+        .replace(
+            "clock_master = true\n",
+            "clock_master = true\nafter = [\"learner\"]\n",
+        )
+        + r#"
+[[member]]
+name = "learner"
+binary = "cb-learner"
+args = ["--task", "stepping", "--features", "random", "--explore", "20", "--trials", "2"]
+"#;
+    assert!(!txt.contains("--allow-reset"));
+    std::fs::write(&lf, txt).unwrap();
+    let out = dir.join("out");
+    let o = run(cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--duration",
+        "80",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    // Exploration trials end at a fall or at their length; each one's reset was refused and
+    // the next went on, so the exploration finished and a learning trial ended within 80 s
+    // of robot time (it waited for ever before: the first refused reset was the run's end).
+    let curve = std::fs::read_to_string(out.join("learning_curve.csv")).unwrap();
+    assert!(curve.lines().count() >= 2, "no learning trial: {curve}");
+    let learner = counters(&out, "learner");
+    let bridge = counters(&out, "hw-bridge");
+    eprintln!("learner {learner}; bridge {bridge}");
+    assert!(
+        learner["refused_resets"].as_u64().unwrap() >= 1,
+        "{learner}"
+    );
+    // The bridge refused every reset the learner asked for, and forwarded none.
+    assert_eq!(bridge["forwarded_resets"], 0, "{bridge}");
+    assert!(
+        bridge["refused_resets"].as_u64() >= learner["refused_resets"].as_u64(),
+        "{bridge} vs {learner}"
+    );
+    assert!(err.contains("refused reset"), "the learner says so: {err}");
 }

@@ -1,8 +1,10 @@
 //! Two groups on one machine over a Zenoh link on 127.0.0.1, as a robot's computer and a
 //! workstation: the robot's group runs the sim and the servo, the workstation's the learner,
 //! and `cb-zenoh` carries the soft topics between them (docs/SCALING.md). The shipped split
-//! files speak mutual TLS with access control (docs/SECURITY.md); the realtime figures use
-//! loopback TCP.
+//! files speak mutual TLS with access control (docs/SECURITY.md), and the robot's bridge counts
+//! the connections its guard saw refused. Each test also runs the two groups in two network
+//! namespaces joined by a veth pair: the lockstep split job over TLS, and the realtime
+//! section→policy latency over loopback TCP and across the namespaces over TLS in one test.
 
 use cb_integration_tests::*;
 use std::path::{Path, PathBuf};
@@ -178,11 +180,38 @@ fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
     let (ws_ok, ws_err) = finish(ws, Duration::from_secs(600), "the workstation group");
     let (robot_ok, robot_err) = finish(robot, Duration::from_secs(60), "the robot group");
     assert!(ws_ok, "the workstation group failed: {ws_err}");
-    // The robot's run ended with the workstation's (cb-zenoh --end-with-peer), cleanly.
-    assert!(robot_ok, "the robot group failed: {robot_err}");
+    // The robot's run ended with the workstation's (cb-zenoh --end-with-peer), and it is
+    // `degraded`: its bridge refused the intruders, and says so.
+    assert!(
+        !robot_ok && robot_err.contains("the run is degraded"),
+        "the robot group: {robot_err}"
+    );
     assert!(
         !robot_err.contains("no answer from the learner"),
         "the servo gave up waiting for the far learner"
+    );
+    let summary = read_json(&robot_out.join("summary.json"));
+    assert_eq!(summary["status"], "degraded", "{summary}");
+    let alarms = &summary["alarms"]["zenoh"];
+    eprintln!("the robot's alarms: {alarms}");
+    // Plain TCP, no certificate and another CA never became a session: at least one
+    // refused connection each (Zenoh's clients retry); the lab-CA intruder under another name
+    // is a foreign peer.
+    assert!(
+        alarms["refused_connections"].as_u64().unwrap_or(0) >= 3,
+        "{summary}"
+    );
+    assert!(
+        alarms["foreign_peers"].as_u64().unwrap_or(0) >= 1,
+        "{summary}"
+    );
+    assert!(
+        summary["events"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .any(|e| e["what"] == "refused" && e["member"] == "zenoh"),
+        "{summary}"
     );
 
     let read = |d: &Path, f: &str| {
@@ -373,11 +402,44 @@ fn intrude(endpoint: &str, tls: Option<(PathBuf, Option<PathBuf>)>) -> bool {
     connected
 }
 
-#[test]
-fn section_to_policy_over_zenoh_is_measured_beside_the_local_path_in_one_realtime_run() {
-    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
-    let dir = temp_dir("zenoh-latency");
-    let port = free_tcp_port();
+/// Where the two groups of a realtime latency run are.
+enum Placement {
+    /// Both on this machine's loopback, plain TCP.
+    Loopback,
+    /// Robot and workstation in two network namespaces joined by a veth pair, mutual TLS.
+    Namespaces(Namespaces),
+}
+
+/// One realtime run of the robot (sim, servo, a local learner, `cb-zenoh --probe-local`) and
+/// the workstation (a second, identical learner) for `secs`: the robot's link report.
+fn latency_run(dir: &Path, place: &Placement, secs: &str) -> serde_json::Value {
+    std::fs::create_dir_all(dir).unwrap();
+    let (listen, connect, tls_r, tls_w) = match place {
+        Placement::Loopback => {
+            let port = free_tcp_port();
+            let e = format!("tcp/127.0.0.1:{port}");
+            (e.clone(), e, String::new(), String::new())
+        }
+        Placement::Namespaces(ns) => {
+            let certs = dir.join("certs");
+            assert!(run(cb(&["certs", "new", "--out", certs.to_str().unwrap()]))
+                .status
+                .success());
+            let c = certs.display();
+            let tls = |me: &str, peer: &str| {
+                format!(
+                    r#", "--tls-ca", "{c}/ca.crt", "--tls-cert", "{c}/{me}.crt", "--tls-key", "{c}/{me}.key", "--peer-name", "{peer}""#
+                )
+            };
+            let e = format!("tls/{}:7447", ns.addr(1));
+            (
+                e.clone(),
+                e,
+                tls("robot", "workstation"),
+                tls("workstation", "robot"),
+            )
+        }
+    };
     // The robot: sim, servo and a local learner that drives the servo; cb-zenoh sends the
     // sections to a second, identical learner on the "workstation" and lands its answers on
     // `policy_remote`, where they are timed beside the local learner's, section by section.
@@ -395,8 +457,8 @@ name = "learner"
 [[member]]
 name = "zenoh"
 binary = "cb-zenoh"
-args = ["--side", "robot", "--listen", "tcp/127.0.0.1:{port}", "--export", "section",
-        "--import", "policy:policy_remote", "--probe-local", "--wait-for-peer", "--wait-s", "50"]
+args = ["--side", "robot", "--listen", "{listen}", "--export", "section",
+        "--import", "policy:policy_remote", "--probe-local", "--wait-for-peer", "--wait-s", "50"{tls_r}]
 after = ["learner"]
 
 [[member]]
@@ -420,8 +482,8 @@ startup_timeout_s = 60.0
 [[member]]
 name = "zenoh"
 binary = "cb-zenoh"
-args = ["--side", "workstation", "--connect", "tcp/127.0.0.1:{port}", "--import", "section",
-        "--export", "sim_control,policy,learner_stats"]
+args = ["--side", "workstation", "--connect", "{connect}", "--import", "section",
+        "--export", "sim_control,policy,learner_stats"{tls_w}]
 
 [[member]]
 name = "learner"
@@ -434,45 +496,89 @@ after = ["zenoh"]
     std::fs::write(&wf, ws).unwrap();
     let (robot_out, ws_out) = (dir.join("robot"), dir.join("workstation"));
     let ws_group = unique_group("zlatws");
-    let ws = launch(&wf, &ws_group, &ws_out, &[]);
-    // 20 s by default; CB_ZENOH_LATENCY_S=120 for the figures of docs/SCALING.md.
-    let secs = std::env::var("CB_ZENOH_LATENCY_S").unwrap_or_else(|_| "20".into());
-    let robot = launch(
-        &rf,
-        &unique_group("zlatrobot"),
-        &robot_out,
-        &["--duration", &secs],
-    );
+    let robot_group = unique_group("zlatrobot");
+    let start = |ns: Option<&str>, f: &Path, group: &str, out: &Path, extra: &[&str]| {
+        let mut args = vec![
+            "launch",
+            f.to_str().unwrap(),
+            "--group",
+            group,
+            "--out",
+            out.to_str().unwrap(),
+            "--quiet",
+        ];
+        args.extend_from_slice(extra);
+        let mut c = match ns {
+            Some(ns) => cb_in(ns, &args),
+            None => cb(&args),
+        };
+        c.env("CB_STATE_DIR", out.join("state"))
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn cb launch")
+    };
+    let (ns_r, ns_w) = match place {
+        Placement::Loopback => (None, None),
+        Placement::Namespaces(ns) => (Some(ns.a.as_str()), Some(ns.b.as_str())),
+    };
+    let ws = start(ns_w, &wf, &ws_group, &ws_out, &[]);
+    let robot = start(ns_r, &rf, &robot_group, &robot_out, &["--duration", secs]);
     let limit = Duration::from_secs(100 + secs.parse::<u64>().unwrap_or(20));
     let (robot_ok, robot_err) = finish(robot, limit, "the robot group");
-    let o = run(cb(&["stop", "--group", &ws_group]).env("CB_STATE_DIR", ws_out.join("state")));
-    assert!(o.status.success());
+    let stop = ["stop", "--group", &ws_group];
+    let mut c = match ns_w {
+        Some(ns) => cb_in(ns, &stop),
+        None => cb(&stop),
+    };
+    assert!(run(c.env("CB_STATE_DIR", ws_out.join("state")))
+        .status
+        .success());
     let _ = finish(ws, Duration::from_secs(30), "the workstation group");
     assert!(robot_ok, "the robot group failed: {robot_err}");
-
-    let link = read_json(&robot_out.join("link-zenoh.json"));
-    eprintln!("link report: {link:#}");
-    let zenoh = &link["section_to_policy_link"];
-    let local = &link["section_to_policy_local"];
-    let n = |v: &serde_json::Value| v["n"].as_u64().unwrap_or(0);
-    // 20 s of stepping: about 13 sections, each answered by both learners.
-    assert!(n(zenoh) >= 5 && n(local) >= 5, "{link}");
-    let us = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
-    eprintln!(
-        "section→policy, realtime, one run: local p50 {:.0} µs p99 {:.0} µs; over Zenoh p50 {:.0} µs p99 {:.0} µs ({} / {} sections)",
-        us(local, "p50_us"),
-        us(local, "p99_us"),
-        us(zenoh, "p50_us"),
-        us(zenoh, "p99_us"),
-        n(local),
-        n(zenoh)
-    );
-    // Generous bounds only: both paths answer well inside a section (~0.6 s).
-    assert!(us(zenoh, "p50_us") < 100_000.0, "{link}");
-    assert!(us(local, "p50_us") < 100_000.0, "{link}");
     // The histograms are in the latency report too, for `cb latency`-style tools.
     let lat = read_json(&robot_out.join("latency-zenoh.json"));
     assert!(lat["histograms"]["section_to_policy_zenoh"]["count"].as_u64() > Some(0));
+    read_json(&robot_out.join("link-zenoh.json"))
+}
+
+#[test]
+fn section_to_policy_over_zenoh_is_measured_beside_the_local_path_in_one_realtime_run() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
+    let dir = temp_dir("zenoh-latency");
+    // 20 s by default; CB_ZENOH_LATENCY_S=120 for the figures of docs/SCALING.md.
+    let secs = std::env::var("CB_ZENOH_LATENCY_S").unwrap_or_else(|_| "20".into());
+    for (name, place) in [
+        ("loopback, plain TCP", Placement::Loopback),
+        (
+            "two namespaces, mutual TLS",
+            Placement::Namespaces(Namespaces::new("l")),
+        ),
+    ] {
+        let link = latency_run(&dir.join(name.split(',').next().unwrap()), &place, &secs);
+        eprintln!("link report ({name}): {link:#}");
+        let zenoh = &link["section_to_policy_link"];
+        let local = &link["section_to_policy_local"];
+        let n = |v: &serde_json::Value| v["n"].as_u64().unwrap_or(0);
+        // 20 s of stepping: about 13 sections, each answered by both learners.
+        assert!(n(zenoh) >= 5 && n(local) >= 5, "{name}: {link}");
+        let us = |v: &serde_json::Value, k: &str| v[k].as_f64().unwrap();
+        eprintln!(
+            "section→policy, realtime, {name}: local p50 {:.0} µs p99 {:.0} µs; over Zenoh p50 {:.0} µs p99 {:.0} µs ({} / {} sections)",
+            us(local, "p50_us"),
+            us(local, "p99_us"),
+            us(zenoh, "p50_us"),
+            us(zenoh, "p99_us"),
+            n(local),
+            n(zenoh)
+        );
+        // Generous bounds only: both paths answer well inside a section (~0.6 s).
+        assert!(us(zenoh, "p50_us") < 100_000.0, "{name}: {link}");
+        assert!(us(local, "p50_us") < 100_000.0, "{name}: {link}");
+        // The genuine peer only: nothing refused at the door.
+        assert_eq!(link["refused_connections"], 0, "{name}: {link}");
+        assert_eq!(link["foreign_peers"], 0, "{name}: {link}");
+    }
 }
 
 #[test]

@@ -111,3 +111,44 @@ after = ["sim"]
     assert!(!ok && v["mismatches"].as_u64().unwrap() > 0, "{v}");
     assert_eq!(v["first_mismatch"]["topic"], "policy", "{v}");
 }
+
+#[test]
+fn the_learner_replays_from_the_main_jobs_own_decimated_log_and_the_servo_is_refused_with_why() {
+    // The main job's launch file as it ships (its logger keeps every 20th tick of the 1 kHz
+    // topics), shortened to 30 exploration samples and 2 trials.
+    let dir = temp_dir("replay-main");
+    let lf = dir.join("stepping.toml");
+    let text = std::fs::read_to_string(repo_root().join("assets/launch/stepping.toml"))
+        .unwrap()
+        .replace(
+            "\"--trials\", \"40\"",
+            "\"--explore\", \"30\", \"--trials\", \"2\"",
+        );
+    assert!(text.contains("\"--decimate\", \"20\"") && text.contains("\"--trials\", \"2\""));
+    std::fs::write(&lf, text).unwrap();
+    let out = dir.join("run");
+    let o = run(cb(&[
+        "launch",
+        lf.to_str().unwrap(),
+        "--group",
+        &unique_group("replaymain"),
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]));
+    assert!(o.status.success(), "the run failed");
+    let log = out.join("log.mcap");
+    let (ok, v) = replay_json(&log, &["--node", "learner"]);
+    assert!(ok && v["mismatches"] == 0, "{v}");
+    assert!(v["compared"].as_u64().unwrap() > 30, "{v}");
+    // The servo needs every tick: refused, saying why and what to do.
+    let o = run(cb(&["replay", log.to_str().unwrap(), "--node", "servo"]));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("every 20th tick")
+            && err.contains("--decimate")
+            && err.contains("--node learner"),
+        "{err}"
+    );
+}

@@ -397,10 +397,13 @@ pub trait Node: Send {
     }
 
     /// Counters that must stay zero in a healthy run (packets a link refused as forged or
-    /// stale, …): any non-zero one makes the run `degraded`, with an event naming it. Written
-    /// to the latency report as `alarms`. Default: none.
-    fn alarms(&self) -> Vec<(&'static str, u64)> {
-        Vec::new()
+    /// stale, …), each handed to `each` by name: any non-zero one makes the run `degraded`,
+    /// with an event naming it. Their sum goes out live in the loop statistics
+    /// (`LoopStats::refused`, so `cb status` shows it), and each is written to the latency
+    /// report as `alarms`. Called from the hard loop once a second: it must not allocate.
+    /// Default: none.
+    fn alarms(&self, each: &mut dyn FnMut(&'static str, u64)) {
+        let _ = each;
     }
 
     /// Whether, as a lockstep clock master, it waits for the group's recorders

@@ -59,9 +59,10 @@ impl Telemetry {
         self.main_input.map_or(0, |t| bus.missed_erased(t))
     }
 
-    /// Loop statistics for `tick`.
+    /// Loop statistics for `tick`, with the node's refusals so far ([`Node::alarms`]).
     #[inline]
-    fn stats(&mut self, s: LoopStats, tick: u64) {
+    fn stats(&mut self, mut s: LoopStats, node: &dyn Node, tick: u64) {
+        node.alarms(&mut |_, n| s.refused += n);
         if self.stats.publish(s, tick).is_err() {
             self.errors += 1;
         }
@@ -185,7 +186,8 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
     if let Some(dir) = &env.out {
         let mut counters = node.counters(&bus);
         let own = node.histograms();
-        if report.is_some() || !own.is_empty() || !counters.is_empty() {
+        let has_counters = !counters.is_empty();
+        if report.is_some() || !own.is_empty() || has_counters {
             counters.push(("realtime", u64::from(rt.fifo)));
         }
         match &report {
@@ -196,12 +198,13 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
                 report::write_loop(dir, &env.member, &r.lp, &hs, &counters)
                     .map_err(RunError::Report)?;
             }
-            None if !own.is_empty() => {
+            None if !own.is_empty() || has_counters => {
                 report::write(dir, &env.member, &own, &counters).map_err(RunError::Report)?;
             }
             None => {}
         }
-        let alarms = node.alarms();
+        let mut alarms = Vec::new();
+        node.alarms(&mut |name, n| alarms.push((name, n)));
         if !alarms.is_empty() {
             report::write_alarms(dir, &env.member, &alarms).map_err(RunError::Report)?;
         }
@@ -295,7 +298,7 @@ fn event_loop(
                 }
                 if cycles.is_multiple_of(STATS_EVERY) {
                     let missed = tm.missed(bus);
-                    tm.stats(meter.stats(&env.member, missed), node.progress());
+                    tm.stats(meter.stats(&env.member, missed), node, node.progress());
                 }
             }
             Activity::Idle => {
@@ -311,7 +314,7 @@ fn event_loop(
         tm.beat(node.health(), node.progress(), false);
     }
     let missed = tm.missed(bus);
-    tm.stats(meter.stats(&env.member, missed), node.progress());
+    tm.stats(meter.stats(&env.member, missed), node, node.progress());
     Ok(())
 }
 
@@ -338,7 +341,7 @@ fn self_paced_loop(
                 cycles += 1;
                 if cycles.is_multiple_of(STATS_EVERY) {
                     let missed = tm.missed(bus);
-                    tm.stats(meter.stats(&env.member, missed), node.progress());
+                    tm.stats(meter.stats(&env.member, missed), node, node.progress());
                 }
             }
             Activity::Idle => {}
@@ -347,7 +350,7 @@ fn self_paced_loop(
         tm.beat(node.health(), node.progress(), false);
     }
     let missed = tm.missed(bus);
-    tm.stats(meter.stats(&env.member, missed), node.progress());
+    tm.stats(meter.stats(&env.member, missed), node, node.progress());
     Ok(())
 }
 
@@ -436,6 +439,7 @@ fn realtime_loop(
         if cycles.is_multiple_of(STATS_EVERY) {
             tm.stats(
                 lp.stats(&env.member, tm.missed(bus), rt.fifo, rt.memory_locked),
+                node,
                 node.progress(),
             );
         }
@@ -445,6 +449,7 @@ fn realtime_loop(
     }
     tm.stats(
         lp.stats(&env.member, tm.missed(bus), rt.fifo, rt.memory_locked),
+        node,
         node.progress(),
     );
     let mut histograms = Vec::new();

@@ -919,6 +919,7 @@ impl Supervisor {
                     "missed_samples": s.missed_samples,
                     "realtime": s.realtime == 1,
                     "memory_locked": s.memory_locked == 1,
+                    "refused": s.refused,
                 })
             });
             let spec = &self.launch.members[m.idx];

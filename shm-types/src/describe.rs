@@ -173,6 +173,8 @@ describe!(SectionSample {
     base_lin_vel: F64 [3] "m/s",
     fallen: U32 [] "",
     reset_count: U32 [] "",
+    flags: U32 [] "",
+    reserved: U32 [] "",
 });
 
 describe!(PolicyCommand {
@@ -207,6 +209,7 @@ describe!(LoopStats {
     missed_samples: U64 [] "",
     realtime: U32 [] "",
     memory_locked: U32 [] "",
+    refused: U64 [] "",
 });
 
 describe!(Heartbeat {

@@ -234,7 +234,7 @@ pub struct OscillatorState {
 /// One Poincaré-section crossing: the learner's sample. Published by `servo` once per step.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cb.SectionSample.v1")]
+#[type_name("cb.SectionSample.v2")]
 pub struct SectionSample {
     /// Common header; `tick` is the tick of the crossing.
     pub header: Header,
@@ -265,6 +265,11 @@ pub struct SectionSample {
     pub fallen: u32,
     /// The source's reset counter at the crossing (trial number).
     pub reset_count: u32,
+    /// The source's [`sensor_flags`] at the crossing (`RESET_REFUSED`: the robot did not take
+    /// the last reset asked for, so the trial goes on from where it stands).
+    pub flags: u32,
+    /// Zero; keeps the layout 8-aligned.
+    pub reserved: u32,
 }
 
 /// Values of [`SectionSample::fallen`].
@@ -330,7 +335,7 @@ pub struct LearnerStats {
 /// Statistics of one member's periodic loop, published about once a second.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cb.LoopStats.v1")]
+#[type_name("cb.LoopStats.v2")]
 pub struct LoopStats {
     /// Common header.
     pub header: Header,
@@ -352,6 +357,10 @@ pub struct LoopStats {
     pub realtime: u32,
     /// 1 when memory is locked (mlockall).
     pub memory_locked: u32,
+    /// Packets the member refused so far as forged, stale or out of its window: the sum of
+    /// its alarm counters (`Node::alarms`, docs/SECURITY.md). Non-zero makes the run
+    /// `degraded`.
+    pub refused: u64,
 }
 
 /// Member life-cycle states carried by [`Heartbeat::state`].
@@ -552,7 +561,7 @@ payload!(
 payload!(
     SectionSample,
     "section",
-    "cb.SectionSample.v1",
+    "cb.SectionSample.v2",
     buffer = 256,
     history = 1
 );
@@ -573,7 +582,7 @@ payload!(
 payload!(
     LoopStats,
     "loop_stats",
-    "cb.LoopStats.v1",
+    "cb.LoopStats.v2",
     buffer = 256,
     history = 8
 );
@@ -653,10 +662,10 @@ assert_layout!(
 );
 assert_layout!(JointCommand, 24 + 8 + 80 + 8);
 assert_layout!(OscillatorState, 24 + 32 + 7 * 8 + 80 + 16 + 8);
-assert_layout!(SectionSample, 24 + 8 + 8 + 208 + 5 * 8 + 48 + 8);
+assert_layout!(SectionSample, 24 + 8 + 8 + 208 + 5 * 8 + 48 + 8 + 8);
 assert_layout!(PolicyCommand, 24 + 8 + 16 + 8);
 assert_layout!(LearnerStats, 24 + 16 + 32 + 24 + 8 + 624 + 8);
-assert_layout!(LoopStats, 24 + 32 + 24 + 32 + 32 + 8 + 8);
+assert_layout!(LoopStats, 24 + 32 + 24 + 32 + 32 + 8 + 8 + 8);
 assert_layout!(Heartbeat, 24 + 32 + 8 + 8);
 assert_layout!(SimControl, 24 + 8 + 8);
 assert_layout!(EStop, 24 + 8 + 32 + 32);

@@ -404,11 +404,12 @@ impl Node for BridgeNode {
         c
     }
 
-    fn alarms(&self) -> Vec<(&'static str, u64)> {
-        self.hw
-            .as_ref()
-            .map(|h| h.counters().alarms().to_vec())
-            .unwrap_or_default()
+    fn alarms(&self, each: &mut dyn FnMut(&'static str, u64)) {
+        if let Some(h) = &self.hw {
+            for (name, n) in h.counters().alarms() {
+                each(name, n);
+            }
+        }
     }
 
     fn finish(&mut self) -> Result<Option<String>, NodeError> {

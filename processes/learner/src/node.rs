@@ -23,7 +23,7 @@ use crate::{FeatureKind, LearnTask, Learner, LearnerConfig};
 use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
 use cb_runtime::seed::{self, Stream};
 use cb_shm_types::{
-    section_end, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl,
+    section_end, sensor_flags, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl,
     MAX_FEATURE_DIM, STATE_DIM,
 };
 use std::path::{Path, PathBuf};
@@ -216,6 +216,9 @@ pub struct LearnerNode {
     notice: Option<String>,
     predictability: Option<Predictability>,
     stalls: u64,
+    /// Resets the robot refused ([`sensor_flags::RESET_REFUSED`] on a section after asking):
+    /// the trial went on from where the robot stood.
+    refused_resets: u64,
 }
 
 impl LearnerNode {
@@ -260,6 +263,7 @@ impl LearnerNode {
             notice,
             predictability: None,
             stalls: 0,
+            refused_resets: 0,
         })
     }
 
@@ -335,6 +339,12 @@ impl LearnerNode {
     /// Trials ended because the gait stalled ([`section_end::STALLED`]).
     pub fn stalls(&self) -> u64 {
         self.stalls
+    }
+
+    /// Resets the robot refused ([`sensor_flags::RESET_REFUSED`]); each trial after one
+    /// started from where the robot stood.
+    pub fn refused_resets(&self) -> u64 {
+        self.refused_resets
     }
 
     /// The predictability computed at the finish (with a fitted projection).
@@ -465,7 +475,17 @@ impl Node for LearnerNode {
         // Reset counts only grow: a section of the trial it ended, or of an earlier one (a
         // restarted learner gets the topic's history first), is skipped.
         if self.stale_reset.is_some_and(|r| s.reset_count <= r) {
-            return Ok(Activity::Active);
+            if s.flags & sensor_flags::RESET_REFUSED == 0 {
+                return Ok(Activity::Active);
+            }
+            // The robot does not take resets (a bridge without `--allow-reset`): waiting
+            // would wait for ever, so the next trial starts from where the robot stands.
+            self.refused_resets += 1;
+            self.notice = Some(format!(
+                "the robot refused reset {} (RESET_REFUSED): trial {} goes on from where the robot stands",
+                self.learner.resets,
+                self.learner.trial + 1
+            ));
         }
         self.stale_reset = None;
         if self.resume_pending {
@@ -575,6 +595,13 @@ impl Node for LearnerNode {
         self.notice.take()
     }
 
+    fn counters(&self, _bus: &dyn Bus) -> Vec<(&'static str, u64)> {
+        vec![
+            ("stalled_trials", self.stalls),
+            ("refused_resets", self.refused_resets),
+        ]
+    }
+
     fn finish(&mut self) -> Result<Option<String>, NodeError> {
         self.write_files()?;
         // After the run, off every loop's path: how predictable the next target was from
@@ -677,6 +704,29 @@ mod tests {
             );
         }
         out
+    }
+
+    #[test]
+    fn a_refused_reset_starts_the_next_trial_where_the_robot_stands_and_is_counted() {
+        // Trial 0 ends in a fall; the robot refuses the reset, so its count stays 0 and its
+        // states carry RESET_REFUSED: the learner does not wait for ever.
+        let mut going_on = SectionSample::default();
+        going_on.header.tick = 11;
+        going_on.flags = sensor_flags::RESET_REFUSED;
+        let mut falls_again = fall(0, 12);
+        falls_again.flags = sensor_flags::RESET_REFUSED;
+        let mut n = node(7);
+        let got = resets(&mut n, &[fall(0, 10), going_on, falls_again]);
+        assert_eq!(n.refused_resets(), 1);
+        // Two trials ended (the second at the fall after the refused reset), so two resets
+        // were asked for, with the seeds of resets 1 and 2.
+        assert_eq!(got.len(), 2, "{got:?}");
+        assert_eq!(got[1].seed, reset_seed(7, 2));
+        assert!(n.take_notice().unwrap().contains("refused reset"));
+        // Without the flag the late section of the old trial is skipped, as before.
+        let mut m = node(7);
+        assert_eq!(resets(&mut m, &[fall(0, 10), fall(0, 11)]).len(), 1);
+        assert_eq!(m.refused_resets(), 0);
     }
 
     #[test]

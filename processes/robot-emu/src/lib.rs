@@ -408,8 +408,10 @@ impl Node for EmuNode {
         c
     }
 
-    fn alarms(&self) -> Vec<(&'static str, u64)> {
-        self.link.counters().alarms().to_vec()
+    fn alarms(&self, each: &mut dyn FnMut(&'static str, u64)) {
+        for (name, n) in self.link.counters().alarms() {
+            each(name, n);
+        }
     }
 
     fn finish(&mut self) -> Result<Option<String>, NodeError> {

@@ -449,6 +449,7 @@ impl Servo {
                 section_end::NONE
             };
             sec.reset_count = s.reset_count;
+            sec.flags = s.flags;
             self.section_index += 1;
             out.section = Some(sec);
         }

@@ -17,6 +17,7 @@
 //! (the servo's section stamp → the answer's arrival here) for the link, and with
 //! [`BridgeOptions::probe_local`] for a local learner's `policy` too, in the same run.
 
+use crate::admission::Admission;
 use crate::envelope::{decode, encode, EnvelopeError};
 use crate::topics::Route;
 use cb_runtime::clock::monotonic_ns;
@@ -66,6 +67,9 @@ pub enum BridgeError {
     /// Endpoints or TLS settings refused.
     #[error(transparent)]
     Security(#[from] crate::security::SecurityError),
+    /// The guards of the listen endpoints.
+    #[error(transparent)]
+    Admission(#[from] crate::admission::AdmissionError),
 }
 
 fn z(e: impl std::fmt::Display) -> BridgeError {
@@ -247,6 +251,8 @@ pub struct Bridge {
     warned: BTreeSet<String>,
     /// The peer that said goodbye (its group ended cleanly), if one did.
     ended: Option<String>,
+    /// With TLS: the guards of the listen endpoints and what they let in.
+    admission: Option<Admission>,
 }
 
 fn check_chunk(s: &str) -> Result<(), BridgeError> {
@@ -261,8 +267,8 @@ fn check_chunk(s: &str) -> Result<(), BridgeError> {
     }
 }
 
-/// The Zenoh configuration of a bridge: peer mode, the given endpoints, no multicast
-/// scouting (a bridge talks to the host it is told, not whatever answers on the LAN), and with
+/// The Zenoh configuration of a bridge: peer mode, the given endpoints, no scouting (a bridge
+/// talks to the host it is told, not whatever answers on the LAN or whoever its peer knows), and with
 /// TLS, mutual authentication and the access control of [`crate::security`].
 pub fn zenoh_config(opts: &BridgeOptions) -> Result<zenoh::Config, BridgeError> {
     let (listen, connect) = (&opts.listen, &opts.connect);
@@ -286,6 +292,10 @@ pub fn zenoh_config(opts: &BridgeOptions) -> Result<zenoh::Config, BridgeError> 
     c.insert_json5("mode", "\"peer\"").map_err(z)?;
     c.insert_json5("scouting/multicast/enabled", "false")
         .map_err(z)?;
+    // Nor does it connect to the peers its peer tells it of: gossip made a workstation open a
+    // plain-TCP session to a client that had a session with the robot.
+    c.insert_json5("scouting/gossip/enabled", "false")
+        .map_err(z)?;
     c.insert_json5("listen/endpoints", &list(listen))
         .map_err(z)?;
     c.insert_json5("connect/endpoints", &list(connect))
@@ -303,7 +313,19 @@ impl Bridge {
     pub fn open(ctx: GroupContext, opts: BridgeOptions) -> Result<Self, BridgeError> {
         check_chunk(&opts.link)?;
         check_chunk(&opts.side)?;
-        let session = zenoh::open(zenoh_config(&opts)?).wait().map_err(z)?;
+        // With TLS, Zenoh listens behind a guard that counts who never got a session.
+        let all: Vec<String> = opts.listen.iter().chain(&opts.connect).cloned().collect();
+        crate::security::check_endpoints(&all, opts.tls.as_ref())?;
+        let mut behind = opts.clone();
+        let fronts = match &opts.tls {
+            Some(_) => Admission::front(&mut behind.listen)?,
+            None => Vec::new(),
+        };
+        let session = zenoh::open(zenoh_config(&behind)?).wait().map_err(z)?;
+        let admission = match &opts.tls {
+            Some(t) => Some(Admission::open(&session, &fronts, &t.peer_name)?),
+            None => None,
+        };
         let mut outbound = Vec::new();
         for r in &opts.exports {
             let key = format!("{}/{}", opts.link, r.wire);
@@ -380,6 +402,7 @@ impl Bridge {
             t0: monotonic_ns(),
             warned: BTreeSet::new(),
             ended: None,
+            admission,
         })
     }
 
@@ -429,6 +452,9 @@ impl Bridge {
         // Data first: a peer's goodbye is seen before its token goes.
         let mut moved = self.receive()?;
         moved |= self.watch_peers()?;
+        if let Some(a) = self.admission.as_mut() {
+            moved |= a.poll();
+        }
         if self.token.is_none() && self.outbound.iter().all(|o| o.port.publishers() > 0) {
             let key = format!("{}/alive/{}", self.opts.link, self.opts.side);
             self.token = Some(
@@ -651,7 +677,27 @@ impl Bridge {
                 .as_ref()
                 .filter(|p| p.local_sub.is_some())
                 .and_then(|p| h(&p.local)),
+            refused_connections: self.refused_connections(),
+            foreign_peers: self.admission.as_ref().map_or(0, Admission::foreign_peers),
         }
+    }
+
+    /// Connections to this end's listen endpoints that closed before they were a session
+    /// (refused by mutual TLS; [`crate::admission`]).
+    pub fn refused_connections(&self) -> u64 {
+        self.admission
+            .as_ref()
+            .map_or(0, Admission::refused_connections)
+    }
+
+    /// The counters that must stay zero ([`crate::admission`]): a run with one ends
+    /// `degraded`.
+    pub fn alarms(&self) -> [(&'static str, u64); 2] {
+        let a = self.admission.as_ref();
+        [
+            ("refused_connections", self.refused_connections()),
+            ("foreign_peers", a.map_or(0, Admission::foreign_peers)),
+        ]
     }
 
     /// The probe's histograms (link, local), for `latency-<member>.json`.
@@ -703,4 +749,8 @@ pub struct BridgeReport {
     pub section_to_policy_link: Option<LatencySummary>,
     /// Section → the local `policy`, µs (with `--probe-local`).
     pub section_to_policy_local: Option<LatencySummary>,
+    /// Connections to the listen endpoints that closed before they were a session.
+    pub refused_connections: u64,
+    /// Sessions under a certificate name other than the peer's (their samples refused).
+    pub foreign_peers: u64,
 }

@@ -6,7 +6,7 @@
 //! | 4 | magic `CBZ1` |
 //! | 8 | layout fingerprint, little-endian ([`cb_shm_types::describe::layout_fingerprint`]) |
 //! | 1 | length n of the type name |
-//! | n | versioned type name, UTF-8 (`cb.SectionSample.v1`) |
+//! | n | versioned type name, UTF-8 (`cb.SectionSample.v2`) |
 //! | size_of::<T>() | the payload's bytes, as in shared memory (little-endian host) |
 
 use cb_shm_types::describe::{as_bytes, from_bytes, layout_fingerprint};
@@ -157,13 +157,13 @@ mod tests {
             decode::<PolicyCommand>(&buf),
             Err(EnvelopeError::Type { .. })
         ));
-        // The same type from a build with version 2.
-        let mut v2 = buf.clone();
+        // The same type from a build with version 9.
+        let mut v9 = buf.clone();
         let at = 13 + "cb.SectionSample.v".len();
-        v2[at] = b'2';
-        let e = decode::<SectionSample>(&v2).unwrap_err();
+        v9[at] = b'9';
+        let e = decode::<SectionSample>(&v9).unwrap_err();
         assert!(matches!(e, EnvelopeError::Version { .. }), "{e}");
-        assert!(e.to_string().contains("version v2"), "{e}");
+        assert!(e.to_string().contains("version v9"), "{e}");
         // A build that moved a field: same name, other fingerprint.
         let mut moved = buf.clone();
         moved[4] ^= 1;

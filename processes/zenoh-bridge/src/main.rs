@@ -1,11 +1,19 @@
 //! `cb-zenoh`: the Zenoh bridge as a member of a launch file.
 //!
 //! ```text
-//! cb-zenoh --side robot --listen tcp/0.0.0.0:7447 --export section \
-//!          --import sim_control,policy,learner_stats --wait-for-peer
-//! cb-zenoh --side workstation --connect tcp/robot:7447 --import section \
-//!          --export sim_control,policy,learner_stats
+//! cb-zenoh --side robot --listen tls/0.0.0.0:7447 --export section \
+//!          --import sim_control,policy,learner_stats --wait-for-peer \
+//!          --tls-ca certs/ca.crt --tls-cert certs/robot.crt --tls-key certs/robot.key \
+//!          --peer-name workstation
+//! cb-zenoh --side workstation --connect tls/robot:7447 --import section \
+//!          --export sim_control,policy,learner_stats \
+//!          --tls-ca certs/ca.crt --tls-cert certs/workstation.crt \
+//!          --tls-key certs/workstation.key --peer-name robot
 //! ```
+//!
+//! Plain `tcp/` is for loopback only. A listening bridge with TLS counts the connections
+//! refused before a session and the sessions under another certificate name; either makes
+//! the run `degraded` (docs/SECURITY.md).
 //!
 //! With `--wait-for-peer` its first heartbeat waits for the peer's announcement, so members
 //! started `after` it (the sim) start only once the link and the far learner are up (give the
@@ -15,7 +23,7 @@
 use anyhow::{Context, Result};
 use cb_runtime::member::Heartbeater;
 use cb_runtime::{report, signals, MemberEnv};
-use cb_shm_types::member_state;
+use cb_shm_types::{encode_name, member_state, LoopStats};
 use cb_zenoh::{topics, Bridge, BridgeOptions};
 use clap::Parser;
 use std::time::{Duration, Instant};
@@ -23,6 +31,9 @@ use std::time::{Duration, Instant};
 /// Nap between rounds that moved nothing (chosen here: a section's round trip gains at most
 /// this per hop, at a few per cent of a core while idle).
 const IDLE_NAP: Duration = Duration::from_micros(50);
+
+/// How often the loop statistics go out (chosen here: as the runner's, about once a second).
+const STATS_EVERY: Duration = Duration::from_secs(1);
 
 /// How long the goodbye is given to go out before the session closes (chosen here).
 const GOODBYE_LINGER: Duration = Duration::from_millis(100);
@@ -116,6 +127,9 @@ fn main() -> Result<()> {
     };
     let ctx = env.connect().context("joining the group")?;
     let mut hb = Heartbeater::new(&ctx)?;
+    let mut stats = ctx.publisher::<LoopStats>()?;
+    let mut stats_due = Instant::now();
+    let mut rounds = 0u64;
     let mut bridge = Bridge::open(ctx, opts).context("opening the Zenoh link")?;
     let m = &env.member;
     if args.wait_for_peer {
@@ -140,6 +154,16 @@ fn main() -> Result<()> {
     let mut result = Ok(());
     while !signals::terminate_requested() {
         let _ = hb.beat(member_state::RUNNING, 0, false);
+        rounds += 1;
+        if stats_due.elapsed() >= STATS_EVERY {
+            // What `cb status` shows of this member: rounds, and the refused connections.
+            stats_due = Instant::now();
+            let mut s = LoopStats::default();
+            s.member = encode_name(m);
+            s.cycles = rounds;
+            s.refused = bridge.alarms().iter().map(|(_, n)| n).sum();
+            let _ = stats.publish(s, rounds);
+        }
         if args.end_with_peer {
             if let Some(peer) = bridge.peer_ended() {
                 tracing::info!("ending with peer `{peer}`");
@@ -167,6 +191,7 @@ fn main() -> Result<()> {
         std::fs::write(&path, serde_json::to_vec_pretty(&r)?)
             .with_context(|| format!("writing {}", path.display()))?;
         report::write(dir, m, &bridge.histograms(), &[])?;
+        report::write_alarms(dir, m, &bridge.alarms())?;
     }
     let list = |v: &std::collections::BTreeMap<String, u64>| {
         v.iter()
@@ -183,6 +208,12 @@ fn main() -> Result<()> {
     );
     if r.rejected.values().any(|n| *n > 0) {
         eprintln!("[{m}]   refused: {}", list(&r.rejected));
+    }
+    if r.refused_connections > 0 || r.foreign_peers > 0 {
+        eprintln!(
+            "[{m}]   {} connection(s) refused before a session, {} session(s) under another certificate name",
+            r.refused_connections, r.foreign_peers
+        );
     }
     for (name, l) in [
         ("over the link", &r.section_to_policy_link),

@@ -113,7 +113,10 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
                 why.push(format!("hard member(s) stalled: {}", summary["stalled"]));
             }
             if let Some(a) = summary["alarms"].as_object().filter(|a| !a.is_empty()) {
-                why.push(format!("packets refused: {}", Value::Object(a.clone())));
+                why.push(format!(
+                    "refused (forged or stale packets, connections without a session): {}",
+                    Value::Object(a.clone())
+                ));
             }
             bail!("the run is degraded: {}", why.join("; "))
         }
@@ -304,6 +307,7 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
                 "cycles": last.map(|s| s.cycles), "overruns": last.map(|s| s.overruns),
                 "wakeup_us_p99": last.map(|s| s.wakeup_ns[1] as f64 / 1e3),
                 "compute_us_p99": last.map(|s| s.compute_ns[1] as f64 / 1e3),
+                "refused": last.map(|s| s.refused),
             }));
         }
         let v = json!({"group": g, "running": pid_alive(sup), "supervisor_pid": sup, "mode": state["mode"], "members": members});
@@ -314,7 +318,7 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
                 if pid_alive(sup) { "alive" } else { "DEAD" }
             );
             println!(
-                "  {:<10} {:>8} {:>10} {:>8} {:>10} {:>9} {:>12} {:>12}",
+                "  {:<10} {:>8} {:>10} {:>8} {:>10} {:>9} {:>12} {:>12} {:>8}",
                 "member",
                 "pid",
                 "state",
@@ -322,12 +326,13 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
                 "cycles",
                 "overruns",
                 "wake p99 µs",
-                "comp p99 µs"
+                "comp p99 µs",
+                "refused"
             );
             let num = |v: &Value| v.as_u64().map_or("-".to_string(), |x| x.to_string());
             for m in &members {
                 println!(
-                    "  {:<10} {:>8} {:>10} {:>8} {:>10} {:>9} {:>12} {:>12}",
+                    "  {:<10} {:>8} {:>10} {:>8} {:>10} {:>9} {:>12} {:>12} {:>8}",
                     m["name"].as_str().unwrap_or(""),
                     num(&m["pid"]),
                     m["state"].as_str().unwrap_or("?"),
@@ -340,6 +345,7 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
                     m["compute_us_p99"]
                         .as_f64()
                         .map_or("-".into(), |x| format!("{x:.1}")),
+                    num(&m["refused"]),
                 );
             }
         }

@@ -1,9 +1,11 @@
 //! `cb replay LOG.mcap --node servo|learner`: a node fed its logged inputs, its outputs
 //! compared with the logged ones.
 //!
-//! The log must hold every tick of the node's topics (a logger without `--decimate`, as in
-//! `assets/launch/stepping-logged.toml`). The node is rebuilt from the launch file attached to
-//! the log, and stepped as its runner stepped it:
+//! The log must hold every sample of the node's topics. The learner's (sections, policy
+//! answers, statistics, resets) are logged whole even by a logger with `--decimate`, so the
+//! main job's own log replays it; the servo's 1 kHz topics need a logger without `--decimate`
+//! (as in `assets/launch/stepping-logged.toml`). The node is rebuilt from the launch file
+//! attached to the log, and stepped as its runner stepped it:
 //!
 //! * **servo, realtime**: one step per logged joint command, in publication order. The step
 //!   had the sensor state of the command's tick if no earlier step had it (else it timed out
@@ -270,9 +272,11 @@ pub fn replay(
         Some("realtime") => Mode::Realtime,
         _ => Mode::Lockstep,
     };
-    if log.meta.get("decimate").is_some_and(|d| d != "1") {
+    // A logger's `--decimate` thins the 1 kHz topics (sensor, command, oscillator) only: the
+    // servo needs them whole, the learner's topics (sections, answers) are always whole.
+    if which == ReplayNode::Servo && log.meta.get("decimate").is_some_and(|d| d != "1") {
         return Err(ReplayError::Log(format!(
-            "the log keeps every {}th tick of the 1 kHz topics: replay needs every tick (a logger without --decimate)",
+            "the log keeps every {}th tick of the 1 kHz topics (sensor, command, oscillator): the servo's replay needs every tick (a logger without --decimate, as in assets/launch/stepping-logged.toml); `--node learner` needs only the sections, which are whole",
             log.meta["decimate"]
         )));
     }
