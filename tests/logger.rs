@@ -891,3 +891,69 @@ fn the_main_jobs_log_poses_every_link_on_tf_and_runs_on_robot_time() {
         Err(e) => eprintln!("NOTE: no python3 ({e}): the /tf check did not run"),
     }
 }
+
+#[test]
+fn a_realtime_sim_held_up_skips_periods_and_robot_time_stays_its_steps() {
+    // A realtime group whose sim is stopped (SIGSTOP) for 60 ms mid-run: the sim's loop
+    // overruns those periods. They are skipped and counted, not stepped, and robot time
+    // (`tick × 1 ms`) stays the physics' time: the logged sensor ticks run on one by one, the
+    // summary's robot time is the sim's ticks, and the log spans them.
+    let dir = temp_dir("rtskip");
+    let group = unique_group("rtskip");
+    let out = dir.join("run");
+    let state_dir = dir.join("state");
+    let mut sup = cb(&[
+        "launch",
+        "assets/launch/stepping-logged.toml",
+        "--mode",
+        "realtime",
+        "--duration",
+        "4",
+        "--group",
+        &group,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .spawn()
+    .unwrap();
+    let pids = member_pids(&state_dir, &group, 3, Duration::from_secs(20));
+    std::thread::sleep(Duration::from_millis(1500));
+    let sim = pid_of(&pids, "sim");
+    // SAFETY: plain signals to the group's own member.
+    unsafe { libc::kill(sim, libc::SIGSTOP) };
+    std::thread::sleep(Duration::from_millis(60));
+    // SAFETY: as above.
+    unsafe { libc::kill(sim, libc::SIGCONT) };
+    let _ = sup.wait().unwrap();
+    let c = read_json(&out.join("latency-sim.json"))["counters"].clone();
+    let skipped = c["skipped_periods"].as_u64().unwrap();
+    let ticks = c["ticks"].as_u64().unwrap();
+    eprintln!("sim: {ticks} ticks, {skipped} periods skipped, {}", c);
+    assert!(skipped >= 40, "the stop skipped {skipped} periods");
+    assert_eq!(
+        ticks,
+        c["realtime_steps"].as_u64().unwrap(),
+        "a tick per step"
+    );
+    let sim_s = read_json(&out.join("summary.json"))["sim_seconds"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (sim_s - ticks as f64 * 1e-3).abs() < 1e-9,
+        "{sim_s} s for {ticks} ticks"
+    );
+    let buf = std::fs::read(out.join("log.mcap")).unwrap();
+    let sensor: Vec<u64> = messages_of(&buf, &format!("cb/{group}/sensor"))
+        .iter()
+        .map(|(_, d)| header_of(d).tick)
+        .collect();
+    assert!(sensor.len() > 1000, "{} sensor messages", sensor.len());
+    let gaps: Vec<(u64, u64)> = sensor
+        .windows(2)
+        .filter(|w| w[1] != w[0] + 1)
+        .map(|w| (w[0], w[1]))
+        .collect();
+    assert!(gaps.is_empty(), "sensor ticks jump: {gaps:?}");
+}

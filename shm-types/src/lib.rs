@@ -96,7 +96,10 @@ pub const TICK_NS: u64 = 1_000_000;
 #[repr(C)]
 #[type_name("cb.Header.v1")]
 pub struct Header {
-    /// Control tick this payload belongs to (1 tick = 1 ms of robot time).
+    /// Control tick this payload belongs to (1 tick = 1 ms of robot time). The source counts
+    /// one tick per physics step (or robot control cycle), across resets: a realtime period
+    /// the sim overran is skipped, not counted, so `tick × 1 ms` is robot time, the time the
+    /// logger stamps messages with and durations count in.
     pub tick: u64,
     /// When the payload was written, ns on `CLOCK_MONOTONIC`.
     pub stamp_ns: u64,
@@ -132,7 +135,8 @@ pub mod sensor_flags {
 pub struct SensorState {
     /// Common header; `tick` is the physics tick whose end state this is.
     pub header: Header,
-    /// Robot time, s (tick × dt).
+    /// Robot time since the last reset, s (the world's own steps × dt). Until the first reset
+    /// it equals `header.tick × dt`; after one, `header.tick` goes on counting.
     pub time_s: f64,
     /// Joint angles, rad, in [`JOINT_NAMES`] order.
     pub joint_pos: [f64; N_JOINTS],

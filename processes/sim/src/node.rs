@@ -4,7 +4,9 @@
 //!   publishes tick k+1. Without a command it re-publishes the current state every
 //!   [`RESEND_NS`] (time stands still) and, past [`CONNECT_AFTER_NS`], hands late subscribers
 //!   the topic's history.
-//! * realtime: each 1 ms period applies the newest command and steps. When no command came
+//! * realtime: each 1 ms period applies the newest command and steps, one tick per step: a
+//!   period the loop overran is skipped and counted (`skipped_periods`), so robot time
+//!   (`tick × dt`) is the physics' time in both modes. When no command came
 //!   for `HOLD_AFTER_TICKS`, the robot is held passively ([`Actuation`]). After each step
 //!   the runner waits up to [`CMD_WAIT_NS`] for that tick's command: its arrival is the
 //!   tick-to-command latency.
@@ -92,7 +94,8 @@ pub struct SimNode {
     /// Resets asked for while one was being built (dropped: a trial's end asks once).
     resets_dropped: u64,
     state: SensorState,
-    /// Ticks stepped in this run, across resets (every stream stays monotonic).
+    /// Ticks of this run, across resets (every stream stays monotonic): one per physics step
+    /// (a reset takes the place of one), so robot time is `ticks × dt` in both modes.
     ticks: u64,
     total_ticks: u64,
     act: Actuation,
@@ -103,8 +106,11 @@ pub struct SimNode {
     last_seen_cmd_tick: u64,
     late: u64,
     waits: u64,
-    /// Realtime periods stepped (fewer than the ticks when periods were overrun and skipped).
+    /// Realtime periods stepped.
     steps: u64,
+    /// Realtime periods overrun and skipped: robot time stood still for them (the tick counts
+    /// steps, not wall-clock periods).
+    skipped_periods: u64,
     out_of_order: u64,
 }
 
@@ -127,6 +133,7 @@ impl SimNode {
             late: 0,
             waits: 0,
             steps: 0,
+            skipped_periods: 0,
             out_of_order: 0,
         }
     }
@@ -263,7 +270,10 @@ impl SimNode {
             let t = self.act.torque(&self.sim, &self.state, self.ticks);
             self.state = self.sim.step(&t);
         }
-        self.ticks += 1 + cx.skipped;
+        // One tick per step: a period the loop overran is skipped, not stepped, and counted
+        // apart, so `tick × dt` stays the physics' time.
+        self.ticks += 1;
+        self.skipped_periods += cx.skipped;
         self.sent_ns = bus.publish(self.act.flagged(self.state), self.ticks)?;
         self.waits += u64::from(self.act.have_cmd);
         self.steps += 1;
@@ -346,6 +356,7 @@ impl Node for SimNode {
             ),
             ("command_waits", self.waits),
             ("realtime_steps", self.steps),
+            ("skipped_periods", self.skipped_periods),
             ("out_of_order_commands", self.out_of_order),
             ("missed_commands", bus.missed::<JointCommand>()),
         ]
@@ -390,6 +401,7 @@ impl Node for SimNode {
             late: self.late,
             waits: self.waits,
             steps: self.steps,
+            skipped_periods: self.skipped_periods,
             out_of_order: self.out_of_order,
         }))
     }

@@ -350,6 +350,7 @@ pub fn figures(series: &[Series], counters: &Value, o: &LatencyOptions) -> Value
         "late_commands": counters["sim"]["late_commands"],
         "command_waits": counters["sim"]["command_waits"],
         "sim_steps": counters["sim"]["realtime_steps"],
+        "sim_skipped_periods": counters["sim"]["skipped_periods"],
         "sensor_timeouts": counters["servo"]["sensor_timeouts"],
         "lost_sensor": counters["servo"]["missed_sensor"],
         "lost_commands": counters["sim"]["missed_commands"],
