@@ -100,7 +100,8 @@ fn the_objective_never_increases_across_accepted_steps() {
 
 #[test]
 fn kdr_and_gkdr_recover_a_known_central_subspace() {
-    // Both are held to the 0.1. gKDR (closed form, its width and ε chosen by
+    // Both are held to 0.1 (chosen here: a subspace within 0.1 is the central one for
+    // every later use). gKDR (closed form, its width and ε chosen by
     // cross-validation) makes it with little room on these data (docs/KDR.md has its spread
     // over seeds).
     let (x, y, truth) = synthetic(200, 10, 2, 3, |z| 2.0 * z[0].sin() + 0.5 * z[1] * z[1]);

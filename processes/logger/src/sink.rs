@@ -18,8 +18,8 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-/// Chunks are closed (and so readable after a crash) at least this often, ns (the issue: at
-/// least once a second).
+/// Chunks are closed (and so readable after a crash) at least this often, ns (chosen here: at
+/// least once a second, so a crash loses under a second).
 pub const DEFAULT_FLUSH_NS: u64 = 500_000_000;
 /// Target uncompressed chunk size, bytes (chosen here: ~0.3 s of a stepping group).
 pub const DEFAULT_CHUNK_BYTES: u64 = 4 << 20;

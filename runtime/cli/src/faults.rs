@@ -22,7 +22,7 @@ use std::time::Duration;
 /// How long a group runs before the fault, s (chosen here: past the start-up of every member
 /// and the gait's ramp-in).
 pub const WARMUP_S: f64 = 1.5;
-/// How long a SIGSTOP lasts, s (the 2 s).
+/// How long a SIGSTOP lasts, s (chosen here: 2 s, far past every stall limit).
 pub const STOP_S: f64 = 2.0;
 /// How long the group is watched after the fault (after the SIGCONT), s (chosen here).
 pub const OBSERVE_S: f64 = 2.0;

@@ -198,7 +198,8 @@ type Evaluation = (Vec<SectionSample>, Vec<(f64, f64)>, bool, Vec<Snapshot>);
 /// A foot carrying more than this is on the ground, N (chosen here: ~5 % of the model's
 /// 95 kg weight; a swing foot carries 0).
 const TOUCHDOWN_N: f64 = 50.0;
-/// Fig. 9 shows the robot at every this many steps (the issue: every third step).
+/// Fig. 9 shows the robot at every this many steps (chosen here: every third step, as the
+/// paper's Fig. 9 spaces its snapshots).
 pub const SNAPSHOT_EVERY_STEPS: u64 = 3;
 
 /// The robot's pose at one moment of a walk, for Fig. 9's snapshot strip.
@@ -783,7 +784,7 @@ pub fn learn(
     })
 }
 
-/// Robot time of each walk of the constant sweep, s (the issue: 30 s, so that 10–30 s is past
+/// Robot time of each walk of the constant sweep, s (chosen here: 30 s, so that 10–30 s is past
 /// the 4 s of stepping in place and the 6 s ramp of A_walk).
 pub const SWEEP_WALK_S: f64 = 30.0;
 /// The window of the sweep's steady speed, s from the reset.
@@ -1316,7 +1317,8 @@ pub struct ExperimentArgs {
 /// --sweep-constant`, docs/EXPERIMENTS.md; measured there, set here).
 pub const DISTURBED_CONSTANT_DEG: f64 = 16.0;
 
-/// Top of the constant sweep that a walking experiment runs, degrees (the issue: 0–20°).
+/// Top of the constant sweep that a walking experiment runs, degrees (chosen here: 0–20°,
+/// past 16°, the best constant that never falls: docs/EXPERIMENTS.md).
 pub const SWEEP_MAX_DEG: u32 = 20;
 
 /// `cb experiment TASK`: every run of the feature kinds asked for (and in a disturbed
