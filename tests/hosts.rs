@@ -22,8 +22,21 @@ fn free_tcp_port() -> u16 {
     l.local_addr().expect("addr").port()
 }
 
+/// `cb` with `args`, in network namespace `ns` (`ip netns exec`) or here.
+fn cb_at(ns: Option<&str>, args: &[&str]) -> Command {
+    match ns {
+        Some(ns) => cb_in(ns, args),
+        None => cb(args),
+    }
+}
+
 /// `cb launch FILE` for `group`, in the background, with its own state folder and run folder.
 fn launch(file: &Path, group: &str, dir: &Path, extra: &[&str]) -> Child {
+    launch_at(None, file, group, dir, extra)
+}
+
+/// [`launch`] in network namespace `ns` (or here).
+fn launch_at(ns: Option<&str>, file: &Path, group: &str, dir: &Path, extra: &[&str]) -> Child {
     let mut args = vec![
         "launch",
         file.to_str().unwrap(),
@@ -34,7 +47,7 @@ fn launch(file: &Path, group: &str, dir: &Path, extra: &[&str]) -> Child {
         "--quiet",
     ];
     args.extend_from_slice(extra);
-    let mut c: Command = cb(&args);
+    let mut c = cb_at(ns, &args);
     c.env("CB_STATE_DIR", dir.join("state"))
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped());
@@ -283,28 +296,9 @@ fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
         &format!("tls/{}:7447", ns.addr(1)),
     );
     let (r_out, w_out) = (nsdir.join("robot"), nsdir.join("workstation"));
-    let start = |ns_name: &str, f: &Path, group: &str, out: &Path| {
-        cb_in(
-            ns_name,
-            &[
-                "launch",
-                f.to_str().unwrap(),
-                "--group",
-                group,
-                "--out",
-                out.to_str().unwrap(),
-                "--quiet",
-            ],
-        )
-        .env("CB_STATE_DIR", out.join("state"))
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .expect("ip netns exec cb launch")
-    };
-    let ws = start(&ns.b, &wf, &unique_group("znsws"), &w_out);
+    let ws = launch_at(Some(&ns.b), &wf, &unique_group("znsws"), &w_out, &[]);
     std::thread::sleep(Duration::from_millis(500));
-    let robot = start(&ns.a, &rf, &unique_group("znsrobot"), &r_out);
+    let robot = launch_at(Some(&ns.a), &rf, &unique_group("znsrobot"), &r_out, &[]);
     let (ws_ok, ws_err) = finish(
         ws,
         Duration::from_secs(600),
@@ -497,40 +491,15 @@ after = ["zenoh"]
     let (robot_out, ws_out) = (dir.join("robot"), dir.join("workstation"));
     let ws_group = unique_group("zlatws");
     let robot_group = unique_group("zlatrobot");
-    let start = |ns: Option<&str>, f: &Path, group: &str, out: &Path, extra: &[&str]| {
-        let mut args = vec![
-            "launch",
-            f.to_str().unwrap(),
-            "--group",
-            group,
-            "--out",
-            out.to_str().unwrap(),
-            "--quiet",
-        ];
-        args.extend_from_slice(extra);
-        let mut c = match ns {
-            Some(ns) => cb_in(ns, &args),
-            None => cb(&args),
-        };
-        c.env("CB_STATE_DIR", out.join("state"))
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .expect("spawn cb launch")
-    };
     let (ns_r, ns_w) = match place {
         Placement::Loopback => (None, None),
         Placement::Namespaces(ns) => (Some(ns.a.as_str()), Some(ns.b.as_str())),
     };
-    let ws = start(ns_w, &wf, &ws_group, &ws_out, &[]);
-    let robot = start(ns_r, &rf, &robot_group, &robot_out, &["--duration", secs]);
+    let ws = launch_at(ns_w, &wf, &ws_group, &ws_out, &[]);
+    let robot = launch_at(ns_r, &rf, &robot_group, &robot_out, &["--duration", secs]);
     let limit = Duration::from_secs(100 + secs.parse::<u64>().unwrap_or(20));
     let (robot_ok, robot_err) = finish(robot, limit, "the robot group");
-    let stop = ["stop", "--group", &ws_group];
-    let mut c = match ns_w {
-        Some(ns) => cb_in(ns, &stop),
-        None => cb(&stop),
-    };
+    let mut c = cb_at(ns_w, &["stop", "--group", &ws_group]);
     assert!(run(c.env("CB_STATE_DIR", ws_out.join("state")))
         .status
         .success());

@@ -118,11 +118,6 @@ impl Admission {
         })
     }
 
-    /// The addresses the guards listen on.
-    pub fn public(&self) -> Vec<SocketAddr> {
-        self.guards.iter().map(Guard::public).collect()
-    }
-
     /// Reads the link events and the closed connections (module docs). Returns whether
     /// anything happened.
     pub fn poll(&mut self) -> bool {

@@ -313,9 +313,9 @@ impl Bridge {
     pub fn open(ctx: GroupContext, opts: BridgeOptions) -> Result<Self, BridgeError> {
         check_chunk(&opts.link)?;
         check_chunk(&opts.side)?;
-        // With TLS, Zenoh listens behind a guard that counts who never got a session.
-        let all: Vec<String> = opts.listen.iter().chain(&opts.connect).cloned().collect();
-        crate::security::check_endpoints(&all, opts.tls.as_ref())?;
+        // With TLS, Zenoh listens behind a guard that counts who never got a session. The
+        // endpoints are checked on the rewritten options: only `tls/` ones move, and only with
+        // TLS settings, so every refusal of the original ones stands.
         let mut behind = opts.clone();
         let fronts = match &opts.tls {
             Some(_) => Admission::front(&mut behind.listen)?,
@@ -651,6 +651,7 @@ impl Bridge {
                 max_us: h.max() as f64 * 1e-3,
             })
         };
+        let [refused, foreign] = self.alarms();
         BridgeReport {
             link: self.opts.link.clone(),
             side: self.opts.side.clone(),
@@ -677,25 +678,21 @@ impl Bridge {
                 .as_ref()
                 .filter(|p| p.local_sub.is_some())
                 .and_then(|p| h(&p.local)),
-            refused_connections: self.refused_connections(),
-            foreign_peers: self.admission.as_ref().map_or(0, Admission::foreign_peers),
+            refused_connections: refused.1,
+            foreign_peers: foreign.1,
         }
     }
 
-    /// Connections to this end's listen endpoints that closed before they were a session
-    /// (refused by mutual TLS; [`crate::admission`]).
-    pub fn refused_connections(&self) -> u64 {
-        self.admission
-            .as_ref()
-            .map_or(0, Admission::refused_connections)
-    }
-
-    /// The counters that must stay zero ([`crate::admission`]): a run with one ends
-    /// `degraded`.
+    /// The counters that must stay zero ([`crate::admission`]): connections to this end's
+    /// listen endpoints that closed before they were a session, and sessions under another
+    /// certificate name. A run with one ends `degraded`.
     pub fn alarms(&self) -> [(&'static str, u64); 2] {
         let a = self.admission.as_ref();
         [
-            ("refused_connections", self.refused_connections()),
+            (
+                "refused_connections",
+                a.map_or(0, Admission::refused_connections),
+            ),
             ("foreign_peers", a.map_or(0, Admission::foreign_peers)),
         ]
     }

@@ -50,7 +50,6 @@ struct Shared {
 /// The guard of one listen endpoint (module docs).
 pub struct Guard {
     public: SocketAddr,
-    inner: SocketAddr,
     shared: Arc<Mutex<Shared>>,
     stop: Arc<AtomicBool>,
     accept: Option<std::thread::JoinHandle<()>>,
@@ -70,7 +69,6 @@ impl Guard {
             .spawn(move || accept_loop(listener, inner, s, st))?;
         Ok(Self {
             public,
-            inner,
             shared,
             stop,
             accept: Some(accept),
@@ -82,15 +80,10 @@ impl Guard {
         self.public
     }
 
-    /// Zenoh's listener behind it.
-    pub fn inner(&self) -> SocketAddr {
-        self.inner
-    }
-
     /// The connections that closed at least `settled` ago (so Zenoh's event of a link they
     /// became has surely come), oldest first; each is returned once.
     pub fn take_closed(&self, settled: Duration) -> Vec<Connection> {
-        let mut s = self.shared.lock().unwrap_or_else(|e| e.into_inner());
+        let mut s = lock(&self.shared);
         let now = Instant::now();
         let (done, live): (Vec<_>, Vec<_>) = s
             .live
@@ -112,6 +105,19 @@ impl Drop for Guard {
 
 fn lock(s: &Mutex<Shared>) -> std::sync::MutexGuard<'_, Shared> {
     s.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The spliced connection through Zenoh's port `via` has closed.
+fn closed(shared: &Mutex<Shared>, via: u16) {
+    let mut s = lock(shared);
+    s.open -= 1;
+    if let Some(c) = s
+        .live
+        .iter_mut()
+        .find(|c| c.via == via && c.closed.is_none())
+    {
+        c.closed = Some(Instant::now());
+    }
 }
 
 fn accept_loop(
@@ -164,22 +170,10 @@ fn accept_loop(
             .name("zenoh-guard-conn".into())
             .spawn(move || {
                 splice(client, upstream);
-                let mut s = lock(&s);
-                s.open -= 1;
-                if let Some(c) = s
-                    .live
-                    .iter_mut()
-                    .find(|c| c.via == via && c.closed.is_none())
-                {
-                    c.closed = Some(Instant::now());
-                }
+                closed(&s, via);
             });
         if spawned.is_err() {
-            let mut s = lock(&shared);
-            s.open -= 1;
-            if let Some(c) = s.live.iter_mut().find(|c| c.via == via) {
-                c.closed = Some(Instant::now());
-            }
+            closed(&shared, via);
         }
     }
 }
