@@ -89,6 +89,10 @@ pub struct ServoNode {
     held: Option<(u64, JointCommand)>,
     /// The learner did not answer a section: sections no longer wait.
     learner_silent: bool,
+    /// A section went on unanswered because no learner was there (a killed one, cleaned
+    /// up): until a learner answers, each step hands a (re)started one the newest section
+    /// (the topic's history), so it answers now rather than at the next section.
+    learner_away: bool,
     notice: Option<String>,
     // Realtime.
     /// The state the runner's wait took, for the next step.
@@ -111,6 +115,7 @@ impl ServoNode {
             last: None,
             held: None,
             learner_silent: false,
+            learner_away: false,
             notice: None,
             fresh: None,
             last_tick: 0,
@@ -170,6 +175,7 @@ impl ServoNode {
             let gone = bus.publishers::<PolicyCommand>() == 0;
             if gone || cx.idle_ns > LEARNER_WAIT_NS {
                 self.learner_silent = true;
+                self.learner_away |= gone;
                 self.held = None;
                 self.notice = Some(format!(
                     "no answer from the learner to the section at tick {tick} within {:.1} s: not waiting for it again until it speaks",
@@ -179,6 +185,9 @@ impl ServoNode {
                 return Ok(Activity::Active);
             }
             return Ok(Activity::Idle);
+        }
+        if self.learner_away && bus.publishers::<PolicyCommand>() > 0 {
+            bus.refresh()?;
         }
         let Some(s) = bus.receive::<SensorState>()? else {
             return Ok(Activity::Idle);
@@ -194,17 +203,27 @@ impl ServoNode {
         if let Some(p) = bus.latest::<PolicyCommand>()? {
             self.servo.set_policy(p);
             self.learner_silent = false;
+            self.learner_away = false;
         }
         let out = self.servo.step(Some(&s));
+        let learners = if out.section.is_some() {
+            bus.publishers::<PolicyCommand>()
+        } else {
+            0
+        };
         match out.section {
             // A section holds the tick until the learner has answered, so its amplitude (and
             // a reset it asks for) lands on the same tick in every run: group runs are
             // reproducible.
-            Some(_) if !self.learner_silent && bus.publishers::<PolicyCommand>() > 0 => {
+            Some(_) if !self.learner_silent && learners > 0 => {
                 self.telemetry(bus, &out, tick);
                 self.held = Some((tick, out.command));
             }
-            _ => self.publish(bus, &out, tick)?,
+            Some(_) => {
+                self.learner_away |= learners == 0;
+                self.publish(bus, &out, tick)?;
+            }
+            None => self.publish(bus, &out, tick)?,
         }
         self.last = Some((tick, out));
         self.ticks += 1;
