@@ -8,7 +8,7 @@ const BUCKETS: usize = SUB + (64 - SUB_BITS as usize) * SUB;
 
 /// Log-linear histogram of non-negative integer values (typically nanoseconds).
 ///
-/// Values under 32 are exact; larger values fall in buckets 1/32 of their octave wide, so a
+/// Values under 32 are exact; larger values land in buckets 1/32 of their octave wide, so a
 /// reported percentile is within about 3% of the true value (it reports the bucket's upper
 /// edge, never less than the value). Memory is fixed at construction (about 15 KiB).
 #[derive(Clone)]
@@ -48,7 +48,7 @@ fn bucket_of(v: u64) -> usize {
     SUB + (shift as usize) * SUB + sub
 }
 
-/// Largest value that falls in bucket `b`.
+/// Largest value that lands in bucket `b`.
 fn bucket_upper(b: usize) -> u64 {
     if b < SUB {
         return b as u64;

@@ -4,8 +4,8 @@
 //! The members step in the order they were added (a launch file's start order), round after
 //! round; a round in which no node acts ends the run as [`RunEnd::Stalled`]. Each node sees
 //! its inputs in the order the multi-process lockstep group delivers them, because there the
-//! handshakes (the servo holds a section's tick until the learner answers; the sim waits for
-//! the command of its tick) leave no other order: the same launch file and seed give the same
+//! handshakes (a node that holds its output until a peer answers; a clock master that waits
+//! for the answer to its tick) leave no other order: the same launch file and seed give the same
 //! bytes here and there (a test holds it).
 //!
 //! [`ReplayBus`] feeds one node recorded inputs and collects its outputs (`cb replay`).

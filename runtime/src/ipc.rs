@@ -289,7 +289,7 @@ impl GroupContext {
 
 /// Most publishers one topic may have (e.g. a sim and a restarted sim during hand-over).
 pub const MAX_PUBLISHERS: usize = 8;
-/// Most subscribers one topic may have (servo, learner, logger, supervisor, `cb status`, ...).
+/// Most subscribers one topic may have (the application's nodes, a logger, the supervisor, `cb status`, ...).
 pub const MAX_SUBSCRIBERS: usize = 16;
 /// Most nodes one service may have open.
 pub const MAX_NODES: usize = 32;

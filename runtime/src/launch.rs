@@ -79,7 +79,7 @@ pub enum RestartPolicy {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum MemberClass {
-    /// A 1 kHz loop of the control path (sim, servo, bridge, emulator): a stall degrades the
+    /// A 1 kHz loop of the control path (a robot source, its controller, a hardware bridge): a stall degrades the
     /// run.
     Hard,
     /// Everything else (learner, logger): a stall is reported.
@@ -90,8 +90,8 @@ pub enum MemberClass {
 /// [`crate::member::HEARTBEAT_INTERVAL_NS`]; a lockstep member on a loaded 2-core machine is
 /// descheduled for tens of ms at worst).
 pub const HARD_STALL_MS: u64 = 300;
-/// Default stall limit of a soft member, ms (chosen here: the learner's KDR fit runs inside
-/// its step, 1–2 s; the same limit as the lockstep servo's wait for the learner's answer).
+/// Default stall limit of a soft member, ms (chosen here: a soft node may compute for 1–2 s
+/// inside one step, as the locomotion learner's KDR fit does).
 /// A logger, whose queues overflow in about a second, is better given `stall_ms = 1000`.
 pub const SOFT_STALL_MS: u64 = 10_000;
 
@@ -240,6 +240,11 @@ pub struct LaunchFile {
     /// What a stalled member (past its restart policy) does to the group.
     #[serde(default)]
     pub on_stall: OnStall,
+    /// The run monitor the application should watch the run with, by name
+    /// ([`crate::supervisor::monitor`]); `None`: the application's default. `cb` knows
+    /// `locomotion` (its default) and `none`.
+    #[serde(default)]
+    pub monitor: Option<String>,
     /// The members, started in dependency order (`after`), file order otherwise.
     #[serde(rename = "member")]
     pub members: Vec<MemberSpec>,

@@ -1,5 +1,6 @@
 //! The CB runtime: iceoryx2 plumbing, the periodic real-time loop, launch files and the
-//! supervisor. Knows payloads (from `cb-shm-types`) but no process's logic.
+//! supervisor. Knows the payloads of `cb-shm-types` (its own heartbeat and loop statistics
+//! among them) but no process's logic. Depends on iceoryx2, serde and libc only.
 //!
 //! * [`ipc`]: typed, never-blocking publishers and gap-counting subscribers on
 //!   `cb/<group>/<topic>`.
@@ -9,11 +10,14 @@
 //! * [`member`]: what a member reads from its supervisor, and its heartbeat.
 //! * [`lockstep`]: how a lockstep member waits for its input.
 //! * [`pacing`]: a lockstep clock master keeps within reach of the group's recorders.
-//! * [`robot`]: the ports of the member that stands for the robot (sim or hardware bridge).
 //! * [`node`]: a member's behaviour as a node with typed ports, stepping on a bus.
 //! * [`runner`]: a node as a member process (realtime or lockstep, over iceoryx2).
 //! * [`inprocess`]: every node of a group in one process, and a bus that replays a record.
 //! * [`seed`]: the seeds every member derives from the group seed.
+//!
+//! It knows no robot: an application adds its own figures to a run through the supervisor's
+//! extension point ([`supervisor::monitor`]) and its own settings through the members'
+//! environment.
 
 #![deny(missing_docs)]
 
@@ -25,13 +29,11 @@ pub mod ipc;
 pub mod launch;
 pub mod lockstep;
 pub mod member;
-pub mod monitor;
 pub mod node;
 pub mod pacing;
 pub mod periodic;
 pub mod process;
 pub mod report;
-pub mod robot;
 pub mod rt;
 pub mod run_key;
 pub mod runner;

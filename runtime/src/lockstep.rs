@@ -33,8 +33,8 @@ impl Default for WaitPolicy {
 pub const REALTIME_SPIN_NS: u64 = 2_000;
 
 impl WaitPolicy {
-    /// A hard loop's bounded wait for its peer (the sim for the command, the servo for the
-    /// state): spin [`REALTIME_SPIN_NS`], then yield until `timeout_ns`, then give up (with a
+    /// A hard loop's bounded wait for its peer (a clock master for the answer to its tick, a
+    /// follower for its input): spin [`REALTIME_SPIN_NS`], then yield until `timeout_ns`, then give up (with a
     /// `give_up` that returns true). Yield, not spin: two SCHED_FIFO processes of one priority
     /// that share a core hand it over only by yielding; a spin would block the peer until the
     /// timeout.

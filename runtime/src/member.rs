@@ -1,7 +1,8 @@
 //! What a member process learns from its supervisor, and the heartbeat it sends back.
 //!
 //! The supervisor starts each member with these environment variables; a member run by hand
-//! may set them itself or take the defaults (group `default`, mode `realtime`).
+//! may set them itself or take the defaults (group `default`, mode `realtime`). An application
+//! adds its own variables ([`crate::supervisor::RunOptions::env`]).
 //!
 //! | variable | meaning |
 //! |---|---|
@@ -15,7 +16,7 @@
 //! | `CB_OUT` | the run folder, where members may write reports |
 //! | `CB_LAUNCH` | path of the launch file the group was started from |
 //! | `CB_SEED` | the group seed every member derives its seeds from ([`crate::seed`]) |
-//! | `CB_TRIALS` | learning trials, over a learner's own `--trials` (`cb launch --trials`) |
+//! | `CB_VERBOSE` | `1` when the run is verbose (`cb launch --verbose`) |
 //! | `CB_RESTART` | how many times the supervisor restarted this member (0: first start) |
 
 use crate::clock::monotonic_ns;
@@ -44,13 +45,28 @@ pub struct MemberEnv {
     pub out: Option<PathBuf>,
     /// The group seed ([`crate::seed`]).
     pub seed: u64,
-    /// Learning trials asked of the group, if any.
-    pub trials: Option<u64>,
     /// Restarts of this member by its supervisor before this start (0: the first start).
     pub restart: u32,
 }
 
 impl MemberEnv {
+    /// The environment of `member` of `group` in `mode` with every other value at its
+    /// default (what a member run by hand without variables gets; the in-process runner
+    /// starts from it).
+    pub fn new(group: &str, member: &str, mode: Mode) -> Self {
+        Self {
+            group: group.into(),
+            member: member.into(),
+            mode,
+            prefix: default_prefix(group),
+            duration_s: None,
+            rt: RtRequest::default(),
+            out: None,
+            seed: crate::seed::DEFAULT_GROUP_SEED,
+            restart: 0,
+        }
+    }
+
     /// Reads the environment; `default_member` names the member when `CB_MEMBER` is unset.
     /// Malformed values are errors naming the variable.
     pub fn from_env(default_member: &str) -> Result<Self, String> {
@@ -95,15 +111,6 @@ impl MemberEnv {
                 .parse::<u64>()
                 .map_err(|_| format!("CB_SEED: `{s}` is not a whole number"))?,
         };
-        let trials = match var("CB_TRIALS") {
-            None => None,
-            Some(s) => Some(
-                s.parse::<u64>()
-                    .ok()
-                    .filter(|t| *t > 0)
-                    .ok_or_else(|| format!("CB_TRIALS: `{s}` is not a positive whole number"))?,
-            ),
-        };
         let restart = match var("CB_RESTART") {
             None => 0,
             Some(s) => s
@@ -131,7 +138,6 @@ impl MemberEnv {
             },
             out: var("CB_OUT").map(PathBuf::from),
             seed,
-            trials,
         })
     }
 

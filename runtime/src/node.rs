@@ -269,7 +269,7 @@ pub enum Activity {
     Idle,
     /// It acted (took input, published).
     Active,
-    /// It has finished its run (a clock master at its duration, a learner at its trials).
+    /// It has finished its run (a clock master at its duration, a node at the end of its work).
     Done,
 }
 
@@ -322,9 +322,9 @@ pub enum Timing {
     Periodic {
         /// Period, ns.
         period_ns: u64,
-        /// Follow a publisher's phase (the servo follows the sim's sensor state).
+        /// Follow a publisher's phase (a controller follows its robot source's state).
         follow: Option<Follow>,
-        /// Wait for the answer to each step (the sim waits for the servo's command).
+        /// Wait for the answer to each step (a robot source waits for its controller's command).
         answer: Option<Answer>,
     },
 }
@@ -375,7 +375,7 @@ pub trait Node: Send {
         member_state::RUNNING
     }
 
-    /// Its progress for the heartbeat and the loop statistics (ticks, trials, …).
+    /// Its progress for the heartbeat and the loop statistics (ticks, episodes, …).
     fn progress(&self) -> u64 {
         0
     }
@@ -413,8 +413,8 @@ pub trait Node: Send {
     }
 
     /// The member is stopping (SIGTERM, its supervisor gone, the run's end): its last outputs,
-    /// while its ports are still open, put the robot in the node's safe state (the servo's
-    /// damping command, the bridge's e-stop). The process runner calls it once after the last
+    /// while its ports are still open, put the robot in the node's safe state (a controller's
+    /// damping command, a hardware bridge's e-stop). The process runner calls it once after the last
     /// step; the in-process runner, which drives no robot, does not. Default: nothing.
     fn stop(&mut self, _bus: &mut dyn Bus) -> Result<(), NodeError> {
         Ok(())

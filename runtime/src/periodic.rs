@@ -100,7 +100,7 @@ impl PeriodicLoop {
     }
 
     /// Moves the next deadline toward `target_ns` by at most `max_step_ns`: a loop that follows
-    /// another process's clock (the servo following the sim's publications) stays in phase
+    /// another process's clock (a controller following its robot source's publications) stays in phase
     /// with it through drift and a slow first cycle, without ever jumping.
     #[inline]
     pub fn retarget(&mut self, target_ns: u64, max_step_ns: u64) {
@@ -109,8 +109,8 @@ impl PeriodicLoop {
         self.next_deadline_ns = (self.next_deadline_ns as i128 + step).max(0) as u64;
     }
 
-    /// Restarts the cycle's compute timer: a loop that first waits for its input (the servo
-    /// waiting for the sensor state of this period) calls this when the input arrives, so
+    /// Restarts the cycle's compute timer: a loop that first waits for its input (a controller
+    /// waiting for the state of this period) calls this when the input arrives, so
     /// compute time is the work, not the wait.
     #[inline]
     pub fn begin_compute(&mut self) {

@@ -120,7 +120,7 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
         hb: Heartbeater::new(&ctx)?,
         errors: 0,
         // The node's first input is its main one (the command of a robot source, the state
-        // of a servo): its losses go into the loop statistics.
+        // of a controller): its losses go into the loop statistics.
         main_input: ports
             .decls()
             .iter()
@@ -209,8 +209,8 @@ pub fn run_member(env: &MemberEnv, node: &mut dyn Node) -> Result<(), RunError> 
             report::write_alarms(dir, &env.member, &alarms).map_err(RunError::Report)?;
         }
     }
-    // The ports go before the node's closing work: peers see it gone (a servo stops waiting
-    // for a learner that computes its last statistics).
+    // The ports go before the node's closing work: peers see it gone (a controller stops waiting
+    // for a node that computes its last statistics).
     if tm.errors > 0 {
         eprintln!(
             "[{}] {} heartbeats or loop statistics could not be published (the loop went on)",

@@ -5,18 +5,6 @@
 /// The group seed when none is given (chosen here).
 pub const DEFAULT_GROUP_SEED: u64 = 1;
 
-/// What a derived seed is for: one independent stream of seeds each.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-#[repr(u64)]
-pub enum Stream {
-    /// The learner's exploration and policy noise.
-    Learner = 1,
-    /// The perturbation of the sim's n-th reset (n from 1; 0 is the start).
-    SimReset = 2,
-    /// The before/after evaluations of `cb experiment`.
-    Evaluation = 3,
-}
-
 /// SplitMix64's finaliser: a bijection of u64 that mixes every input bit into every output
 /// bit (Steele, Lea & Flood 2014).
 #[inline]
@@ -26,15 +14,16 @@ pub const fn mix(mut z: u64) -> u64 {
     z ^ (z >> 31)
 }
 
-/// The `index`-th seed of `stream` in the group seeded `group`.
+/// The `index`-th seed of stream `stream` in the group seeded `group`. An application names
+/// its streams (one number each, never reused for another purpose).
 #[inline]
-pub const fn derive(group: u64, stream: Stream, index: u64) -> u64 {
-    mix(mix(group ^ mix(stream as u64)).wrapping_add(index))
+pub const fn derive(group: u64, stream: u64, index: u64) -> u64 {
+    mix(mix(group ^ mix(stream)).wrapping_add(index))
 }
 
 /// [`derive`] folded to the 32 bits that a [`cb_shm_types::SimControl`] carries.
 #[inline]
-pub const fn derive_u32(group: u64, stream: Stream, index: u64) -> u32 {
+pub const fn derive_u32(group: u64, stream: u64, index: u64) -> u32 {
     let s = derive(group, stream, index);
     (s ^ (s >> 32)) as u32
 }
@@ -47,15 +36,12 @@ mod tests {
     fn streams_and_indices_give_distinct_seeds_and_the_same_inputs_the_same_seed() {
         let mut seen = std::collections::HashSet::new();
         for g in 0..20 {
-            for s in [Stream::Learner, Stream::SimReset, Stream::Evaluation] {
+            for s in 1..4 {
                 for i in 0..50 {
                     assert!(seen.insert(derive(g, s, i)), "{g} {s:?} {i}");
                 }
             }
         }
-        assert_eq!(
-            derive(7, Stream::SimReset, 3),
-            derive(7, Stream::SimReset, 3)
-        );
+        assert_eq!(derive(7, 2, 3), derive(7, 2, 3));
     }
 }

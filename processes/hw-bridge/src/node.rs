@@ -13,9 +13,7 @@ use crate::limits::Limits;
 use cb_runtime::clock::monotonic_ns;
 use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext, Timing};
 use cb_runtime::{Histogram, Mode};
-use cb_shm_types::{
-    estop_command, member_state, sim_command, EStop, JointCommand, SensorState, SimControl,
-};
+use cb_shm_types::{estop_command, member_state, sim_command, EStop, JointCommand, SimControl};
 use std::net::SocketAddr;
 use std::path::PathBuf;
 
@@ -45,8 +43,6 @@ const ARRIVAL_LEAD_NS: u64 = 150_000;
 const ARRIVAL_WINDOW_NS: u64 = 200_000;
 /// After this long without a state the robot counts as silent once, ns (chosen here).
 const SILENCE_NS: u64 = 100_000_000;
-/// Queue length of the bridge's inputs, samples (chosen here: a few ms of commands).
-const INPUT_DEPTH: usize = 64;
 /// At most one reset per this many robot ticks (1 s; docs/HARDWARE.md, "Resets").
 pub const RESET_MIN_TICKS: u64 = 1_000;
 
@@ -344,11 +340,7 @@ impl Node for BridgeNode {
     }
 
     fn ports(&self) -> Ports {
-        Ports::new()
-            .input::<JointCommand>(INPUT_DEPTH)
-            .input::<SimControl>(INPUT_DEPTH)
-            .input::<EStop>(INPUT_DEPTH)
-            .output::<SensorState>()
+        cb_locomotion::robot::robot_source_ports()
     }
 
     fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {

@@ -6,14 +6,20 @@
 //! * [`actor_critic`]: TD(λ) critic, Gaussian actor with eligibility traces.
 //! * [`learner`]: exploration, the feature fit (KDR or random), trials, rewards, checkpoints.
 //! * [`node`]: [`LearnerNode`], the learner as a node of the group: its answers, resets and
-//!   their seeds, run files; `main.rs` hands it to the runner.
+//!   their seeds, run files.
+//! * [`args`]: its command line and settings file.
+//! * [`member`]: its one constructor ([`member::node`], the node table's [`NODE`]), which
+//!   `main.rs` and the in-process runner call.
 
 #![deny(missing_docs)]
 
 pub mod actor_critic;
+pub mod args;
 pub mod learner;
+pub mod member;
 pub mod ngnet;
 pub mod node;
 
 pub use learner::{Decision, FeatureKind, LearnTask, Learner, LearnerConfig};
+pub use member::NODE;
 pub use node::{policy_command, LearnerArgs, LearnerNode, LearnerRun};

@@ -4,7 +4,7 @@
 //! checkpoint.
 
 use anyhow::{Context, Result};
-use cb_learner::LearnerNode;
+use cb_locomotion::GroupSettings;
 use cb_runtime::{runner, signals, MemberEnv};
 use clap::Parser;
 
@@ -19,12 +19,7 @@ fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("learner").map_err(anyhow::Error::msg)?;
-    let mut node = LearnerNode::from_args(
-        &args.learner,
-        env.seed,
-        env.trials,
-        env.out.as_deref(),
-        env.restart > 0,
-    )?;
+    let settings = GroupSettings::from_env().map_err(anyhow::Error::msg)?;
+    let mut node = cb_learner::member::node_from_args(&args.learner, &env, &settings)?;
     runner::run_member(&env, &mut node).with_context(|| format!("member `{}`", env.member))
 }

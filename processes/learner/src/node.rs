@@ -19,14 +19,16 @@
 //! `predictability.json`.
 
 use crate::learner::{Decision, Predictability};
-use crate::{FeatureKind, LearnTask, Learner, LearnerConfig};
+use crate::{FeatureKind, LearnTask, Learner};
+use cb_locomotion::seed::{self, Stream};
 use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
-use cb_runtime::seed::{self, Stream};
 use cb_shm_types::{
     section_end, sensor_flags, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl,
     MAX_FEATURE_DIM, STATE_DIM,
 };
 use std::path::{Path, PathBuf};
+
+pub use crate::args::{LearnerArgs, LearnerArgsError};
 
 /// Columns of `sections.csv`: one row per section the learner answered. `trial` counts from 0
 /// (the exploration phase holds trial 0's row numbers too), `psi_roll_deg` is ψ_roll at the
@@ -58,117 +60,6 @@ pub fn policy_command(task: LearnTask, u_deg: f64, section: u64) -> PolicyComman
         LearnTask::Walking => c.a_walk = u_deg.to_radians(),
     }
     c
-}
-
-/// The learner's command line (`cb-learner`, and a launch file's `args` for it in one process).
-#[derive(Debug, Clone, clap::Args)]
-pub struct LearnerArgs {
-    /// `stepping` or `walking`.
-    #[arg(long, default_value = "stepping")]
-    pub task: String,
-    /// `kdr` or `random`.
-    #[arg(long, default_value = "kdr")]
-    pub features: String,
-    /// Seed of this learner's streams [default: the group seed, `cb launch --seed`].
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Checkpoint file, written at every trial's end (default: $CB_OUT/learner.ckpt.json, or
-    /// none).
-    #[arg(long)]
-    pub checkpoint: Option<PathBuf>,
-    /// Resume from the checkpoint if there is one. A learner restarted by its supervisor
-    /// (`CB_RESTART` > 0) resumes without it; a fresh start overwrites the checkpoint.
-    #[arg(long)]
-    pub resume: bool,
-    /// Stop after this many learning trials (0: run until stopped; `cb launch --trials`
-    /// overrides it).
-    #[arg(long, default_value_t = 0)]
-    pub trials: u64,
-    /// Reset perturbation, rad (standard deviation of the joint offsets).
-    #[arg(long, default_value_t = RESET_PERTURBATION)]
-    pub perturbation: f64,
-    /// Exploration samples before the feature is fitted (the paper's 200).
-    #[arg(long, default_value_t = 200)]
-    pub explore: usize,
-    /// Learner settings to put over the task's defaults (TOML, any subset of
-    /// `LearnerConfig`, as `cb experiment --learner`); ignored when resuming a checkpoint,
-    /// which carries its own.
-    #[arg(long)]
-    pub settings: Option<PathBuf>,
-}
-
-/// Errors of the learner's arguments.
-#[derive(Debug, thiserror::Error)]
-pub enum LearnerArgsError {
-    /// A value names nothing.
-    #[error("{0}")]
-    Value(String),
-    /// The settings file is bad.
-    #[error("learner settings {path}: {source}")]
-    Settings {
-        /// The file.
-        path: String,
-        /// What is wrong.
-        source: crate::learner::LearnerError,
-    },
-    /// The checkpoint is unreadable.
-    #[error(transparent)]
-    Checkpoint(crate::learner::LearnerError),
-}
-
-impl LearnerArgs {
-    /// The task.
-    pub fn task(&self) -> Result<LearnTask, LearnerArgsError> {
-        match self.task.as_str() {
-            "stepping" => Ok(LearnTask::Stepping),
-            "walking" => Ok(LearnTask::Walking),
-            t => Err(LearnerArgsError::Value(format!(
-                "--task {t}: `stepping` or `walking`"
-            ))),
-        }
-    }
-
-    /// The feature kind.
-    pub fn features(&self) -> Result<FeatureKind, LearnerArgsError> {
-        match self.features.as_str() {
-            "kdr" => Ok(FeatureKind::Kdr),
-            "random" => Ok(FeatureKind::Random),
-            f => Err(LearnerArgsError::Value(format!(
-                "--features {f}: `kdr` or `random`"
-            ))),
-        }
-    }
-
-    /// The learner's configuration for the group seeded `group_seed`, with the settings
-    /// text `settings` (the file's, read by the caller) over the task's defaults.
-    pub fn config(
-        &self,
-        group_seed: u64,
-        settings: Option<&str>,
-    ) -> Result<LearnerConfig, LearnerArgsError> {
-        let seed = self.seed.unwrap_or(group_seed);
-        let mut cfg = LearnerConfig::new(
-            self.task()?,
-            self.features()?,
-            seed::derive(seed, Stream::Learner, 0),
-        );
-        cfg.n_explore = self.explore;
-        let path = self
-            .settings
-            .as_ref()
-            .map_or_else(|| "(given)".to_string(), |p| p.display().to_string());
-        if let Some(txt) = settings {
-            cfg = cfg
-                .with_overrides(txt)
-                .map_err(|source| LearnerArgsError::Settings {
-                    path: path.clone(),
-                    source,
-                })?;
-        }
-        cfg.validate()
-            .map_err(|source| LearnerArgsError::Settings { path, source })?;
-        Ok(cfg)
-    }
 }
 
 /// What a learner node is told beyond its [`LearnerConfig`].
@@ -223,8 +114,8 @@ pub struct LearnerNode {
 
 impl LearnerNode {
     /// A node around `learner`; with `run.resume`, resumed from the checkpoint of `run` where
-    /// one exists.
-    pub fn new(learner: Learner, run: LearnerRun) -> Result<Self, LearnerArgsError> {
+    /// one exists. Built by [`crate::member::node`].
+    pub(crate) fn new(learner: Learner, run: LearnerRun) -> Result<Self, LearnerArgsError> {
         let (learner, resumed_at) = match &run.checkpoint {
             Some(p) if run.resume && p.is_file() => {
                 let l = Learner::load(p).map_err(LearnerArgsError::Checkpoint)?;
@@ -265,38 +156,6 @@ impl LearnerNode {
             stalls: 0,
             refused_resets: 0,
         })
-    }
-
-    /// A node from a member's arguments, in the group seeded `group_seed`, with `trials`
-    /// over the arguments' own and the run folder `out`; `restarted`: the supervisor restarted
-    /// it, so it resumes as with `--resume`.
-    pub fn from_args(
-        args: &LearnerArgs,
-        group_seed: u64,
-        trials: Option<u64>,
-        out: Option<&Path>,
-        restarted: bool,
-    ) -> Result<Self, LearnerArgsError> {
-        let settings = match &args.settings {
-            Some(p) => Some(std::fs::read_to_string(p).map_err(|e| {
-                LearnerArgsError::Value(format!("learner settings {}: {e}", p.display()))
-            })?),
-            None => None,
-        };
-        let cfg = args.config(group_seed, settings.as_deref())?;
-        let run = LearnerRun {
-            group_seed,
-            trials: trials.unwrap_or(args.trials),
-            perturbation: args.perturbation,
-            out: out.map(Path::to_path_buf),
-            checkpoint: args
-                .checkpoint
-                .clone()
-                .or_else(|| out.map(|o| o.join("learner.ckpt.json"))),
-            resume: args.resume || restarted,
-            verbose: true,
-        };
-        Self::new(Learner::new(cfg), run)
     }
 
     /// Whether it prints a line per trial on stdout.
@@ -656,6 +515,7 @@ impl Node for LearnerNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::LearnerConfig;
     use cb_runtime::inprocess::ReplayBus;
     use cb_runtime::Mode;
 

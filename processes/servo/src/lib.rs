@@ -4,16 +4,19 @@
 //!
 //! [`Servo::step`] is the whole core: one call per 1 ms tick, no allocation, no IPC.
 //! [`ServoNode`] is the servo as a node of the group: its lockstep handshake with the learner
-//! and its realtime phase lock; `main.rs` hands it to the runner.
+//! and its realtime phase lock. `main.rs` and the in-process runner build it through
+//! [`member::node`] (the node table's [`NODE`]) and hand it to the runner.
 
 #![deny(missing_docs)]
 
+pub mod member;
 pub mod node;
 pub mod oscillator;
 pub mod params;
 pub mod pattern;
 pub mod servo;
 
+pub use member::NODE;
 pub use node::{ServoArgs, ServoNode};
 pub use params::{SectionRate, ServoParams, Task};
 pub use servo::{

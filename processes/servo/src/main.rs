@@ -16,7 +16,6 @@ fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("servo").map_err(anyhow::Error::msg)?;
-    let params = args.servo.params()?;
-    let mut node = cb_servo::ServoNode::new(params, args.servo.lead_us);
+    let mut node = cb_servo::member::node_from_args(&args.servo)?;
     runner::run_member(&env, &mut node).with_context(|| format!("member `{}`", env.member))
 }

@@ -106,8 +106,8 @@ pub struct ServoNode {
 
 impl ServoNode {
     /// A node around a servo with `params`, waking `lead_us` before the sim's publication
-    /// in realtime.
-    pub fn new(params: ServoParams, lead_us: u64) -> Self {
+    /// in realtime. Built by [`crate::member::node`].
+    pub(crate) fn new(params: ServoParams, lead_us: u64) -> Self {
         Self {
             servo: Servo::new(params),
             lead_ns: lead_us * 1000,

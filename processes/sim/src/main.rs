@@ -16,11 +16,7 @@ fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("sim").map_err(anyhow::Error::msg)?;
-    let sim = args.sim.build().context("building the simulation")?;
-    let mut node = cb_sim::SimNode::new(sim, env.duration_s);
-    if env.mode == cb_runtime::Mode::Realtime {
-        // A reset's world is built off the 1 ms tick.
-        node = node.with_background_resets();
-    }
+    let mut node =
+        cb_sim::member::node_from_args(&args.sim, &env).context("building the simulation")?;
     runner::run_member(&env, &mut node).with_context(|| format!("member `{}`", env.member))
 }

@@ -27,9 +27,6 @@ use std::sync::mpsc::{sync_channel, Receiver, RecvTimeoutError, SyncSender};
 /// compute, so the fast path never pays for it).
 pub const CONNECT_AFTER_NS: u64 = 1_000_000;
 
-/// Queue length of the sim's inputs, samples (chosen here: a few ms of commands).
-pub const INPUT_DEPTH: usize = 64;
-
 /// Builds reset worlds on a helper thread, off the realtime tick: the loop hands it a request
 /// and, ticks later, takes the built world; the world it replaces goes back to the helper to
 /// be dropped there. Sending and taking move values through bounded channels whose buffers
@@ -116,7 +113,8 @@ pub struct SimNode {
 
 impl SimNode {
     /// A node around `sim`, stopping after `duration_s` of robot time (`None`: when stopped).
-    pub fn new(sim: Sim, duration_s: Option<f64>) -> Self {
+    /// Built by [`crate::member::node`], which makes the mode's choices.
+    pub(crate) fn new(sim: Sim, duration_s: Option<f64>) -> Self {
         let total_ticks = duration_s.map_or(u64::MAX, |d| (d / sim.config().dt).round() as u64);
         Self {
             state: sim.state(),
@@ -143,7 +141,7 @@ impl SimNode {
     /// at the first tick after the world is built, the old world stepping on meanwhile; the
     /// reset state is the same. Lockstep keeps resets in line (the tick is the request's in
     /// every run, which reproducibility needs).
-    pub fn with_background_resets(mut self) -> Self {
+    pub(crate) fn with_background_resets(mut self) -> Self {
         self.rebuilder = Some(Rebuilder::start(
             self.sim.model().clone(),
             self.sim.config().clone(),
@@ -288,11 +286,7 @@ impl SimNode {
 
 impl Node for SimNode {
     fn ports(&self) -> Ports {
-        Ports::new()
-            .input::<JointCommand>(INPUT_DEPTH)
-            .input::<SimControl>(INPUT_DEPTH)
-            .input::<EStop>(INPUT_DEPTH)
-            .output::<SensorState>()
+        cb_locomotion::robot::robot_source_ports()
     }
 
     fn step(&mut self, cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {

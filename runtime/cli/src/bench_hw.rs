@@ -80,6 +80,7 @@ fn hardware_run(seconds: f64, out: &Path, auth: bool) -> Result<(Vec<Series>, Va
             mode: Some(Mode::Realtime),
             duration_s: Some(seconds),
             out: Some(out.to_path_buf()),
+            monitor: Some(cb_locomotion::monitor::factory()),
             ..Default::default()
         },
     )?;

@@ -66,6 +66,7 @@ fn bench_group(src: &str, seconds: f64) -> Result<Supervisor> {
         lf,
         RunOptions {
             duration_s: Some(seconds),
+            monitor: Some(cb_locomotion::monitor::factory()),
             ..Default::default()
         },
     )?)

@@ -82,9 +82,14 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             duration_s: duration,
             out: out.clone(),
             prefix: None,
-            print_sections: verbose,
+            verbose,
             seed,
-            trials,
+            env: cb_locomotion::GroupSettings {
+                trials,
+                trial_lines: true,
+            }
+            .to_env(),
+            monitor: Some(cb_locomotion::monitor::factory()),
             progress: (!quiet).then(|| progress_hook(total_trials, duration.or(lf.duration_s))),
         };
         supervisor::launch(&file, opts).with_context(|| format!("launching {}", file.display()))?
@@ -157,63 +162,67 @@ fn progress_hook(trials: Option<u64>, duration_s: Option<f64>) -> supervisor::Pr
     });
     // (wall time of the last line; wall time and trials when the first trial was seen)
     let state = Mutex::new((0.0f64, None::<(f64, u64)>));
-    supervisor::ProgressHook(Arc::new(
-        move |p: &cb_runtime::monitor::RunProgress, wall_s: f64| {
-            let Ok(mut st) = state.lock() else {
-                return;
-            };
-            let rate = if wall_s > 0.0 {
-                p.robot_s / wall_s
-            } else {
-                0.0
-            };
-            // Done: trials when the run learns (time left from the trials' own pace, the
-            // exploration before them left out), robot time otherwise.
-            let (done, left) = match trials {
-                Some(t) => {
-                    if p.trials > 0 && st.1.is_none() {
-                        st.1 = Some((wall_s, p.trials));
-                    }
-                    let left = st.1.and_then(|(w0, n0)| {
-                        let n = p.trials.saturating_sub(n0);
-                        (n > 0)
-                            .then(|| (wall_s - w0) / n as f64 * t.saturating_sub(p.trials) as f64)
-                    });
-                    let done = if p.trials == 0 {
-                        "exploring".to_string()
-                    } else {
-                        format!("trial {}/{t}", p.trials)
-                    };
-                    (done, left)
+    supervisor::ProgressHook(Arc::new(move |m: &dyn supervisor::Monitor, wall_s: f64| {
+        let Some(p) = m
+            .as_any()
+            .downcast_ref::<cb_locomotion::RunMonitor>()
+            .map(|m| m.progress())
+        else {
+            return;
+        };
+        let Ok(mut st) = state.lock() else {
+            return;
+        };
+        let rate = if wall_s > 0.0 {
+            p.robot_s / wall_s
+        } else {
+            0.0
+        };
+        // Done: trials when the run learns (time left from the trials' own pace, the
+        // exploration before them left out), robot time otherwise.
+        let (done, left) = match trials {
+            Some(t) => {
+                if p.trials > 0 && st.1.is_none() {
+                    st.1 = Some((wall_s, p.trials));
                 }
-                None => {
-                    let left = duration_s
-                        .filter(|_| rate > 0.0)
-                        .map(|d| (d - p.robot_s).max(0.0) / rate);
-                    let done = match duration_s {
-                        Some(d) => format!("{:.0}/{d:.0} s of robot time", p.robot_s),
-                        None => format!("{:.0} s of robot time", p.robot_s),
-                    };
-                    (done, left)
-                }
-            };
-            let msg = format!(
-                "robot time {:.0} s ({rate:.1}x real time), {} falls{}",
-                p.robot_s,
-                p.falls,
-                left.map_or(String::new(), |l| format!(", ~{l:.0} s left"))
-            );
-            if let Some(b) = &bar {
-                b.set_position(trials.map_or(p.robot_s as u64, |_| p.trials));
-                b.set_message(msg);
-                return;
+                let left = st.1.and_then(|(w0, n0)| {
+                    let n = p.trials.saturating_sub(n0);
+                    (n > 0).then(|| (wall_s - w0) / n as f64 * t.saturating_sub(p.trials) as f64)
+                });
+                let done = if p.trials == 0 {
+                    "exploring".to_string()
+                } else {
+                    format!("trial {}/{t}", p.trials)
+                };
+                (done, left)
             }
-            if wall_s - st.0 >= PROGRESS_LINE_S {
-                st.0 = wall_s;
-                eprintln!("[cb] {wall_s:.0} s: {done}, {msg}");
+            None => {
+                let left = duration_s
+                    .filter(|_| rate > 0.0)
+                    .map(|d| (d - p.robot_s).max(0.0) / rate);
+                let done = match duration_s {
+                    Some(d) => format!("{:.0}/{d:.0} s of robot time", p.robot_s),
+                    None => format!("{:.0} s of robot time", p.robot_s),
+                };
+                (done, left)
             }
-        },
-    ))
+        };
+        let msg = format!(
+            "robot time {:.0} s ({rate:.1}x real time), {} falls{}",
+            p.robot_s,
+            p.falls,
+            left.map_or(String::new(), |l| format!(", ~{l:.0} s left"))
+        );
+        if let Some(b) = &bar {
+            b.set_position(trials.map_or(p.robot_s as u64, |_| p.trials));
+            b.set_message(msg);
+            return;
+        }
+        if wall_s - st.0 >= PROGRESS_LINE_S {
+            st.0 = wall_s;
+            eprintln!("[cb] {wall_s:.0} s: {done}, {msg}");
+        }
+    }))
 }
 
 fn print_summary(s: &Value) {

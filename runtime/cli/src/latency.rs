@@ -198,6 +198,7 @@ pub fn measure(o: &LatencyOptions) -> Result<(Vec<Series>, Value)> {
             mode: Some(Mode::Realtime),
             duration_s: Some(o.duration_s),
             out: Some(o.out.clone()),
+            monitor: Some(cb_locomotion::monitor::factory()),
             ..Default::default()
         },
     )?;

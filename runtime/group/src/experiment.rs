@@ -21,15 +21,16 @@ use cb_learner::learner::Transition;
 use cb_learner::{
     policy_command, FeatureKind, LearnTask, Learner, LearnerConfig, LearnerNode, LearnerRun,
 };
+use cb_locomotion::seed::{self, Stream};
 use cb_runtime::inprocess::{InProcessGroup, RunEnd};
 use cb_runtime::launch::LaunchFile;
 use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
-use cb_runtime::seed::{self, Stream};
-use cb_servo::{ServoNode, ServoParams};
+use cb_runtime::{MemberEnv, Mode};
+use cb_servo::ServoParams;
 use cb_shm_types::{
     sensor_flags, PolicyCommand, SectionSample, SensorState, N_JOINTS, STATE_DIM, STATE_NAMES,
 };
-use cb_sim::{Model, Pushes, Sim, SimConfig, SimNode, DEFAULT_URDF};
+use cb_sim::{Model, Pushes, Sim, SimConfig, DEFAULT_URDF};
 use indicatif::{MultiProgress, ProgressBar, ProgressDrawTarget, ProgressStyle};
 use plotters::style::RGBColor;
 use serde_json::json;
@@ -408,8 +409,14 @@ fn evaluate(
     let mut sim = Sim::new(Model::parse(DEFAULT_URDF, "cb_biped.urdf")?, cfg)?;
     sim.reset(cb_learner::node::RESET_PERTURBATION, seed)?;
     let mut g = InProcessGroup::new();
-    g.add("sim", Box::new(SimNode::new(sim, Some(seconds))), true)?;
-    g.add("servo", Box::new(ServoNode::new(params.clone(), 0)), false)?;
+    let mut env = MemberEnv::new("evaluation", "sim", Mode::Lockstep);
+    env.duration_s = Some(seconds);
+    g.add("sim", Box::new(cb_sim::member::node(sim, &env)), true)?;
+    g.add(
+        "servo",
+        Box::new(cb_servo::member::node(params.clone(), 0)),
+        false,
+    )?;
     g.add(
         "policy",
         Box::new(PolicyNode {
@@ -540,7 +547,7 @@ impl Setup {
             .ok_or_else(|| anyhow!("the task's launch file has no learner"))?;
         g.replace(
             &servo.name.0,
-            Box::new(ServoNode::new(self.params.clone(), 0)),
+            Box::new(cb_servo::member::node(self.params.clone(), 0)),
         )?;
         if let Some(p) = self.pushes {
             let spec = members::member_running(launch, "cb-sim")
@@ -553,7 +560,8 @@ impl Setup {
                 a.perturbation,
                 a.seed,
             )?;
-            g.replace(&spec.name.0, Box::new(SimNode::new(sim, launch.duration_s)))?;
+            let env = members::member_env(&launch.group, spec, &run, launch.duration_s);
+            g.replace(&spec.name.0, Box::new(cb_sim::member::node(sim, &env)))?;
         }
         let mut args = members::learner_args(lm)?;
         args.features = kind_name(kind).into();
@@ -561,7 +569,7 @@ impl Setup {
             .config(run.group_seed(), self.overrides.as_deref())
             .map_err(|e| anyhow!("learner settings: {e}"))?;
         // No checkpoint: an experiment starts every run afresh, whatever its folder holds.
-        let node = LearnerNode::new(
+        let node = cb_learner::member::node(
             Learner::new(cfg),
             LearnerRun {
                 group_seed: run.group_seed(),

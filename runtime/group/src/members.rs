@@ -1,19 +1,21 @@
 //! Which node each binary of a launch file stands for, and a launch file run in one process.
 //!
-//! A member's `args` are parsed exactly as its process parses them (the same `clap` structs),
-//! so a launch file means the same in one process as in many. Members that have no node here
-//! (the MCAP logger, the hardware bridge, the robot emulator) are refused, or left out with a
-//! note where the launch file marks them `optional`.
+//! A member's node is built by its crate's one constructor, through the crate's entry in
+//! [`NODES`] (the same function its process's `main.rs` calls), from its `args` parsed exactly
+//! as the process parses them; so a launch file means the same in one process as in many.
+//! Members that have no entry (the MCAP logger, the hardware bridge, the robot emulator) are
+//! refused, or left out with a note where the launch file marks them `optional`.
 
-use cb_learner::{LearnerArgs, LearnerNode};
+use cb_learner::LearnerArgs;
+use cb_locomotion::node_kind::{self, NodeKind};
+use cb_locomotion::{GroupSettings, RunMonitor};
 use cb_runtime::inprocess::{GroupError, InProcessGroup, RunEnd};
 use cb_runtime::launch::{LaunchError, LaunchFile, MemberSpec};
-use cb_runtime::monitor::RunMonitor;
 use cb_runtime::node::Node;
-use cb_servo::{ServoArgs, ServoNode};
-use cb_sim::{SimArgs, SimNode};
-use clap::Parser;
-use serde_json::{json, Value};
+use cb_runtime::supervisor::Monitor;
+use cb_runtime::{MemberEnv, Mode};
+use cb_sim::SimArgs;
+use serde_json::{json, Map, Value};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -80,39 +82,17 @@ impl GroupRun {
     }
 }
 
-#[derive(Parser)]
-#[command(no_binary_name = true)]
-struct SimCli {
-    #[command(flatten)]
-    a: SimArgs,
-}
-
-#[derive(Parser)]
-#[command(no_binary_name = true)]
-struct ServoCli {
-    #[command(flatten)]
-    a: ServoArgs,
-}
-
-#[derive(Parser)]
-#[command(no_binary_name = true)]
-struct LearnerCli {
-    #[command(flatten)]
-    a: LearnerArgs,
-}
+/// The node table: the nodes that run in one process, one entry per process crate.
+pub const NODES: &[NodeKind] = &[cb_sim::NODE, cb_servo::NODE, cb_learner::NODE];
 
 /// The learner arguments of member `spec` (a `cb-learner`), parsed as the process parses them.
 pub fn learner_args(spec: &MemberSpec) -> Result<LearnerArgs, MembersError> {
-    Ok(LearnerCli::try_parse_from(&spec.args)
-        .map_err(|e| args_err(spec, e))?
-        .a)
+    cb_learner::member::parse_args(&spec.args).map_err(|e| args_err(spec, e))
 }
 
 /// The sim arguments of member `spec` (a `cb-sim`), parsed as the process parses them.
 pub fn sim_args(spec: &MemberSpec) -> Result<SimArgs, MembersError> {
-    Ok(SimCli::try_parse_from(&spec.args)
-        .map_err(|e| args_err(spec, e))?
-        .a)
+    cb_sim::member::parse_args(&spec.args).map_err(|e| args_err(spec, e))
 }
 
 /// The first member of `launch` that runs `binary` (by file name, wherever it lies).
@@ -126,9 +106,7 @@ pub fn servo_params(launch: &LaunchFile) -> Result<cb_servo::ServoParams, Member
         member: "-".into(),
         detail: "the launch file has no cb-servo member".into(),
     })?;
-    let a = ServoCli::try_parse_from(&spec.args)
-        .map_err(|e| args_err(spec, e))?
-        .a;
+    let a = cb_servo::member::parse_args(&spec.args).map_err(|e| args_err(spec, e))?;
     a.params().map_err(|e| args_err(spec, e))
 }
 
@@ -147,46 +125,51 @@ fn args_err(spec: &MemberSpec, e: impl std::fmt::Display) -> MembersError {
     }
 }
 
-/// The node that member `spec` stands for in a run described by `run` (duration: `duration_s`
-/// of robot time for a clock master). `None` for an optional member without a node.
+/// What member `spec` of a group named `group` is told in a run described by `run`, in one
+/// process (lockstep, never restarted): what a member process reads from its environment.
+pub fn member_env(
+    group: &str,
+    spec: &MemberSpec,
+    run: &GroupRun,
+    duration_s: Option<f64>,
+) -> MemberEnv {
+    let mut env = MemberEnv::new(group, &spec.name.0, Mode::Lockstep);
+    env.duration_s = duration_s;
+    env.out = run.out.clone();
+    env.seed = run.group_seed();
+    env
+}
+
+/// The group's settings of a run described by `run`, in one process.
+pub fn group_settings(run: &GroupRun) -> GroupSettings {
+    GroupSettings {
+        trials: run.trials,
+        trial_lines: run.verbose,
+    }
+}
+
+/// The node that member `spec` of group `group` stands for in a run described by `run`
+/// (duration: `duration_s` of robot time), built by its crate's entry in [`NODES`]. `None` for
+/// an optional member without one.
 pub fn member_node(
+    group: &str,
     spec: &MemberSpec,
     run: &GroupRun,
     duration_s: Option<f64>,
 ) -> Result<Option<Box<dyn Node>>, MembersError> {
-    let node: Box<dyn Node> = match binary_name(spec) {
-        "cb-sim" => {
-            let a = SimCli::try_parse_from(&spec.args)
-                .map_err(|e| args_err(spec, e))?
-                .a;
-            let sim = a.build().map_err(|e| args_err(spec, e))?;
-            Box::new(SimNode::new(sim, duration_s))
+    let binary = binary_name(spec);
+    let Some(kind) = node_kind::find(NODES, binary) else {
+        if spec.optional {
+            return Ok(None);
         }
-        "cb-servo" => {
-            let a = ServoCli::try_parse_from(&spec.args)
-                .map_err(|e| args_err(spec, e))?
-                .a;
-            let params = a.params().map_err(|e| args_err(spec, e))?;
-            Box::new(ServoNode::new(params, a.lead_us))
-        }
-        "cb-learner" => {
-            let a = LearnerCli::try_parse_from(&spec.args)
-                .map_err(|e| args_err(spec, e))?
-                .a;
-            let mut node =
-                LearnerNode::from_args(&a, run.group_seed(), run.trials, run.out.as_deref(), false)
-                    .map_err(|e| args_err(spec, e))?;
-            node.set_verbose(run.verbose);
-            Box::new(node)
-        }
-        _ if spec.optional => return Ok(None),
-        b => {
-            return Err(MembersError::NoNode {
-                member: spec.name.0.clone(),
-                binary: b.into(),
-            })
-        }
+        return Err(MembersError::NoNode {
+            member: spec.name.0.clone(),
+            binary: binary.into(),
+        });
     };
+    let env = member_env(group, spec, run, duration_s);
+    let node =
+        (kind.build)(&spec.args, &env, &group_settings(run)).map_err(|e| args_err(spec, e))?;
     Ok(Some(node))
 }
 
@@ -201,7 +184,7 @@ pub fn build_group(
     let mut left_out = Vec::new();
     for i in launch.start_order().ok_or(MembersError::Cycle)? {
         let spec = &launch.members[i];
-        match member_node(spec, run, duration)? {
+        match member_node(&launch.group, spec, run, duration)? {
             Some(node) => group.add(&spec.name.0, node, spec.clock_master)?,
             None => left_out.push(spec.name.0.clone()),
         }
@@ -253,9 +236,7 @@ pub fn launch_in_process(path: &Path, run: &GroupRun) -> Result<Value, MembersEr
         summary.as_object_mut(),
     ) {
         let empty = cb_runtime::inprocess::ReplayBus::empty();
-        if let Value::Object(m) = mon.to_json(&empty) {
-            obj.extend(m);
-        }
+        obj.extend(mon.summary(&empty, &Map::new()));
     }
     if let Some(o) = &run.out {
         std::fs::create_dir_all(o).map_err(|source| MembersError::Io {

@@ -291,12 +291,12 @@ pub fn replay(
         seed: group_seed,
         ..Default::default()
     };
-    let mut node = members::member_node(spec, &run, None)?
+    let mut node = members::member_node(&launch.group, spec, &run, None)?
         .ok_or_else(|| ReplayError::Log(format!("{binary} has no node")))?;
     if let (ReplayNode::Servo, Some(p)) = (which, servo_params) {
         let params = cb_servo::ServoParams::load(p)
             .map_err(|e| ReplayError::Log(format!("servo parameters: {e}")))?;
-        node = Box::new(cb_servo::ServoNode::new(params, 0));
+        node = Box::new(cb_servo::member::node(params, 0));
     }
     let mut checker = Checker {
         compared: 0,

@@ -1,12 +1,23 @@
-//! The supervisor's view of a locomotion run: robot time, falls, sections, forward speed.
+//! The run monitor of a locomotion run: robot time, falls, sections, forward speed, the
+//! servo's overruns.
 //!
 //! It reads the sensor and section topics like any other subscriber (it is never in the data
-//! path) and turns them into the figures of `summary.json`. It is a [`Node`]: the supervisor
-//! steps it over iceoryx2, the in-process runner beside the group's members.
+//! path) and turns them into the figures of `summary.json`. It is the locomotion
+//! application's [`Monitor`], the supervisor's extension point: the supervisor steps it over
+//! iceoryx2 and records each fall as a `fell` event of the subject `robot`; the in-process
+//! runner steps it beside the group's members. A launch file selects it with
+//! `monitor = "locomotion"`, which is `cb`'s default ([`MONITOR_NAME`]).
 
-use crate::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
+use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
+use cb_runtime::supervisor::{Monitor, MonitorEvent, MonitorFactory};
 use cb_shm_types::{sensor_flags, LearnerStats, SectionSample, SensorState};
-use serde_json::{json, Value};
+use serde_json::{json, Map, Value};
+
+/// The name a launch file gives this monitor (`monitor = "locomotion"`).
+pub const MONITOR_NAME: &str = "locomotion";
+
+/// The member whose loop statistics give the summary's `servo_overruns`.
+pub const SERVO_MEMBER: &str = "servo";
 
 /// Queue length of the monitor's sensor input, samples (chosen here: 4 s at 1 kHz, so a
 /// supervisor busy for a moment loses nothing).
@@ -17,11 +28,13 @@ pub const SECTION_DEPTH: usize = 256;
 /// Watches a run's sensor and section streams.
 #[derive(Debug, Clone)]
 pub struct RunMonitor {
-    print_sections: bool,
+    verbose: bool,
     first: Option<SensorState>,
     last: Option<SensorState>,
     /// The tick of each fall, in order (the falls are its length).
     fall_ticks: Vec<u64>,
+    /// Falls already handed to the supervisor as events.
+    falls_reported: usize,
     was_fallen: bool,
     sections: u64,
     psi_roll: Vec<f64>,
@@ -46,13 +59,14 @@ pub struct RunProgress {
 }
 
 impl RunMonitor {
-    /// Subscribes to the group behind `ctx`; `print_sections` prints a line per section.
-    pub fn new(print_sections: bool) -> Self {
+    /// A monitor of a run that has not started; `verbose` prints a line per section and fall.
+    pub fn new(verbose: bool) -> Self {
         Self {
-            print_sections,
+            verbose,
             first: None,
             last: None,
             fall_ticks: Vec::new(),
+            falls_reported: 0,
             was_fallen: false,
             sections: 0,
             psi_roll: Vec::new(),
@@ -75,7 +89,7 @@ impl RunMonitor {
     }
 
     /// The tick (1 ms of robot time each, counted across resets) of every fall so far, in
-    /// order: the supervisor turns each new one into a `fell` event.
+    /// order.
     pub fn fall_ticks(&self) -> &[u64] {
         &self.fall_ticks
     }
@@ -107,7 +121,7 @@ impl RunMonitor {
             if fallen && !self.was_fallen {
                 self.fall_ticks.push(s.header.tick);
                 // The trial lines say which trials fell; the moment only with --verbose.
-                if self.print_sections {
+                if self.verbose {
                     eprintln!("[cb] fall at t = {:.3} s", s.time_s);
                 }
             }
@@ -122,7 +136,7 @@ impl RunMonitor {
             any = true;
             self.sections += 1;
             self.psi_roll.push(s.psi_roll);
-            if self.print_sections {
+            if self.verbose {
                 println!(
                     "section {:4}  t = {:7.3} s  psi_roll = {:+6.2} deg  dpsi_pitch/dt = {:+6.3} rad/s  x = {:+.3} m",
                     s.section_index,
@@ -136,9 +150,10 @@ impl RunMonitor {
         any
     }
 
-    /// The run's figures: `sim_seconds`, `falls`, `sections`, `avg_forward_speed_mps`,
-    /// `psi_roll_deg_mean`, `psi_roll_deg_std`, `sensor_missed`.
-    pub fn to_json(&mut self, bus: &dyn Bus) -> Value {
+    /// The run's figures: `sim_seconds`, `ticks`, `falls`, `sections`,
+    /// `avg_forward_speed_mps`, `forward_distance_m`, `psi_roll_deg_mean`, `psi_roll_deg_std`,
+    /// `sensor_missed`, `section_missed`.
+    pub fn figures(&mut self, bus: &dyn Bus) -> Map<String, Value> {
         self.close_trial();
         self.trial_start = self.last;
         // Ticks run on across resets (1 tick = 1 ms of robot time); time_s restarts at each.
@@ -165,7 +180,7 @@ impl RunMonitor {
         } else {
             0.0
         };
-        json!({
+        let v = json!({
             "sim_seconds": sim_seconds,
             "ticks": self.last.map_or(0, |s| s.header.tick),
             "falls": self.fall_ticks.len(),
@@ -176,7 +191,11 @@ impl RunMonitor {
             "psi_roll_deg_std": std.to_degrees(),
             "sensor_missed": bus.missed::<SensorState>(),
             "section_missed": bus.missed::<SectionSample>(),
-        })
+        });
+        match v {
+            Value::Object(m) => m,
+            _ => Map::new(),
+        }
     }
 }
 
@@ -200,5 +219,52 @@ impl Node for RunMonitor {
         Some(Box::new(self.clone()))
     }
 
-    crate::node_downcast!();
+    cb_runtime::node_downcast!();
+}
+
+impl Monitor for RunMonitor {
+    /// A `fell` event of the subject `robot` for each fall since the last call, so the
+    /// summary's timeline says when the robot fell beside what happened to the members.
+    fn take_events(&mut self, each: &mut dyn FnMut(MonitorEvent)) {
+        while self.falls_reported < self.fall_ticks.len() {
+            let tick = self.fall_ticks[self.falls_reported];
+            self.falls_reported += 1;
+            each(MonitorEvent {
+                subject: "robot".into(),
+                what: "fell".into(),
+                detail: format!(
+                    "fall {} at tick {tick} ({:.3} s of robot time)",
+                    self.falls_reported,
+                    tick as f64 * 1e-3
+                ),
+            });
+        }
+    }
+
+    /// [`RunMonitor::figures`], and `servo_overruns` (the overruns of member
+    /// [`SERVO_MEMBER`]'s loop, `null` without one) when `summary` has members with loop
+    /// statistics.
+    fn summary(&mut self, bus: &dyn Bus, summary: &Map<String, Value>) -> Map<String, Value> {
+        let mut m = self.figures(bus);
+        if let Some(Value::Object(members)) = summary.get("members") {
+            let overruns = members
+                .get(SERVO_MEMBER)
+                .and_then(|s| s["loop_stats"]["overruns"].as_u64());
+            m.insert("servo_overruns".into(), json!(overruns));
+        }
+        m
+    }
+}
+
+/// The factory `cb launch` gives the supervisor: a launch file that names no monitor, or
+/// `locomotion`, gets a [`RunMonitor`]; `none` gets none; any other name is refused with the
+/// names known.
+pub fn factory() -> MonitorFactory {
+    MonitorFactory(std::sync::Arc::new(|req| match req.name {
+        None | Some(MONITOR_NAME) => Ok(Some(Box::new(RunMonitor::new(req.verbose)) as _)),
+        Some("none") => Ok(None),
+        Some(n) => Err(format!(
+            "unknown monitor `{n}` (known: `{MONITOR_NAME}`, the default, and `none`)"
+        )),
+    }))
 }

@@ -1,0 +1,78 @@
+//! The one constructor of the learner's node, for its member process and the in-process
+//! runner alike ([`NODE`] in the node table of `cb-locomotion`).
+
+use crate::node::LearnerArgsError;
+use crate::{Learner, LearnerArgs, LearnerNode, LearnerRun};
+use cb_locomotion::{GroupSettings, NodeKind};
+use cb_runtime::node::Node;
+use cb_runtime::MemberEnv;
+use clap::Parser;
+
+/// The learner's node around `learner`, told `run`; with `run.resume`, resumed from the
+/// checkpoint of `run` where one exists.
+pub fn node(learner: Learner, run: LearnerRun) -> Result<LearnerNode, LearnerArgsError> {
+    LearnerNode::new(learner, run)
+}
+
+/// What a member's learner is told: the group seed, the run folder (checkpoint
+/// `learner.ckpt.json` in it unless `--checkpoint` names one) and restarts from `env`, the
+/// trials and trial lines from `settings`. A restarted member (`env.restart > 0`) resumes
+/// from its checkpoint, as with `--resume`.
+pub fn member_run(args: &LearnerArgs, env: &MemberEnv, settings: &GroupSettings) -> LearnerRun {
+    let out = env.out.clone();
+    LearnerRun {
+        group_seed: env.seed,
+        trials: settings.trials.unwrap_or(args.trials),
+        perturbation: args.perturbation,
+        checkpoint: args
+            .checkpoint
+            .clone()
+            .or_else(|| out.as_ref().map(|o| o.join("learner.ckpt.json"))),
+        out,
+        resume: args.resume || env.restart > 0,
+        verbose: settings.trial_lines,
+    }
+}
+
+/// [`node`] of a member with `args` in `env`: its settings file read, its configuration made
+/// from the group seed, its run from [`member_run`].
+pub fn node_from_args(
+    args: &LearnerArgs,
+    env: &MemberEnv,
+    settings: &GroupSettings,
+) -> Result<LearnerNode, LearnerArgsError> {
+    let text = match &args.settings {
+        Some(p) => Some(std::fs::read_to_string(p).map_err(|e| {
+            LearnerArgsError::Value(format!("learner settings {}: {e}", p.display()))
+        })?),
+        None => None,
+    };
+    let cfg = args.config(env.seed, text.as_deref())?;
+    node(Learner::new(cfg), member_run(args, env, settings))
+}
+
+#[derive(Parser)]
+#[command(no_binary_name = true)]
+struct MemberArgs {
+    #[command(flatten)]
+    a: LearnerArgs,
+}
+
+/// The learner arguments of a member's `args`, parsed as the process parses them.
+pub fn parse_args(args: &[String]) -> Result<LearnerArgs, String> {
+    Ok(MemberArgs::try_parse_from(args)
+        .map_err(|e| e.to_string())?
+        .a)
+}
+
+/// `cb-learner`'s entry in the node table.
+pub const NODE: NodeKind = NodeKind {
+    binary: "cb-learner",
+    build: |args, env, settings| {
+        let a = parse_args(args)?;
+        Ok(
+            Box::new(node_from_args(&a, env, settings).map_err(|e| e.to_string())?)
+                as Box<dyn Node>,
+        )
+    },
+};

@@ -1,0 +1,43 @@
+//! The one constructor of the servo's node, for its member process and the in-process runner
+//! alike ([`NODE`] in the node table of `cb-locomotion`).
+
+use crate::node::ServoArgsError;
+use crate::{ServoArgs, ServoNode, ServoParams};
+use cb_locomotion::{GroupSettings, NodeKind};
+use cb_runtime::node::Node;
+use clap::Parser;
+
+/// The servo's node with `params`, waking `lead_us` µs before the sim's publication in
+/// realtime (lockstep ignores it). The servo makes no choice of its own by mode: the node
+/// runs the lockstep handshake or the realtime phase lock as its step is told.
+pub fn node(params: ServoParams, lead_us: u64) -> ServoNode {
+    ServoNode::new(params, lead_us)
+}
+
+/// [`node`] with the parameters and lead that `args` name.
+pub fn node_from_args(args: &ServoArgs) -> Result<ServoNode, ServoArgsError> {
+    Ok(node(args.params()?, args.lead_us))
+}
+
+#[derive(Parser)]
+#[command(no_binary_name = true)]
+struct MemberArgs {
+    #[command(flatten)]
+    a: ServoArgs,
+}
+
+/// The servo arguments of a member's `args`, parsed as the process parses them.
+pub fn parse_args(args: &[String]) -> Result<ServoArgs, String> {
+    Ok(MemberArgs::try_parse_from(args)
+        .map_err(|e| e.to_string())?
+        .a)
+}
+
+/// `cb-servo`'s entry in the node table.
+pub const NODE: NodeKind = NodeKind {
+    binary: "cb-servo",
+    build: |args, _env, _settings: &GroupSettings| {
+        let a = parse_args(args)?;
+        Ok(Box::new(node_from_args(&a).map_err(|e| e.to_string())?) as Box<dyn Node>)
+    },
+};
