@@ -263,9 +263,9 @@ fn stop_never_signals_a_pid_that_is_not_the_process_the_group_recorded() {
     for start in ["null", "1"] {
         std::fs::write(
             &file,
-            format!(
+            rooted(&format!(
                 r#"{{"group":"{group}","prefix":"cb_{group}_","supervisor_pid":{pid},"supervisor_start":{start},"members":[]}}"#
-            ),
+            )),
         )
         .unwrap();
         let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state));
@@ -280,9 +280,9 @@ fn stop_never_signals_a_pid_that_is_not_the_process_the_group_recorded() {
     // As a member of a group whose supervisor is gone.
     std::fs::write(
         &file,
-        format!(
+        rooted(&format!(
             r#"{{"group":"{group}","prefix":"cb_{group}_","supervisor_pid":999999999,"members":[{{"name":"a","pid":{pid},"pid_start":1}}]}}"#
-        ),
+        )),
     )
     .unwrap();
     let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state));
@@ -503,7 +503,7 @@ fn a_stalled_member_is_restarted_by_its_policy_or_stops_the_group_with_on_stall_
         let group = unique_group(tag);
         let lf = ping_launch(&dir, &group, "realtime", &["--ticks", "6000"]);
         let txt = edit(std::fs::read_to_string(&lf).unwrap());
-        std::fs::write(&lf, txt).unwrap();
+        std::fs::write(&lf, rooted(&txt)).unwrap();
         let out = dir.join("run");
         let state_dir = dir.join("state");
         let mut sup = cb(&[

@@ -68,7 +68,7 @@ optional = {servo_optional}
         ));
     }
     let p = dir.join(format!("{group}.toml"));
-    std::fs::write(&p, txt).unwrap();
+    std::fs::write(&p, rooted(&txt)).unwrap();
     p
 }
 
@@ -714,7 +714,7 @@ fn a_command_of_an_earlier_session_replayed_into_a_new_one_is_refused_as_stale()
     let lf = dir.join("robot.toml");
     std::fs::write(
         &lf,
-        format!(
+        rooted(&format!(
             r#"group = "{group}"
 mode = "realtime"
 
@@ -725,7 +725,7 @@ args = ["--listen", "127.0.0.1:{robot_port}", "--bridge", "{bridge_addr}", "--ke
 clock_master = true
 "#,
             key_path.display()
-        ),
+        )),
     )
     .unwrap();
     let out = dir.join("run");
@@ -839,7 +839,7 @@ binary = "cb-learner"
 args = ["--task", "stepping", "--features", "random", "--explore", "20", "--trials", "2"]
 "#;
     assert!(!txt.contains("--allow-reset"));
-    std::fs::write(&lf, txt).unwrap();
+    std::fs::write(&lf, rooted(&txt)).unwrap();
     let out = dir.join("out");
     let o = run(cb(&[
         "launch",

@@ -118,8 +118,8 @@ fn split_files(dir: &Path, port: u16, mode: &str) -> (PathBuf, PathBuf) {
         "the learner's arguments moved"
     );
     let (r, w) = (dir.join("robot.toml"), dir.join("workstation.toml"));
-    std::fs::write(&r, robot).unwrap();
-    std::fs::write(&w, ws).unwrap();
+    std::fs::write(&r, rooted(&robot)).unwrap();
+    std::fs::write(&w, rooted(&ws)).unwrap();
     (r, w)
 }
 
@@ -135,7 +135,7 @@ fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
             "\"--trials\", \"40\"",
             "\"--explore\", \"30\", \"--trials\", \"3\"",
         );
-    std::fs::write(&single_file, single).unwrap();
+    std::fs::write(&single_file, rooted(&single)).unwrap();
     let single_out = dir.join("single");
     let o = run(cb(&[
         "launch",
@@ -283,7 +283,7 @@ fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
     let (rf, wf) = split_files(&nsdir, 7447, "lockstep");
     let at = |f: &Path, from: &str, to: &str| {
         let t = std::fs::read_to_string(f).unwrap().replace(from, to);
-        std::fs::write(f, t).unwrap();
+        std::fs::write(f, rooted(&t)).unwrap();
     };
     at(
         &rf,
@@ -486,8 +486,8 @@ after = ["zenoh"]
 "#
     );
     let (rf, wf) = (dir.join("robot.toml"), dir.join("ws.toml"));
-    std::fs::write(&rf, robot).unwrap();
-    std::fs::write(&wf, ws).unwrap();
+    std::fs::write(&rf, rooted(&robot)).unwrap();
+    std::fs::write(&wf, rooted(&ws)).unwrap();
     let (robot_out, ws_out) = (dir.join("robot"), dir.join("workstation"));
     let ws_group = unique_group("zlatws");
     let robot_group = unique_group("zlatrobot");
@@ -560,7 +560,7 @@ fn a_cut_link_leaves_the_robot_stepping_on_nominal_and_the_robot_side_reports_it
     let ws_text = std::fs::read_to_string(&ws_file)
         .unwrap()
         .replace("\"--trials\", \"3\"", "\"--trials\", \"1000\"");
-    std::fs::write(&ws_file, ws_text).unwrap();
+    std::fs::write(&ws_file, rooted(&ws_text)).unwrap();
     let (robot_out, ws_out) = (dir.join("robot"), dir.join("workstation"));
     let (robot_group, ws_group) = (unique_group("zcutrobot"), unique_group("zcutws"));
     let mut ws = launch(&ws_file, &ws_group, &ws_out, &[]);

@@ -63,6 +63,18 @@ fn claim(kind: &str, tag: &str) {
 }
 
 /// A group name unique to this test process and `tag`.
+/// A launch file's text with the repository's relative asset paths (`"assets/…"`, and the
+/// `"../params/…"` of the files in assets/launch) made absolute, for a launch file written
+/// outside the repository: relative paths in a launch file resolve against its own folder.
+pub fn rooted(text: &str) -> String {
+    let root = repo_root();
+    text.replace("\"assets/", &format!("\"{}/assets/", root.display()))
+        .replace(
+            "\"../params/",
+            &format!("\"{}/assets/params/", root.display()),
+        )
+}
+
 pub fn unique_group(tag: &str) -> String {
     claim("group", tag);
     format!("t{}{}", std::process::id(), tag)

@@ -59,9 +59,9 @@ fn a_fall_is_counted_once_and_put_in_the_summarys_timeline() {
     .unwrap();
     let nominal = std::fs::read_to_string(repo_root().join("assets/launch/stepping-nominal.toml"))
         .unwrap()
-        .replace("assets/params/stepping.toml", params.to_str().unwrap());
+        .replace("../params/stepping.toml", params.to_str().unwrap());
     let file = dir.join("group.toml");
-    std::fs::write(&file, nominal).unwrap();
+    std::fs::write(&file, rooted(&nominal)).unwrap();
     let s = launch(file.to_str().unwrap(), "fall", "8");
     assert_eq!(s["falls"], 1, "{s}");
     let fell: Vec<&serde_json::Value> = s["events"]
@@ -119,7 +119,7 @@ fn a_learner_killed_mid_run_leaves_the_servo_stepping_on_the_nominal_amplitude()
     // The learner explores uniformly over ±3° (`explore_sd_deg = 0`) and is killed after an
     // answer within 0.5° of the nominal amplitude. On the N(0°, 0.25°) default that answer is
     // the first one, right after the ramp-in, where a single step of +0.55° topples this gait
-    // with no kill at all (`sectiontrace` with `DRAWS=1`, docs/EXPERIMENTS.md); the test failed
+    // with no kill at all (`sectiontrace --draws 1`, docs/EXPERIMENTS.md); the test failed
     // there 2 of 3 times locally, and once in CI also when killing only after answers at or
     // below the nominal amplitude (perhaps the learner answered once more before the kill
     // landed; not confirmed). With the uniform draws it passed every run.
@@ -128,7 +128,7 @@ fn a_learner_killed_mid_run_leaves_the_servo_stepping_on_the_nominal_amplitude()
     let lf = dir.join("kill.toml");
     std::fs::write(
         &lf,
-        format!(
+        rooted(&format!(
             r#"group = "{group}"
 mode = "lockstep"
 
@@ -151,7 +151,7 @@ after = ["servo"]
 optional = true
 "#,
             settings = settings.display()
-        ),
+        )),
     )
     .unwrap();
     let state_dir = dir.join("state");
@@ -309,7 +309,7 @@ after = ["robot-emu"]
     let mut outs = Vec::new();
     for (name, text) in [("sim", sim), ("hw", hw)] {
         let lf = dir.join(format!("{name}.toml"));
-        std::fs::write(&lf, text).unwrap();
+        std::fs::write(&lf, rooted(&text)).unwrap();
         let out = dir.join(name);
         let o = run(cb(&[
             "launch",
@@ -645,7 +645,7 @@ after = ["sim"]
     for (name, kill_after) in [("whole", None), ("killed", Some(2))] {
         let group = unique_group(&format!("res{name}"));
         let lf = dir.join(format!("{name}.toml"));
-        std::fs::write(&lf, text(&group)).unwrap();
+        std::fs::write(&lf, rooted(&text(&group))).unwrap();
         let out = dir.join(name);
         let state_dir = dir.join(format!("state-{name}"));
         let sup = cb(&[
@@ -938,4 +938,43 @@ fn disturbed_walking_runs_kdr_random_and_the_constant_through_the_same_pushes_an
     };
     assert_eq!(first_tick("kdr"), first_tick("constant"));
     assert_eq!(first_tick("random"), first_tick("constant"));
+}
+
+#[test]
+fn a_launch_file_runs_from_any_folder_its_paths_resolving_against_its_own() {
+    // `cb launch` from a folder outside the repository, in processes and in one process: the
+    // servo's `--params ../params/stepping.toml` resolves against the launch file's folder,
+    // not the working directory. Before, the servo "did not come up" from anywhere but the
+    // repository's root.
+    let dir = temp_dir("anywhere");
+    let file = repo_root().join("assets/launch/stepping-nominal.toml");
+    let file = file.to_str().unwrap();
+    for (name, extra) in [("processes", None), ("in-process", Some("--in-process"))] {
+        let out = dir.join(name);
+        let group = unique_group("anywhere");
+        let mut c = std::process::Command::new(bin("cb"));
+        c.args([
+            "launch",
+            file,
+            "--duration",
+            "12",
+            "--quiet",
+            "--group",
+            &group,
+        ])
+        .arg("--out")
+        .arg(&out)
+        .args(extra)
+        .current_dir(&dir)
+        .env("CB_STATE_DIR", dir.join("state"));
+        let o = run(c);
+        assert!(
+            o.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let s = read_json(&out.join("summary.json"));
+        assert!(s["sections"].as_u64().unwrap() >= 5, "{name}: {s}");
+        assert_eq!(s["falls"], 0, "{name}: {s}");
+    }
 }

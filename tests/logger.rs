@@ -455,7 +455,7 @@ fn an_unwritable_path_or_a_full_disk_stops_the_logger_not_the_group() {
         "\n[[member]]\nname = \"logger\"\nbinary = \"{}\"\nargs = [\"--out\", \"/dev/full\"]\noptional = true\n",
         bin("cb-logger").display()
     ));
-    std::fs::write(&lf, txt).unwrap();
+    std::fs::write(&lf, rooted(&txt)).unwrap();
     let state_dir = dir.join("state");
     let out = dir.join("run");
     let sup = cb(&[
@@ -744,7 +744,7 @@ fn a_full_disk_stops_only_the_logger_and_leaves_a_finished_file_up_to_the_failur
     let lf = dir.join("full.toml");
     std::fs::write(
         &lf,
-        format!(
+        rooted(&format!(
             r#"group = "{group}"
 mode = "lockstep"
 
@@ -767,7 +767,7 @@ args = ["--params", "assets/params/stepping.toml"]
 after = ["sim"]
 "#,
             log.display()
-        ),
+        )),
     )
     .unwrap();
     let out = dir.join("run");

@@ -61,7 +61,7 @@ fn the_learner_and_servo_of_a_lockstep_run_replay_identically_and_another_seed_i
     let lf = dir.join("g.toml");
     std::fs::write(
         &lf,
-        format!(
+        rooted(&format!(
             r#"group = "{}"
 mode = "lockstep"
 duration_s = 3600.0
@@ -86,7 +86,7 @@ args = ["--params", "assets/params/stepping.toml"]
 after = ["sim"]
 "#,
             unique_group("replayls")
-        ),
+        )),
     )
     .unwrap();
     let out = dir.join("run");
@@ -125,7 +125,7 @@ fn the_learner_replays_from_the_main_jobs_own_decimated_log_and_the_servo_is_ref
             "\"--explore\", \"30\", \"--trials\", \"2\"",
         );
     assert!(text.contains("\"--decimate\", \"20\"") && text.contains("\"--trials\", \"2\""));
-    std::fs::write(&lf, text).unwrap();
+    std::fs::write(&lf, rooted(&text)).unwrap();
     let out = dir.join("run");
     let o = run(cb(&[
         "launch",

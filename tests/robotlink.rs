@@ -35,7 +35,7 @@ fn the_robot_link_joins_two_network_namespaces_authenticated() {
     let robot_lf = dir.join("robot.toml");
     std::fs::write(
         &robot_lf,
-        format!(
+        rooted(&format!(
             r#"group = "{rg}"
 mode = "realtime"
 [[member]]
@@ -46,13 +46,13 @@ clock_master = true
 rt_priority = 80
 "#,
             k = key.display()
-        ),
+        )),
     )
     .unwrap();
     let bridge_lf = dir.join("bridge.toml");
     std::fs::write(
         &bridge_lf,
-        format!(
+        rooted(&format!(
             r#"group = "{bg}"
 mode = "realtime"
 [[member]]
@@ -68,7 +68,7 @@ after = ["hw-bridge"]
 rt_priority = 80
 "#,
             k = key.display()
-        ),
+        )),
     )
     .unwrap();
     let (ro, bo) = (dir.join("robot"), dir.join("bridge"));
@@ -137,14 +137,16 @@ rt_priority = 80
     let (p1, p2) = free_udp_ports();
     std::fs::write(
         &lo,
-        std::fs::read_to_string(repo_root().join("assets/launch/stepping-nominal-hw.toml"))
-            .unwrap()
-            .replace("127.0.0.1:47001", &format!("127.0.0.1:{p1}"))
-            .replace("127.0.0.1:47002", &format!("127.0.0.1:{p2}"))
-            .replace(
-                "group = \"stepping\"",
-                &format!("group = \"{}\"", unique_group("nslo")),
-            ),
+        rooted(
+            &std::fs::read_to_string(repo_root().join("assets/launch/stepping-nominal-hw.toml"))
+                .unwrap()
+                .replace("127.0.0.1:47001", &format!("127.0.0.1:{p1}"))
+                .replace("127.0.0.1:47002", &format!("127.0.0.1:{p2}"))
+                .replace(
+                    "group = \"stepping\"",
+                    &format!("group = \"{}\"", unique_group("nslo")),
+                ),
+        ),
     )
     .unwrap();
     let lo_out = dir.join("lo");
@@ -332,7 +334,7 @@ fn the_robot_link_through_loss_duplication_reordering_delay_and_an_outage() {
         let lf = dir.join(format!("{i}.toml"));
         std::fs::write(
             &lf,
-            format!(
+            rooted(&format!(
                 r#"group = "{group}"
 mode = "realtime"
 [[member]]
@@ -356,7 +358,7 @@ rt_priority = 80
 "#,
                 rs = robot_side.local_addr().unwrap(),
                 bs = bridge_side.local_addr().unwrap(),
-            ),
+            )),
         )
         .unwrap();
         let stop = Arc::new(AtomicBool::new(false));

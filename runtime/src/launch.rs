@@ -8,7 +8,7 @@
 //! [[member]]
 //! name = "sim"
 //! binary = "cb-sim"           # looked up beside `cb`, then on PATH; or a path
-//! args = ["--model", "assets/cb_biped.urdf"]
+//! args = ["--model", "../cb_biped.urdf"]
 //! rt_priority = 80            # SCHED_FIFO 1..=99, optional
 //! cpu = 1                     # pin, optional
 //! restart = "on-failure"      # "never" (default) | "on-failure"
@@ -24,6 +24,15 @@
 //! A group-level `on_stall = "report"` (default) reports a stalled member; `"stop"` stops the
 //! group (the robot to its safe state). A member with `restart = "on-failure"` is killed and
 //! restarted when it stalls, whatever `on_stall` says.
+//!
+//! A group-level `monitor = "NAME"` names the application's run monitor
+//! ([`crate::supervisor::monitor`]).
+//!
+//! **Paths.** A relative path in the file (a binary's path, a path in a member's `args`)
+//! resolves against the file's own folder ([`LaunchFile::base_dir`]), not the working
+//! directory: the supervisor passes members the file's absolute path (`CB_LAUNCH`) and each
+//! resolves its path arguments through [`crate::MemberEnv::resolve`]; so a launch file works
+//! from any folder. The run folder (`--out`) is the caller's, relative to where `cb` runs.
 //!
 //! Unknown keys and bad values are errors that name the file, the line and the field.
 
@@ -474,10 +483,18 @@ impl LaunchFile {
 
     /// Resolves every member's binary, or names the first missing one.
     pub fn resolve_binaries(&self) -> Result<Vec<PathBuf>, LaunchError> {
+        let base = self.base_dir();
         self.members
             .iter()
             .map(|m| {
-                resolve_binary(&m.binary).map_err(|searched| LaunchError::MissingBinary {
+                let named = if m.binary.contains('/') {
+                    resolve_path(&base, Path::new(&m.binary))
+                        .display()
+                        .to_string()
+                } else {
+                    m.binary.clone()
+                };
+                resolve_binary(&named).map_err(|searched| LaunchError::MissingBinary {
                     file: self.path.clone(),
                     member: m.name.0.clone(),
                     binary: m.binary.clone(),
@@ -485,6 +502,36 @@ impl LaunchFile {
                 })
             })
             .collect()
+    }
+
+    /// The folder that relative paths in the file resolve against (a binary's path, and the
+    /// paths in members' arguments, which each member resolves through
+    /// [`crate::MemberEnv::resolve`]): the file's own folder, absolute; the working directory
+    /// for a file given as text ([`LaunchFile::parse`] with a path that names no file).
+    pub fn base_dir(&self) -> PathBuf {
+        base_dir_of(&self.path)
+    }
+}
+
+/// The folder relative paths of the launch file at `path` resolve against (see
+/// [`LaunchFile::base_dir`]).
+pub fn base_dir_of(path: &Path) -> PathBuf {
+    let cwd = || std::env::current_dir().unwrap_or_else(|_| PathBuf::from("/"));
+    if !path.is_file() {
+        return cwd();
+    }
+    std::path::absolute(path)
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_path_buf))
+        .unwrap_or_else(cwd)
+}
+
+/// `p` resolved against `base`: an absolute path as it is, a relative one joined to `base`.
+pub fn resolve_path(base: &Path, p: &Path) -> PathBuf {
+    if p.is_absolute() {
+        p.to_path_buf()
+    } else {
+        base.join(p)
     }
 }
 

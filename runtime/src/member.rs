@@ -14,7 +14,7 @@
 //! | `CB_RT_PRIORITY` | SCHED_FIFO priority for the member's hard loop (realtime mode only) |
 //! | `CB_CPU` | CPU to pin the hard loop to |
 //! | `CB_OUT` | the run folder, where members may write reports |
-//! | `CB_LAUNCH` | path of the launch file the group was started from |
+//! | `CB_LAUNCH` | absolute path of the launch file the group was started from: relative paths in a member's arguments resolve against its folder ([`MemberEnv::resolve`]) |
 //! | `CB_SEED` | the group seed every member derives its seeds from ([`crate::seed`]) |
 //! | `CB_VERBOSE` | `1` when the run is verbose (`cb launch --verbose`) |
 //! | `CB_RESTART` | how many times the supervisor restarted this member (0: first start) |
@@ -47,6 +47,9 @@ pub struct MemberEnv {
     pub seed: u64,
     /// Restarts of this member by its supervisor before this start (0: the first start).
     pub restart: u32,
+    /// The folder relative paths in the member's arguments resolve against: the launch file's
+    /// ([`crate::launch::LaunchFile::base_dir`]), else the working directory.
+    pub base_dir: PathBuf,
 }
 
 impl MemberEnv {
@@ -64,7 +67,13 @@ impl MemberEnv {
             out: None,
             seed: crate::seed::DEFAULT_GROUP_SEED,
             restart: 0,
+            base_dir: std::env::current_dir().unwrap_or_else(|_| PathBuf::from("/")),
         }
+    }
+
+    /// A path named in the member's arguments, resolved against [`MemberEnv::base_dir`].
+    pub fn resolve(&self, p: &std::path::Path) -> PathBuf {
+        crate::launch::resolve_path(&self.base_dir, p)
     }
 
     /// Reads the environment; `default_member` names the member when `CB_MEMBER` is unset.
@@ -138,6 +147,10 @@ impl MemberEnv {
             },
             out: var("CB_OUT").map(PathBuf::from),
             seed,
+            base_dir: match var("CB_LAUNCH") {
+                Some(l) => crate::launch::base_dir_of(std::path::Path::new(&l)),
+                None => std::env::current_dir().unwrap_or_else(|_| PathBuf::from("/")),
+            },
         })
     }
 

@@ -19,6 +19,10 @@ fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("hw-bridge").map_err(anyhow::Error::msg)?;
-    let mut node = cb_hw_bridge::BridgeNode::new(args.bridge, env.mode)?;
+    // Paths in the arguments resolve against the launch file's folder.
+    let mut a = args.bridge;
+    a.urdf = a.urdf.map(|p| env.resolve(&p));
+    a.key_file = a.key_file.map(|p| env.resolve(&p));
+    let mut node = cb_hw_bridge::BridgeNode::new(a, env.mode)?;
     runner::run_member(&env, &mut node).with_context(|| format!("member `{}`", env.member))
 }

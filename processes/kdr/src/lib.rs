@@ -40,6 +40,8 @@ use rand_distr::{Distribution, StandardNormal};
 
 pub mod dense;
 pub mod dimension;
+#[cfg(feature = "fixture")]
+pub mod fixture;
 pub mod lowrank;
 
 /// Errors: bad input never produces a B.
@@ -342,18 +344,18 @@ pub fn median_distance(z: &DMatrix<f64>) -> f64 {
 
 /// The median-heuristic width on Z is this fraction of the projected median distance: on
 /// synthetic central-subspace problems (N = 200, M = 10, d = 2) 0.5 halves the subspace error
-/// of 1.0 (examples/sweep.rs; chosen here).
+/// of 1.0 (research/src/bin/kdrsweep.rs; chosen here).
 pub const SIGMA_X_FACTOR: f64 = 0.5;
 
 /// gKDR's width per round as a fraction of the round's median distance (chosen here, see
-/// examples/gsweep.rs).
+/// research/src/bin/kdrgsweep.rs).
 pub const GKDR_SIGMA_FACTOR: f64 = 1.0;
 
 /// Rows the low-rank route's gKDR start uses at most (chosen here: at N = 1000 the start then
 /// costs ~0.1 s instead of ~0.5 s, and the descent finds the same subspace).
 pub const GKDR_START_SAMPLES: usize = 500;
 
-/// gKDR's regularisation ε (chosen here: examples/gsweep.rs, best of 1e-6..1e-3 on N = 200,
+/// gKDR's regularisation ε (chosen here: research/src/bin/kdrgsweep.rs, best of 1e-6..1e-3 on N = 200,
 /// M = 10 synthetic problems).
 pub const GKDR_EPS: f64 = 1e-4;
 
@@ -583,28 +585,6 @@ pub fn orthonormalize(a: &DMatrix<f64>) -> DMatrix<f64> {
         }
     }
     q
-}
-
-/// The benchmark problem with a known central subspace (`cb bench kdr`, the examples):
-/// x ~ N(0, I_m) (n×m), B = [`random_projection`]`(m, truth, seed + 1)`, z = Bᵀx,
-/// y = 2 sin z₁ + 0.5 z₂² (+ 0.8 z₃ when `truth` ≥ 3) + 0.1 ε, ε ~ N(0, 1); `truth` ≥ 2.
-/// Returns (x, y, B).
-pub fn benchmark_problem(
-    n: usize,
-    m: usize,
-    seed: u64,
-    truth: usize,
-) -> (DMatrix<f64>, DMatrix<f64>, DMatrix<f64>) {
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let x = DMatrix::from_fn(n, m, |_, _| StandardNormal.sample(&mut rng));
-    let b = random_projection(m, truth, seed + 1);
-    let z = &x * &b;
-    let y = DMatrix::from_fn(n, 1, |r, _| {
-        let e: f64 = StandardNormal.sample(&mut rng);
-        let third = if truth >= 3 { 0.8 * z[(r, 2)] } else { 0.0 };
-        2.0 * z[(r, 0)].sin() + 0.5 * z[(r, 1)].powi(2) + third + 0.1 * e
-    });
-    (x, y, b)
 }
 
 /// A random M×d matrix with orthonormal columns (Gaussian, then QR), seeded.

@@ -22,7 +22,7 @@ pub const MAX_RANK: usize = 200;
 /// N = 2000). Nyström kernel ridge regression keeps its statistical accuracy with O(√N)
 /// landmarks (Rudi, Camoriano & Rosasco, "Less is more: Nyström computational
 /// regularization", NeurIPS 2015); the factor 10 is chosen here from the converged fits of
-/// `examples/ranksweep.rs` (docs/KDR.md).
+/// `research/src/bin/kdrranksweep.rs` (docs/KDR.md).
 pub fn default_rank(n: usize) -> usize {
     ((10.0 * n as f64).sqrt().ceil() as usize).max(1)
 }

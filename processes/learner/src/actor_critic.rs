@@ -47,7 +47,7 @@ pub struct AcConfig {
     #[serde(default)]
     pub actor_delta_clip: Option<f64>,
     /// Keeps the actor's weights, and with them the policy mean, inside `u_range` (the
-    /// NGnet's output is a convex combination of its weights). Chosen here (session 9): a
+    /// NGnet's output is a convex combination of its weights). Chosen here: a
     /// mean far outside the range is one the clipped actions cannot tell apart.
     #[serde(default)]
     pub bound_mean: bool,
@@ -60,7 +60,7 @@ impl Default for AcConfig {
             lambda: 0.5,
             alpha_critic: 0.2,
             alpha_actor: 0.1,
-            // σ's rate and floor (session 6, docs/DECISIONS.md): at 0.02 and 0.1 σ shrank to
+            // σ's rate and floor (docs/DECISIONS.md): at 0.02 and 0.1 σ shrank to
             // 0.15–0.3 within a few trials in about half the runs of either task, and those
             // runs stopped exploring.
             alpha_sigma: 0.005,

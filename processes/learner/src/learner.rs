@@ -125,10 +125,9 @@ impl LearnerConfig {
             n_explore: 200,
             // Stepping explores with the initial policy's perturbations, N(0°, 0.25°): under
             // amplitudes drawn over the whole ±3° range the action explained the next roll
-            // angle and the KDR feature fitted the leftovers (|corr(x, ψ_roll)| 0.29 in
-            // session 6); about the initial amplitude it finds the torso's roll (0.60 at
-            // 0.5° on the old section, 0.87 at 0.25° on the turning-point section of session
-            // 8). Walking explores its whole 0–16° range: its reward's optimum lies at the
+            // angle and the KDR feature fitted the leftovers (|corr(x, ψ_roll)| 0.29);
+            // about the initial amplitude it finds the torso's roll (0.60 at 0.5° on the
+            // filtered section, 0.87 at 0.25° on the turning-point section). Walking explores its whole 0–16° range: its reward's optimum lies at the
             // top, and the feature must see the amplitudes the learner goes to. Chosen here
             // (docs/EXPERIMENTS.md).
             explore_sd_deg: match task {
@@ -136,8 +135,8 @@ impl LearnerConfig {
                 LearnTask::Walking => 0.0,
             },
             // The first sections of a trial are the gait's start-up from the reset, where the
-            // state does not follow the periodic gait's Poincaré map (session 10,
-            // docs/EXPERIMENTS.md; `sectiontrace`). Stepping: the COM still moves sideways at
+            // state does not follow the periodic gait's Poincaré map
+            // (docs/EXPERIMENTS.md; `sectiontrace`). Stepping: the COM still moves sideways at
             // the section (≥ 0.1 m/s in section 1 of 6 resets of 6, in section 2 of 4, in
             // section 3 of 3, in sections 4–5 of 1; under 0.012 m/s on the cycle), so they
             // are not the turning point the section stands for. Walking: sections 1–7 come
@@ -152,7 +151,7 @@ impl LearnerConfig {
             kdr_sigma: 0.75,
             kdr_eps: default_kdr_eps(),
             kdr_with_action: true,
-            // Stepping: 1000 (session 9; 100 before) puts a section's roll error of a few
+            // Stepping: 1000 (chosen here, against 100) puts a section's roll error of a few
             // degrees at a TD error of ~0.1–1, within the actor's clip of 5.
             reward_scale: match task {
                 LearnTask::Stepping => 1000.0,

@@ -26,7 +26,8 @@ pub fn member_run(args: &LearnerArgs, env: &MemberEnv, settings: &GroupSettings)
         perturbation: args.perturbation,
         checkpoint: args
             .checkpoint
-            .clone()
+            .as_deref()
+            .map(|c| env.resolve(c))
             .or_else(|| out.as_ref().map(|o| o.join("learner.ckpt.json"))),
         out,
         resume: args.resume || env.restart > 0,
@@ -34,15 +35,16 @@ pub fn member_run(args: &LearnerArgs, env: &MemberEnv, settings: &GroupSettings)
     }
 }
 
-/// [`node`] of a member with `args` in `env`: its settings file read, its configuration made
-/// from the group seed, its run from [`member_run`].
+/// [`node`] of a member with `args` in `env`: its settings file read (a relative path against
+/// the launch file's folder, [`MemberEnv::resolve`], as `--checkpoint`), its configuration
+/// made from the group seed, its run from [`member_run`].
 pub fn node_from_args(
     args: &LearnerArgs,
     env: &MemberEnv,
     settings: &GroupSettings,
 ) -> Result<LearnerNode, LearnerArgsError> {
-    let text = match &args.settings {
-        Some(p) => Some(std::fs::read_to_string(p).map_err(|e| {
+    let text = match args.settings.as_deref().map(|p| env.resolve(p)) {
+        Some(p) => Some(std::fs::read_to_string(&p).map_err(|e| {
             LearnerArgsError::Value(format!("learner settings {}: {e}", p.display()))
         })?),
         None => None,

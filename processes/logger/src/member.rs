@@ -47,10 +47,15 @@ impl LoggerArgs {
     /// The recording options of member `env`: its group, the file, what the file records of
     /// the run (mode, seed, the launch file and the URDF as attachments).
     pub fn options(&self, env: &MemberEnv) -> Result<RecordOptions, UrdfError> {
-        let out = self.out.clone().unwrap_or_else(|| match &env.out {
-            Some(dir) => dir.join("log.mcap"),
-            None => PathBuf::from(format!("{}.mcap", env.group)),
-        });
+        // Paths in the arguments resolve against the launch file's folder.
+        let out = self
+            .out
+            .as_deref()
+            .map(|o| env.resolve(o))
+            .unwrap_or_else(|| match &env.out {
+                Some(dir) => dir.join("log.mcap"),
+                None => PathBuf::from(format!("{}.mcap", env.group)),
+            });
         let mut run = RunInfo {
             group: env.group.clone(),
             ..Default::default()
@@ -71,7 +76,8 @@ impl LoggerArgs {
                 run.launch = Some((p, text));
             }
         }
-        run.urdf = Some(match &self.urdf {
+        let urdf = self.urdf.as_deref().map(|u| env.resolve(u));
+        run.urdf = Some(match &urdf {
             Some(p) => (
                 p.display().to_string(),
                 std::fs::read_to_string(p).map_err(|source| UrdfError {

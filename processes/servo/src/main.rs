@@ -16,6 +16,6 @@ fn main() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("servo").map_err(anyhow::Error::msg)?;
-    let mut node = cb_servo::member::node_from_args(&args.servo)?;
+    let mut node = cb_servo::member::node_from_args(&args.servo, &env)?;
     runner::run_member(&env, &mut node).with_context(|| format!("member `{}`", env.member))
 }

@@ -5,6 +5,7 @@ use crate::node::ServoArgsError;
 use crate::{ServoArgs, ServoNode, ServoParams};
 use cb_locomotion::{GroupSettings, NodeKind};
 use cb_runtime::node::Node;
+use cb_runtime::MemberEnv;
 use clap::Parser;
 
 /// The servo's node with `params`, waking `lead_us` µs before the sim's publication in
@@ -14,9 +15,17 @@ pub fn node(params: ServoParams, lead_us: u64) -> ServoNode {
     ServoNode::new(params, lead_us)
 }
 
-/// [`node`] with the parameters and lead that `args` name.
-pub fn node_from_args(args: &ServoArgs) -> Result<ServoNode, ServoArgsError> {
-    Ok(node(args.params()?, args.lead_us))
+/// [`node`] with the parameters and lead that `args` name (a `--params` path resolved
+/// against the launch file's folder, [`MemberEnv::resolve`]).
+pub fn node_from_args(args: &ServoArgs, env: &MemberEnv) -> Result<ServoNode, ServoArgsError> {
+    Ok(node(resolved(args, env).params()?, args.lead_us))
+}
+
+/// `args` with their paths resolved against the launch file's folder.
+pub fn resolved(args: &ServoArgs, env: &MemberEnv) -> ServoArgs {
+    let mut a = args.clone();
+    a.params = a.params.map(|p| env.resolve(&p));
+    a
 }
 
 #[derive(Parser)]
@@ -36,8 +45,8 @@ pub fn parse_args(args: &[String]) -> Result<ServoArgs, String> {
 /// `cb-servo`'s entry in the node table.
 pub const NODE: NodeKind = NodeKind {
     binary: "cb-servo",
-    build: |args, _env, _settings: &GroupSettings| {
+    build: |args, env, _settings: &GroupSettings| {
         let a = parse_args(args)?;
-        Ok(Box::new(node_from_args(&a).map_err(|e| e.to_string())?) as Box<dyn Node>)
+        Ok(Box::new(node_from_args(&a, env).map_err(|e| e.to_string())?) as Box<dyn Node>)
     },
 };

@@ -166,7 +166,7 @@ impl ServoParams {
             torso_pitch_ref: 0.0,
             ankle_feedback: [0.0, 0.0],
             section_refractory_s: 0.5,
-            // The pendulum's turning point (chosen here, session 8, docs/CONTROLLER.md): the
+            // The pendulum's turning point (chosen here, docs/CONTROLLER.md): the
             // filtered rate's maximum of ψ_roll sat just after the COP's jump to the new foot,
             // and under perturbed amplitudes it also fired mid-sway 0.5 s after a section.
             section_rate: SectionRate::Pivot,
@@ -192,7 +192,7 @@ impl ServoParams {
             a_walk_nominal_deg: 8.0,
             a_walk_range_deg: [0.0, 16.0],
             walk_ankle_offset_deg: -2.0,
-            // Chosen here (examples/fallprobe.rs): without it the walk fell forward in 15 % of
+            // Chosen here (research/src/bin/fallprobe.rs): without it the walk fell forward in 15 % of
             // perturbed starts at its one working setting and in 90–100 % at any neighbour.
             torso_feedback: [1.0, 0.2],
             // Walking keeps the section its results were measured on (docs/CONTROLLER.md).

@@ -18,9 +18,17 @@ pub fn node(sim: Sim, env: &MemberEnv) -> SimNode {
     }
 }
 
-/// [`node`] of the world that `args` describe.
+/// [`node`] of the world that `args` describe (a `--model` path resolved against the launch
+/// file's folder, [`MemberEnv::resolve`]).
 pub fn node_from_args(args: &SimArgs, env: &MemberEnv) -> Result<SimNode, SimError> {
-    Ok(node(args.build()?, env))
+    Ok(node(resolved(args, env).build()?, env))
+}
+
+/// `args` with their paths resolved against the launch file's folder.
+pub fn resolved(args: &SimArgs, env: &MemberEnv) -> SimArgs {
+    let mut a = args.clone();
+    a.model = a.model.map(|m| env.resolve(&m));
+    a
 }
 
 #[derive(Parser)]

@@ -68,7 +68,7 @@ fn hardware_run(seconds: f64, out: &Path, auth: bool) -> Result<(Vec<Series>, Va
     } else {
         String::new()
     };
-    let text = HW_LAUNCH
+    let text = crate::assets::with_shipped_params(HW_LAUNCH)
         .replace("{robot}", &robot.to_string())
         .replace("{bridge}", &bridge.to_string())
         .replace("{key}", &key);

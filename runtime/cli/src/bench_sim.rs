@@ -88,9 +88,7 @@ impl BenchServo {
     /// The member's `binary` and `args` lines.
     fn member(self) -> String {
         let params = |f: &str| {
-            let p = Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../../assets/params")
-                .join(f);
+            let p = crate::assets::params_dir().join(f);
             format!(
                 "binary = \"cb-servo\"\nargs = [\"--params\", {:?}]",
                 p.display().to_string()

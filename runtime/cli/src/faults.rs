@@ -248,7 +248,10 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
     let out = dir.join(&tag);
     std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
     let lf = out.join("group.toml");
-    std::fs::write(&lf, case.setup.launch_file(&group))?;
+    std::fs::write(
+        &lf,
+        crate::assets::with_shipped_params(&case.setup.launch_file(&group)),
+    )?;
     let mut sup: Child = Command::new(exe)
         .args(["launch"])
         .arg(&lf)

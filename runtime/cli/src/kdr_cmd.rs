@@ -3,7 +3,8 @@
 use crate::stats;
 use anyhow::{bail, Context, Result};
 use cb_kdr::dimension::choose_dimension;
-use cb_kdr::{benchmark_problem, fit, random_projection, KdrOptions, Method};
+use cb_kdr::fixture::benchmark_problem;
+use cb_kdr::{fit, random_projection, KdrOptions, Method};
 use nalgebra::DMatrix;
 use serde_json::json;
 use std::path::{Path, PathBuf};

@@ -181,7 +181,10 @@ pub fn measure(o: &LatencyOptions) -> Result<(Vec<Series>, Value)> {
             std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
             p.clone(),
         ),
-        None => (DEFAULT_LAUNCH.to_string(), PathBuf::from("<cb latency>")),
+        None => (
+            crate::assets::with_shipped_params(DEFAULT_LAUNCH),
+            PathBuf::from("<cb latency>"),
+        ),
     };
     if o.logger {
         text.push_str(&format!(

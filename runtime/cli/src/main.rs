@@ -1,5 +1,6 @@
 //! `cb`: launch and inspect process groups, and run the benchmarks and experiments.
 
+mod assets;
 mod bench_hw;
 mod bench_ipc;
 mod bench_sim;

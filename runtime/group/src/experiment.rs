@@ -510,9 +510,23 @@ pub fn task_launch(task: LearnTask, path: Option<&Path>) -> Result<LaunchFile> {
     if let Some(p) = path {
         return Ok(LaunchFile::load(p)?);
     }
+    // The built-in file's own place in the source tree: the relative paths in it resolve
+    // against its folder there, from whatever folder the experiment runs in.
     let (text, name) = match task {
-        LearnTask::Stepping => (STEPPING_LAUNCH, "assets/launch/stepping.toml"),
-        LearnTask::Walking => (WALKING_LAUNCH, "assets/launch/walking-learning.toml"),
+        LearnTask::Stepping => (
+            STEPPING_LAUNCH,
+            concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../assets/launch/stepping.toml"
+            ),
+        ),
+        LearnTask::Walking => (
+            WALKING_LAUNCH,
+            concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/../../assets/launch/walking-learning.toml"
+            ),
+        ),
     };
     Ok(LaunchFile::parse(text, Path::new(name))?)
 }
@@ -552,7 +566,8 @@ impl Setup {
         if let Some(p) = self.pushes {
             let spec = members::member_running(launch, "cb-sim")
                 .ok_or_else(|| anyhow!("the task's launch file has no sim"))?;
-            let a = members::sim_args(spec)?;
+            let env = members::member_env(launch, spec, &run, launch.duration_s);
+            let a = cb_sim::member::resolved(&members::sim_args(spec)?, &env);
             let sim = Sim::load(
                 a.model.as_deref(),
                 a.iterations,
@@ -560,7 +575,6 @@ impl Setup {
                 a.perturbation,
                 a.seed,
             )?;
-            let env = members::member_env(&launch.group, spec, &run, launch.duration_s);
             g.replace(&spec.name.0, Box::new(cb_sim::member::node(sim, &env)))?;
         }
         let mut args = members::learner_args(lm)?;

@@ -100,14 +100,18 @@ pub fn member_running<'a>(launch: &'a LaunchFile, binary: &str) -> Option<&'a Me
     launch.members.iter().find(|m| binary_name(m) == binary)
 }
 
-/// The servo parameters of the first `cb-servo` member of `launch`.
+/// The servo parameters of the first `cb-servo` member of `launch` (its `--params` resolved
+/// against the launch file's folder).
 pub fn servo_params(launch: &LaunchFile) -> Result<cb_servo::ServoParams, MembersError> {
     let spec = member_running(launch, "cb-servo").ok_or_else(|| MembersError::Args {
         member: "-".into(),
         detail: "the launch file has no cb-servo member".into(),
     })?;
     let a = cb_servo::member::parse_args(&spec.args).map_err(|e| args_err(spec, e))?;
-    a.params().map_err(|e| args_err(spec, e))
+    let env = member_env(launch, spec, &GroupRun::default(), None);
+    cb_servo::member::resolved(&a, &env)
+        .params()
+        .map_err(|e| args_err(spec, e))
 }
 
 /// The binary's file name, without a directory.
@@ -125,15 +129,17 @@ fn args_err(spec: &MemberSpec, e: impl std::fmt::Display) -> MembersError {
     }
 }
 
-/// What member `spec` of a group named `group` is told in a run described by `run`, in one
-/// process (lockstep, never restarted): what a member process reads from its environment.
+/// What member `spec` of `launch` is told in a run described by `run`, in one process
+/// (lockstep, never restarted): what a member process reads from its environment, its paths
+/// resolving against the launch file's folder.
 pub fn member_env(
-    group: &str,
+    launch: &LaunchFile,
     spec: &MemberSpec,
     run: &GroupRun,
     duration_s: Option<f64>,
 ) -> MemberEnv {
-    let mut env = MemberEnv::new(group, &spec.name.0, Mode::Lockstep);
+    let mut env = MemberEnv::new(&launch.group, &spec.name.0, Mode::Lockstep);
+    env.base_dir = launch.base_dir();
     env.duration_s = duration_s;
     env.out = run.out.clone();
     env.seed = run.group_seed();
@@ -148,11 +154,11 @@ pub fn group_settings(run: &GroupRun) -> GroupSettings {
     }
 }
 
-/// The node that member `spec` of group `group` stands for in a run described by `run`
+/// The node that member `spec` of `launch` stands for in a run described by `run`
 /// (duration: `duration_s` of robot time), built by its crate's entry in [`NODES`]. `None` for
 /// an optional member without one.
 pub fn member_node(
-    group: &str,
+    launch: &LaunchFile,
     spec: &MemberSpec,
     run: &GroupRun,
     duration_s: Option<f64>,
@@ -167,7 +173,7 @@ pub fn member_node(
             binary: binary.into(),
         });
     };
-    let env = member_env(group, spec, run, duration_s);
+    let env = member_env(launch, spec, run, duration_s);
     let node =
         (kind.build)(&spec.args, &env, &group_settings(run)).map_err(|e| args_err(spec, e))?;
     Ok(Some(node))
@@ -184,7 +190,7 @@ pub fn build_group(
     let mut left_out = Vec::new();
     for i in launch.start_order().ok_or(MembersError::Cycle)? {
         let spec = &launch.members[i];
-        match member_node(&launch.group, spec, run, duration)? {
+        match member_node(launch, spec, run, duration)? {
             Some(node) => group.add(&spec.name.0, node, spec.clock_master)?,
             None => left_out.push(spec.name.0.clone()),
         }

@@ -118,7 +118,8 @@ struct Log {
     /// (type name, payload bytes).
     messages: Vec<(String, Vec<u8>)>,
     meta: BTreeMap<String, String>,
-    launch: Option<String>,
+    /// The attached launch file: (the path it was run from, its text).
+    launch: Option<(String, String)>,
 }
 
 fn read_log(path: &Path) -> Result<Log, ReplayError> {
@@ -139,7 +140,10 @@ fn read_log(path: &Path) -> Result<Log, ReplayError> {
             Ok(Record::Attachment { header, data, .. })
                 if header.media_type == "application/toml" =>
             {
-                launch = Some(String::from_utf8_lossy(&data).into_owned());
+                launch = Some((
+                    header.name.clone(),
+                    String::from_utf8_lossy(&data).into_owned(),
+                ));
             }
             Ok(_) => {}
             // A log cut short (a killed logger) replays up to where it ends.
@@ -261,13 +265,14 @@ pub fn replay(
     servo_params: Option<&Path>,
 ) -> Result<ReplayReport, ReplayError> {
     let log = read_log(path)?;
-    let text = log.launch.as_ref().ok_or_else(|| {
+    let (name, text) = log.launch.as_ref().ok_or_else(|| {
         ReplayError::Log(
             "the log has no launch file attached: it was not written by a group's logger".into(),
         )
     })?;
-    let launch =
-        LaunchFile::parse(text, Path::new("launch.toml")).map_err(members::MembersError::from)?;
+    // Parsed at the path it was run from, so its relative paths resolve as they did in the run
+    // (where that file is gone, against the working directory).
+    let launch = LaunchFile::parse(text, Path::new(name)).map_err(members::MembersError::from)?;
     let mode = match log.meta.get("mode").map(String::as_str) {
         Some("realtime") => Mode::Realtime,
         _ => Mode::Lockstep,
@@ -291,7 +296,7 @@ pub fn replay(
         seed: group_seed,
         ..Default::default()
     };
-    let mut node = members::member_node(&launch.group, spec, &run, None)?
+    let mut node = members::member_node(&launch, spec, &run, None)?
         .ok_or_else(|| ReplayError::Log(format!("{binary} has no node")))?;
     if let (ReplayNode::Servo, Some(p)) = (which, servo_params) {
         let params = cb_servo::ServoParams::load(p)

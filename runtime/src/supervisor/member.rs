@@ -81,7 +81,10 @@ impl Supervisor {
         .env("CB_MODE", self.mode.to_string())
         .env("CB_VERBOSE", if self.opts.verbose { "1" } else { "0" })
         .env("CB_IOX_PREFIX", &self.prefix)
-        .env("CB_LAUNCH", &self.launch.path)
+        .env(
+            "CB_LAUNCH",
+            std::path::absolute(&self.launch.path).unwrap_or_else(|_| self.launch.path.clone()),
+        )
         .env("CB_RESTART", self.members[i].restarts.to_string())
         .stdin(Stdio::null());
         if let Some(d) = self.duration_s {
@@ -94,7 +97,11 @@ impl Supervisor {
             cmd.env("CB_CPU", c.to_string());
         }
         if let Some(o) = &self.opts.out {
-            cmd.env("CB_OUT", o);
+            // Absolute: a member resolves its own paths against the launch file's folder.
+            cmd.env(
+                "CB_OUT",
+                std::path::absolute(o).unwrap_or_else(|_| o.clone()),
+            );
         }
         if let Some(seed) = self.opts.seed {
             cmd.env("CB_SEED", seed.to_string());

@@ -1,17 +1,29 @@
-//! dψ_pitch/dt at the walking section at fixed A_walk, two estimators, four reset seeds:
-//! `cargo run --release -p cb-cli --features probes --example walkprobe`. "old" is the 10 Hz filtered difference
-//! of ψ_pitch (the servo's estimate before session 5); "pivot-fixed" is the servo's estimate
-//! now, the pendulum's rotation about the COP (`cb_servo::pivot_pitch_rate`), recomputed here
-//! from the sensor states; base v_x is the sim's ground truth. Sections after 12 s of 60 s.
-//! The table it printed for the docs came before the walking defaults gained the torso balance
-//! (session 5); set `torso_feedback = [0, 0]` in code to reproduce it.
-use cb_servo::{oscillator::RateFilter, Servo, ServoParams};
+//! dψ_pitch/dt at the walking section at fixed A_walk, two estimators, four reset seeds.
+//! "servo" is the section's value as the servo computes it; "pivot-fixed" is the pendulum's
+//! rotation about the COP (`cb_servo::pivot_pitch_rate`) recomputed here from the sensor
+//! states through 10 Hz filtered differences; base v_x is the sim's ground truth. Sections
+//! after 12 s of 60 s.
+//!
+//! Regenerates docs/DECISIONS.md's table of the two estimators ("dψ_pitch/dt about the COP"),
+//! which was measured without the torso balance:
+//! `cargo run --release --manifest-path research/Cargo.toml --bin walkprobe -- --kt 0 --kw 0`.
+use cb_research::ServoFlags;
+use cb_servo::{oscillator::RateFilter, Servo};
 use cb_sim::Sim;
+use clap::Parser;
+
+#[derive(Parser)]
+#[command(about = "dψ_pitch/dt at the walking section, two estimators")]
+struct Args {
+    #[command(flatten)]
+    servo: ServoFlags,
+}
 
 fn main() -> anyhow::Result<()> {
+    let base = Args::parse().servo.params()?;
     for seed in 1..=4u64 {
         for a in [4.0, 6.0, 7.0, 8.0] {
-            let mut p = ServoParams::walking();
+            let mut p = base.clone();
             p.a_walk_nominal_deg = a;
             let mut sim = Sim::default_robot()?;
             let mut s = sim.reset(0.01, seed)?;
@@ -20,7 +32,7 @@ fn main() -> anyhow::Result<()> {
                 RateFilter::new(p.rate_filter_hz, p.dt),
                 RateFilter::new(p.rate_filter_hz, p.dt),
             );
-            let (mut old, mut new, mut vel) = (Vec::new(), Vec::new(), Vec::new());
+            let (mut servo_rate, mut new, mut vel) = (Vec::new(), Vec::new(), Vec::new());
             let mut x20 = 0.0;
             for _ in 0..60_000 {
                 let out = servo.step(Some(&s));
@@ -30,7 +42,7 @@ fn main() -> anyhow::Result<()> {
                     if sec.time_s > 12.0 && sec.fallen == 0 {
                         let dx = s.com[0] - s.cop[0];
                         let z = s.com[2];
-                        old.push(sec.psi_pitch_rate);
+                        servo_rate.push(sec.psi_pitch_rate);
                         new.push((xd * z - dx * zd) / (z * z + dx * dx));
                         vel.push(sec.base_lin_vel[0]);
                     }
@@ -52,10 +64,10 @@ fn main() -> anyhow::Result<()> {
                     (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt(),
                 )
             };
-            let (a1, b1) = ms(&old);
+            let (a1, b1) = ms(&servo_rate);
             let (a2, b2) = ms(&new);
             let (a3, b3) = ms(&vel);
-            println!("seed {seed} A_walk {a}: n {} old {a1:.3}±{b1:.3}  pivot-fixed {a2:.3}±{b2:.3}  base vx {a3:.3}±{b3:.3}  x(20s)/20 {:.3}", old.len(), x20 / 20.0);
+            println!("seed {seed} A_walk {a}: n {} servo {a1:.3}±{b1:.3}  pivot-fixed {a2:.3}±{b2:.3}  base vx {a3:.3}±{b3:.3}  x(20s)/20 {:.3}", servo_rate.len(), x20 / 20.0);
         }
     }
     Ok(())

@@ -1,18 +1,48 @@
-//! In-process sim + servo, for tuning: `cargo run --release -p cb-servo --features probes --example tune -- stepping 30`
+//! The sim and the servo in one process, for tuning the patterns: one trial from the rest
+//! pose, with a line of the base's state every `--every` ticks, then the sections' period,
+//! ψ_roll at the last sections, the feet's smallest forces and the distance walked.
+//!
+//! Regenerates the sweeps of docs/CONTROLLER.md ("Stepping": A_roll, A_pitch and the signs):
+//! `cargo run --release --manifest-path research/Cargo.toml --bin tune -- stepping 60 a_roll=5 a_pitch=6`.
+use anyhow::{bail, Context};
 use cb_physics::Sim;
 use cb_servo::{Servo, ServoParams};
-fn main() {
-    let args: Vec<String> = std::env::args().collect();
-    let task = args.get(1).map(String::as_str).unwrap_or("stepping");
-    let secs: f64 = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(20.0);
-    let mut p = if task == "walking" {
-        ServoParams::walking()
-    } else {
-        ServoParams::stepping()
+use clap::Parser;
+
+#[derive(Parser)]
+#[command(about = "One trial of the sim and the servo from the rest pose, for tuning")]
+struct Args {
+    /// `stepping` or `walking`: the built-in parameters to start from.
+    #[arg(default_value = "stepping")]
+    task: String,
+    /// The trial's length, s.
+    #[arg(default_value_t = 20.0)]
+    seconds: f64,
+    /// Parameter changes, `KEY=VALUE`: roll_sign, lift_sign, a_roll (hip and ankle), a_pitch,
+    /// a_walk, delta (walk phase, deg), kp, kd (every joint), ankle (walk ankle offset, deg),
+    /// kc, wstart, a_step, wramp.
+    sets: Vec<String>,
+    /// A robot model other than the built-in one (a URDF file).
+    #[arg(long)]
+    urdf: Option<std::path::PathBuf>,
+    /// Print the state every this many ticks.
+    #[arg(long, default_value_t = 1000)]
+    every: usize,
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let secs = args.seconds;
+    let mut p = match args.task.as_str() {
+        "walking" => ServoParams::walking(),
+        "stepping" => ServoParams::stepping(),
+        t => bail!("task `{t}`: expected `stepping` or `walking`"),
     };
-    for kv in args.iter().skip(3) {
-        let (k, v) = kv.split_once('=').unwrap();
-        let v: f64 = v.parse().unwrap();
+    for kv in &args.sets {
+        let (k, v) = kv
+            .split_once('=')
+            .with_context(|| format!("`{kv}`: expected KEY=VALUE"))?;
+        let v: f64 = v.parse().with_context(|| format!("`{kv}`: not a number"))?;
         match k {
             "roll_sign" => p.roll_sign = v,
             "lift_sign" => p.lift_sign = v,
@@ -30,16 +60,15 @@ fn main() {
             "wstart" => p.walk_start_s = v,
             "a_step" => p.a_step_nominal_deg = v,
             "wramp" => p.walk_ramp_s = v,
-            _ => panic!("unknown {k}"),
+            _ => bail!("unknown parameter `{k}`"),
         }
     }
-    let mut sim = match std::env::var("URDF") {
-        Ok(path) => Sim::new(
-            cb_physics::Model::load(std::path::Path::new(&path)).unwrap(),
+    let mut sim = match &args.urdf {
+        Some(path) => Sim::new(
+            cb_physics::Model::load(path)?,
             cb_physics::SimConfig::default(),
-        )
-        .unwrap(),
-        Err(_) => Sim::default_robot().unwrap(),
+        )?,
+        None => Sim::default_robot()?,
     };
     let mut servo = Servo::new(p);
     let mut s = sim.state();
@@ -63,12 +92,7 @@ fn main() {
             minf[0] = minf[0].min(s.foot_force[0]);
             minf[1] = minf[1].min(s.foot_force[1]);
         }
-        if k % std::env::var("EVERY")
-            .ok()
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(1000usize)
-            == 0
-        {
+        if k % args.every.max(1) == 0 {
             println!("t {:5.1} x {:+.3} y {:+.3} z {:.3} rpy {:+.3} {:+.3} {:+.3} F {:4.0} {:4.0} psi {:+.2}deg phi {:.2} osc {:.2}",
               s.time_s, s.base_pos[0], s.base_pos[1], s.base_pos[2], s.base_rpy[0], s.base_rpy[1], s.base_rpy[2], s.foot_force[0], s.foot_force[1], out.oscillator.psi_roll.to_degrees(), out.oscillator.robot_phase, out.oscillator.phase[0]);
         }
@@ -94,4 +118,5 @@ fn main() {
         s.base_pos[0],
         s.base_pos[0] / s.time_s
     );
+    Ok(())
 }

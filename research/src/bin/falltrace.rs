@@ -1,22 +1,32 @@
 //! Trace of a walking trial from a perturbed reset (0.01 rad, as `cb experiment`): every
 //! 0.25 s, base pitch, the feet's pitch, COM velocity, COM–COP offset, foot forces, base roll
 //! and ψ_roll (rad).
-//! `cargo run --release -p cb-cli --features probes --example falltrace -- SEED`; `KT=0 KW=0` turns the torso
-//! balance off (seed 1006 then falls at 11.4 s), `AWALK=6` sets the nominal A_walk (with both:
-//! session 4's gait, seed 1006 falls at 8.1 s); `PARAMS=FILE` starts from a servo parameter
-//! file instead of the walking defaults (and the other overrides of
-//! `common::servo_params_from_env`).
-mod common;
+//! `--kt 0 --kw 0` turns the torso balance off (seed 1006 then falls at 11.4 s), `--a-walk 6`
+//! sets the nominal A_walk (with both, seed 1006 falls at 8.1 s).
+//!
+//! Regenerates the fall trace of docs/CONTROLLER.md ("Walking": the base pitching forward
+//! over a few steps):
+//! `cargo run --release --manifest-path research/Cargo.toml --bin falltrace -- 1006 --kt 0 --kw 0 --a-walk 6`.
 
+use cb_research::ServoFlags;
 use cb_servo::Servo;
 use cb_sim::Sim;
+use clap::Parser;
+
+#[derive(Parser)]
+#[command(about = "Trace of a walking trial from a perturbed reset")]
+struct Args {
+    /// The reset's seed.
+    #[arg(default_value_t = 1000)]
+    seed: u64,
+    #[command(flatten)]
+    servo: ServoFlags,
+}
 
 fn main() -> anyhow::Result<()> {
-    let seed: u64 = std::env::args()
-        .nth(1)
-        .and_then(|a| a.parse().ok())
-        .unwrap_or(1000);
-    let p = common::servo_params_from_env()?;
+    let a = Args::parse();
+    let seed = a.seed;
+    let p = a.servo.params()?;
     let mut sim = Sim::default_robot()?;
     let mut s = sim.reset(0.01, seed)?;
     let mut servo = Servo::new(p);

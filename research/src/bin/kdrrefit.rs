@@ -4,27 +4,40 @@
 //! fit found (the `feature` column, rebuilt by least squares on the standardised state), a
 //! refit with many random starts, and the direction that best reproduces ψ_roll(k) linearly.
 //! A lower J is a better fit; if the ψ_roll direction has the lower J, the optimiser missed it.
-//! `cargo run --release -p cb-cli --features probes --example kdrrefit -- DIR/exploration.csv RUN [RESTARTS] [SEED]` (SEED: the run's
-//! learner seed, `--seed S` of the experiment × 1000 + RUN)
+//!
+//! Regenerates the refit figures of docs/DECISIONS.md ("KDR's starts"):
+//! `cargo run --release --manifest-path research/Cargo.toml --bin kdrrefit -- DIR/exploration.csv RUN`
+//! (`--seed`: the run's learner seed, `--seed S` of the experiment × 1000 + RUN).
 use anyhow::{bail, Context};
 use cb_kdr::{fit, KdrOptions, Objective, Standardizer};
 use cb_learner::{FeatureKind, LearnTask, LearnerConfig};
+use clap::Parser;
 use nalgebra::{DMatrix, DVector};
 
+#[derive(Parser)]
+#[command(about = "Refits a stepping run's KDR feature from its exploration.csv")]
+struct Args {
+    /// `exploration.csv` of a `cb experiment stepping` run folder.
+    path: String,
+    /// The run's index.
+    #[arg(default_value = "0")]
+    run: String,
+    /// Random starts of the refit.
+    #[arg(long, default_value_t = 20)]
+    restarts: usize,
+    /// The run's learner seed (`cb experiment --seed S` gives run R's learner S·1000 + R).
+    #[arg(long, default_value_t = 1000)]
+    seed: u64,
+}
+
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let path = args
-        .next()
-        .context("usage: kdrrefit exploration.csv RUN [RESTARTS] [SEED]")?;
-    let run: String = args.next().unwrap_or_else(|| "0".into());
-    let restarts: usize = args.next().and_then(|a| a.parse().ok()).unwrap_or(20);
-    // The seed `cb experiment --seed S` gives run R's learner: S·1000 + R.
-    let learner_seed: u64 = args.next().and_then(|a| a.parse().ok()).unwrap_or(1000);
+    let args = Args::parse();
+    let (path, run, restarts, learner_seed) = (args.path, args.run, args.restarts, args.seed);
     let txt = std::fs::read_to_string(&path).with_context(|| path.clone())?;
     let mut lines = txt.lines();
     let header: Vec<&str> = lines.next().context("empty file")?.split(',').collect();
     if header.len() < 8 {
-        bail!("{path} has no state columns (written before session 10?)");
+        bail!("{path} has no state columns (an exploration.csv of another version)");
     }
     let mut xs = Vec::new();
     let (mut u, mut y, mut psi, mut feat) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());

@@ -3,29 +3,37 @@
 //! walks that stay up: the step period (section to section), the step length (base x advance
 //! per section), their ratio, the hip pitch swing (range of the joint angle, both legs), and
 //! the share of ticks at which a hip or knee pitch torque is at its effort limit (300 N·m).
-//! `cargo run --release -p cb-cli --features probes --example gaitceiling -- [A_DEG ...]` (default 12 14 16
-//! 16.5 17 18 19 20); servo parameters from the environment as the other probes
-//! (`common::servo_params_from_env`), SEEDS resets each (default 6).
-mod common;
+//!
+//! Regenerates docs/EXPERIMENTS.md's gait table ("Why the walking speed stops growing"):
+//! `cargo run --release --manifest-path research/Cargo.toml --bin gaitceiling` (39 s).
 
+use cb_research::ServoFlags;
 use cb_servo::Servo;
 use cb_shm_types::joint::{HIP_PITCH, KNEE_PITCH, LEFT_OFFSET};
 use cb_shm_types::PolicyCommand;
 use cb_sim::Sim;
+use clap::Parser;
 
 /// The hip and knee pitch effort limit of the URDF, N·m (assets/cb_biped.urdf).
 const EFFORT_LIMIT_NM: f64 = 300.0;
 
+#[derive(Parser)]
+#[command(about = "The gait at constant walking amplitudes: period, step length, saturation")]
+struct Args {
+    /// The amplitudes, degrees.
+    #[arg(default_values_t = [12.0, 14.0, 16.0, 16.5, 17.0, 18.0, 19.0, 20.0])]
+    amps: Vec<f64>,
+    /// Resets per amplitude (seeded 2000, 2001, ...).
+    #[arg(long, default_value_t = 6)]
+    seeds: u64,
+    #[command(flatten)]
+    servo: ServoFlags,
+}
+
 fn main() -> anyhow::Result<()> {
-    let mut amps: Vec<f64> = std::env::args()
-        .skip(1)
-        .filter_map(|a| a.parse().ok())
-        .collect();
-    if amps.is_empty() {
-        amps = vec![12.0, 14.0, 16.0, 16.5, 17.0, 18.0, 19.0, 20.0];
-    }
-    let seeds = common::env_f64("SEEDS").unwrap_or(6.0) as u64;
-    let base = common::servo_params_from_env()?;
+    let args = Args::parse();
+    let (amps, seeds) = (args.amps, args.seeds);
+    let base = args.servo.params()?;
     println!("A_walk  up/of  period_s  step_m  speed_mps  hip_swing_deg  hip_sat  knee_sat");
     for a in amps {
         let mut p = base.clone();

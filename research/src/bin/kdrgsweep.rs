@@ -1,3 +1,8 @@
+//! gKDR's regularisation ε and bandwidth multiplier against subspace error, N = 200, M = 10,
+//! a 2-D central subspace, six seeds: the choice of `GKDR_EPS` and `GKDR_SIGMA_FACTOR`.
+//!
+//! Regenerates the gKDR settings table of docs/KDR.md ("The start"):
+//! `cargo run --release --manifest-path research/Cargo.toml --bin kdrgsweep`.
 use cb_kdr::*;
 use nalgebra::DMatrix;
 use rand::SeedableRng;

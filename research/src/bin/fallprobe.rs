@@ -1,34 +1,47 @@
-//! Falls in 20-section walking trials from perturbed resets, with per-section amplitude noise:
-//! `cargo run --release -p cb-cli --features probes --example fallprobe -- MEAN_DEG SD_DEG [TRIALS]`, servo
-//! parameters from the environment (`common::servo_params_from_env`: PARAMS=FILE, OFFSET,
-//! APITCH, AROLL, RAMP, START, KPA, KT/KW (`KT=0 KW=0`: torso balance off), TREF), and PERT:
-//! reset perturbation, UMAX: largest amplitude, default 8° (with a stepping PARAMS file the
-//! noise is on A_step, clipped to ±UMAX).
-mod common;
+//! Falls in 20-section walking trials from perturbed resets, with per-section amplitude noise
+//! (with a stepping `--params` file the noise is on A_step, clipped to ±`--umax`).
+//!
+//! Regenerates docs/CONTROLLER.md's walking fall tables ("Walking": the falls against the
+//! torso balance and the amplitude noise):
+//! `cargo run --release --manifest-path research/Cargo.toml --bin fallprobe -- 6 0.5 --kt 0 --kw 0`.
 
+use cb_research::ServoFlags;
 use cb_servo::Servo;
 use cb_shm_types::PolicyCommand;
 use cb_sim::Sim;
+use clap::Parser;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
+#[derive(Parser)]
+#[command(about = "Falls of walking trials from perturbed resets with per-section amplitude noise")]
+struct Args {
+    /// The amplitude's mean, degrees.
+    #[arg(default_value_t = 6.0)]
+    mean_deg: f64,
+    /// The amplitude's standard deviation per section, degrees.
+    #[arg(default_value_t = 0.0)]
+    sd_deg: f64,
+    /// Trials (resets seeded 1000, 1001, ...).
+    #[arg(default_value_t = 20)]
+    trials: u64,
+    /// The largest amplitude, degrees (the noise is clipped to it).
+    #[arg(long, default_value_t = 8.0)]
+    umax: f64,
+    /// The reset perturbation, rad.
+    #[arg(long, default_value_t = 0.01)]
+    pert: f64,
+    #[command(flatten)]
+    servo: ServoFlags,
+}
+
 fn main() -> anyhow::Result<()> {
-    let args: Vec<f64> = std::env::args()
-        .skip(1)
-        .filter_map(|a| a.parse().ok())
-        .collect();
-    let (mean, sd) = (
-        args.first().copied().unwrap_or(6.0),
-        args.get(1).copied().unwrap_or(0.0),
-    );
-    let trials = args.get(2).copied().unwrap_or(20.0) as u64;
-    let mut p = common::servo_params_from_env()?;
+    let a = Args::parse();
+    let (mean, sd, trials, umax, pert) = (a.mean_deg, a.sd_deg, a.trials, a.umax, a.pert);
+    let mut p = a.servo.params()?;
     let stepping = p.task == cb_servo::params::Task::Stepping;
-    let env = common::env_f64;
-    let umax = env("UMAX").unwrap_or(8.0);
     p.a_walk_range_deg[1] = p.a_walk_range_deg[1].max(umax);
     let umin = if stepping { -umax } else { 0.0 };
-    let pert = env("PERT").unwrap_or(0.01);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let (mut falls, mut dist, mut x20) = (0, 0.0, 0.0);
     let (mut fall_t, mut roll) = (Vec::new(), Vec::new());

@@ -1,7 +1,9 @@
-//! Where a fit's time goes: `cargo run --release -p cb-kdr --features probes --example profile [N] [d]`.
+//! Where a fit's time goes. Regenerates the profile of docs/KDR.md ("Where the time goes"):
+//! `cargo run --release --manifest-path research/Cargo.toml --bin kdrprofile -- [N] [d]`.
 //! Times the gKDR start, one objective value, one value-and-gradient, and the whole fit, with
 //! the iteration count, on the benchmark's synthetic data (M = 26).
 
+use cb_kdr::fixture::benchmark_problem;
 use cb_kdr::*;
 use nalgebra::DMatrix;
 use std::time::Instant;

@@ -1,41 +1,56 @@
 //! Poincaré sections of a trial from a perturbed reset (0.01 rad, as
 //! `cb experiment`): for each section, its time, the interval since the last one, ψ_roll, the
-//! COM's lateral velocity and the feet's forces. `TRACE=1` also prints ψ_roll, its rate and
-//! the COP every 10 ms. `SD=0.5` sets A_step at each section to a draw from N(0°, 0.5°), as
-//! the stepping learner's exploration does with `explore_sd_deg = 0.5`; `DRAWS=N` stops after N draws (the nominal
-//! amplitude then applies again, as after a learner's death).
-//! `PARAMS=assets/params/stepping.toml cargo run --release -p cb-cli --features probes --example sectiontrace --
-//! SEED SECONDS` (without `PARAMS` the walking defaults, as in the other probes; the other
-//! overrides of `common::servo_params_from_env` apply too).
-mod common;
+//! COM's lateral velocity and the feet's forces (`--trace`: also every 10 ms).
+//!
+//! Regenerates docs/CONTROLLER.md's stepping section table (the start-up over by section 4,
+//! A_step −1° against the nominal) and the start-up figures of docs/DECISIONS.md:
+//! `cargo run --release --manifest-path research/Cargo.toml --bin sectiontrace -- 1000 40 --params assets/params/stepping.toml`
+//! (without `--params` the walking defaults, as in the other probes).
 
+use cb_research::ServoFlags;
 use cb_servo::Servo;
 use cb_shm_types::PolicyCommand;
 use cb_sim::Sim;
+use clap::Parser;
 use rand::SeedableRng;
 use rand_distr::{Distribution, Normal};
 
+#[derive(Parser)]
+#[command(about = "The Poincaré sections of a trial from a perturbed reset")]
+struct Args {
+    /// The reset's seed.
+    #[arg(default_value_t = 1000)]
+    seed: u64,
+    /// The trial's length, s.
+    #[arg(default_value_t = 20.0)]
+    seconds: f64,
+    /// Also print ψ_roll, its rate and the COP every 10 ms.
+    #[arg(long)]
+    trace: bool,
+    /// Set A_step at each section to a draw from N(0°, SD°), as the stepping learner's
+    /// exploration does.
+    #[arg(long, default_value_t = 0.0)]
+    sd: f64,
+    /// Stop drawing after this many draws (the nominal amplitude then applies again, as after
+    /// a learner's death).
+    #[arg(long)]
+    draws: Option<u64>,
+    #[command(flatten)]
+    servo: ServoFlags,
+}
+
 fn main() -> anyhow::Result<()> {
-    let mut args = std::env::args().skip(1);
-    let seed: u64 = args.next().and_then(|a| a.parse().ok()).unwrap_or(1000);
-    let secs: f64 = args.next().and_then(|a| a.parse().ok()).unwrap_or(20.0);
-    let trace = std::env::var("TRACE").is_ok_and(|v| v == "1");
-    let p = common::servo_params_from_env()?;
+    let args = Args::parse();
+    let (seed, secs, trace, sd) = (args.seed, args.seconds, args.trace, args.sd);
+    let p = args.servo.params()?;
     let steps = (secs / p.dt) as u64;
     let mut sim = Sim::default_robot()?;
     let mut s = sim.reset(0.01, seed)?;
     let mut servo = Servo::new(p);
     let mut last = 0.0;
-    let sd = std::env::var("SD")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(0.0);
     let normal = Normal::new(0.0, sd)?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let mut draws_left: u64 = std::env::var("DRAWS")
-        .ok()
-        .and_then(|v| v.parse().ok())
-        .unwrap_or(u64::MAX);
+    let mut draws_left: u64 = args.draws.unwrap_or(u64::MAX);
     for k in 0..steps {
         let out = servo.step(Some(&s));
         let o = &out.oscillator;

@@ -1,21 +1,31 @@
 //! Landmark cap against time and subspace error on the benchmark's large-N problem
-//! ([`cb_kdr::benchmark_problem`]; seed 0 is `cb bench kdr`'s data), both routes run to
-//! convergence as in the benchmark: `cargo run --release -p cb-kdr --features probes --example ranksweep [N]
-//! [seeds] [iterations]` (caps from `CAPS=100,150`, default 60..200).
+//! (`cb_kdr::fixture::benchmark_problem`; seed 0 is `cb bench kdr`'s data), both routes run
+//! to convergence as in the benchmark.
+//!
+//! Regenerates docs/KDR.md's landmark-cap table:
+//! `cargo run --release --manifest-path research/Cargo.toml --bin kdrranksweep -- [N] [seeds] [iterations] [--caps 100,150]`
+//! (caps default 60..200).
+use cb_kdr::fixture::benchmark_problem;
 use cb_kdr::*;
 use nalgebra::DMatrix;
 use std::time::Instant;
 
 fn main() {
-    let args: Vec<usize> = std::env::args()
-        .skip(1)
+    let raw: Vec<String> = std::env::args().skip(1).collect();
+    let caps_flag = raw
+        .iter()
+        .position(|a| a == "--caps")
+        .and_then(|i| raw.get(i + 1).cloned());
+    let args: Vec<usize> = raw
+        .iter()
+        .filter(|a| Some(*a) != caps_flag.as_ref())
         .filter_map(|a| a.parse().ok())
         .collect();
     let n = args.first().copied().unwrap_or(1000);
     let seeds = args.get(1).copied().unwrap_or(1);
     let iters = args.get(2).copied().unwrap_or(60);
-    let caps: Vec<usize> = std::env::var("CAPS")
-        .map(|s| s.split(",").filter_map(|c| c.parse().ok()).collect())
+    let caps: Vec<usize> = caps_flag
+        .map(|s| s.split(',').filter_map(|c| c.parse().ok()).collect())
         .unwrap_or(vec![60, 80, 100, 120, 150, 200]);
     for seed in 0..seeds as u64 {
         let (x, y, truth) = benchmark_problem(n, 26, 2 + 7 * seed, 3);

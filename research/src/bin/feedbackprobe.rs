@@ -1,27 +1,20 @@
 //! Can a state feedback of A_walk at the Poincaré section hold walks that a constant A_walk
-//! does not? Walks of 30 s from SEEDS perturbed resets (0.01 rad, seeds 2000.., not the
+//! does not? Walks of 30 s from `--seeds` perturbed resets (0.01 rad, seeds 2000.., not the
 //! experiment's evaluation resets), the amplitude set at each section by a hand-made rule
-//! around the nominal A_DEG:
-//! - `RULE_P=θ` / `RULE_V=v`: back off to RULE_LOW degrees (default 15) for the next step when
-//!   the base pitch is above θ rad / the base's forward velocity below v m/s (ground truth);
-//! - `FB_V`, `FB_P`, `FB_W`: add gain·(x − x̄) degrees per m/s, per rad, per rad/s of the
-//!   forward velocity, base pitch, base pitch rate, x̄ each one's running mean (weight 0.1) at
-//!   this kind of section (the sections alternate between the two stance feet; the pitch rate
-//!   tells them apart), from 10 s on;
-//! - `ALT=A2`: A2 at every other section (the one with the lower pitch rate), A_DEG at the rest;
-//! - the servo parameters from the environment (`common::servo_params_from_env`, `TAU`: the
-//!   amplitude's smoothing time constant).
+//! around each nominal amplitude given (see the flags).
 //!
 //! Prints per amplitude the falls, each fall's time, the speed of the walks that stayed up
 //! (base x from the first section after 10 s to 30 s), and how often a back-off fired; with
-//! `TRACE` set, each walk's last sections (time, pitch, pitch rate, forward velocity) on stderr.
-//! `PARAMS=assets/params/walking-offset1.toml SEEDS=20 FB_P=-60 cargo run --release -p cb-cli
-//! --features probes --example feedbackprobe -- 20.5` (docs/EXPERIMENTS.md, "State feedback at the cliff").
-mod common;
+//! `--trace`, each walk's last sections (time, pitch, pitch rate, forward velocity) on stderr.
+//!
+//! Regenerates docs/EXPERIMENTS.md's table "State feedback at the cliff", one row per rule:
+//! `cargo run --release --manifest-path research/Cargo.toml --bin feedbackprobe -- 20.5 --seeds 20 --fb-p -60 --params assets/params/walking-offset1.toml`.
 
+use cb_research::ServoFlags;
 use cb_servo::Servo;
 use cb_shm_types::PolicyCommand;
 use cb_sim::Sim;
+use clap::Parser;
 
 /// The pitch rate that tells the two kinds of section apart, rad/s (chosen here from traces:
 /// ≈ 0.5–0.65 at one stance foot's sections, ≈ 0.15–0.3 at the other's, 16–21°).
@@ -29,19 +22,56 @@ const SECTION_KIND_RATE: f64 = 0.33;
 /// Walk length, ticks (30 s at 1 kHz).
 const TICKS: usize = 30_000;
 
+#[derive(Parser)]
+#[command(about = "Hand-made state feedback of A_walk at the section, against constant amplitudes")]
+struct Args {
+    /// The nominal amplitudes, degrees.
+    #[arg(required = true)]
+    amps: Vec<f64>,
+    /// Resets per amplitude (seeded 2000, 2001, ...).
+    #[arg(long, default_value_t = 10)]
+    seeds: u64,
+    /// Back off to `--rule-low` for the next step when the base pitch is above this, rad.
+    #[arg(long)]
+    rule_p: Option<f64>,
+    /// Back off to `--rule-low` for the next step when the base's forward velocity (ground
+    /// truth) is below this, m/s.
+    #[arg(long)]
+    rule_v: Option<f64>,
+    /// The back-off amplitude, degrees.
+    #[arg(long, default_value_t = 15.0)]
+    rule_low: f64,
+    /// A second amplitude at every other section (the one with the lower pitch rate), degrees.
+    #[arg(long)]
+    alt: Option<f64>,
+    /// Feedback gain on the forward velocity's deviation from its running mean at this kind
+    /// of section (weight 0.1; the sections alternate between the stance feet), degrees per
+    /// m/s, from 10 s on.
+    #[arg(long, default_value_t = 0.0)]
+    fb_v: f64,
+    /// Feedback gain on the base pitch's deviation, degrees per rad.
+    #[arg(long, default_value_t = 0.0)]
+    fb_p: f64,
+    /// Feedback gain on the base pitch rate's deviation, degrees per rad/s.
+    #[arg(long, default_value_t = 0.0)]
+    fb_w: f64,
+    /// Print each walk's last sections on stderr.
+    #[arg(long)]
+    trace: bool,
+    #[command(flatten)]
+    servo: ServoFlags,
+}
+
 fn main() -> anyhow::Result<()> {
-    let env = common::env_f64;
-    let amps: Vec<f64> = std::env::args()
-        .skip(1)
-        .filter_map(|a| a.parse().ok())
-        .collect();
-    let seeds = env("SEEDS").unwrap_or(10.0) as u64;
-    let base = common::servo_params_from_env()?;
-    let (rule_p, rule_v) = (env("RULE_P"), env("RULE_V"));
-    let low = env("RULE_LOW").unwrap_or(15.0);
-    let alt = env("ALT");
-    let gains = ["FB_V", "FB_P", "FB_W"].map(|k| env(k).unwrap_or(0.0));
-    let trace = std::env::var("TRACE").is_ok();
+    let args = Args::parse();
+    let amps = args.amps.clone();
+    let seeds = args.seeds;
+    let base = args.servo.params()?;
+    let (rule_p, rule_v) = (args.rule_p, args.rule_v);
+    let low = args.rule_low;
+    let alt = args.alt;
+    let gains = [args.fb_v, args.fb_p, args.fb_w];
+    let trace = args.trace;
     println!("A_walk  falls  fall_times_s  speed_standing_mps  backoffs/sections");
     for a in amps {
         let mut p = base.clone();

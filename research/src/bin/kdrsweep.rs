@@ -1,3 +1,8 @@
+//! The KDR fit's ε and bandwidth multiplier against subspace error and time, N = 200, M = 10,
+//! a 2-D central subspace with a rational link, five seeds: the choice of KDR's defaults.
+//!
+//! Regenerates the settings sweep of docs/KDR.md:
+//! `cargo run --release --manifest-path research/Cargo.toml --bin kdrsweep`.
 use cb_kdr::*;
 use nalgebra::DMatrix;
 use rand::SeedableRng;
