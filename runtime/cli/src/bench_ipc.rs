@@ -19,6 +19,15 @@ use serde_json::json;
 use std::process::{Child, Command};
 use std::time::Duration;
 
+/// `cb bench-peer`'s arguments.
+#[derive(clap::Args)]
+pub struct PeerArgs {
+    /// Which transport.
+    pub kind: String,
+    /// iceoryx2 prefix / group / UDP port.
+    pub tag: String,
+}
+
 const WARMUP: usize = 500;
 const PAYLOAD_BYTES: usize = core::mem::size_of::<SensorState>();
 

@@ -9,7 +9,29 @@
 use anyhow::{bail, Context, Result};
 use std::os::unix::fs::PermissionsExt;
 use std::path::Path;
+use std::path::PathBuf;
 use std::process::Command;
+
+#[derive(clap::Subcommand)]
+pub enum CertsCmd {
+    /// Writes ca.crt/ca.key and NAME.crt/NAME.key for each name into a new directory (0700;
+    /// keys 0600), with openssl.
+    New {
+        /// The directory.
+        #[arg(long)]
+        out: PathBuf,
+        /// The sides, comma separated: each certificate's common name.
+        #[arg(long, value_delimiter = ',', default_value = "robot,workstation")]
+        names: Vec<String>,
+    },
+}
+
+/// `cb certs`.
+pub fn main(cmd: CertsCmd) -> Result<()> {
+    match cmd {
+        CertsCmd::New { out, names } => new(&out, &names),
+    }
+}
 
 /// Days a certificate is valid (chosen here: the longest most TLS stacks accept).
 const DAYS: &str = "825";

@@ -7,6 +7,28 @@ use cb_runtime::ipc::{default_prefix, GroupContext};
 use cb_runtime::supervisor;
 use cb_shm_types::{encode_name, estop_command, sensor_flags, EStop, SensorState};
 
+/// `cb estop`'s arguments.
+#[derive(clap::Args)]
+pub struct EstopArgs {
+    /// The group.
+    #[arg(long, default_value = "default")]
+    pub group: String,
+    /// Release instead of engage.
+    #[arg(long)]
+    pub release: bool,
+    /// Why (recorded in the request).
+    #[arg(long, default_value = "operator")]
+    pub reason: String,
+    /// Fail when not confirmed within this many seconds.
+    #[arg(long, default_value_t = 2.0)]
+    pub timeout: f64,
+}
+
+/// `cb estop`.
+pub fn main(a: &EstopArgs) -> Result<()> {
+    run(&a.group, a.release, &a.reason, a.timeout)
+}
+
 /// Re-publish the request this often until it is confirmed, ns (chosen here).
 const REPEAT_NS: u64 = 10_000_000;
 

@@ -19,6 +19,36 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
+/// `cb faults`'s arguments.
+#[derive(clap::Args)]
+pub struct FaultsArgs {
+    /// Run folders of the cases and the tables.
+    #[arg(long, default_value = "runs/faults")]
+    pub out: PathBuf,
+    /// Modes: `realtime`, `lockstep` or `both`.
+    #[arg(long, default_value = "both")]
+    pub mode: String,
+    /// Only these targets (members or `supervisor`), comma-separated.
+    #[arg(long, value_delimiter = ',')]
+    pub only: Option<Vec<String>>,
+    /// The rows as one JSON array on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `cb faults`.
+pub fn main(a: FaultsArgs) -> Result<()> {
+    run(FaultArgs {
+        out: a.out,
+        modes: match a.mode.as_str() {
+            "both" => vec![Mode::Realtime, Mode::Lockstep],
+            m => vec![m.parse().map_err(anyhow::Error::msg)?],
+        },
+        only: a.only,
+        json: a.json,
+    })
+}
+
 /// How long a group runs before the fault, s (chosen here: past the start-up of every member
 /// and the gait's ramp-in).
 pub const WARMUP_S: f64 = 1.5;

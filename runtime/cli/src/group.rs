@@ -8,18 +8,58 @@ use cb_shm_types::{decode_name, LoopStats};
 use serde_json::{json, Value};
 use std::path::PathBuf;
 
-/// What `cb launch` was asked.
+/// `cb launch`'s arguments.
+#[derive(clap::Args)]
 pub struct LaunchArgs {
+    /// The launch file (TOML).
     pub file: PathBuf,
+    /// Run length, s of robot time (lockstep: simulated seconds).
+    #[arg(long)]
     pub duration: Option<f64>,
-    pub mode: Option<Mode>,
+    /// `realtime` or `lockstep`, instead of the file's.
+    #[arg(long)]
+    pub mode: Option<cb_runtime::Mode>,
+    /// Group name, instead of the file's.
+    #[arg(long)]
     pub group: Option<String>,
+    /// Run folder: gets summary.json (and whatever the members write).
+    #[arg(long)]
     pub out: Option<PathBuf>,
+    /// No progress bar or progress lines.
+    #[arg(long)]
     pub quiet: bool,
+    /// Also print a line per Poincaré section.
+    #[arg(long)]
     pub verbose: bool,
+    /// The group seed every member derives its seeds from [default: 1].
+    #[arg(long)]
     pub seed: Option<u64>,
+    /// Learning trials, over the learner's own `--trials`.
+    #[arg(long)]
     pub trials: Option<u64>,
+    /// Run every member in this process, in lockstep, in start order (the same numerics
+    /// as the multi-process lockstep group).
+    #[arg(long)]
     pub in_process: bool,
+}
+
+/// `cb status`'s arguments.
+#[derive(clap::Args)]
+pub struct StatusArgs {
+    /// Only this group.
+    #[arg(long)]
+    pub group: Option<String>,
+    /// One JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `cb stop`'s arguments.
+#[derive(clap::Args)]
+pub struct StopArgs {
+    /// The group.
+    #[arg(long, default_value = "default")]
+    pub group: String,
 }
 
 pub fn launch(a: LaunchArgs) -> Result<()> {
@@ -275,7 +315,8 @@ fn loop_stats_of(group: &str, prefix: &str) -> Vec<LoopStats> {
     v
 }
 
-pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
+pub fn status(a: StatusArgs) -> Result<()> {
+    let (group, as_json) = (a.group, a.json);
     let groups = match group {
         Some(g) => vec![g],
         None => supervisor::running_groups(),
@@ -368,7 +409,8 @@ pub fn status(group: Option<String>, as_json: bool) -> Result<()> {
     Ok(())
 }
 
-pub fn stop(group: &str) -> Result<()> {
+pub fn stop(a: &StopArgs) -> Result<()> {
+    let group = a.group.as_str();
     let r = supervisor::stop_group(group, 15_000_000_000).map_err(anyhow::Error::msg)?;
     if r.supervisor_was_gone {
         println!(

@@ -10,6 +10,65 @@ use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// `cb kdr`'s arguments.
+#[derive(clap::Args)]
+pub struct KdrArgs {
+    /// Inputs, one row per sample (CSV, optional header).
+    #[arg(long)]
+    pub x: PathBuf,
+    /// Responses, one row per sample; several columns allowed.
+    #[arg(long)]
+    pub y: PathBuf,
+    /// Feature dimension, or `auto` (cross-validated).
+    #[arg(long, default_value = "1")]
+    pub dim: String,
+    /// `kdr` (iterative, eq. 6) or `gkdr` (gradient-based, closed form).
+    #[arg(long, default_value = "kdr")]
+    pub method: String,
+    /// Kernel width on Z: s in exp(−‖a−b‖²/(2s²)) (eq. 8). Default: median heuristic.
+    #[arg(long)]
+    pub sigma_x: Option<f64>,
+    /// Kernel width on Y, same convention.
+    #[arg(long)]
+    pub sigma_y: Option<f64>,
+    /// Regularisation ε of eq. 6 (default 1e-3).
+    #[arg(long)]
+    pub eps: Option<f64>,
+    /// Random restarts besides the gKDR start.
+    #[arg(long, default_value_t = 2)]
+    pub restarts: usize,
+    /// Seed of the random starts.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Take the inputs as given instead of standardising each column.
+    #[arg(long)]
+    pub no_standardize: bool,
+    /// Write the seeded random-projection baseline instead of fitting.
+    #[arg(long)]
+    pub random: bool,
+    /// Output CSV: M rows, d columns.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `cb kdr`.
+pub fn main(a: KdrArgs) -> Result<()> {
+    run(
+        a.x,
+        a.y,
+        a.dim,
+        a.method,
+        a.sigma_x,
+        a.sigma_y,
+        a.eps,
+        a.restarts,
+        a.seed,
+        a.no_standardize,
+        a.random,
+        a.out,
+    )
+}
+
 /// Reads a numeric CSV (RFC 4180: commas, quoted cells, blank lines skipped). The header rule
 /// is explicit: a first row none of whose cells is a number is a header; any other row must be
 /// numbers only, the first row included, so a malformed first sample is an error, never taken

@@ -16,6 +16,63 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
 
+/// `cb latency`'s arguments.
+#[derive(clap::Args)]
+pub struct LatencyArgs {
+    /// Launch file (default: the built-in sim + servo at SCHED_FIFO 80).
+    #[arg(long)]
+    pub launch: Option<PathBuf>,
+    /// Run length, s.
+    #[arg(long, default_value_t = 10.0)]
+    pub duration: f64,
+    /// Background load while measuring.
+    #[arg(long, value_enum, default_value = "none")]
+    pub load: Load,
+    /// Attach the MCAP logger to the group while measuring.
+    #[arg(long)]
+    pub logger: bool,
+    /// Run folder (reports, latency.csv, latency.png, latency.json).
+    #[arg(long, default_value = "runs/latency")]
+    pub out: PathBuf,
+    /// SCHED_FIFO priority of the baseline loop (the members' own come from the file).
+    #[arg(long, default_value_t = 80)]
+    pub priority: u8,
+    /// Fail when the servo misses more deadlines than this.
+    #[arg(long)]
+    pub max_miss: Option<u64>,
+    /// Fail when tick-to-command p99.9 exceeds this, µs.
+    #[arg(long)]
+    pub p999_us: Option<f64>,
+    /// Fail when tick-to-command p99 exceeds this, µs.
+    #[arg(long)]
+    pub p99_us: Option<f64>,
+    /// One JSON object on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `cb latency`.
+pub fn main(a: LatencyArgs) -> Result<()> {
+    run(
+        LatencyOptions {
+            launch: a.launch,
+            duration_s: a.duration,
+            load: a.load,
+            logger: a.logger,
+            echo: false,
+            out: a.out,
+            priority: a.priority,
+            udp_samples: 20_000,
+        },
+        Thresholds {
+            max_miss: a.max_miss,
+            p999_us: a.p999_us,
+            p99_us: a.p99_us,
+        },
+        a.json,
+    )
+}
+
 /// The default group: the simulated CB and the servo, both SCHED_FIFO 80 (chosen here: the
 /// priority the shipped launch files use).
 pub const DEFAULT_LAUNCH: &str = r#"group = "latency"

@@ -6,6 +6,70 @@ use cb_runtime::ipc::{default_prefix, list_services};
 use cb_runtime::{signals, supervisor};
 use std::path::{Path, PathBuf};
 
+#[derive(clap::Subcommand)]
+pub enum LogCmd {
+    /// Topics, message counts, time range and losses of a log.
+    Info {
+        /// The MCAP file.
+        file: PathBuf,
+        /// One JSON object instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Rewrite an unfinished log (a killed logger, a full disk) into a valid indexed file.
+    Recover {
+        /// The unfinished file.
+        input: PathBuf,
+        /// The new file.
+        output: PathBuf,
+    },
+    /// Write the ROS 2 interface package `cb_msgs` (a `.msg` per payload, package.xml,
+    /// CMakeLists.txt) so that a ROS 2 workspace can build the types of a CDR log.
+    Msgs {
+        /// The package folder to create (`…/src/cb_msgs` in a colcon workspace).
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+/// `cb log`'s arguments.
+#[derive(clap::Args)]
+pub struct LogArgs {
+    #[command(subcommand)]
+    pub cmd: Option<LogCmd>,
+    /// The group to record.
+    #[arg(long)]
+    pub group: Option<String>,
+    /// Output file (default `<group>-<unix time>.mcap`).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Stop after this many seconds (default: at Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Leave out the robot description, transform and joint-state channels.
+    #[arg(long)]
+    pub no_foxglove: bool,
+    /// Message encoding: `cdr` (ROS 2, with `ros2msg` schemas) or `json`.
+    #[arg(long, default_value = "cdr")]
+    pub encoding: cb_logger::Encoding,
+}
+
+/// `cb log`: attach to a group, or a subcommand on a file.
+pub fn main(a: LogArgs) -> Result<()> {
+    match a.cmd {
+        Some(LogCmd::Info { file, json }) => info(&file, json),
+        Some(LogCmd::Recover { input, output }) => recover(&input, &output),
+        Some(LogCmd::Msgs { out }) => msgs(&out),
+        None => {
+            let Some(group) = a.group else {
+                anyhow::bail!("cb log: give --group G (or a subcommand: info, recover)");
+            };
+            let out = a.out.unwrap_or_else(|| default_out(&group));
+            attach(&group, &out, a.duration, !a.no_foxglove, a.encoding)
+        }
+    }
+}
+
 /// Records `group` into `out` until Ctrl-C or `duration` s.
 pub fn attach(
     group: &str,

@@ -16,6 +16,77 @@ use std::collections::{BTreeSet, HashMap};
 use std::io::Write;
 use std::path::PathBuf;
 
+#[derive(clap::Subcommand)]
+pub enum TopicCmd {
+    /// Every topic of the group with its payload type.
+    List {
+        /// The group.
+        #[arg(long)]
+        group: String,
+        /// JSON on stdout.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Each sample's decoded fields, one JSON object a line.
+    Echo {
+        /// The group.
+        #[arg(long)]
+        group: String,
+        /// Topic: `sensor` or `cb/<group>/sensor`.
+        topic: String,
+        /// Stop after this many samples.
+        #[arg(long)]
+        count: Option<u64>,
+        /// Print every Nth sample.
+        #[arg(long, default_value_t = 1)]
+        every: u64,
+        /// Write to this file instead of stdout.
+        #[arg(long)]
+        output: Option<PathBuf>,
+    },
+    /// The topic's rate from the publishers' stamps, its period spread and lost samples: a
+    /// line a second, and the whole run at the end.
+    Hz {
+        /// The group.
+        #[arg(long)]
+        group: String,
+        /// Topic: `sensor` or `cb/<group>/sensor`.
+        topic: String,
+        /// Stop after this many seconds (default: at Ctrl-C).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Only the final figures, as one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
+}
+
+/// `cb topic`.
+pub fn main(cmd: TopicCmd) -> Result<()> {
+    match cmd {
+        TopicCmd::List { group, json } => list(&group, json),
+        TopicCmd::Echo {
+            group,
+            topic,
+            count,
+            every,
+            output,
+        } => echo(&EchoOptions {
+            group,
+            topic,
+            count,
+            every,
+            output,
+        }),
+        TopicCmd::Hz {
+            group,
+            topic,
+            duration,
+            json,
+        } => hz(&group, &topic, duration, json),
+    }
+}
+
 /// How often `echo` and `hz` drain their subscription, ns (chosen here: 1 ms, a 1 kHz topic's
 /// period; a subscription holds 4 s of it, so a late drain loses nothing).
 const POLL_NS: u64 = 1_000_000;

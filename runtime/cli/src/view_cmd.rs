@@ -38,6 +38,38 @@ use tungstenite::handshake::server::{Request, Response};
 use tungstenite::protocol::WebSocketConfig;
 use tungstenite::{Message, WebSocket};
 
+/// `cb view`'s arguments.
+#[derive(clap::Args)]
+pub struct ViewArgs {
+    /// The group.
+    #[arg(long)]
+    pub group: String,
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1:8765")]
+    pub bind: String,
+    /// Stop after this many seconds (default: at Ctrl-C).
+    #[arg(long)]
+    pub duration: Option<f64>,
+    /// Send the 1 kHz topics and the robot model channels at every Nth tick.
+    #[arg(long, default_value_t = 20)]
+    pub decimate: u64,
+    /// A browser origin to serve besides the local ones, exactly as the browser sends it
+    /// (e.g. `https://app.foxglove.dev`); repeatable.
+    #[arg(long = "allow-origin")]
+    pub allow_origins: Vec<String>,
+}
+
+/// `cb view`.
+pub fn main(a: ViewArgs) -> Result<()> {
+    view(&ViewOptions {
+        group: a.group,
+        bind: a.bind,
+        duration: a.duration,
+        decimate: a.decimate,
+        allow_origins: a.allow_origins,
+    })
+}
+
 /// The WebSocket subprotocol of the Foxglove protocol.
 pub const SUBPROTOCOL: &str = "foxglove.websocket.v1";
 /// Opcode of a binary message-data frame (server → client).

@@ -1,4 +1,42 @@
-//! The statistics the experiments report beside their means: Welch's t-test.
+//! The statistics the experiments report: means and spreads, correlation, slope, and Welch's
+//! t-test beside the means.
+
+/// Mean and sample standard deviation (n − 1) of `v`; (0, 0) for no values, std 0 for one.
+pub fn mean_std(v: &[f64]) -> (f64, f64) {
+    let n = v.len() as f64;
+    if n == 0.0 {
+        return (0.0, 0.0);
+    }
+    let m = v.iter().sum::<f64>() / n;
+    let s = if n > 1.0 {
+        (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+    } else {
+        0.0
+    };
+    (m, s)
+}
+
+/// Pearson correlation of the pairs `v`.
+pub fn corr(v: &[(f64, f64)]) -> f64 {
+    let a = nalgebra::DVector::from_iterator(v.len(), v.iter().map(|p| p.0));
+    let b = nalgebra::DVector::from_iterator(v.len(), v.iter().map(|p| p.1));
+    cb_kdr::correlation(&a, &b)
+}
+
+/// Least-squares slope dy/dx of the points `v` (0 where x does not vary).
+pub fn slope(v: &[(f64, f64)]) -> f64 {
+    let n = v.len().max(1) as f64;
+    let (mx, my) = v
+        .iter()
+        .fold((0.0, 0.0), |(a, b), p| (a + p.0 / n, b + p.1 / n));
+    let sxy: f64 = v.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    let sxx: f64 = v.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    if sxx > 0.0 {
+        sxy / sxx
+    } else {
+        0.0
+    }
+}
 
 /// Two-sided p-value of Welch's t-test that samples `a` and `b` have the same mean (unequal
 /// variances, Welch–Satterthwaite degrees of freedom). `None` with fewer than two values in

@@ -1,0 +1,213 @@
+//! `cb experiment`: the paper's learning experiments and those past it, in one process, as
+//! shards, or as a Slurm job array (the work is `cb_group::experiment`'s and `cb_group::slurm`'s;
+//! this file checks the arguments and dispatches).
+
+use anyhow::Result;
+use std::path::PathBuf;
+
+/// `cb experiment`'s arguments.
+#[derive(clap::Args)]
+pub struct ExperimentArgs {
+    /// `stepping` or `walking`; `all` (stepping, walking with its constant sweep, and
+    /// walking disturbed by pushes, with an index.md of every figure); or `merge` followed
+    /// by the shards' folders.
+    pub task: String,
+    /// With `merge`: the shards' output folders.
+    pub shards: Vec<PathBuf>,
+    /// `kdr`, `random` or `both`.
+    #[arg(long, default_value = "both")]
+    pub features: String,
+    /// Runs per feature kind.
+    #[arg(long, default_value_t = 10)]
+    pub runs: usize,
+    /// A shard: run indices from this one (with the seeds they get in a whole run)...
+    #[arg(long, requires = "runs_to")]
+    pub runs_from: Option<usize>,
+    /// ...up to, not including, this one (`cb experiment merge` joins the shards).
+    #[arg(long, requires = "runs_from")]
+    pub runs_to: Option<usize>,
+    /// Learning trials per run [default: the task's, 40 stepping, 120 walking: where the
+    /// KDR learner plateaus, docs/EXPERIMENTS.md].
+    #[arg(long)]
+    pub trials: Option<usize>,
+    /// Parallel runs.
+    #[arg(long, default_value_t = 2)]
+    pub jobs: usize,
+    /// Seed.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Servo parameter file (TOML, as `cb-servo --params`) instead of the task's built-in
+    /// parameters (e.g. to study another gain or amplitude).
+    #[arg(long)]
+    pub params: Option<PathBuf>,
+    /// Learner settings to put over the task's defaults (TOML, any subset of
+    /// `cb_learner::LearnerConfig`, e.g. `reward_scale = 500` or `[ac]` `alpha_actor = 0.3`).
+    #[arg(long)]
+    pub learner: Option<PathBuf>,
+    /// The group's launch file, instead of the task's built-in one
+    /// (assets/launch/stepping.toml, walking-learning.toml); its servo parameters apply
+    /// unless `--params` is given.
+    #[arg(long)]
+    pub launch: Option<PathBuf>,
+    /// Walking: instead of learning, walk every constant A_walk from 0 to 20° in 1° steps
+    /// (`--sweep-min-deg`, `--sweep-step-deg`, `--sweep-max-deg`) from the learners'
+    /// evaluation resets (`--runs` of them, 30 s each): the baseline a learned walk must
+    /// beat.
+    #[arg(long)]
+    pub sweep_constant: bool,
+    /// Walking: `pushes` pushes the torso at random times after every reset, in the
+    /// learning runs and the evaluations (`cb_physics::Pushes::walking`), and runs the
+    /// constant baseline beside the learners; `none` leaves the robot undisturbed.
+    #[arg(long, default_value = "none", value_parser = ["none", "pushes"])]
+    pub disturbance: String,
+    /// With `--disturbance pushes`: each push's impulse drawn from LO..HI N·s
+    /// [default: 3,8].
+    #[arg(long, value_name = "LO,HI", value_delimiter = ',')]
+    pub push_impulse: Option<Vec<f64>>,
+    /// With `--disturbance pushes`: the constant baseline's A_walk, degrees [default: 16,
+    /// the best never-falling constant of the undisturbed sweep].
+    #[arg(long)]
+    pub constant_deg: Option<f64>,
+    /// Walking: the constant sweep's top amplitude, degrees (0° to it in 1° steps).
+    #[arg(long, default_value_t = cb_group::experiment::SWEEP_MAX_DEG)]
+    pub sweep_max_deg: u32,
+    /// With `--sweep-constant`: the sweep's lowest amplitude, degrees.
+    #[arg(long, default_value_t = 0.0, requires = "sweep_constant")]
+    pub sweep_min_deg: f64,
+    /// With `--sweep-constant`: the sweep's spacing, degrees (e.g. 0.25 about the best
+    /// constant).
+    #[arg(long, default_value_t = 1.0, requires = "sweep_constant")]
+    pub sweep_step_deg: f64,
+    /// Run the experiment as a Slurm job array, one shard per array task, and a merge job
+    /// after them (`sbatch`; prints the job ids; docs/SCALING.md). The `cb` binary and
+    /// `--out` must be on a file system every node sees.
+    #[arg(long)]
+    pub slurm: bool,
+    /// With `--slurm`: the partition of both jobs.
+    #[arg(long, requires = "slurm")]
+    pub partition: Option<String>,
+    /// With `--slurm`: at most this many array tasks at once.
+    #[arg(long, requires = "slurm")]
+    pub array_parallelism: Option<usize>,
+    /// With `--slurm`: runs each array task holds.
+    #[arg(long, default_value_t = 1, requires = "slurm")]
+    pub runs_per_shard: usize,
+    /// `--slurm`, but only write OUT/slurm/shards.sbatch and merge.sbatch: submit nothing.
+    #[arg(long)]
+    pub slurm_script_only: bool,
+    /// Output folder.
+    #[arg(long)]
+    pub out: PathBuf,
+}
+
+/// `cb experiment`.
+pub fn main(a: ExperimentArgs) -> Result<()> {
+    if a.task == "merge" {
+        return cb_group::experiment::merge(&a.shards, &a.out);
+    }
+    let ExperimentArgs {
+        task,
+        shards,
+        features,
+        runs,
+        runs_from,
+        runs_to,
+        trials,
+        jobs,
+        seed,
+        params,
+        learner,
+        launch,
+        sweep_constant,
+        disturbance,
+        push_impulse,
+        constant_deg,
+        sweep_max_deg,
+        sweep_min_deg,
+        sweep_step_deg,
+        slurm,
+        partition,
+        array_parallelism,
+        runs_per_shard,
+        slurm_script_only,
+        out,
+    } = a;
+    use cb_group::experiment as ex;
+    let pushes = match (disturbance.as_str(), push_impulse.as_deref()) {
+        ("pushes", Some(&[lo, hi])) => Some(cb_sim::Pushes::walking().with_impulse(lo, hi)),
+        ("pushes", Some(_)) => anyhow::bail!("--push-impulse takes two numbers, LO,HI"),
+        ("pushes", None) => Some(cb_sim::Pushes::walking()),
+        (_, Some(_)) => anyhow::bail!("--push-impulse goes with --disturbance pushes"),
+        _ => None,
+    };
+    if constant_deg.is_some() && pushes.is_none() {
+        anyhow::bail!("--constant-deg goes with --disturbance pushes");
+    }
+    if let Some(p) = pushes {
+        p.validate()?;
+    }
+    if !shards.is_empty() {
+        anyhow::bail!(
+            "cb experiment {task}: unexpected folders {shards:?} (only `merge` takes them)"
+        );
+    }
+    if sweep_constant {
+        if task != "walking" {
+            anyhow::bail!("--sweep-constant: a walking experiment only (`cb experiment walking --sweep-constant`)");
+        }
+        let params = ex::task_params(
+            cb_learner::LearnTask::Walking,
+            params.as_deref(),
+            launch.as_deref(),
+        )?;
+        let grid = ex::SweepGrid {
+            min_deg: sweep_min_deg,
+            step_deg: sweep_step_deg,
+            max_deg: f64::from(sweep_max_deg),
+        };
+        return ex::sweep_constant(&params, pushes, seed, runs, jobs, grid, &out).map(|_| ());
+    }
+    let args = ex::ExperimentArgs {
+        task: task.clone(),
+        features,
+        runs,
+        slice: runs_from.zip(runs_to),
+        trials,
+        jobs,
+        seed,
+        params,
+        learner,
+        launch,
+        pushes,
+        constant_deg: constant_deg.unwrap_or(ex::DISTURBED_CONSTANT_DEG),
+        sweep_max_deg,
+        out,
+    };
+    if slurm || slurm_script_only {
+        let s = cb_group::slurm::SlurmArgs {
+            partition,
+            array_parallelism,
+            runs_per_shard,
+            script_only: slurm_script_only,
+        };
+        let exe =
+            std::env::current_exe().map_err(|e| anyhow::anyhow!("finding the cb binary: {e}"))?;
+        let jobs = cb_group::slurm::submit(&args, &s, &exe)?;
+        println!(
+            "wrote {} and {} ({} array tasks)",
+            jobs.shards_script.display(),
+            jobs.merge_script.display(),
+            jobs.tasks
+        );
+        if let Some((array, merge)) = jobs.ids {
+            println!("submitted: shards as job {array}, the merge as job {merge} (after every shard succeeds)");
+            // For scripts: the two ids alone on the last line.
+            println!("{array} {merge}");
+        }
+        return Ok(());
+    }
+    if task == "all" {
+        return ex::all(args);
+    }
+    ex::run(args)
+}

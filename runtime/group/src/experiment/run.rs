@@ -1,0 +1,292 @@
+//! `cb experiment stepping|walking` and `cb experiment all`: the runs of a shard on the cores, the shard file, the summary.
+
+use super::*;
+
+/// The pushes as the summary records them.
+pub(super) fn pushes_json(p: Pushes) -> serde_json::Value {
+    json!({
+        "first_s": p.first_s,
+        "interval_s": p.interval_s,
+        "impulse_ns": p.impulse_ns,
+        "duration_s": p.duration_s,
+        "direction": "uniform over the horizontal plane",
+        "drawn_from": "each reset's seed",
+    })
+}
+
+/// Puts the keys of the object `more` into the object `into`.
+pub(super) fn merge_keys(into: &mut serde_json::Value, more: serde_json::Value) {
+    if let (Some(a), serde_json::Value::Object(b)) = (into.as_object_mut(), more) {
+        a.extend(b);
+    }
+}
+
+/// Writes `summary.json` into `out` and prints it, and where it went.
+pub(super) fn write_summary(out: &Path, summary: &serde_json::Value) -> Result<()> {
+    std::fs::write(
+        out.join("summary.json"),
+        serde_json::to_vec_pretty(summary)?,
+    )?;
+    println!("{}", serde_json::to_string_pretty(summary)?);
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
+/// `f` over `items` on `jobs` threads, in the items' order; every failure is reported, each
+/// under the name `name` gives its item.
+pub(super) fn par_map<T: Sync, R: Send>(
+    items: &[T],
+    jobs: usize,
+    name: impl Fn(&T) -> String + Sync,
+    f: impl Fn(&T) -> Result<R> + Sync,
+) -> Result<Vec<R>> {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let results = std::sync::Mutex::new(Vec::new());
+    let errors = std::sync::Mutex::new(Vec::new());
+    std::thread::scope(|sc| {
+        for _ in 0..jobs.max(1) {
+            sc.spawn(|| loop {
+                let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                let Some(item) = items.get(i) else { break };
+                match f(item) {
+                    Ok(r) => {
+                        if let Ok(mut v) = results.lock() {
+                            v.push((i, r));
+                        }
+                    }
+                    Err(e) => {
+                        if let Ok(mut v) = errors.lock() {
+                            v.push(format!("{}: {e:#}", name(item)));
+                        }
+                    }
+                }
+            });
+        }
+    });
+    let errors = errors.into_inner().unwrap_or_default();
+    if !errors.is_empty() {
+        bail!("{} run(s) failed:\n{}", errors.len(), errors.join("\n"));
+    }
+    let mut results = results.into_inner().unwrap_or_default();
+    results.sort_by_key(|(i, _)| *i);
+    Ok(results.into_iter().map(|(_, r)| r).collect())
+}
+
+/// `cb experiment TASK`: every run of the feature kinds asked for (and in a disturbed
+/// experiment the constant baseline), walking's constant sweep, then the figures and
+/// `summary.json` in `out`.
+pub fn run(args: ExperimentArgs) -> Result<()> {
+    let ExperimentArgs {
+        task,
+        features,
+        runs,
+        slice,
+        trials,
+        jobs,
+        seed,
+        params,
+        learner,
+        launch,
+        pushes,
+        constant_deg,
+        sweep_max_deg,
+        out,
+    } = args;
+    let task = task.as_str();
+    let features = features.as_str();
+    let t0 = Instant::now();
+    let task = match task {
+        "stepping" => LearnTask::Stepping,
+        "walking" => LearnTask::Walking,
+        t => bail!("unknown experiment `{t}` (stepping or walking)"),
+    };
+    let trials = trials.unwrap_or_else(|| default_trials(task));
+    let launch_file = task_launch(task, launch.as_deref())?;
+    let servo_params = task_params(task, params.as_deref(), launch.as_deref())?;
+    let overrides = match &learner {
+        Some(p) => {
+            let txt = std::fs::read_to_string(p)
+                .with_context(|| format!("learner settings {}", p.display()))?;
+            // Refuse a bad file before any run starts.
+            LearnerConfig::new(task, FeatureKind::Kdr, seed)
+                .with_overrides(&txt)
+                .with_context(|| format!("learner settings {}", p.display()))?;
+            Some(txt)
+        }
+        None => None,
+    };
+    let kinds: Vec<FeatureKind> = match features {
+        "kdr" => vec![FeatureKind::Kdr],
+        "random" => vec![FeatureKind::Random],
+        "both" => vec![FeatureKind::Kdr, FeatureKind::Random],
+        f => bail!("--features {f}: kdr, random or both"),
+    };
+    if runs == 0 || trials == 0 {
+        bail!("--runs and --trials must be at least 1");
+    }
+    // A shard runs the indices from..to with the seeds they get in a whole run.
+    let (from, to) = slice.unwrap_or((0, runs));
+    if from >= to {
+        bail!("--runs-from {from} --runs-to {to}: an empty slice of runs");
+    }
+    if pushes.is_some() && task != LearnTask::Walking {
+        bail!("--disturbance pushes: a walking experiment only");
+    }
+    if let Some(p) = pushes {
+        p.validate()?;
+    }
+    let mut arms: Vec<Arm> = kinds.iter().map(|k| Arm::Learner(*k)).collect();
+    if pushes.is_some() {
+        arms.push(Arm::Constant(constant_deg));
+    }
+    let setup_key = format!(
+        "task={task:?} kinds={kinds:?} trials={trials} seed={seed} params={servo_params:?} learner={overrides:?} launch={launch_file:?} pushes={pushes:?} arms={arms:?} sweep_max_deg={sweep_max_deg}"
+    );
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let setup = Setup {
+        task,
+        params: servo_params,
+        overrides,
+        trials,
+        seed,
+        out: out.clone(),
+        launch: launch_file,
+        pushes,
+    };
+    // The launch file and the settings are checked before any run starts.
+    setup.group(0, kinds[0]).map_err(|e| anyhow!("{e:#}"))?;
+    let mp = MultiProgress::with_draw_target(ProgressDrawTarget::stderr());
+    let style = ProgressStyle::with_template("{prefix:>14} [{bar:30}] {pos}/{len} {msg}")
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ");
+    let bars: std::sync::Arc<Mutex<Vec<ProgressBar>>> = Default::default();
+    let bar = |prefix: String| {
+        let b = mp.add(ProgressBar::new(1));
+        b.set_style(style.clone());
+        b.set_prefix(prefix);
+        if let Ok(mut v) = bars.lock() {
+            v.push(b.clone());
+        }
+        b
+    };
+    let n_runs = to - from;
+    let reporter = ProgressLines::start(bars.clone(), n_runs * arms.len(), n_runs, trials);
+    // Each run index explores once; its learners of every feature kind go on from there.
+    let run_ids: Vec<usize> = (from..to).collect();
+    let explored = par_map(
+        &run_ids,
+        jobs,
+        |r| format!("exploration of run {r}"),
+        |&r| {
+            let b = bar(format!("explore run {r}"));
+            explore(&setup, r, kinds[0], &b)
+        },
+    )?;
+    let mut learners = Vec::new();
+    for &a in &arms {
+        for r in from..to {
+            learners.push((a, r));
+        }
+    }
+    let results = par_map(
+        &learners,
+        jobs,
+        |(a, r)| format!("{} run {r}", a.name()),
+        |&(a, r)| {
+            let b = bar(format!("{} run {r}", a.name()));
+            learn(&setup, &explored[r - from], a, r, &b)
+        },
+    )?;
+    reporter.stop();
+    // Walking: every constant amplitude from the same starts, the baseline to beat.
+    let sweep = if task == LearnTask::Walking {
+        sweep_rows(
+            &setup.params,
+            pushes,
+            seed,
+            from..to,
+            jobs,
+            SweepGrid::up_to(sweep_max_deg),
+        )?
+    } else {
+        Vec::new()
+    };
+    let wall_s = t0.elapsed().as_secs_f64();
+    let shard = Shard {
+        setup: setup_key,
+        task,
+        kinds,
+        trials,
+        runs: (from, to),
+        wall_s,
+        results,
+        sweep,
+        pushes,
+    };
+    std::fs::write(out.join(SHARD_FILE), serde_json::to_vec(&shard)?)?;
+    write_outputs(&shard, &out)
+}
+
+/// The experiments `cb experiment all` runs, each into its own folder of `--out`: (folder,
+/// task, disturbed).
+pub const ALL_EXPERIMENTS: [(&str, &str, bool); 3] = [
+    ("stepping", "stepping", false),
+    ("walking", "walking", false),
+    ("walking-pushes", "walking", true),
+];
+
+/// `cb experiment all --out DIR`: the stepping experiment, the walking experiment (with its
+/// constant sweep) and the disturbed walking experiment, each into its folder of `DIR`, then
+/// `DIR/index.md`: every figure beside the paper's, with the numbers that go with it, and
+/// `DIR/summary.json` with each experiment's wall time.
+pub fn all(args: ExperimentArgs) -> Result<()> {
+    if args.slice.is_some() || args.params.is_some() || args.launch.is_some() {
+        bail!("cb experiment all takes no --runs-from/--runs-to, --params or --launch (each experiment uses its task's own)");
+    }
+    let t0 = Instant::now();
+    let out = args.out.clone();
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut walls = serde_json::Map::new();
+    for (dir, task, disturbed) in ALL_EXPERIMENTS {
+        let t = Instant::now();
+        eprintln!(
+            "[experiment all] {dir}: cb experiment {task}{}",
+            if disturbed {
+                " --disturbance pushes"
+            } else {
+                ""
+            }
+        );
+        run(ExperimentArgs {
+            task: task.into(),
+            out: out.join(dir),
+            pushes: disturbed.then(|| args.pushes.unwrap_or_else(Pushes::walking)),
+            ..args.clone()
+        })
+        .with_context(|| format!("cb experiment all: {dir}"))?;
+        walls.insert(dir.into(), json!(t.elapsed().as_secs_f64()));
+    }
+    let wall_s = t0.elapsed().as_secs_f64();
+    let read = |dir: &str| -> Result<serde_json::Value> {
+        let p = out.join(dir).join("summary.json");
+        Ok(serde_json::from_slice(
+            &std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?,
+        )?)
+    };
+    let (st, wk, ds) = (read("stepping")?, read("walking")?, read("walking-pushes")?);
+    std::fs::write(
+        out.join("index.md"),
+        index_md(&st, &wk, &ds, wall_s, args.jobs),
+    )?;
+    write_summary(
+        &out,
+        &json!({
+            "experiments": ALL_EXPERIMENTS.iter().map(|e| e.0).collect::<Vec<_>>(),
+            "wall_s": wall_s,
+            "wall_s_each": walls,
+            "jobs": args.jobs,
+            "runs": args.runs,
+            "seed": args.seed,
+        }),
+    )
+}
