@@ -4,7 +4,9 @@
 //!
 //! * [`ngnet`]: normalized Gaussian networks for the value function and the policy mean.
 //! * [`actor_critic`]: TD(λ) critic, Gaussian actor with eligibility traces.
-//! * [`learner`]: exploration, the feature fit (KDR or random), trials, rewards, checkpoints.
+//! * [`learner`]: exploration, trials, rewards, checkpoints.
+//! * [`config`]: its settings and their defaults; [`projection`]: the feature fit (KDR or
+//!   random).
 //! * [`node`]: [`LearnerNode`], the learner as a node of the group: its answers, resets and
 //!   their seeds, run files.
 //! * [`args`]: its command line and settings file.
@@ -15,10 +17,12 @@
 
 pub mod actor_critic;
 pub mod args;
+pub mod config;
 pub mod learner;
 pub mod member;
 pub mod ngnet;
 pub mod node;
+pub mod projection;
 
 pub use learner::{Decision, FeatureKind, LearnTask, Learner, LearnerConfig};
 pub use member::NODE;
