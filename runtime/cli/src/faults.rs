@@ -266,8 +266,42 @@ struct Case {
     fault: Option<Fault>,
 }
 
+/// A case's group while it runs: the `cb launch` process, its names and every member pid seen.
+struct CaseRun {
+    sup: Child,
+    group: String,
+    out: PathBuf,
+    seen: BTreeSet<i32>,
+}
+
+/// When the fault struck and ended, `CLOCK_MONOTONIC` ns.
+struct Struck {
+    fault_ns: u64,
+    /// The SIGCONT of a SIGSTOP (else the fault's time).
+    resume_ns: u64,
+    /// A killed supervisor: how long until its members were all gone, ms.
+    members_gone_ms: Option<f64>,
+}
+
+/// How the group ended: by our `cb stop` or on its own, what of it outlived the supervisor.
+struct Stopped {
+    by_us: bool,
+    orphans: usize,
+    shm_left: usize,
+}
+
+/// Case `idx`: its group up, the fault, the stop, and the row judged from its run folder.
 fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
     let t_case = monotonic_ns();
+    let mut run = start_case(exe, dir, idx, case)?;
+    sleep_s(WARMUP_S);
+    let struck = strike(&mut run, case);
+    let stopped = stop_case(&mut run)?;
+    Ok(judge(case, &run, &struck, &stopped, t_case))
+}
+
+/// Writes the case's launch file, starts `cb launch` on it and waits until every member is up.
+fn start_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<CaseRun> {
     let group = format!("flt{}x{idx}", std::process::id());
     let tag = match (case.target, case.fault) {
         (Some(t), Some(f)) => {
@@ -317,17 +351,29 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    sleep_s(WARMUP_S);
-    let watch = |seen: &mut BTreeSet<i32>, s: f64| {
-        let t = monotonic_ns();
-        while ((monotonic_ns() - t) as f64) < s * 1e9 {
-            seen.extend(state_pids(&group).iter().map(|(_, p)| *p));
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    };
+    Ok(CaseRun {
+        sup,
+        group,
+        out,
+        seen,
+    })
+}
+
+/// Records every member pid of the group for `s` seconds.
+fn watch(run: &mut CaseRun, s: f64) {
+    let t = monotonic_ns();
+    while ((monotonic_ns() - t) as f64) < s * 1e9 {
+        run.seen
+            .extend(state_pids(&run.group).iter().map(|(_, p)| *p));
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// The case's fault on its target, then the observation after it.
+fn strike(run: &mut CaseRun, case: &Case) -> Struck {
     let target_pid = match case.target {
-        Some("supervisor") => sup.id() as i32,
-        Some(t) => state_pids(&group)
+        Some("supervisor") => run.sup.id() as i32,
+        Some(t) => state_pids(&run.group)
             .iter()
             .find(|(n, _)| n == t)
             .map_or(0, |(_, p)| *p),
@@ -341,7 +387,7 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
         Some(Fault::Term) => signal(target_pid, libc::SIGTERM),
         Some(Fault::Stop) => {
             signal(target_pid, libc::SIGSTOP);
-            watch(&mut seen, STOP_S);
+            watch(run, STOP_S);
             // Before the signal: the member may beat again, and be seen to, before `kill`
             // returns here.
             resume_ns = monotonic_ns();
@@ -349,43 +395,63 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
         }
         None => {}
     }
-    let supervisor_hit = case.target == Some("supervisor");
-    if supervisor_hit && case.fault == Some(Fault::Kill) {
+    if case.target == Some("supervisor") && case.fault == Some(Fault::Kill) {
         // Nobody reaps the supervisor but us; its members must stop on their own.
-        let _ = sup.wait();
+        let _ = run.sup.wait();
         let t = monotonic_ns();
         while monotonic_ns() - t < 2_000_000_000 {
-            if !seen.iter().any(|p| pid_alive(*p)) {
+            if !run.seen.iter().any(|p| pid_alive(*p)) {
                 members_gone_ms = Some((monotonic_ns() - fault_ns) as f64 * 1e-6);
                 break;
             }
             std::thread::sleep(Duration::from_millis(2));
         }
     } else {
-        watch(&mut seen, OBSERVE_S);
+        watch(run, OBSERVE_S);
     }
-    // The stop: `cb stop` where the supervisor is still there, else the clean-up after it.
-    let stopped_by_us = sup.try_wait()?.is_none();
-    let mut orphans = 0;
-    if stopped_by_us {
-        supervisor::stop_group(&group, 20_000_000_000).map_err(anyhow::Error::msg)?;
-        sup.wait()?;
+    Struck {
+        fault_ns,
+        resume_ns,
+        members_gone_ms,
+    }
+}
+
+/// The stop: `cb stop` where the supervisor is still there, else the clean-up after it; then
+/// what of the group is left.
+fn stop_case(run: &mut CaseRun) -> Result<Stopped> {
+    let by_us = run.sup.try_wait()?.is_none();
+    if by_us {
+        supervisor::stop_group(&run.group, 20_000_000_000).map_err(anyhow::Error::msg)?;
+        run.sup.wait()?;
     } else {
-        let _ = sup.wait();
+        let _ = run.sup.wait();
     }
     // One second after the supervisor is gone, nothing of the group may run.
     let t = monotonic_ns();
-    while seen.iter().any(|p| pid_alive(*p)) && monotonic_ns() - t < 1_000_000_000 {
+    while run.seen.iter().any(|p| pid_alive(*p)) && monotonic_ns() - t < 1_000_000_000 {
         std::thread::sleep(Duration::from_millis(10));
     }
-    orphans += seen.iter().filter(|p| pid_alive(**p)).count();
-    if supervisor::read_state(&group).is_some() {
+    let orphans = run.seen.iter().filter(|p| pid_alive(**p)).count();
+    if supervisor::read_state(&run.group).is_some() {
         // The supervisor died without cleaning up: what `cb stop` does then.
-        let _ = supervisor::stop_group(&group, 5_000_000_000);
+        let _ = supervisor::stop_group(&run.group, 5_000_000_000);
     }
-    let prefix = cb_runtime::ipc::default_prefix(&group);
-    let shm_left = shm_leftovers(&prefix).len();
+    let prefix = cb_runtime::ipc::default_prefix(&run.group);
+    Ok(Stopped {
+        by_us,
+        orphans,
+        shm_left: shm_leftovers(&prefix).len(),
+    })
+}
 
+/// The case's row, from its summary's timeline and its log.
+fn judge(case: &Case, run: &CaseRun, struck: &Struck, stopped: &Stopped, t_case: u64) -> Row {
+    let out = &run.out;
+    let Struck {
+        fault_ns,
+        resume_ns,
+        members_gone_ms,
+    } = *struck;
     let summary: Option<Value> = std::fs::read(out.join("summary.json"))
         .ok()
         .and_then(|b| serde_json::from_slice(&b).ok());
@@ -403,7 +469,7 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
             .find(|s| *s >= from)
     };
     let ms_since = |from: u64| move |s: u64| (s - from) as f64 * 1e-6;
-    let detection_ms = if supervisor_hit {
+    let detection_ms = if case.target == Some("supervisor") {
         members_gone_ms
     } else {
         stamp_after(&["died", "exited", "stalled"], fault_ns).map(ms_since(fault_ns))
@@ -433,7 +499,7 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
         .find(|e| e["member"] == "group" && e["what"] == "stopping")
         .and_then(|e| e["detail"].as_str())
         .map(|d| {
-            if d.starts_with("signal") && stopped_by_us {
+            if d.starts_with("signal") && stopped.by_us {
                 "cb stop".to_string()
             } else {
                 d.to_string()
@@ -454,24 +520,8 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
                 "-".into()
             }
         });
-    let log = out.join("log.mcap");
-    let (log_finished, log_messages, log_lost) = match cb_logger::info(&log) {
-        Ok(i) if i.finished => (Some(true), Some(i.messages), Some(i.missed)),
-        Ok(i) => {
-            let rec = out.join("log.recovered.mcap");
-            let _ = std::fs::remove_file(&rec);
-            let kept = cb_logger::recover(&log, &rec)
-                .ok()
-                .and_then(|_| cb_logger::info(&rec).ok());
-            (
-                Some(false),
-                kept.as_ref().map(|k| k.messages),
-                Some(kept.map_or(i.missed, |k| k.missed)),
-            )
-        }
-        Err(_) => (None, None, None),
-    };
-    Ok(Row {
+    let (log_finished, log_messages, log_lost) = log_state(out);
+    Row {
         setup: case.setup,
         mode: case.mode.to_string(),
         target: case.target.unwrap_or("-").to_string(),
@@ -489,10 +539,31 @@ fn run_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<Row> {
         log_finished,
         log_messages,
         log_lost,
-        orphans,
-        shm_left,
+        orphans: stopped.orphans,
+        shm_left: stopped.shm_left,
         wall_s: (monotonic_ns() - t_case) as f64 * 1e-9,
-    })
+    }
+}
+
+/// The case's log: finished, its messages and losses (an unfinished one recovered first).
+fn log_state(out: &Path) -> (Option<bool>, Option<u64>, Option<u64>) {
+    let log = out.join("log.mcap");
+    match cb_logger::info(&log) {
+        Ok(i) if i.finished => (Some(true), Some(i.messages), Some(i.missed)),
+        Ok(i) => {
+            let rec = out.join("log.recovered.mcap");
+            let _ = std::fs::remove_file(&rec);
+            let kept = cb_logger::recover(&log, &rec)
+                .ok()
+                .and_then(|_| cb_logger::info(&rec).ok());
+            (
+                Some(false),
+                kept.as_ref().map(|k| k.messages),
+                Some(kept.map_or(i.missed, |k| k.missed)),
+            )
+        }
+        Err(_) => (None, None, None),
+    }
 }
 
 fn opt<T: std::fmt::Display>(v: &Option<T>) -> String {
