@@ -562,3 +562,55 @@ fn a_stalled_member_is_restarted_by_its_policy_or_stops_the_group_with_on_stall_
         "{s}"
     );
 }
+
+#[test]
+fn a_member_that_exits_before_its_first_heartbeat_has_its_own_error_in_cb_launchs() {
+    // The servo cannot read its parameters: `cb launch` names the member, its exit status and
+    // the servo's own error, not only that it "did not come up".
+    let dir = temp_dir("own-error");
+    let lf = dir.join("bad-params.toml");
+    std::fs::write(
+        &lf,
+        format!(
+            r#"group = "{}"
+mode = "lockstep"
+duration_s = 5.0
+
+[[member]]
+name = "sim"
+binary = "cb-sim"
+clock_master = true
+
+[[member]]
+name = "servo"
+binary = "cb-servo"
+args = ["--params", "no-such-params.toml"]
+after = ["sim"]
+"#,
+            unique_group("ownerr")
+        ),
+    )
+    .unwrap();
+    let o = run(
+        cb(&["launch", lf.to_str().unwrap(), "--quiet"]).env("CB_STATE_DIR", dir.join("state"))
+    );
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    let line = err
+        .lines()
+        .find(|l| l.contains("did not come up"))
+        .unwrap_or_else(|| panic!("no startup error in: {err}"));
+    assert!(line.contains("member `servo`"), "{line}");
+    assert!(line.contains("exit code 1"), "{line}");
+    // Its own words, with the path resolved against the launch file's folder.
+    let named = dir.join("no-such-params.toml");
+    assert!(line.contains(named.to_str().unwrap()), "{line}");
+    assert!(line.contains("No such file"), "{line}");
+    // Nothing of the error file is left in the state directory.
+    let left: Vec<_> = std::fs::read_dir(dir.join("state"))
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(left.iter().all(|f| !f.ends_with(".error")), "{left:?}");
+}

@@ -18,6 +18,7 @@
 //! | `CB_SEED` | the group seed every member derives its seeds from ([`crate::seed`]) |
 //! | `CB_VERBOSE` | `1` when the run is verbose (`cb launch --verbose`) |
 //! | `CB_RESTART` | how many times the supervisor restarted this member (0: first start) |
+//! | `CB_ERROR_FILE` | where the member writes the error it exits with ([`reporting_errors`]), so the supervisor names it |
 
 use crate::clock::monotonic_ns;
 use crate::ipc::{default_prefix, GroupContext, IpcError, Publisher};
@@ -157,6 +158,34 @@ impl MemberEnv {
     /// Joins the group as this member.
     pub fn connect(&self) -> Result<GroupContext, IpcError> {
         GroupContext::new(&self.group, &self.member, &self.prefix)
+    }
+}
+
+/// The environment variable naming a member's error file.
+pub const ERROR_FILE_ENV: &str = "CB_ERROR_FILE";
+
+/// Runs a member's `main` body; an error it returns is also written (its chain of causes on one
+/// line) to the file `CB_ERROR_FILE` names, in the supervisor's private state directory, so
+/// that `cb launch` says why a member did not come up or died instead of only its exit code.
+/// Without the variable (a member run by hand) it only returns the error.
+pub fn reporting_errors<E: std::fmt::Display>(
+    body: impl FnOnce() -> Result<(), E>,
+) -> Result<(), E> {
+    let r = body();
+    if let Err(e) = &r {
+        record_error(&format!("{e:#}"));
+    }
+    r
+}
+
+/// Writes `message` to the member's error file, if it has one (best effort: a member that
+/// cannot write it still exits with its error on stderr).
+pub fn record_error(message: &str) {
+    let Some(p) = std::env::var_os(ERROR_FILE_ENV).map(PathBuf::from) else {
+        return;
+    };
+    if let (Some(dir), Some(name)) = (p.parent(), p.file_name().and_then(|n| n.to_str())) {
+        let _ = crate::state_dir::write_file(dir, name, message.as_bytes());
     }
 }
 

@@ -13,6 +13,11 @@ use cb_shm_types::member_state;
 use clap::Parser;
 
 fn main() -> Result<()> {
+    // The error it exits with also reaches `cb launch`'s message (CB_ERROR_FILE).
+    cb_runtime::member::reporting_errors(run)
+}
+
+fn run() -> Result<()> {
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .init();

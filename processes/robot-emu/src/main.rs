@@ -7,6 +7,11 @@ use cb_runtime::{runner, signals, MemberEnv};
 use clap::Parser;
 
 fn main() -> Result<()> {
+    // The error it exits with also reaches `cb launch`'s message (CB_ERROR_FILE).
+    cb_runtime::member::reporting_errors(run)
+}
+
+fn run() -> Result<()> {
     let mut args = EmuArgs::parse();
     signals::install();
     let env = MemberEnv::from_env("robot-emu").map_err(anyhow::Error::msg)?;

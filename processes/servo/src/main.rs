@@ -13,6 +13,11 @@ struct Args {
 }
 
 fn main() -> Result<()> {
+    // The error it exits with also reaches `cb launch`'s message (CB_ERROR_FILE).
+    cb_runtime::member::reporting_errors(run)
+}
+
+fn run() -> Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("servo").map_err(anyhow::Error::msg)?;

@@ -106,6 +106,9 @@ impl Supervisor {
         if let Some(seed) = self.opts.seed {
             cmd.env("CB_SEED", seed.to_string());
         }
+        let error_file = self.error_file(i);
+        let _ = std::fs::remove_file(&error_file);
+        cmd.env(crate::member::ERROR_FILE_ENV, &error_file);
         cmd.envs(self.opts.env.iter().map(|(k, v)| (k, v)));
         cmd.envs(&spec.env);
         let child = cmd.spawn().map_err(|source| SupervisorError::Spawn {
@@ -123,6 +126,27 @@ impl Supervisor {
         let pid = m.pid;
         self.event(&spec.name.0, "started", format!("pid {pid}"));
         Ok(())
+    }
+
+    /// Where member `i` writes the error it exits with ([`crate::member::reporting_errors`]).
+    pub(super) fn error_file(&self, i: usize) -> PathBuf {
+        super::state::state_dir().join(format!(".{}.{}.error", self.group, self.name(i)))
+    }
+
+    /// How member `i` exited: its status, and the error it wrote, if it wrote one (the file is
+    /// removed once read).
+    pub(super) fn exit_detail(&self, i: usize, st: &ExitStatus) -> String {
+        let p = self.error_file(i);
+        let Some(name) = p.file_name().and_then(|n| n.to_str()) else {
+            return describe_exit(st);
+        };
+        match crate::state_dir::read_file(&super::state::state_dir(), name) {
+            Ok(e) if !e.trim().is_empty() => {
+                let _ = std::fs::remove_file(&p);
+                format!("{}: {}", describe_exit(st), e.trim())
+            }
+            _ => describe_exit(st),
+        }
     }
 
     /// Member `i`'s name in the launch file.

@@ -120,7 +120,8 @@ impl Supervisor {
                 }
                 continue;
             }
-            self.event(&name, "died", describe_exit(&st));
+            let detail = self.exit_detail(i, &st);
+            self.event(&name, "died", detail);
             self.members[i].health.died(monotonic_ns());
             let after = after_failure(
                 spec.restart,

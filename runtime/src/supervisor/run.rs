@@ -2,7 +2,6 @@
 //! heartbeat, then the supervisor's rounds (heartbeats, the monitor, the watchdog, exits and
 //! restarts) until the run ends, and the stop and clean-up whatever ended it.
 
-use super::member::describe_exit;
 use super::monitor::{Monitor, MonitorRequest};
 use super::options::PROGRESS_EVERY_NS;
 use super::shm::{remove_domain_if_unused, remove_stale_resources};
@@ -70,6 +69,9 @@ impl Supervisor {
         // Whatever happened, stop everyone, then clean.
         self.stop_all();
         let _ = std::fs::remove_file(state_file(&self.group));
+        for i in 0..self.members.len() {
+            let _ = std::fs::remove_file(self.error_file(i));
+        }
         if let Some(p) = self.run_key.take() {
             let _ = std::fs::remove_file(p);
         }
@@ -139,7 +141,8 @@ impl Supervisor {
                             let name = self.name(i);
                             self.members[i].child = None;
                             self.members[i].exit = Some(st);
-                            self.event(&name, "died", describe_exit(&st));
+                            let detail = self.exit_detail(i, &st);
+                            self.event(&name, "died", detail);
                             self.event(
                                 "group",
                                 "continuing",
@@ -153,7 +156,7 @@ impl Supervisor {
                             member: self.name(i),
                             reason: format!(
                                 "exited before its first heartbeat: {}",
-                                describe_exit(&st)
+                                self.exit_detail(i, &st)
                             ),
                         });
                     }

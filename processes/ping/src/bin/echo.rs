@@ -9,6 +9,11 @@ use cb_runtime::{signals, MemberEnv};
 use cb_shm_types::{member_state, JointCommand, LoopStats, SensorState};
 
 fn main() -> anyhow::Result<()> {
+    // The error it exits with also reaches `cb launch`'s message (CB_ERROR_FILE).
+    cb_runtime::member::reporting_errors(run)
+}
+
+fn run() -> anyhow::Result<()> {
     signals::install();
     let env = MemberEnv::from_env("echo").map_err(anyhow::Error::msg)?;
     let _ = cb_runtime::rt::configure(env.rt);

@@ -24,6 +24,11 @@ struct Args {
 }
 
 fn main() -> anyhow::Result<()> {
+    // The error it exits with also reaches `cb launch`'s message (CB_ERROR_FILE).
+    cb_runtime::member::reporting_errors(run)
+}
+
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     signals::install();
     let env = MemberEnv::from_env("ticker").map_err(anyhow::Error::msg)?;
