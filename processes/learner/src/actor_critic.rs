@@ -42,7 +42,7 @@ pub struct AcConfig {
     pub grid_span: f64,
     /// The actor's and σ's updates see the TD error clipped to ±this (scaled reward units);
     /// `None` leaves it unclipped. The critic always learns from the full TD error. Chosen
-    /// here (docs/EXPERIMENTS.md, "How we got here"): a fall's TD error is ~10⁴ times a section's roll
+    /// here (docs/EXPERIMENTS.md, "What decided the settings"): a fall's TD error is ~10⁴ times a section's roll
     /// error, and unclipped it moves the policy mean by ~13° in one step.
     #[serde(default)]
     pub actor_delta_clip: Option<f64>,

@@ -44,7 +44,7 @@ pub struct LearnerConfig {
     /// Sections at the start of each trial that give no exploration sample: the gait's start-up
     /// from the reset, before it settles on its cycle (the state there does not follow the
     /// Poincaré map of the periodic gait). The exploration still perturbs their amplitudes.
-    /// Chosen here (docs/EXPERIMENTS.md, "How we got here").
+    /// Chosen here (docs/EXPERIMENTS.md, "What decided the settings").
     #[serde(default)]
     pub explore_skip_sections: usize,
     /// Sections per trial at most.
@@ -78,7 +78,7 @@ impl LearnerConfig {
     /// Defaults for `task` with `features`.
     pub fn new(task: LearnTask, features: FeatureKind, seed: u64) -> Self {
         let ac = match task {
-            // Stepping (chosen here, docs/EXPERIMENTS.md, "How we got here"): the actor sees the TD error
+            // Stepping (chosen here, docs/EXPERIMENTS.md, "What decided the settings"): the actor sees the TD error
             // clipped to ±5 and its mean is held inside the range. Unclipped, the first fall
             // (−1 × reward scale) moved the mean ~13° below the range's bottom, and the roll
             // rewards could not bring it back: both kinds of feature ended at the bottom.
@@ -90,7 +90,7 @@ impl LearnerConfig {
                 bound_mean: true,
                 ..Default::default()
             },
-            // Walking (chosen here, docs/EXPERIMENTS.md, "How we got here"): the reward's slope with the
+            // Walking (chosen here, docs/EXPERIMENTS.md, "What decided the settings"): the reward's slope with the
             // amplitude is ~0.005 per section and degree; at the stepping rate the mean
             // climbed ~2° in 60 trials, at 0.3 it reaches the range's top in ~80.
             LearnTask::Walking => AcConfig {
@@ -222,7 +222,7 @@ impl LearnerConfig {
 /// KDR's random starts besides the gKDR one: 10 (the fit's default is 2). With 2, one
 /// stepping fit in ten (seed 2, run 5) ended with all three starts in a minimum of J = 70.7
 /// with |corr(x, ψ_roll)| 0.31; 5 or more random starts reach J = 45.2 and 0.98 there, and the
-/// other nine fits are unchanged (`kdrrefit` example; docs/EXPERIMENTS.md, "How we got here"). Chosen
+/// other nine fits are unchanged (`kdrrefit` probe; docs/EXPERIMENTS.md, "What decided the settings"). Chosen
 /// here; the extra starts run only the first, widest annealing stage (20 iterations each).
 pub(crate) const KDR_RESTARTS: usize = 10;
 
