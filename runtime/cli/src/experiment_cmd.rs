@@ -102,112 +102,102 @@ pub struct ExperimentArgs {
 
 /// `cb experiment`.
 pub fn main(a: ExperimentArgs) -> Result<()> {
-    if a.task == "merge" {
-        return cb_group::experiment::merge(&a.shards, &a.out);
-    }
-    let ExperimentArgs {
-        task,
-        shards,
-        features,
-        runs,
-        runs_from,
-        runs_to,
-        trials,
-        jobs,
-        seed,
-        params,
-        learner,
-        launch,
-        sweep_constant,
-        disturbance,
-        push_impulse,
-        constant_deg,
-        sweep_max_deg,
-        sweep_min_deg,
-        sweep_step_deg,
-        slurm,
-        partition,
-        array_parallelism,
-        runs_per_shard,
-        slurm_script_only,
-        out,
-    } = a;
     use cb_group::experiment as ex;
-    let pushes = match (disturbance.as_str(), push_impulse.as_deref()) {
+    if a.task == "merge" {
+        return ex::merge(&a.shards, &a.out);
+    }
+    if !a.shards.is_empty() {
+        anyhow::bail!(
+            "cb experiment {}: unexpected folders {:?} (only `merge` takes them)",
+            a.task,
+            a.shards
+        );
+    }
+    let pushes = pushes(&a)?;
+    if a.sweep_constant {
+        if a.task != "walking" {
+            anyhow::bail!("--sweep-constant: a walking experiment only (`cb experiment walking --sweep-constant`)");
+        }
+        let params = ex::task_params(
+            cb_learner::LearnTask::Walking,
+            a.params.as_deref(),
+            a.launch.as_deref(),
+        )?;
+        let grid = ex::SweepGrid {
+            min_deg: a.sweep_min_deg,
+            step_deg: a.sweep_step_deg,
+            max_deg: f64::from(a.sweep_max_deg),
+        };
+        return ex::sweep_constant(&params, pushes, a.seed, a.runs, a.jobs, grid, &a.out)
+            .map(|_| ());
+    }
+    let slurm = (a.slurm || a.slurm_script_only).then(|| cb_group::slurm::SlurmArgs {
+        partition: a.partition.clone(),
+        array_parallelism: a.array_parallelism,
+        runs_per_shard: a.runs_per_shard,
+        script_only: a.slurm_script_only,
+    });
+    let all = a.task == "all";
+    let args = ex::ExperimentArgs {
+        task: a.task,
+        features: a.features,
+        runs: a.runs,
+        slice: a.runs_from.zip(a.runs_to),
+        trials: a.trials,
+        jobs: a.jobs,
+        seed: a.seed,
+        params: a.params,
+        learner: a.learner,
+        launch: a.launch,
+        pushes,
+        constant_deg: a.constant_deg.unwrap_or(ex::DISTURBED_CONSTANT_DEG),
+        sweep_max_deg: a.sweep_max_deg,
+        out: a.out,
+    };
+    match slurm {
+        Some(s) => submit(&args, &s),
+        None if all => ex::all(args),
+        None => ex::run(args),
+    }
+}
+
+/// The pushes `--disturbance` and `--push-impulse` ask for, checked.
+fn pushes(a: &ExperimentArgs) -> Result<Option<cb_sim::Pushes>> {
+    let pushes = match (a.disturbance.as_str(), a.push_impulse.as_deref()) {
         ("pushes", Some(&[lo, hi])) => Some(cb_sim::Pushes::walking().with_impulse(lo, hi)),
         ("pushes", Some(_)) => anyhow::bail!("--push-impulse takes two numbers, LO,HI"),
         ("pushes", None) => Some(cb_sim::Pushes::walking()),
         (_, Some(_)) => anyhow::bail!("--push-impulse goes with --disturbance pushes"),
         _ => None,
     };
-    if constant_deg.is_some() && pushes.is_none() {
+    if a.constant_deg.is_some() && pushes.is_none() {
         anyhow::bail!("--constant-deg goes with --disturbance pushes");
     }
     if let Some(p) = pushes {
         p.validate()?;
     }
-    if !shards.is_empty() {
-        anyhow::bail!(
-            "cb experiment {task}: unexpected folders {shards:?} (only `merge` takes them)"
-        );
-    }
-    if sweep_constant {
-        if task != "walking" {
-            anyhow::bail!("--sweep-constant: a walking experiment only (`cb experiment walking --sweep-constant`)");
-        }
-        let params = ex::task_params(
-            cb_learner::LearnTask::Walking,
-            params.as_deref(),
-            launch.as_deref(),
-        )?;
-        let grid = ex::SweepGrid {
-            min_deg: sweep_min_deg,
-            step_deg: sweep_step_deg,
-            max_deg: f64::from(sweep_max_deg),
-        };
-        return ex::sweep_constant(&params, pushes, seed, runs, jobs, grid, &out).map(|_| ());
-    }
-    let args = ex::ExperimentArgs {
-        task: task.clone(),
-        features,
-        runs,
-        slice: runs_from.zip(runs_to),
-        trials,
-        jobs,
-        seed,
-        params,
-        learner,
-        launch,
-        pushes,
-        constant_deg: constant_deg.unwrap_or(ex::DISTURBED_CONSTANT_DEG),
-        sweep_max_deg,
-        out,
-    };
-    if slurm || slurm_script_only {
-        let s = cb_group::slurm::SlurmArgs {
-            partition,
-            array_parallelism,
-            runs_per_shard,
-            script_only: slurm_script_only,
-        };
-        let exe =
-            std::env::current_exe().map_err(|e| anyhow::anyhow!("finding the cb binary: {e}"))?;
-        let jobs = cb_group::slurm::submit(&args, &s, &exe)?;
+    Ok(pushes)
+}
+
+/// `--slurm`: the job array of shards and the merge job, written (and submitted).
+fn submit(
+    args: &cb_group::experiment::ExperimentArgs,
+    s: &cb_group::slurm::SlurmArgs,
+) -> Result<()> {
+    let exe = std::env::current_exe().map_err(|e| anyhow::anyhow!("finding the cb binary: {e}"))?;
+    let jobs = cb_group::slurm::submit(args, s, &exe)?;
+    println!(
+        "wrote {} and {} ({} array tasks)",
+        jobs.shards_script.display(),
+        jobs.merge_script.display(),
+        jobs.tasks
+    );
+    if let Some((array, merge)) = jobs.ids {
         println!(
-            "wrote {} and {} ({} array tasks)",
-            jobs.shards_script.display(),
-            jobs.merge_script.display(),
-            jobs.tasks
+            "submitted: shards as job {array}, the merge as job {merge} (after every shard succeeds)"
         );
-        if let Some((array, merge)) = jobs.ids {
-            println!("submitted: shards as job {array}, the merge as job {merge} (after every shard succeeds)");
-            // For scripts: the two ids alone on the last line.
-            println!("{array} {merge}");
-        }
-        return Ok(());
+        // For scripts: the two ids alone on the last line.
+        println!("{array} {merge}");
     }
-    if task == "all" {
-        return ex::all(args);
-    }
-    ex::run(args)
+    Ok(())
 }
