@@ -129,13 +129,9 @@ fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
     let dir = temp_dir("zenoh-lockstep");
     // The single group: stepping.toml shortened the same way.
     let single_file = dir.join("single.toml");
-    let single = std::fs::read_to_string(repo_root().join("assets/launch/stepping.toml"))
-        .unwrap()
-        .replace(
-            "\"--trials\", \"40\"",
-            "\"--explore\", \"30\", \"--trials\", \"3\"",
-        );
-    std::fs::write(&single_file, rooted(&single)).unwrap();
+    let mut single = shipped_launch("stepping.toml");
+    shorten_learner(&mut single, 30, 3);
+    single.write(&single_file).unwrap();
     let single_out = dir.join("single");
     let o = run(cb(&[
         "launch",

@@ -66,6 +66,21 @@ fn claim(kind: &str, tag: &str) {
 /// A launch file's text with the repository's relative asset paths (`"assets/…"`, and the
 /// `"../params/…"` of the files in assets/launch) made absolute, for a launch file written
 /// outside the repository: relative paths in a launch file resolve against its own folder.
+/// A shipped launch file (`assets/launch/NAME`), to change through the launch API before it
+/// is written ([`cb_runtime::LaunchFile::write`]) for `cb launch`.
+pub fn shipped_launch(name: &str) -> cb_runtime::LaunchFile {
+    cb_runtime::LaunchFile::load(&repo_root().join("assets/launch").join(name))
+        .expect("a shipped launch file parses")
+}
+
+/// The learner of a shipped main-job file shortened to `explore` exploration samples and
+/// `trials` learning trials.
+pub fn shorten_learner(lf: &mut cb_runtime::LaunchFile, explore: u32, trials: u32) {
+    let l = lf.member_mut("learner").expect("the file has a learner");
+    l.set_arg("--explore", explore.to_string());
+    l.set_arg("--trials", trials.to_string());
+}
+
 pub fn rooted(text: &str) -> String {
     let root = repo_root();
     text.replace("\"assets/", &format!("\"{}/assets/", root.display()))

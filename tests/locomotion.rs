@@ -57,11 +57,13 @@ fn a_fall_is_counted_once_and_put_in_the_summarys_timeline() {
         "task = \"stepping\"\na_hip_roll_deg = 20.0\na_ankle_roll_deg = 20.0\n",
     )
     .unwrap();
-    let nominal = std::fs::read_to_string(repo_root().join("assets/launch/stepping-nominal.toml"))
+    let mut nominal = shipped_launch("stepping-nominal.toml");
+    nominal
+        .member_mut("servo")
         .unwrap()
-        .replace("../params/stepping.toml", params.to_str().unwrap());
+        .set_arg("--params", params.to_str().unwrap());
     let file = dir.join("group.toml");
-    std::fs::write(&file, rooted(&nominal)).unwrap();
+    nominal.write(&file).unwrap();
     let s = launch(file.to_str().unwrap(), "fall", "8");
     assert_eq!(s["falls"], 1, "{s}");
     let fell: Vec<&serde_json::Value> = s["events"]

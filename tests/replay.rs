@@ -118,14 +118,14 @@ fn the_learner_replays_from_the_main_jobs_own_decimated_log_and_the_servo_is_ref
     // topics), shortened to 30 exploration samples and 2 trials.
     let dir = temp_dir("replay-main");
     let lf = dir.join("stepping.toml");
-    let text = std::fs::read_to_string(repo_root().join("assets/launch/stepping.toml"))
+    let mut text = shipped_launch("stepping.toml");
+    shorten_learner(&mut text, 30, 2);
+    assert!(text
+        .member("logger")
         .unwrap()
-        .replace(
-            "\"--trials\", \"40\"",
-            "\"--explore\", \"30\", \"--trials\", \"2\"",
-        );
-    assert!(text.contains("\"--decimate\", \"20\"") && text.contains("\"--trials\", \"2\""));
-    std::fs::write(&lf, rooted(&text)).unwrap();
+        .args
+        .contains(&"--decimate".to_string()));
+    text.write(&lf).unwrap();
     let out = dir.join("run");
     let o = run(cb(&[
         "launch",

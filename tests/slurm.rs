@@ -89,7 +89,9 @@ fn a_sweep_submitted_to_slurm_merges_into_what_a_local_run_writes() {
         ];
         args.extend_from_slice(extra);
         let mut c = cb(&args);
-        c.env("SLURM_CONF", &cluster.conf);
+        // Submitted from a folder outside the repository: what the shards run must not
+        // depend on the folder `sbatch` was called from.
+        c.env("SLURM_CONF", &cluster.conf).current_dir(&dir);
         let o = run(c);
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         String::from_utf8_lossy(&o.stdout).to_string()

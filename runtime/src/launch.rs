@@ -161,7 +161,7 @@ pub struct MemberSpec {
     /// Member name, unique in the file.
     pub name: MemberName,
     /// Executable: a bare name is looked up beside `cb` and then on PATH; a name with `/` is
-    /// a path relative to the working directory.
+    /// a path, relative ones against the launch file's folder.
     pub binary: String,
     /// Arguments.
     #[serde(default)]
@@ -204,6 +204,26 @@ pub struct MemberSpec {
 }
 
 impl MemberSpec {
+    /// A member `name` running `binary`, every other key at its default; a name outside
+    /// 1–32 characters of `[A-Za-z0-9_-]` is an error.
+    pub fn new(name: &str, binary: &str) -> Result<Self, String> {
+        let mut t = toml::Table::new();
+        t.insert("name".into(), name.into());
+        t.insert("binary".into(), binary.into());
+        MemberSpec::deserialize(toml::Value::Table(t)).map_err(|e| e.to_string())
+    }
+
+    /// Sets the value of `flag` in the member's arguments: the argument after an existing
+    /// `flag` is replaced, else `flag value` is appended.
+    pub fn set_arg(&mut self, flag: &str, value: impl Into<String>) {
+        let value = value.into();
+        match self.args.iter().position(|a| a == flag) {
+            Some(i) if i + 1 < self.args.len() => self.args[i + 1] = value,
+            Some(_) => self.args.push(value),
+            None => self.args.extend([flag.to_string(), value]),
+        }
+    }
+
     /// The member's class in force.
     pub fn class(&self) -> MemberClass {
         self.class.unwrap_or(if self.rt_priority.is_some() {
@@ -254,6 +274,11 @@ pub struct LaunchFile {
     /// `locomotion` (its default) and `none`.
     #[serde(default)]
     pub monitor: Option<String>,
+    /// The folder relative paths in the file resolve against when it is not the file's own
+    /// (a launch file written by code from another, [`LaunchFile::write`]); relative to the
+    /// file's folder itself when relative.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub base_dir: Option<PathBuf>,
     /// The members, started in dependency order (`after`), file order otherwise.
     #[serde(rename = "member")]
     pub members: Vec<MemberSpec>,
@@ -509,7 +534,64 @@ impl LaunchFile {
     /// [`crate::MemberEnv::resolve`]): the file's own folder, absolute; the working directory
     /// for a file given as text ([`LaunchFile::parse`] with a path that names no file).
     pub fn base_dir(&self) -> PathBuf {
-        base_dir_of(&self.path)
+        let own = base_dir_of(&self.path);
+        match &self.base_dir {
+            Some(b) => resolve_path(&own, b),
+            None => own,
+        }
+    }
+
+    /// The member named `name`.
+    pub fn member(&self, name: &str) -> Option<&MemberSpec> {
+        self.members.iter().find(|m| m.name.0 == name)
+    }
+
+    /// The member named `name`, to change before a run.
+    pub fn member_mut(&mut self, name: &str) -> Option<&mut MemberSpec> {
+        self.members.iter_mut().find(|m| m.name.0 == name)
+    }
+
+    /// Adds `member` after the others; a name the file already has is an error.
+    pub fn add_member(&mut self, member: MemberSpec) -> Result<(), String> {
+        if self.member(&member.name.0).is_some() {
+            return Err(format!("the file already has a member `{}`", member.name.0));
+        }
+        self.members.push(member);
+        Ok(())
+    }
+
+    /// Removes the member named `name`, and its name from the others' `after`.
+    pub fn remove_member(&mut self, name: &str) -> Option<MemberSpec> {
+        let i = self.members.iter().position(|m| m.name.0 == name)?;
+        let m = self.members.remove(i);
+        for other in &mut self.members {
+            other.after.retain(|a| a.0 != name);
+        }
+        Some(m)
+    }
+
+    /// The file as TOML text that [`LaunchFile::parse`] reads back to an equal file, with
+    /// `base_dir` set to this file's folder, so that its relative paths keep their meaning
+    /// wherever the text is written.
+    pub fn to_toml(&self) -> String {
+        let mut f = self.clone();
+        f.base_dir = Some(self.base_dir());
+        // A launch file is plain tables and arrays: serialising one cannot fail.
+        toml::to_string(&f).unwrap_or_default()
+    }
+
+    /// Writes [`LaunchFile::to_toml`] to `path` and makes `path` the file's path: code that
+    /// starts from a shipped launch file, changes keys through this API and hands the file to
+    /// `cb launch`.
+    pub fn write(&mut self, path: &Path) -> Result<(), LaunchError> {
+        let text = self.to_toml();
+        std::fs::write(path, &text).map_err(|source| LaunchError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        self.base_dir = Some(self.base_dir());
+        self.path = path.to_path_buf();
+        Ok(())
     }
 }
 
@@ -663,6 +745,43 @@ rt_priority = 50
             e.contains("no-such-binary-xyz") && e.contains("member `a`"),
             "{e}"
         );
+    }
+
+    #[test]
+    fn every_shipped_launch_file_survives_the_round_trip_through_the_api() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/launch");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            let lf = LaunchFile::load(&p).unwrap();
+            let back = LaunchFile::parse(&lf.to_toml(), Path::new("<written>")).unwrap();
+            assert_eq!(back.members, lf.members, "{}", p.display());
+            assert_eq!(
+                (back.group.as_str(), back.mode),
+                (lf.group.as_str(), lf.mode)
+            );
+            // Written anywhere, its relative paths still resolve where the shipped file's do.
+            assert_eq!(back.base_dir(), lf.base_dir(), "{}", p.display());
+            n += 1;
+        }
+        assert!(n >= 8, "{n} launch files");
+    }
+
+    #[test]
+    fn a_member_is_changed_and_removed_through_the_api() {
+        let mut lf = LaunchFile::parse(GOOD, Path::new("<x>")).unwrap();
+        let b = lf.member_mut("b").unwrap();
+        b.set_arg("--x", "1");
+        b.set_arg("--x", "2");
+        b.set_arg("--y", "3");
+        assert_eq!(lf.member("b").unwrap().args, ["--x", "2", "--y", "3"]);
+        assert!(lf.remove_member("b").is_some());
+        assert!(lf.member("b").is_none());
+        assert!(lf
+            .members
+            .iter()
+            .all(|m| m.after.iter().all(|a| a.0 != "b")));
+        assert!(lf.remove_member("b").is_none());
     }
 }
 

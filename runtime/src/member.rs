@@ -14,7 +14,8 @@
 //! | `CB_RT_PRIORITY` | SCHED_FIFO priority for the member's hard loop (realtime mode only) |
 //! | `CB_CPU` | CPU to pin the hard loop to |
 //! | `CB_OUT` | the run folder, where members may write reports |
-//! | `CB_LAUNCH` | absolute path of the launch file the group was started from: relative paths in a member's arguments resolve against its folder ([`MemberEnv::resolve`]) |
+//! | `CB_LAUNCH` | absolute path of the launch file the group was started from |
+//! | `CB_BASE_DIR` | the folder relative paths in a member's arguments resolve against ([`MemberEnv::resolve`]): the launch file's, or its `base_dir` |
 //! | `CB_SEED` | the group seed every member derives its seeds from ([`crate::seed`]) |
 //! | `CB_VERBOSE` | `1` when the run is verbose (`cb launch --verbose`) |
 //! | `CB_RESTART` | how many times the supervisor restarted this member (0: first start) |
@@ -148,9 +149,10 @@ impl MemberEnv {
             },
             out: var("CB_OUT").map(PathBuf::from),
             seed,
-            base_dir: match var("CB_LAUNCH") {
-                Some(l) => crate::launch::base_dir_of(std::path::Path::new(&l)),
-                None => std::env::current_dir().unwrap_or_else(|_| PathBuf::from("/")),
+            base_dir: match (var("CB_BASE_DIR"), var("CB_LAUNCH")) {
+                (Some(d), _) => PathBuf::from(d),
+                (None, Some(l)) => crate::launch::base_dir_of(std::path::Path::new(&l)),
+                (None, None) => std::env::current_dir().unwrap_or_else(|_| PathBuf::from("/")),
             },
         })
     }

@@ -73,24 +73,23 @@ pub fn main(a: LatencyArgs) -> Result<()> {
     )
 }
 
-/// The default group: the simulated CB and the servo, both SCHED_FIFO 80 (chosen here: the
-/// priority the shipped launch files use).
-pub const DEFAULT_LAUNCH: &str = r#"group = "latency"
-mode = "realtime"
+/// The shipped `assets/launch/stepping-nominal.toml` (the sim and the servo at SCHED_FIFO 80),
+/// what `cb latency` measures without `--launch`.
+const NOMINAL_LAUNCH: &str = include_str!("../../../assets/launch/stepping-nominal.toml");
 
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-rt_priority = 80
-
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["sim"]
-rt_priority = 80
-"#;
+/// The default group: [`NOMINAL_LAUNCH`] as group `latency` in realtime, its relative paths
+/// resolving against its folder in the source tree `cb` was built from.
+pub fn default_launch() -> Result<LaunchFile> {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../assets/launch/stepping-nominal.toml"
+    );
+    let mut lf = LaunchFile::parse(NOMINAL_LAUNCH, Path::new(path))?;
+    lf.group = "latency".into();
+    lf.mode = Mode::Realtime;
+    lf.duration_s = None;
+    Ok(lf)
+}
 
 /// Background load during the run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -106,7 +105,7 @@ pub enum Load {
 /// What `cb latency` runs.
 #[derive(Debug, Clone)]
 pub struct LatencyOptions {
-    /// Launch file; `None`: [`DEFAULT_LAUNCH`].
+    /// Launch file; `None`: [`default_launch`].
     pub launch: Option<PathBuf>,
     /// Run length, s.
     pub duration_s: f64,
@@ -233,23 +232,17 @@ pub fn measure(o: &LatencyOptions) -> Result<(Vec<Series>, Value)> {
         );
     }
     std::fs::create_dir_all(&o.out).with_context(|| format!("creating {}", o.out.display()))?;
-    let (mut text, path) = match &o.launch {
-        Some(p) => (
-            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
-            p.clone(),
-        ),
-        None => (
-            crate::assets::with_shipped_params(DEFAULT_LAUNCH),
-            PathBuf::from("<cb latency>"),
-        ),
+    let mut lf = match &o.launch {
+        Some(p) => LaunchFile::load(p)?,
+        None => default_launch()?,
     };
     if o.logger {
-        text.push_str(&format!(
-            "\n[[member]]\nname = \"logger\"\nbinary = \"cb-logger\"\nargs = [\"--out\", \"{}\"]\noptional = true\n",
-            o.out.join("log.mcap").display()
-        ));
+        let mut logger = cb_runtime::launch::MemberSpec::new("logger", "cb-logger")
+            .map_err(anyhow::Error::msg)?;
+        logger.set_arg("--out", o.out.join("log.mcap").display().to_string());
+        logger.optional = true;
+        lf.add_member(logger).map_err(anyhow::Error::msg)?;
     }
-    let lf = LaunchFile::parse(&text, &path)?;
     let group = format!("{}{}", lf.group, std::process::id());
     let sup = Supervisor::new(
         lf,

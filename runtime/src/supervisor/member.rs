@@ -85,6 +85,7 @@ impl Supervisor {
             "CB_LAUNCH",
             std::path::absolute(&self.launch.path).unwrap_or_else(|_| self.launch.path.clone()),
         )
+        .env("CB_BASE_DIR", self.launch.base_dir())
         .env("CB_RESTART", self.members[i].restarts.to_string())
         .stdin(Stdio::null());
         if let Some(d) = self.duration_s {
