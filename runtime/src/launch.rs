@@ -34,6 +34,12 @@
 //! resolves its path arguments through [`crate::MemberEnv::resolve`]; so a launch file works
 //! from any folder. The run folder (`--out`) is the caller's, relative to where `cb` runs.
 //!
+//! **Changing a file from code.** Code that needs a launch file starts from a shipped one
+//! ([`LaunchFile::load`]), changes keys through [`LaunchFile::member_mut`],
+//! [`MemberSpec::set_arg`], [`LaunchFile::add_member`] and [`LaunchFile::remove_member`], and
+//! writes it ([`LaunchFile::write`]) with `base_dir` set to the shipped file's folder, so its
+//! relative paths keep their meaning wherever it is written.
+//!
 //! Unknown keys and bad values are errors that name the file, the line and the field.
 
 use serde::Deserialize;
