@@ -11,7 +11,7 @@
 use anyhow::{bail, Context, Result};
 use cb_runtime::clock::monotonic_ns;
 use cb_runtime::supervisor::{self, pid_alive, shm_leftovers};
-use cb_runtime::Mode;
+use cb_runtime::{LaunchFile, Mode};
 use serde::Serialize;
 use serde_json::Value;
 use std::collections::BTreeSet;
@@ -104,76 +104,47 @@ impl Setup {
         }
     }
 
-    fn launch_file(self, group: &str) -> String {
-        let head = format!(
-            r#"group = "{group}"
-mode = "lockstep"
-duration_s = 3600.0
-
-[[member]]
-name = "logger"
-binary = "cb-logger"
-args = ["--decimate", "20"]
-optional = true
-stall_ms = 1000
-
-[[member]]
-name = "learner"
-binary = "cb-learner"
-args = ["--task", "stepping", "--features", "kdr", "--trials", "40"]
-after = ["logger"]
-clock_master = true
-restart = "on-failure"
-restart_limit = 3
-"#
-        );
-        let servo = |after: &str| {
-            format!(
-                r#"
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["{after}"]
-rt_priority = 80
-"#
-            )
-        };
-        match self {
-            Setup::Sim => format!(
-                r#"{head}
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-rt_priority = 80
-after = ["logger", "learner"]
-{}"#,
-                servo("sim")
+    /// The case's group: the shipped main job (`assets/launch/stepping.toml`) or its robot
+    /// side (`stepping-hw.toml`, on free UDP ports), as group `group`, with the logger's
+    /// stall limit of the main job. Its relative paths resolve against the shipped file's
+    /// folder in the source tree `cb` was built from.
+    fn launch_file(self, group: &str) -> Result<LaunchFile> {
+        let (text, path) = match self {
+            Setup::Sim => (
+                include_str!("../../../assets/launch/stepping.toml"),
+                concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/../../assets/launch/stepping.toml"
+                ),
             ),
-            Setup::Hw => {
-                let (robot, bridge) = crate::bench_hw::free_ports().unwrap_or((47_001, 47_002));
-                format!(
-                    r#"{head}
-[[member]]
-name = "robot-emu"
-binary = "cb-robot-emu"
-args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}", "--key-file", "{{run_key}}"]
-clock_master = true
-rt_priority = 80
-after = ["logger", "learner"]
-
-[[member]]
-name = "hw-bridge"
-binary = "cb-hw-bridge"
-args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}", "--key-file", "{{run_key}}", "--allow-reset"]
-after = ["robot-emu"]
-rt_priority = 80
-{}"#,
-                    servo("hw-bridge")
-                )
-            }
+            Setup::Hw => (
+                include_str!("../../../assets/launch/stepping-hw.toml"),
+                concat!(
+                    env!("CARGO_MANIFEST_DIR"),
+                    "/../../assets/launch/stepping-hw.toml"
+                ),
+            ),
+        };
+        let mut lf = LaunchFile::parse(text, Path::new(path))?;
+        lf.group = group.into();
+        if let Some(logger) = lf.member_mut("logger") {
+            logger.stall_ms = Some(1000);
         }
+        if self == Setup::Hw {
+            let (robot, bridge) = crate::bench_hw::free_ports().unwrap_or((47_001, 47_002));
+            let (robot, bridge) = (format!("127.0.0.1:{robot}"), format!("127.0.0.1:{bridge}"));
+            let emu = lf
+                .member_mut("robot-emu")
+                .context("stepping-hw.toml has no robot-emu")?;
+            emu.set_arg("--listen", robot.clone());
+            emu.set_arg("--bridge", bridge.clone());
+            let hw = lf
+                .member_mut("hw-bridge")
+                .context("stepping-hw.toml has no hw-bridge")?;
+            hw.set_arg("--listen", bridge);
+            hw.set_arg("--robot", robot);
+        }
+        Ok(lf)
     }
 }
 
@@ -312,10 +283,7 @@ fn start_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<CaseRun
     let out = dir.join(&tag);
     std::fs::create_dir_all(&out).with_context(|| out.display().to_string())?;
     let lf = out.join("group.toml");
-    std::fs::write(
-        &lf,
-        crate::assets::with_shipped_params(&case.setup.launch_file(&group)),
-    )?;
+    case.setup.launch_file(&group)?.write(&lf)?;
     let mut sup: Child = Command::new(exe)
         .args(["launch"])
         .arg(&lf)
