@@ -590,11 +590,11 @@ impl LaunchFile {
     /// starts from a shipped launch file, changes keys through this API and hands the file to
     /// `cb launch`.
     pub fn write(&mut self, path: &Path) -> Result<(), LaunchError> {
-        let text = self.to_toml();
-        std::fs::write(path, &text).map_err(|source| LaunchError::Io {
+        std::fs::write(path, self.to_toml()).map_err(|source| LaunchError::Io {
             file: path.to_path_buf(),
             source,
         })?;
+        // What the written text says, so this value stays what `load(path)` gives.
         self.base_dir = Some(self.base_dir());
         self.path = path.to_path_buf();
         Ok(())

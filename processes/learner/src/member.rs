@@ -6,7 +6,6 @@ use crate::{Learner, LearnerArgs, LearnerNode, LearnerRun};
 use cb_locomotion::{GroupSettings, NodeKind};
 use cb_runtime::node::Node;
 use cb_runtime::MemberEnv;
-use clap::Parser;
 
 /// The learner's node around `learner`, told `run`; with `run.resume`, resumed from the
 /// checkpoint of `run` where one exists.
@@ -53,18 +52,9 @@ pub fn node_from_args(
     node(Learner::new(cfg), member_run(args, env, settings))
 }
 
-#[derive(Parser)]
-#[command(no_binary_name = true)]
-struct MemberArgs {
-    #[command(flatten)]
-    a: LearnerArgs,
-}
-
 /// The learner arguments of a member's `args`, parsed as the process parses them.
 pub fn parse_args(args: &[String]) -> Result<LearnerArgs, String> {
-    Ok(MemberArgs::try_parse_from(args)
-        .map_err(|e| e.to_string())?
-        .a)
+    cb_locomotion::node_kind::parse_args(env!("CARGO_PKG_NAME"), args)
 }
 
 /// `cb-learner`'s entry in the node table.

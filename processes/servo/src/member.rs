@@ -6,7 +6,6 @@ use crate::{ServoArgs, ServoNode, ServoParams};
 use cb_locomotion::{GroupSettings, NodeKind};
 use cb_runtime::node::Node;
 use cb_runtime::MemberEnv;
-use clap::Parser;
 
 /// The servo's node with `params`, waking `lead_us` µs before the sim's publication in
 /// realtime (lockstep ignores it). The servo makes no choice of its own by mode: the node
@@ -28,18 +27,9 @@ pub fn resolved(args: &ServoArgs, env: &MemberEnv) -> ServoArgs {
     a
 }
 
-#[derive(Parser)]
-#[command(no_binary_name = true)]
-struct MemberArgs {
-    #[command(flatten)]
-    a: ServoArgs,
-}
-
 /// The servo arguments of a member's `args`, parsed as the process parses them.
 pub fn parse_args(args: &[String]) -> Result<ServoArgs, String> {
-    Ok(MemberArgs::try_parse_from(args)
-        .map_err(|e| e.to_string())?
-        .a)
+    cb_locomotion::node_kind::parse_args(env!("CARGO_PKG_NAME"), args)
 }
 
 /// `cb-servo`'s entry in the node table.

@@ -5,7 +5,6 @@ use crate::{Sim, SimArgs, SimError, SimNode};
 use cb_locomotion::{GroupSettings, NodeKind};
 use cb_runtime::node::Node;
 use cb_runtime::{MemberEnv, Mode};
-use clap::Parser;
 
 /// The sim's node around `sim` for a member in `env`: it stops after `env.duration_s` of
 /// robot time, and in realtime builds a reset's world off the 1 ms tick (background resets);
@@ -31,27 +30,16 @@ pub fn resolved(args: &SimArgs, env: &MemberEnv) -> SimArgs {
     a
 }
 
-#[derive(Parser)]
-#[command(no_binary_name = true)]
-struct MemberArgs {
-    #[command(flatten)]
-    a: SimArgs,
-}
-
 /// `cb-sim`'s entry in the node table.
 pub const NODE: NodeKind = NodeKind {
     binary: "cb-sim",
     build: |args, env, _settings: &GroupSettings| {
-        let a = MemberArgs::try_parse_from(args)
-            .map_err(|e| e.to_string())?
-            .a;
+        let a = parse_args(args)?;
         Ok(Box::new(node_from_args(&a, env).map_err(|e| e.to_string())?) as Box<dyn Node>)
     },
 };
 
 /// The sim arguments of a member's `args`, parsed as the process parses them.
 pub fn parse_args(args: &[String]) -> Result<SimArgs, String> {
-    Ok(MemberArgs::try_parse_from(args)
-        .map_err(|e| e.to_string())?
-        .a)
+    cb_locomotion::node_kind::parse_args(env!("CARGO_PKG_NAME"), args)
 }

@@ -28,6 +28,17 @@ impl std::fmt::Debug for NodeKind {
     }
 }
 
+/// A member's `args` (a launch file's `args` for it), parsed by the flags `A` that its
+/// process `name` parses: the one parser both runners use (errors name `name`).
+pub fn parse_args<A: clap::Args + clap::FromArgMatches>(
+    name: &'static str,
+    args: &[String],
+) -> Result<A, String> {
+    let cmd = A::augment_args(clap::Command::new(name).no_binary_name(true));
+    let m = cmd.try_get_matches_from(args).map_err(|e| e.to_string())?;
+    A::from_arg_matches(&m).map_err(|e| e.to_string())
+}
+
 /// The entry of `table` for `binary`, if any.
 pub fn find<'a>(table: &'a [NodeKind], binary: &str) -> Option<&'a NodeKind> {
     table.iter().find(|k| k.binary == binary)

@@ -265,10 +265,6 @@ impl Supervisor {
         };
         // A monitor that fails a step loses that step's figures, never the run.
         let _ = w.monitor.step(&cx, &mut w.bus);
-        let mut raised = Vec::new();
-        w.monitor.take_events(&mut |e| raised.push(e));
-        for e in raised {
-            self.monitor_event(e);
-        }
+        w.monitor.take_events(&mut |e| self.monitor_event(e));
     }
 }
