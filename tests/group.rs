@@ -263,9 +263,9 @@ fn stop_never_signals_a_pid_that_is_not_the_process_the_group_recorded() {
     for start in ["null", "1"] {
         std::fs::write(
             &file,
-            rooted(&format!(
+            format!(
                 r#"{{"group":"{group}","prefix":"cb_{group}_","supervisor_pid":{pid},"supervisor_start":{start},"members":[]}}"#
-            )),
+            ),
         )
         .unwrap();
         let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state));
@@ -280,9 +280,9 @@ fn stop_never_signals_a_pid_that_is_not_the_process_the_group_recorded() {
     // As a member of a group whose supervisor is gone.
     std::fs::write(
         &file,
-        rooted(&format!(
+        format!(
             r#"{{"group":"{group}","prefix":"cb_{group}_","supervisor_pid":999999999,"members":[{{"name":"a","pid":{pid},"pid_start":1}}]}}"#
-        )),
+        ),
     )
     .unwrap();
     let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state));
@@ -498,12 +498,13 @@ fn a_servo_stopped_for_two_seconds_is_reported_stalled_live_and_in_the_summary()
 
 #[test]
 fn a_stalled_member_is_restarted_by_its_policy_or_stops_the_group_with_on_stall_stop() {
-    let stall = |tag: &str, edit: &dyn Fn(String) -> String, target: &str| {
+    let stall = |tag: &str, edit: &dyn Fn(&mut cb_runtime::LaunchFile), target: &str| {
         let dir = temp_dir(tag);
         let group = unique_group(tag);
-        let lf = ping_launch(&dir, &group, "realtime", &["--ticks", "6000"]);
-        let txt = edit(std::fs::read_to_string(&lf).unwrap());
-        std::fs::write(&lf, rooted(&txt)).unwrap();
+        let mut ping = ping_group(&group, "realtime", &["--ticks", "6000"]);
+        edit(&mut ping);
+        let lf = dir.join(format!("{group}.toml"));
+        ping.write(&lf).unwrap();
         let out = dir.join("run");
         let state_dir = dir.join("state");
         let mut sup = cb(&[
@@ -532,7 +533,7 @@ fn a_stalled_member_is_restarted_by_its_policy_or_stops_the_group_with_on_stall_
     // The echo (soft, restarted on failure) stalls past its 200 ms: killed and restarted.
     let (ok, s) = stall(
         "stallrestart",
-        &|t| t.replace("restart_limit = 2", "restart_limit = 2\nstall_ms = 200"),
+        &|lf| lf.member_mut("echo").unwrap().stall_ms = Some(200),
         "echo",
     );
     assert!(ok, "{s}");
@@ -549,9 +550,9 @@ fn a_stalled_member_is_restarted_by_its_policy_or_stops_the_group_with_on_stall_
     // and the run fails, naming it.
     let (ok, s) = stall(
         "stallstop",
-        &|t| {
-            t.replacen("mode = ", "on_stall = \"stop\"\nmode = ", 1)
-                .replace("clock_master = true", "clock_master = true\nstall_ms = 200")
+        &|lf| {
+            lf.on_stall = cb_runtime::launch::OnStall::Stop;
+            lf.member_mut("ticker").unwrap().stall_ms = Some(200);
         },
         "ticker",
     );
@@ -568,29 +569,16 @@ fn a_member_that_exits_before_its_first_heartbeat_has_its_own_error_in_cb_launch
     // The servo cannot read its parameters: `cb launch` names the member, its exit status and
     // the servo's own error, not only that it "did not come up".
     let dir = temp_dir("own-error");
+    let mut nominal = shipped_launch("stepping-nominal.toml");
+    nominal.group = unique_group("ownerr");
+    nominal.duration_s = Some(5.0);
+    without_rt_priority(&mut nominal);
+    nominal
+        .member_mut("servo")
+        .unwrap()
+        .set_arg("--params", "no-such-params.toml");
     let lf = dir.join("bad-params.toml");
-    std::fs::write(
-        &lf,
-        format!(
-            r#"group = "{}"
-mode = "lockstep"
-duration_s = 5.0
-
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "no-such-params.toml"]
-after = ["sim"]
-"#,
-            unique_group("ownerr")
-        ),
-    )
-    .unwrap();
+    nominal.write(&lf).unwrap();
     let o = run(
         cb(&["launch", lf.to_str().unwrap(), "--quiet"]).env("CB_STATE_DIR", dir.join("state"))
     );
@@ -602,8 +590,9 @@ after = ["sim"]
         .unwrap_or_else(|| panic!("no startup error in: {err}"));
     assert!(line.contains("member `servo`"), "{line}");
     assert!(line.contains("exit code 1"), "{line}");
-    // Its own words, with the path resolved against the launch file's folder.
-    let named = dir.join("no-such-params.toml");
+    // Its own words, with the path resolved against the folder of the file it came from
+    // (the written file's `base_dir`).
+    let named = repo_root().join("assets/launch/no-such-params.toml");
     assert!(line.contains(named.to_str().unwrap()), "{line}");
     assert!(line.contains("No such file"), "{line}");
     // Nothing of the error file is left in the state directory.

@@ -10,9 +10,33 @@ use std::net::UdpSocket;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
-/// A launch file: robot-emu + hw-bridge + servo (or only the bridge), in `mode`, the link
-/// authenticated with the run's key when `with_robot` (the test is the robot otherwise, and
-/// speaks unkeyed v1).
+/// The shipped stepping-nominal-hw.toml (robot-emu + hw-bridge + servo) as group `group` in
+/// `mode` on `ports` (robot, bridge), the link authenticated with the run's key; with
+/// `with_robot` false only the bridge, unkeyed (the test is the robot and speaks v1).
+fn hw_group(
+    group: &str,
+    mode: &str,
+    ports: (u16, u16),
+    with_robot: bool,
+    servo_optional: bool,
+) -> cb_runtime::LaunchFile {
+    let (robot, bridge) = (
+        format!("127.0.0.1:{}", ports.0),
+        format!("127.0.0.1:{}", ports.1),
+    );
+    let mut lf = nominal_hw(group, mode, (&robot, &bridge), (&bridge, &robot));
+    let hb = lf.member_mut("hw-bridge").unwrap();
+    if with_robot {
+        lf.member_mut("servo").unwrap().optional = servo_optional;
+    } else {
+        assert!(hb.remove_arg("--key-file"));
+        lf.remove_member("robot-emu");
+        lf.remove_member("servo");
+    }
+    lf
+}
+
+/// [`hw_group`] written to `dir`; its path.
 fn hw_launch(
     dir: &Path,
     group: &str,
@@ -21,54 +45,10 @@ fn hw_launch(
     with_robot: bool,
     servo_optional: bool,
 ) -> PathBuf {
-    let (robot, bridge) = ports;
-    let key = if with_robot {
-        ", \"--key-file\", \"{run_key}\""
-    } else {
-        ""
-    };
-    let mut txt = format!("group = \"{group}\"\nmode = \"{mode}\"\n");
-    if with_robot {
-        txt.push_str(&format!(
-            r#"
-[[member]]
-name = "robot-emu"
-binary = "cb-robot-emu"
-args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"{key}]
-clock_master = true
-rt_priority = 80
-"#
-        ));
-    }
-    txt.push_str(&format!(
-        r#"
-[[member]]
-name = "hw-bridge"
-binary = "cb-hw-bridge"
-args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}", "--allow-reset"{key}]
-{after}rt_priority = 80
-"#,
-        after = if with_robot {
-            "after = [\"robot-emu\"]\n"
-        } else {
-            ""
-        }
-    ));
-    if with_robot {
-        txt.push_str(&format!(
-            r#"
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["hw-bridge"]
-rt_priority = 80
-optional = {servo_optional}
-"#
-        ));
-    }
     let p = dir.join(format!("{group}.toml"));
-    std::fs::write(&p, rooted(&txt)).unwrap();
+    hw_group(group, mode, ports, with_robot, servo_optional)
+        .write(&p)
+        .unwrap();
     p
 }
 
@@ -711,23 +691,22 @@ fn a_command_of_an_earlier_session_replayed_into_a_new_one_is_refused_as_stale()
     let bridge_addr = bridge.local_addr().unwrap();
     drop(bridge);
     let (robot_port, _) = free_udp_ports();
+    // The robot alone (the test is the bridge), keyed with the test's own key.
+    let mut robot = hw_group(
+        &group,
+        "realtime",
+        (robot_port, bridge_addr.port()),
+        true,
+        false,
+    );
+    robot.remove_member("hw-bridge");
+    robot.remove_member("servo");
+    robot
+        .member_mut("robot-emu")
+        .unwrap()
+        .set_arg("--key-file", key_path.to_str().unwrap());
     let lf = dir.join("robot.toml");
-    std::fs::write(
-        &lf,
-        rooted(&format!(
-            r#"group = "{group}"
-mode = "realtime"
-
-[[member]]
-name = "robot-emu"
-binary = "cb-robot-emu"
-args = ["--listen", "127.0.0.1:{robot_port}", "--bridge", "{bridge_addr}", "--key-file", "{}"]
-clock_master = true
-"#,
-            key_path.display()
-        )),
-    )
-    .unwrap();
+    robot.write(&lf).unwrap();
     let out = dir.join("run");
     let state_dir = dir.join("state");
     let mut sup = cb(&[
@@ -824,22 +803,33 @@ fn a_robot_that_takes_no_resets_does_not_hold_up_the_learner() {
     // someone must stand it up, and its trials wait for that.)
     let dir = temp_dir("hwnoreset");
     let group = unique_group("hwnoreset");
-    let lf = hw_launch(&dir, &group, "lockstep", free_udp_ports(), true, false);
-    let txt = std::fs::read_to_string(&lf)
+    // The robot group without `--allow-reset`, a random-feature learner started first.
+    let mut lf = hw_group(&group, "lockstep", free_udp_ports(), true, false);
+    assert!(lf
+        .member_mut("hw-bridge")
         .unwrap()
-        .replace(", \"--allow-reset\"", "")
-        .replace(
-            "clock_master = true\n",
-            "clock_master = true\nafter = [\"learner\"]\n",
-        )
-        + r#"
-[[member]]
-name = "learner"
-binary = "cb-learner"
-args = ["--task", "stepping", "--features", "random", "--explore", "20", "--trials", "2"]
-"#;
-    assert!(!txt.contains("--allow-reset"));
-    std::fs::write(&lf, rooted(&txt)).unwrap();
+        .remove_switch("--allow-reset"));
+    lf.member_mut("robot-emu")
+        .unwrap()
+        .after
+        .push(cb_runtime::MemberName("learner".into()));
+    let mut learner = cb_runtime::MemberSpec::new("learner", "cb-learner").unwrap();
+    learner.args = [
+        "--task",
+        "stepping",
+        "--features",
+        "random",
+        "--explore",
+        "20",
+        "--trials",
+        "2",
+    ]
+    .map(String::from)
+    .to_vec();
+    lf.add_member(learner).unwrap();
+    let file = dir.join(format!("{group}.toml"));
+    lf.write(&file).unwrap();
+    let lf = file;
     let out = dir.join("out");
     let o = run(cb(&[
         "launch",

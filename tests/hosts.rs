@@ -97,29 +97,40 @@ fn split_files(dir: &Path, port: u16, mode: &str) -> (PathBuf, PathBuf) {
             String::from_utf8_lossy(&o.stderr)
         );
     }
-    let certs = format!("\"{}/", certs.display());
-    let read =
-        |f: &str| std::fs::read_to_string(repo_root().join("assets/launch").join(f)).unwrap();
-    let robot = read("stepping-robot.toml")
-        .replace("7447", &port.to_string())
-        .replace("0.0.0.0", "127.0.0.1")
-        .replace("\"certs/", &certs)
-        .replace("mode = \"lockstep\"", &format!("mode = \"{mode}\""));
-    let ws = read("stepping-workstation.toml")
-        .replace("7447", &port.to_string())
-        .replace("\"certs/", &certs)
-        .replace(
-            "\"--trials\", \"40\"",
-            "\"--explore\", \"30\", \"--trials\", \"3\"",
-        )
-        .replace("mode = \"lockstep\"", &format!("mode = \"{mode}\""));
-    assert!(
-        ws.contains("\"--trials\", \"3\""),
-        "the learner's arguments moved"
-    );
+    let cert = |f: &str| certs.join(f).to_str().unwrap().to_string();
+    let mode: cb_runtime::Mode = mode.parse().unwrap();
+    let mut robot = shipped_launch("stepping-robot.toml");
+    let mut ws = shipped_launch("stepping-workstation.toml");
+    for (lf, me, peer) in [
+        (&mut robot, "robot", "workstation"),
+        (&mut ws, "workstation", "robot"),
+    ] {
+        lf.mode = mode;
+        let z = lf.member_mut("zenoh").unwrap();
+        assert!(
+            z.args.iter().any(|a| a.ends_with(":7447")),
+            "the port moved"
+        );
+        z.set_arg("--tls-ca", cert("ca.crt"));
+        z.set_arg("--tls-cert", cert(&format!("{me}.crt")));
+        z.set_arg("--tls-key", cert(&format!("{me}.key")));
+        assert_eq!(
+            z.args[z.args.iter().position(|a| a == "--peer-name").unwrap() + 1],
+            peer
+        );
+    }
+    let endpoint = format!("tls/127.0.0.1:{port}");
+    robot
+        .member_mut("zenoh")
+        .unwrap()
+        .set_arg("--listen", &endpoint);
+    ws.member_mut("zenoh")
+        .unwrap()
+        .set_arg("--connect", &endpoint);
+    shorten_learner(&mut ws, 30, 3);
     let (r, w) = (dir.join("robot.toml"), dir.join("workstation.toml"));
-    std::fs::write(&r, rooted(&robot)).unwrap();
-    std::fs::write(&w, rooted(&ws)).unwrap();
+    robot.write(&r).unwrap();
+    ws.write(&w).unwrap();
     (r, w)
 }
 
@@ -277,20 +288,16 @@ fn the_split_main_job_learns_exactly_as_the_single_group_in_lockstep() {
     let nsdir = dir.join("ns");
     std::fs::create_dir_all(&nsdir).unwrap();
     let (rf, wf) = split_files(&nsdir, 7447, "lockstep");
-    let at = |f: &Path, from: &str, to: &str| {
-        let t = std::fs::read_to_string(f).unwrap().replace(from, to);
-        std::fs::write(f, rooted(&t)).unwrap();
+    // The robot listens on its namespace's address, where the workstation connects.
+    let at = |f: &Path, flag: &str| {
+        let mut lf = cb_runtime::LaunchFile::load(f).unwrap();
+        lf.member_mut("zenoh")
+            .unwrap()
+            .set_arg(flag, format!("tls/{}:7447", ns.addr(1)));
+        lf.write(f).unwrap();
     };
-    at(
-        &rf,
-        "tls/127.0.0.1:7447",
-        &format!("tls/{}:7447", ns.addr(1)),
-    );
-    at(
-        &wf,
-        "tls/127.0.0.1:7447",
-        &format!("tls/{}:7447", ns.addr(1)),
-    );
+    at(&rf, "--listen");
+    at(&wf, "--connect");
     let (r_out, w_out) = (nsdir.join("robot"), nsdir.join("workstation"));
     let ws = launch_at(Some(&ns.b), &wf, &unique_group("znsws"), &w_out, &[]);
     std::thread::sleep(Duration::from_millis(500));
@@ -408,7 +415,7 @@ fn latency_run(dir: &Path, place: &Placement, secs: &str) -> serde_json::Value {
         Placement::Loopback => {
             let port = free_tcp_port();
             let e = format!("tcp/127.0.0.1:{port}");
-            (e.clone(), e, String::new(), String::new())
+            (e.clone(), e, Vec::new(), Vec::new())
         }
         Placement::Namespaces(ns) => {
             let certs = dir.join("certs");
@@ -417,9 +424,16 @@ fn latency_run(dir: &Path, place: &Placement, secs: &str) -> serde_json::Value {
                 .success());
             let c = certs.display();
             let tls = |me: &str, peer: &str| {
-                format!(
-                    r#", "--tls-ca", "{c}/ca.crt", "--tls-cert", "{c}/{me}.crt", "--tls-key", "{c}/{me}.key", "--peer-name", "{peer}""#
-                )
+                vec![
+                    "--tls-ca".to_string(),
+                    format!("{c}/ca.crt"),
+                    "--tls-cert".into(),
+                    format!("{c}/{me}.crt"),
+                    "--tls-key".into(),
+                    format!("{c}/{me}.key"),
+                    "--peer-name".into(),
+                    peer.into(),
+                ]
             };
             let e = format!("tls/{}:7447", ns.addr(1));
             (
@@ -433,57 +447,72 @@ fn latency_run(dir: &Path, place: &Placement, secs: &str) -> serde_json::Value {
     // The robot: sim, servo and a local learner that drives the servo; cb-zenoh sends the
     // sections to a second, identical learner on the "workstation" and lands its answers on
     // `policy_remote`, where they are timed beside the local learner's, section by section.
-    let learner = r#"binary = "cb-learner"
-args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "1000"]"#;
-    let robot = format!(
-        r#"group = "r"
-mode = "realtime"
-startup_timeout_s = 60.0
-
-[[member]]
-name = "learner"
-{learner}
-
-[[member]]
-name = "zenoh"
-binary = "cb-zenoh"
-args = ["--side", "robot", "--listen", "{listen}", "--export", "section",
-        "--import", "policy:policy_remote", "--probe-local", "--wait-for-peer", "--wait-s", "50"{tls_r}]
-after = ["learner"]
-
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-after = ["zenoh"]
-
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["sim"]
-"#
-    );
-    let ws = format!(
-        r#"group = "w"
-mode = "realtime"
-startup_timeout_s = 60.0
-
-[[member]]
-name = "zenoh"
-binary = "cb-zenoh"
-args = ["--side", "workstation", "--connect", "{connect}", "--import", "section",
-        "--export", "sim_control,policy,learner_stats"{tls_w}]
-
-[[member]]
-name = "learner"
-{learner}
-after = ["zenoh"]
-"#
-    );
+    let args = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let learner = || {
+        let mut l = cb_runtime::MemberSpec::new("learner", "cb-learner").unwrap();
+        l.args = args(&[
+            "--task",
+            "stepping",
+            "--features",
+            "kdr",
+            "--explore",
+            "30",
+            "--trials",
+            "1000",
+        ]);
+        l
+    };
+    let realtime = |lf: &mut cb_runtime::LaunchFile| {
+        lf.mode = cb_runtime::Mode::Realtime;
+        lf.startup_timeout_s = 60.0;
+        lf.duration_s = None;
+        without_rt_priority(lf);
+    };
+    let mut robot = shipped_launch("stepping-robot.toml");
+    realtime(&mut robot);
+    robot.group = "r".into();
+    robot.remove_member("logger");
+    let z = robot.member_mut("zenoh").unwrap();
+    z.args = args(&[
+        "--side",
+        "robot",
+        "--listen",
+        &listen,
+        "--export",
+        "section",
+        "--import",
+        "policy:policy_remote",
+        "--probe-local",
+        "--wait-for-peer",
+        "--wait-s",
+        "50",
+    ]);
+    z.args.extend(tls_r);
+    z.clock_master = false;
+    z.after = vec![cb_runtime::MemberName("learner".into())];
+    robot.add_member(learner()).unwrap();
+    let mut ws = shipped_launch("stepping-workstation.toml");
+    realtime(&mut ws);
+    ws.group = "w".into();
+    let z = ws.member_mut("zenoh").unwrap();
+    z.args = args(&[
+        "--side",
+        "workstation",
+        "--connect",
+        &connect,
+        "--import",
+        "section",
+        "--export",
+        "sim_control,policy,learner_stats",
+    ]);
+    z.args.extend(tls_w);
+    ws.remove_member("learner");
+    let mut l = learner();
+    l.after = vec![cb_runtime::MemberName("zenoh".into())];
+    ws.add_member(l).unwrap();
     let (rf, wf) = (dir.join("robot.toml"), dir.join("ws.toml"));
-    std::fs::write(&rf, rooted(&robot)).unwrap();
-    std::fs::write(&wf, rooted(&ws)).unwrap();
+    robot.write(&rf).unwrap();
+    ws.write(&wf).unwrap();
     let (robot_out, ws_out) = (dir.join("robot"), dir.join("workstation"));
     let ws_group = unique_group("zlatws");
     let robot_group = unique_group("zlatrobot");
@@ -553,10 +582,11 @@ fn a_cut_link_leaves_the_robot_stepping_on_nominal_and_the_robot_side_reports_it
     let port = free_tcp_port();
     let (robot_file, ws_file) = split_files(&dir, port, "realtime");
     // A long run: the cut comes first.
-    let ws_text = std::fs::read_to_string(&ws_file)
+    let mut ws = cb_runtime::LaunchFile::load(&ws_file).unwrap();
+    ws.member_mut("learner")
         .unwrap()
-        .replace("\"--trials\", \"3\"", "\"--trials\", \"1000\"");
-    std::fs::write(&ws_file, rooted(&ws_text)).unwrap();
+        .set_arg("--trials", "1000");
+    ws.write(&ws_file).unwrap();
     let (robot_out, ws_out) = (dir.join("robot"), dir.join("workstation"));
     let (robot_group, ws_group) = (unique_group("zcutrobot"), unique_group("zcutws"));
     let mut ws = launch(&ws_file, &ws_group, &ws_out, &[]);

@@ -62,10 +62,6 @@ fn claim(kind: &str, tag: &str) {
     );
 }
 
-/// A group name unique to this test process and `tag`.
-/// A launch file's text with the repository's relative asset paths (`"assets/…"`, and the
-/// `"../params/…"` of the files in assets/launch) made absolute, for a launch file written
-/// outside the repository: relative paths in a launch file resolve against its own folder.
 /// A shipped launch file (`assets/launch/NAME`), to change through the launch API before it
 /// is written ([`cb_runtime::LaunchFile::write`]) for `cb launch`.
 pub fn shipped_launch(name: &str) -> cb_runtime::LaunchFile {
@@ -81,15 +77,16 @@ pub fn shorten_learner(lf: &mut cb_runtime::LaunchFile, explore: u32, trials: u3
     l.set_arg("--trials", trials.to_string());
 }
 
-pub fn rooted(text: &str) -> String {
-    let root = repo_root();
-    text.replace("\"assets/", &format!("\"{}/assets/", root.display()))
-        .replace(
-            "\"../params/",
-            &format!("\"{}/assets/params/", root.display()),
-        )
+/// Every member of `lf` at the default scheduling and so of the soft class (10 s stall
+/// limit): for tests that run beside others on two cores, where the hard class's 300 ms
+/// limit would measure the machine's load.
+pub fn without_rt_priority(lf: &mut cb_runtime::LaunchFile) {
+    for m in &mut lf.members {
+        m.rt_priority = None;
+    }
 }
 
+/// A group name unique to this test process and `tag`.
 pub fn unique_group(tag: &str) -> String {
     claim("group", tag);
     format!("t{}{}", std::process::id(), tag)
@@ -136,36 +133,56 @@ pub fn read_csv_rows(p: &Path) -> Vec<Vec<String>> {
         .collect()
 }
 
-/// Writes a launch file for the ping pair into `dir` and returns its path.
+/// The shipped ping pair (assets/launch/ping.toml) as group `group` in `mode`, with no
+/// duration of its own, the workspace's binaries, the echo restarted twice at most and the
+/// ticker run with `ticker_args`.
+pub fn ping_group(group: &str, mode: &str, ticker_args: &[&str]) -> cb_runtime::LaunchFile {
+    let mut lf = shipped_launch("ping.toml");
+    lf.group = group.to_string();
+    lf.mode = mode.parse().expect("a mode");
+    lf.duration_s = None;
+    without_rt_priority(&mut lf);
+    let echo = lf.member_mut("echo").expect("the file has an echo");
+    echo.binary = bin("cb-echo").display().to_string();
+    echo.restart_limit = 2;
+    let ticker = lf.member_mut("ticker").expect("the file has a ticker");
+    ticker.binary = bin("cb-ticker").display().to_string();
+    ticker.args = ticker_args.iter().map(|a| a.to_string()).collect();
+    lf
+}
+
+/// [`ping_group`] written into `dir`; its path.
 pub fn ping_launch(dir: &Path, group: &str, mode: &str, ticker_args: &[&str]) -> PathBuf {
-    let args = ticker_args
-        .iter()
-        .map(|a| format!("\"{a}\""))
-        .collect::<Vec<_>>()
-        .join(", ");
-    let txt = format!(
-        r#"group = "{group}"
-mode = "{mode}"
-
-[[member]]
-name = "echo"
-binary = "{echo}"
-restart = "on-failure"
-restart_limit = 2
-
-[[member]]
-name = "ticker"
-binary = "{ticker}"
-args = [{args}]
-after = ["echo"]
-clock_master = true
-"#,
-        echo = bin("cb-echo").display(),
-        ticker = bin("cb-ticker").display(),
-    );
     let p = dir.join(format!("{group}.toml"));
-    std::fs::write(&p, txt).expect("write launch file");
+    ping_group(group, mode, ticker_args)
+        .write(&p)
+        .expect("write launch file");
     p
+}
+
+/// The shipped stepping-nominal-hw.toml (robot-emu, hw-bridge, servo) as group `group` in
+/// `mode`: the robot listens on `robot.0` and sends to `robot.1`, the bridge listens on
+/// `bridge.0` and sends to `bridge.1` (socket addresses).
+pub fn nominal_hw(
+    group: &str,
+    mode: &str,
+    robot: (&str, &str),
+    bridge: (&str, &str),
+) -> cb_runtime::LaunchFile {
+    let mut lf = shipped_launch("stepping-nominal-hw.toml");
+    lf.group = group.to_string();
+    lf.mode = mode.parse().expect("a mode");
+    let emu = lf
+        .member_mut("robot-emu")
+        .expect("the file has a robot-emu");
+    emu.set_arg("--listen", robot.0);
+    emu.set_arg("--bridge", robot.1);
+    let hb = lf
+        .member_mut("hw-bridge")
+        .expect("the file has a hw-bridge");
+    hb.set_arg("--listen", bridge.0);
+    hb.set_arg("--robot", bridge.1);
+    lf
 }
 
 /// Files of `prefix` in /dev/shm.

@@ -1,6 +1,7 @@
 //! The robot's processes as a group: sim and servo in separate processes over shared memory.
 
 use cb_integration_tests::*;
+use cb_runtime::{MemberName, MemberSpec};
 
 fn launch(file: &str, tag: &str, duration: &str) -> serde_json::Value {
     let dir = temp_dir(tag);
@@ -127,35 +128,20 @@ fn a_learner_killed_mid_run_leaves_the_servo_stepping_on_the_nominal_amplitude()
     // landed; not confirmed). With the uniform draws it passed every run.
     let settings = dir.join("learner.toml");
     std::fs::write(&settings, "explore_sd_deg = 0.0\n").unwrap();
+    // The nominal group, with a learner that may die (optional) started last.
+    let mut kill = shipped_launch("stepping-nominal.toml");
+    kill.group = group.clone();
+    without_rt_priority(&mut kill);
+    let mut learner = MemberSpec::new("learner", "cb-learner").unwrap();
+    learner.args = ["--task", "stepping", "--features", "kdr"]
+        .map(String::from)
+        .to_vec();
+    learner.set_arg("--settings", settings.to_str().unwrap());
+    learner.after = vec![MemberName("servo".into())];
+    learner.optional = true;
+    kill.add_member(learner).unwrap();
     let lf = dir.join("kill.toml");
-    std::fs::write(
-        &lf,
-        rooted(&format!(
-            r#"group = "{group}"
-mode = "lockstep"
-
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["sim"]
-
-[[member]]
-name = "learner"
-binary = "cb-learner"
-args = ["--task", "stepping", "--features", "kdr", "--settings", "{settings}"]
-after = ["servo"]
-optional = true
-"#,
-            settings = settings.display()
-        )),
-    )
-    .unwrap();
+    kill.write(&lf).unwrap();
     let state_dir = dir.join("state");
     let mut sup = cb(&[
         "launch",
@@ -266,52 +252,29 @@ fn a_group_run_is_the_same_in_every_runner_over_the_bridge_and_in_an_experiment(
     // KDR fit, trials with resets) repeats exactly; the bridge carries every bit, so the
     // emulated robot gives the same run as the sim.
     let dir = temp_dir("repro");
-    // The learner starts first (as in stepping.toml), so its answers are awaited from the
-    // first section on.
-    let learner = r#"
-[[member]]
-name = "learner"
-binary = "cb-learner"
-args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "3"]
-clock_master = true
-"#;
-    let servo = r#"
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["ROBOT"]
-"#;
-    let sim = format!(
-        "group = \"{}\"\nmode = \"lockstep\"\n{learner}\n[[member]]\nname = \"sim\"\nbinary = \"cb-sim\"\nclock_master = true\nafter = [\"learner\"]\n{}",
-        unique_group("reprosim"),
-        servo.replace("ROBOT", "sim")
-    );
+    // The main job without its logger, shortened, on the sim and on the emulated robot
+    // over the bridge (free ports). The learner starts first, so its answers are awaited
+    // from the first section on.
+    let mut sim = shipped_launch("stepping.toml");
+    let mut hw = shipped_launch("stepping-hw.toml");
     let (robot, bridge) = free_udp_ports();
-    let hw = format!(
-        r#"group = "{}"
-mode = "lockstep"
-{learner}
-[[member]]
-name = "robot-emu"
-binary = "cb-robot-emu"
-args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}", "--key-file", "{{run_key}}"]
-clock_master = true
-after = ["learner"]
-
-[[member]]
-name = "hw-bridge"
-binary = "cb-hw-bridge"
-args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}", "--key-file", "{{run_key}}", "--allow-reset"]
-after = ["robot-emu"]
-{}"#,
-        unique_group("reprohw"),
-        servo.replace("ROBOT", "hw-bridge")
-    );
+    let (robot, bridge) = (format!("127.0.0.1:{robot}"), format!("127.0.0.1:{bridge}"));
+    for (lf, tag) in [(&mut sim, "reprosim"), (&mut hw, "reprohw")] {
+        lf.group = unique_group(tag);
+        lf.remove_member("logger");
+        without_rt_priority(lf);
+        shorten_learner(lf, 30, 3);
+    }
+    let emu = hw.member_mut("robot-emu").unwrap();
+    emu.set_arg("--listen", &robot);
+    emu.set_arg("--bridge", &bridge);
+    let hb = hw.member_mut("hw-bridge").unwrap();
+    hb.set_arg("--listen", &bridge);
+    hb.set_arg("--robot", &robot);
     let mut outs = Vec::new();
-    for (name, text) in [("sim", sim), ("hw", hw)] {
+    for (name, mut file) in [("sim", sim), ("hw", hw)] {
         let lf = dir.join(format!("{name}.toml"));
-        std::fs::write(&lf, rooted(&text)).unwrap();
+        file.write(&lf).unwrap();
         let out = dir.join(name);
         let o = run(cb(&[
             "launch",
@@ -432,7 +395,7 @@ fn experiment_learner_settings_are_applied_and_a_bad_file_is_refused_before_any_
     assert!(!o.status.success());
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("bad.toml") && err.contains("unknown setting `ac.alpha_actr`"),
+        err.contains("bad.toml:2: `ac.alpha_actr`: unknown setting"),
         "{err}"
     );
     assert!(!out_bad.join("summary.json").exists());
@@ -611,32 +574,14 @@ fn a_learner_killed_mid_run_resumes_from_its_checkpoint_and_learns_as_an_uninter
     // nothing had happened: in lockstep the learning curve is the uninterrupted one, byte for
     // byte, and every trial is in the files once.
     let dir = temp_dir("resume");
-    let text = |group: &str| {
-        format!(
-            r#"group = "{group}"
-mode = "lockstep"
-
-[[member]]
-name = "learner"
-binary = "cb-learner"
-args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "6"]
-clock_master = true
-restart = "on-failure"
-restart_limit = 2
-
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-after = ["learner"]
-
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["sim"]
-"#
-        )
+    // The main job without its logger, shortened; its learner restarts on failure.
+    let launch_file = |group: &str| {
+        let mut lf = shipped_launch("stepping.toml");
+        lf.group = group.to_string();
+        lf.remove_member("logger");
+        without_rt_priority(&mut lf);
+        shorten_learner(&mut lf, 30, 6);
+        lf
     };
     let rows = |p: &std::path::Path| {
         std::fs::read_to_string(p)
@@ -647,7 +592,7 @@ after = ["sim"]
     for (name, kill_after) in [("whole", None), ("killed", Some(2))] {
         let group = unique_group(&format!("res{name}"));
         let lf = dir.join(format!("{name}.toml"));
-        std::fs::write(&lf, rooted(&text(&group))).unwrap();
+        launch_file(&group).write(&lf).unwrap();
         let out = dir.join(name);
         let state_dir = dir.join(format!("state-{name}"));
         let sup = cb(&[

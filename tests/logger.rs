@@ -449,13 +449,14 @@ fn an_unwritable_path_or_a_full_disk_stops_the_logger_not_the_group() {
     let dir = temp_dir("logfull");
     let group = unique_group("logfull");
     // A realtime ping pair for 6 s, with an optional logger member writing to a full disk.
-    let lf = ping_launch(&dir, &group, "realtime", &["--ticks", "6000"]);
-    let mut txt = std::fs::read_to_string(&lf).unwrap();
-    txt.push_str(&format!(
-        "\n[[member]]\nname = \"logger\"\nbinary = \"{}\"\nargs = [\"--out\", \"/dev/full\"]\noptional = true\n",
-        bin("cb-logger").display()
-    ));
-    std::fs::write(&lf, rooted(&txt)).unwrap();
+    let mut ping = ping_group(&group, "realtime", &["--ticks", "6000"]);
+    let mut logger = cb_runtime::MemberSpec::new("logger", "cb-logger").unwrap();
+    logger.binary = bin("cb-logger").display().to_string();
+    logger.set_arg("--out", "/dev/full");
+    logger.optional = true;
+    ping.add_member(logger).unwrap();
+    let lf = dir.join(format!("{group}.toml"));
+    ping.write(&lf).unwrap();
     let state_dir = dir.join("state");
     let out = dir.join("run");
     let sup = cb(&[
@@ -543,7 +544,7 @@ struct LoggedRun {
 
 /// Runs `assets/launch/stepping-logged.toml` (lockstep, full speed) for `robot_s` of robot
 /// time; with `stopped`, the logger member is stopped (SIGSTOP) that long a second into the
-/// run. `stall_ms` sets the sim's `CB_PACING_STALL_MS` (its default, 5 s, when `None`). Checks
+/// run. `stall_ms` sets the sim's `pacing_stall_ms` (its default, 5 s, when `None`). Checks
 /// that the run ended ok at its robot time with a finished file and no shared memory left.
 fn logged_lockstep_run(
     tag: &str,
@@ -555,9 +556,13 @@ fn logged_lockstep_run(
     let group = unique_group(tag);
     let out = dir.join("run");
     let state_dir = dir.join("state");
+    let mut logged = shipped_launch("stepping-logged.toml");
+    logged.member_mut("sim").unwrap().pacing_stall_ms = stall_ms;
+    let file = dir.join("logged.toml");
+    logged.write(&file).unwrap();
     let sup = cb(&[
         "launch",
-        "assets/launch/stepping-logged.toml",
+        file.to_str().unwrap(),
         "--duration",
         &robot_s.to_string(),
         "--group",
@@ -567,7 +572,6 @@ fn logged_lockstep_run(
         "--quiet",
     ])
     .env("CB_STATE_DIR", &state_dir)
-    .envs(stall_ms.map(|ms| ("CB_PACING_STALL_MS", ms.to_string())))
     .stdout(Stdio::piped())
     .stderr(Stdio::piped())
     .spawn()
@@ -741,35 +745,15 @@ fn a_full_disk_stops_only_the_logger_and_leaves_a_finished_file_up_to_the_failur
     let _unmount = Unmount(small.clone());
     let group = unique_group("full");
     let log = small.join("log.mcap");
+    // The logged nominal group, its logger on the small disk.
+    let mut full = shipped_launch("stepping-logged.toml");
+    full.group = group.clone();
+    without_rt_priority(&mut full);
+    let logger = full.member_mut("logger").unwrap();
+    logger.set_arg("--out", log.to_str().unwrap());
+    logger.set_arg("--flush-ms", "50");
     let lf = dir.join("full.toml");
-    std::fs::write(
-        &lf,
-        rooted(&format!(
-            r#"group = "{group}"
-mode = "lockstep"
-
-[[member]]
-name = "logger"
-binary = "cb-logger"
-args = ["--out", "{}", "--flush-ms", "50"]
-optional = true
-
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-after = ["logger"]
-
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["sim"]
-"#,
-            log.display()
-        )),
-    )
-    .unwrap();
+    full.write(&lf).unwrap();
     let out = dir.join("run");
     let o = run(cb(&[
         "launch",

@@ -58,37 +58,15 @@ fn the_servo_of_a_realtime_run_replays_identically_and_other_gains_are_caught() 
 #[test]
 fn the_learner_and_servo_of_a_lockstep_run_replay_identically_and_another_seed_is_caught() {
     let dir = temp_dir("replay-ls");
+    // The main job, shortened, its logger keeping every tick of every topic.
+    let mut g = shipped_launch("stepping.toml");
+    g.group = unique_group("replayls");
+    without_rt_priority(&mut g);
+    shorten_learner(&mut g, 30, 2);
+    let logger = g.member_mut("logger").unwrap();
+    assert!(logger.remove_arg("--decimate"));
     let lf = dir.join("g.toml");
-    std::fs::write(
-        &lf,
-        rooted(&format!(
-            r#"group = "{}"
-mode = "lockstep"
-duration_s = 3600.0
-[[member]]
-name = "logger"
-binary = "cb-logger"
-[[member]]
-name = "learner"
-binary = "cb-learner"
-args = ["--task", "stepping", "--features", "kdr", "--explore", "30", "--trials", "2"]
-clock_master = true
-after = ["logger"]
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-after = ["learner"]
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["sim"]
-"#,
-            unique_group("replayls")
-        )),
-    )
-    .unwrap();
+    g.write(&lf).unwrap();
     let out = dir.join("run");
     let o = run(cb(&[
         "launch",

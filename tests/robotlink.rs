@@ -32,45 +32,22 @@ fn the_robot_link_joins_two_network_namespaces_authenticated() {
         format!("{}:47002", ns.addr(2)),
     );
     let (rg, bg) = (unique_group("nsrobot"), unique_group("nsbridge"));
+    // The nominal robot group split at the link: the robot in one namespace, the bridge and
+    // the servo in the other, keyed with the test's own key and no resets.
+    let k = key.to_str().unwrap();
     let robot_lf = dir.join("robot.toml");
-    std::fs::write(
-        &robot_lf,
-        rooted(&format!(
-            r#"group = "{rg}"
-mode = "realtime"
-[[member]]
-name = "robot-emu"
-binary = "cb-robot-emu"
-args = ["--listen", "{robot}", "--bridge", "{bridge}", "--key-file", "{k}"]
-clock_master = true
-rt_priority = 80
-"#,
-            k = key.display()
-        )),
-    )
-    .unwrap();
+    let mut r = nominal_hw(&rg, "realtime", (&robot, &bridge), (&bridge, &robot));
+    r.remove_member("hw-bridge");
+    r.remove_member("servo");
+    r.member_mut("robot-emu").unwrap().set_arg("--key-file", k);
+    r.write(&robot_lf).unwrap();
     let bridge_lf = dir.join("bridge.toml");
-    std::fs::write(
-        &bridge_lf,
-        rooted(&format!(
-            r#"group = "{bg}"
-mode = "realtime"
-[[member]]
-name = "hw-bridge"
-binary = "cb-hw-bridge"
-args = ["--listen", "{bridge}", "--robot", "{robot}", "--key-file", "{k}"]
-rt_priority = 80
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["hw-bridge"]
-rt_priority = 80
-"#,
-            k = key.display()
-        )),
-    )
-    .unwrap();
+    let mut b = nominal_hw(&bg, "realtime", (&robot, &bridge), (&bridge, &robot));
+    b.remove_member("robot-emu");
+    let hb = b.member_mut("hw-bridge").unwrap();
+    hb.set_arg("--key-file", k);
+    assert!(hb.remove_switch("--allow-reset"));
+    b.write(&bridge_lf).unwrap();
     let (ro, bo) = (dir.join("robot"), dir.join("bridge"));
     let state = dir.join("state");
     let mut b = cb_in(
@@ -135,20 +112,10 @@ rt_priority = 80
     // The same group on loopback, in this test, for the figure beside it.
     let lo = dir.join("lo.toml");
     let (p1, p2) = free_udp_ports();
-    std::fs::write(
-        &lo,
-        rooted(
-            &std::fs::read_to_string(repo_root().join("assets/launch/stepping-nominal-hw.toml"))
-                .unwrap()
-                .replace("127.0.0.1:47001", &format!("127.0.0.1:{p1}"))
-                .replace("127.0.0.1:47002", &format!("127.0.0.1:{p2}"))
-                .replace(
-                    "group = \"stepping\"",
-                    &format!("group = \"{}\"", unique_group("nslo")),
-                ),
-        ),
-    )
-    .unwrap();
+    let (p1, p2) = (format!("127.0.0.1:{p1}"), format!("127.0.0.1:{p2}"));
+    nominal_hw(&unique_group("nslo"), "lockstep", (&p1, &p2), (&p2, &p1))
+        .write(&lo)
+        .unwrap();
     let lo_out = dir.join("lo");
     let o = run(cb(&[
         "launch",
@@ -331,36 +298,19 @@ fn the_robot_link_through_loss_duplication_reordering_delay_and_an_outage() {
         let robot: SocketAddr = format!("127.0.0.1:{robot_port}").parse().unwrap();
         let bridge: SocketAddr = format!("127.0.0.1:{bridge_port}").parse().unwrap();
         let group = unique_group(&format!("lf{i}"));
+        // The nominal robot group, each side of the link sending to the proxy.
         let lf = dir.join(format!("{i}.toml"));
-        std::fs::write(
-            &lf,
-            rooted(&format!(
-                r#"group = "{group}"
-mode = "realtime"
-[[member]]
-name = "robot-emu"
-binary = "cb-robot-emu"
-args = ["--listen", "{robot}", "--bridge", "{rs}", "--key-file", "{{run_key}}"]
-clock_master = true
-rt_priority = 80
-[[member]]
-name = "hw-bridge"
-binary = "cb-hw-bridge"
-args = ["--listen", "{bridge}", "--robot", "{bs}", "--key-file", "{{run_key}}"]
-after = ["robot-emu"]
-rt_priority = 80
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["hw-bridge"]
-rt_priority = 80
-"#,
-                rs = robot_side.local_addr().unwrap(),
-                bs = bridge_side.local_addr().unwrap(),
-            )),
-        )
-        .unwrap();
+        let (rs, bs) = (
+            robot_side.local_addr().unwrap().to_string(),
+            bridge_side.local_addr().unwrap().to_string(),
+        );
+        let (r, b) = (robot.to_string(), bridge.to_string());
+        let mut g = nominal_hw(&group, "realtime", (&r, &rs), (&b, &bs));
+        assert!(g
+            .member_mut("hw-bridge")
+            .unwrap()
+            .remove_switch("--allow-reset"));
+        g.write(&lf).unwrap();
         let stop = Arc::new(AtomicBool::new(false));
         let done = Arc::new(Mutex::new(Done::default()));
         let th = {

@@ -19,6 +19,8 @@
 //! optional = false            # true: its failure is reported, the group goes on (loggers)
 //! class = "hard"              # "hard" | "soft"; default: hard with rt_priority, else soft
 //! stall_ms = 300              # heartbeat silence that counts as a stall; default by class
+//! pacing_stall_ms = 5000      # lockstep clock master: wait for a stopped recorder, ms
+//! wait = { spin_us = 20, yield_us = 200, nap_us = 50 }  # lockstep input wait, µs
 //! ```
 //!
 //! A group-level `on_stall = "report"` (default) reports a stalled member; `"stop"` stops the
@@ -207,6 +209,46 @@ pub struct MemberSpec {
     /// [`HARD_STALL_MS`] or [`SOFT_STALL_MS`] by class.
     #[serde(default)]
     pub stall_ms: Option<u64>,
+    /// A lockstep clock master's wait for a recorder (a logger) that stopped draining, ms,
+    /// before it goes on without it; default 5000 ([`crate::pacing::STALL_NS`]). The member
+    /// gets it as `CB_PACING_STALL_MS`.
+    #[serde(default)]
+    pub pacing_stall_ms: Option<u64>,
+    /// The phases of a lockstep member's wait for its input, to tune a machine without a
+    /// rebuild; default [`crate::lockstep::WaitPolicy::default`]. The member gets them as
+    /// `CB_WAIT_SPIN_US`, `CB_WAIT_YIELD_US`, `CB_WAIT_NAP_US`.
+    #[serde(default)]
+    pub wait: Option<WaitSpec>,
+}
+
+/// A launch file's `wait = { spin_us = 20, yield_us = 200, nap_us = 50 }`: a lockstep
+/// member's wait for its input (spin, then yield, then nap), each phase optional.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct WaitSpec {
+    /// Busy-spin this long, µs (default 20).
+    #[serde(default)]
+    pub spin_us: Option<u64>,
+    /// Then `sched_yield` until this long since the wait began, µs (default 200).
+    #[serde(default)]
+    pub yield_us: Option<u64>,
+    /// Then sleep this long per nap, µs (default 50).
+    #[serde(default)]
+    pub nap_us: Option<u64>,
+}
+
+impl WaitSpec {
+    /// The phases as the member's environment.
+    pub fn env(&self) -> Vec<(&'static str, String)> {
+        [
+            ("CB_WAIT_SPIN_US", self.spin_us),
+            ("CB_WAIT_YIELD_US", self.yield_us),
+            ("CB_WAIT_NAP_US", self.nap_us),
+        ]
+        .into_iter()
+        .filter_map(|(k, v)| v.map(|v| (k, v.to_string())))
+        .collect()
+    }
 }
 
 impl MemberSpec {
@@ -228,6 +270,26 @@ impl MemberSpec {
             Some(_) => self.args.push(value),
             None => self.args.extend([flag.to_string(), value]),
         }
+    }
+
+    /// Removes `flag` and the value after it from the member's arguments; false if it had
+    /// no `flag`.
+    pub fn remove_arg(&mut self, flag: &str) -> bool {
+        match self.args.iter().position(|a| a == flag) {
+            Some(i) => {
+                self.args.drain(i..(i + 2).min(self.args.len()));
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Removes the switch `flag` (a flag without a value) from the member's arguments; false
+    /// if it had none.
+    pub fn remove_switch(&mut self, flag: &str) -> bool {
+        let n = self.args.len();
+        self.args.retain(|a| a != flag);
+        self.args.len() != n
     }
 
     /// The member's class in force.
@@ -357,6 +419,25 @@ fn member_offset(src: &str, n: usize) -> usize {
     src.match_indices("[[member]]").nth(n).map_or(0, |(i, _)| i)
 }
 
+/// Offset of the line that sets `key` in the `n`-th member's table, else of its header.
+fn member_key_offset(src: &str, n: usize, key: &str) -> usize {
+    let start = member_offset(src, n);
+    let body = &src[start..];
+    let end = body[1..].find("[[member]]").map_or(body.len(), |e| e + 1);
+    let mut at = start;
+    for line in body[..end].split_inclusive('\n') {
+        if line
+            .trim_start()
+            .strip_prefix(key)
+            .is_some_and(|r| r.trim_start().starts_with('='))
+        {
+            return at;
+        }
+        at += line.len();
+    }
+    start
+}
+
 impl LaunchFile {
     /// Reads and validates `path`.
     pub fn load(path: &Path) -> Result<Self, LaunchError> {
@@ -448,6 +529,13 @@ impl LaunchFile {
             }
             if m.binary.trim().is_empty() {
                 return Err(invalid(off, Some("binary".into()), "is empty".into()));
+            }
+            if m.pacing_stall_ms == Some(0) {
+                return Err(invalid(
+                    member_key_offset(src, i, "pacing_stall_ms"),
+                    Some("pacing_stall_ms".into()),
+                    format!("member `{}`: must be at least 1 ms", m.name.0),
+                ));
             }
             if m.stall_ms.is_some_and(|s| s < MIN_STALL_MS) {
                 return Err(invalid(
@@ -703,6 +791,43 @@ rt_priority = 50
         let e = err(&src);
         assert!(e.starts_with("x.toml:15:"), "{e}");
         assert!(e.contains("restart_limt"), "{e}");
+    }
+
+    #[test]
+    fn the_lockstep_tuning_keys_are_checked_and_reach_the_member_as_its_environment() {
+        let src = GOOD.replace(
+            "restart_limit = 2",
+            "restart_limit = 2\npacing_stall_ms = 800\nwait = { spin_us = 5, nap_us = 100 }",
+        );
+        let lf = LaunchFile::parse(&src, Path::new("x.toml")).unwrap();
+        let b = lf.member("b").unwrap();
+        assert_eq!(b.pacing_stall_ms, Some(800));
+        assert_eq!(
+            b.wait.unwrap().env(),
+            vec![
+                ("CB_WAIT_SPIN_US", "5".to_string()),
+                ("CB_WAIT_NAP_US", "100".to_string())
+            ]
+        );
+        assert_eq!(
+            LaunchFile::parse(&lf.to_toml(), Path::new("y.toml"))
+                .unwrap()
+                .member("b"),
+            Some(b)
+        );
+        let e = err(&GOOD.replace(
+            "restart_limit = 2",
+            "restart_limit = 2\npacing_stall_ms = 0",
+        ));
+        assert!(
+            e.starts_with("x.toml:16:") && e.contains("field `pacing_stall_ms`"),
+            "{e}"
+        );
+        let e = err(&GOOD.replace(
+            "restart_limit = 2",
+            "restart_limit = 2\nwait = { spin = 5 }",
+        ));
+        assert!(e.starts_with("x.toml:16:") && e.contains("spin"), "{e}");
     }
 
     #[test]

@@ -14,6 +14,7 @@
 //! * [`runner`]: a node as a member process (realtime or lockstep, over iceoryx2).
 //! * [`inprocess`]: every node of a group in one process, and a bus that replays a record.
 //! * [`seed`]: the seeds every member derives from the group seed.
+//! * [`settings`]: a member's TOML settings file over its defaults, with file:line errors.
 //!
 //! It knows no robot: an application adds its own figures to a run through the supervisor's
 //! extension point ([`supervisor::monitor`]) and its own settings through the members'
@@ -38,13 +39,14 @@ pub mod rt;
 pub mod run_key;
 pub mod runner;
 pub mod seed;
+pub mod settings;
 pub mod signals;
 pub mod state_dir;
 pub mod supervisor;
 
 pub use histogram::Histogram;
 pub use ipc::{GroupContext, IpcError, Publisher, Subscriber};
-pub use launch::{LaunchFile, Mode};
+pub use launch::{LaunchFile, MemberName, MemberSpec, Mode};
 pub use member::{Heartbeater, MemberEnv};
 pub use node::{Activity, Bus, Node, NodeError, Ports, StepContext, Timing};
 pub use periodic::PeriodicLoop;

@@ -56,8 +56,8 @@ impl WaitPolicy {
     }
 
     /// The default policy, with any of `CB_WAIT_SPIN_US`, `CB_WAIT_YIELD_US`, `CB_WAIT_NAP_US`
-    /// (µs) from the environment overriding its phases (a launch file's `env` table sets them
-    /// per member, to tune a machine without rebuilding).
+    /// (µs) from the environment overriding its phases: the supervisor sets them from the
+    /// member's launch key `wait` ([`crate::launch::WaitSpec`]).
     pub fn from_env() -> Self {
         let mut p = Self::default();
         let get = |k: &str| {

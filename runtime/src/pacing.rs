@@ -32,8 +32,8 @@ use cb_shm_types::{
 #[error("CB_PACING_STALL_MS: `{0}` is not a positive number of ms")]
 pub struct BadStallLimit(pub String);
 
-/// The stall limit for this process, ns: `CB_PACING_STALL_MS` (ms) when set, else
-/// [`STALL_NS`]. Read it before joining the group, so a bad value fails before any resource
+/// The stall limit for this process, ns: `CB_PACING_STALL_MS` (ms; the supervisor sets it
+/// from the member's launch key `pacing_stall_ms`) when set, else [`STALL_NS`]. Read it before joining the group, so a bad value fails before any resource
 /// is made.
 pub fn stall_ns_from_env() -> Result<u64, BadStallLimit> {
     match std::env::var("CB_PACING_STALL_MS") {

@@ -13,35 +13,24 @@ use serde_json::Value;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-fn ping_launch(group: &str, extra: &str) -> LaunchFile {
+/// The shipped ping pair (assets/launch/ping.toml) as group `group`, 4 s long, the echo
+/// seen stalled after 200 ms of silence, with run monitor `monitor`.
+fn ping_launch(group: &str, monitor: Option<&str>) -> LaunchFile {
     for b in ["cb-ticker", "cb-echo"] {
         assert!(
             resolve_binary(b).is_ok(),
             "{b} is not built: run `cargo build --workspace` (or `-p cb-ping`) first"
         );
     }
-    let text = format!(
-        r#"
-group = "{group}"
-mode = "realtime"
-duration_s = 4.0
-{extra}
-
-[[member]]
-name = "echo"
-binary = "cb-echo"
-restart = "on-failure"
-restart_limit = 3
-stall_ms = 200
-
-[[member]]
-name = "ticker"
-binary = "cb-ticker"
-after = ["echo"]
-clock_master = true
-"#
-    );
-    LaunchFile::parse(&text, Path::new("<ping_group test>")).expect("the launch file parses")
+    let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/launch/ping.toml");
+    let mut lf = LaunchFile::load(&file).expect("the shipped ping.toml parses");
+    lf.group = group.to_string();
+    lf.duration_s = Some(4.0);
+    lf.monitor = monitor.map(str::to_string);
+    lf.member_mut("echo").expect("an echo").stall_ms = Some(200);
+    // The default scheduling: the test shares two cores with others.
+    lf.member_mut("ticker").expect("a ticker").rt_priority = None;
+    lf
 }
 
 /// The echo's pid once the group's state file names a running one other than `not`.
@@ -77,7 +66,7 @@ fn events_of<'a>(summary: &'a Value, member: &str) -> Vec<&'a str> {
 #[test]
 fn a_group_of_other_nodes_is_watched_restarted_and_summarised_without_any_robot() {
     let group = format!("pingonly{}", std::process::id());
-    let sup = Supervisor::new(ping_launch(&group, ""), RunOptions::default()).unwrap();
+    let sup = Supervisor::new(ping_launch(&group, None), RunOptions::default()).unwrap();
     let run = std::thread::spawn(move || sup.run());
     // Stop the echo for longer than its stall_ms: the watchdog sees it stalled and, by its
     // policy, kills it; then kill the restarted one outright.
@@ -138,7 +127,7 @@ fn a_group_of_other_nodes_is_watched_restarted_and_summarised_without_any_robot(
 #[test]
 fn a_launch_file_that_names_a_monitor_this_program_lacks_is_refused_before_any_member_starts() {
     let group = format!("pingmon{}", std::process::id());
-    let lf = ping_launch(&group, r#"monitor = "locomotion""#);
+    let lf = ping_launch(&group, Some("locomotion"));
     let err = Supervisor::new(lf, RunOptions::default())
         .unwrap()
         .run()

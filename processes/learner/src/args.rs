@@ -49,8 +49,9 @@ pub enum LearnerArgsError {
     /// A value names nothing.
     #[error("{0}")]
     Value(String),
-    /// The settings file is bad.
-    #[error("learner settings {path}: {source}")]
+    /// The settings file is bad (the error names the file, the line and the key), or the
+    /// settings with the command line's are.
+    #[error("{source}")]
     Settings {
         /// The file.
         path: String,
@@ -105,7 +106,7 @@ impl LearnerArgs {
             .map_or_else(|| "(given)".to_string(), |p| p.display().to_string());
         if let Some(txt) = settings {
             cfg = cfg
-                .with_overrides(txt)
+                .with_file(txt, &path)
                 .map_err(|source| LearnerArgsError::Settings {
                     path: path.clone(),
                     source,

@@ -151,13 +151,20 @@ impl LearnerConfig {
     /// Unknown keys and values of the wrong type are refused with a clear error, and so are
     /// settings [`validate`](Self::validate) refuses.
     pub fn with_overrides(&self, toml: &str) -> Result<Self, LearnerError> {
-        let bad = |d: String| LearnerError::Config(d);
-        let over: toml::Table = toml::from_str(toml).map_err(|e| bad(e.to_string()))?;
-        let over = serde_json::to_value(over).map_err(|e| bad(e.to_string()))?;
-        let mut base = serde_json::to_value(self).map_err(|e| bad(e.to_string()))?;
-        merge(&mut base, &over, "").map_err(bad)?;
-        let cfg: Self = serde_json::from_value(base).map_err(|e| bad(e.to_string()))?;
-        cfg.validate()?;
+        self.with_file(toml, "<settings>")
+    }
+
+    /// [`with_overrides`](Self::with_overrides) for the text of settings file `file`, which
+    /// errors name with the line and the key: `learner.toml:3: `ac.gamma`: …`.
+    pub fn with_file(&self, toml: &str, file: &str) -> Result<Self, LearnerError> {
+        let bad = |e: cb_runtime::settings::SettingsError| LearnerError::Config(e.to_string());
+        let cfg: Self = cb_runtime::settings::overlay(self, toml, file).map_err(bad)?;
+        cfg.validate().map_err(|e| match e {
+            LearnerError::Config(m) => {
+                bad(cb_runtime::settings::SettingsError::naming(toml, file, m))
+            }
+            other => other,
+        })?;
         Ok(cfg)
     }
 
@@ -247,33 +254,4 @@ pub(crate) fn default_fall_reward() -> f64 {
 /// `true`, for serde defaults.
 pub(crate) fn default_true() -> bool {
     true
-}
-
-/// Puts `over` onto `base` key by key (objects merged recursively); a key `base` does not
-/// have is an error naming its path.
-pub(crate) fn merge(
-    base: &mut serde_json::Value,
-    over: &serde_json::Value,
-    path: &str,
-) -> Result<(), String> {
-    match (base, over) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(o)) => {
-            for (k, v) in o {
-                let p = if path.is_empty() {
-                    k.clone()
-                } else {
-                    format!("{path}.{k}")
-                };
-                let slot = b
-                    .get_mut(k)
-                    .ok_or_else(|| format!("unknown setting `{p}`"))?;
-                merge(slot, v, &p)?;
-            }
-            Ok(())
-        }
-        (b, o) => {
-            *b = o.clone();
-            Ok(())
-        }
-    }
 }

@@ -195,14 +195,20 @@ fn overrides_change_only_the_named_settings_and_refuse_bad_ones() {
         base
     );
     for (bad, says) in [
-        ("rewrd_scale = 1.0", "unknown setting `rewrd_scale`"),
-        ("[ac]\nalpha = 1.0", "unknown setting `ac.alpha`"),
+        (
+            "rewrd_scale = 1.0",
+            "<settings>:1: `rewrd_scale`: unknown setting",
+        ),
+        (
+            "[ac]\nalpha = 1.0",
+            "<settings>:2: `ac.alpha`: unknown setting",
+        ),
         ("reward_scale = \"big\"", "learner settings"),
         ("reward_scale = -1.0", "finite and positive"),
         ("[ac]\nu_range = [5.0, 1.0]", "u_range"),
         ("[ac]\nu_init = 30.0", "u_init inside"),
         ("[ac]\nsigma_init = 9.0", "sigma_init inside"),
-        ("[ac]\ngamma = 1.5", "gamma"),
+        ("[ac]\ngamma = 1.5", "<settings>:2: `ac.gamma`: gamma"),
         ("reward_scale = nan", "learner settings"),
         ("explore_sd_deg = -1.0", "explore_sd_deg"),
         ("[ac]\nactor_delta_clip = 0.0", "actor_delta_clip"),

@@ -231,19 +231,11 @@ impl ServoParams {
             Task::Stepping => Self::stepping(),
             Task::Walking => Self::walking(),
         };
-        let mut merged = toml::Value::try_from(&base).map_err(|e| ParamsError(e.to_string()))?;
-        let over: toml::Table =
-            toml::from_str(src).map_err(|e| ParamsError(format!("{source}: {e}")))?;
-        if let toml::Value::Table(t) = &mut merged {
-            for (k, v) in over {
-                t.insert(k, v);
-            }
-        }
-        let p: ServoParams = merged
-            .try_into()
-            .map_err(|e: toml::de::Error| ParamsError(format!("{source}: {}", e.message())))?;
-        p.validate()
-            .map_err(|e| ParamsError(format!("{source}: {e}")))?;
+        let p = cb_runtime::settings::overlay(&base, src, source)
+            .map_err(|e| ParamsError(e.to_string()))?;
+        p.validate().map_err(|e| {
+            ParamsError(cb_runtime::settings::SettingsError::naming(src, source, e).to_string())
+        })?;
         Ok(p)
     }
 

@@ -210,7 +210,12 @@ fn the_shipped_parameter_files_load() {
     let e = ServoParams::parse("task = \"stepping\"\nomega = 3.0\n", "x.toml")
         .unwrap_err()
         .to_string();
-    assert!(e.contains("omega"), "{e}");
+    assert!(e.contains("x.toml:2: `omega`: unknown setting"), "{e}");
+    // A range check's error is put at the line of the key it names.
+    let e = ServoParams::parse("task = \"stepping\"\n\nramp_s = -1.0\n", "x.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("x.toml:3: `ramp_s`:"), "{e}");
 }
 
 #[test]

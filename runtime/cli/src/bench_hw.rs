@@ -14,36 +14,9 @@ use crate::latency::{self, LatencyOptions, Load, Series};
 use crate::stats;
 use anyhow::{Context, Result};
 use cb_runtime::supervisor::{RunOptions, Supervisor};
-use cb_runtime::{LaunchFile, Mode};
+use cb_runtime::Mode;
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
-
-/// The hardware group; `{robot}` and `{bridge}` are the two UDP ports (SCHED_FIFO 80 for every
-/// member, as the shipped launch files).
-const HW_LAUNCH: &str = r#"group = "benchhw"
-mode = "realtime"
-
-[[member]]
-name = "robot-emu"
-binary = "cb-robot-emu"
-args = ["--listen", "127.0.0.1:{robot}", "--bridge", "127.0.0.1:{bridge}"{key}]
-clock_master = true
-rt_priority = 80
-
-[[member]]
-name = "hw-bridge"
-binary = "cb-hw-bridge"
-args = ["--listen", "127.0.0.1:{bridge}", "--robot", "127.0.0.1:{robot}"{key}]
-after = ["robot-emu"]
-rt_priority = 80
-
-[[member]]
-name = "servo"
-binary = "cb-servo"
-args = ["--params", "assets/params/stepping.toml"]
-after = ["hw-bridge"]
-rt_priority = 80
-"#;
 
 /// Two free UDP ports on loopback (both held while asked, so they differ).
 pub(crate) fn free_ports() -> Result<(u16, u16)> {
@@ -63,16 +36,28 @@ fn read_report(dir: &Path, member: &str) -> Result<Value> {
 /// (v1); returns its series and counters.
 fn hardware_run(seconds: f64, out: &Path, auth: bool) -> Result<(Vec<Series>, Value)> {
     let (robot, bridge) = free_ports()?;
-    let key = if auth {
-        format!(", \"--key-file\", \"{}\"", cb_runtime::run_key::PLACEHOLDER)
-    } else {
-        String::new()
-    };
-    let text = crate::assets::with_shipped_params(HW_LAUNCH)
-        .replace("{robot}", &robot.to_string())
-        .replace("{bridge}", &bridge.to_string())
-        .replace("{key}", &key);
-    let lf = LaunchFile::parse(&text, Path::new("<cb bench hw>"))?;
+    // The shipped nominal robot group (SCHED_FIFO 80 for every member) on free ports,
+    // without resets; unkeyed (v1) when not `auth`.
+    let (robot, bridge) = (format!("127.0.0.1:{robot}"), format!("127.0.0.1:{bridge}"));
+    let mut lf = crate::assets::shipped_launch("stepping-nominal-hw.toml")?;
+    lf.group = "benchhw".into();
+    let emu = lf
+        .member_mut("robot-emu")
+        .context("stepping-nominal-hw.toml has no robot-emu")?;
+    emu.set_arg("--listen", robot.clone());
+    emu.set_arg("--bridge", bridge.clone());
+    if !auth {
+        emu.remove_arg("--key-file");
+    }
+    let hw = lf
+        .member_mut("hw-bridge")
+        .context("stepping-nominal-hw.toml has no hw-bridge")?;
+    hw.set_arg("--listen", bridge);
+    hw.set_arg("--robot", robot);
+    hw.remove_switch("--allow-reset");
+    if !auth {
+        hw.remove_arg("--key-file");
+    }
     let sup = Supervisor::new(
         lf,
         RunOptions {

@@ -6,9 +6,10 @@
 use crate::stats;
 use anyhow::{Context, Result};
 use cb_runtime::clock::monotonic_ns;
-use cb_runtime::launch::LaunchFile;
+use cb_runtime::launch::{LaunchFile, MemberSpec, Priority};
 use cb_runtime::supervisor::{RunOptions, Supervisor};
 use cb_runtime::Histogram;
+use cb_runtime::Mode;
 use cb_servo::{Servo, ServoParams};
 use cb_shm_types::N_JOINTS;
 use cb_sim::{Model, Sim, SimConfig, DEFAULT_URDF, REST_POSTURE};
@@ -60,8 +61,7 @@ fn servo_cost(steps: usize) -> Result<Histogram> {
 }
 
 /// A supervisor for a benchmark's launch-file text, run for `seconds` of robot time.
-fn bench_group(src: &str, seconds: f64) -> Result<Supervisor> {
-    let lf = LaunchFile::parse(src, Path::new("<bench>"))?;
+fn bench_group(lf: LaunchFile, seconds: f64) -> Result<Supervisor> {
     Ok(Supervisor::new(
         lf,
         RunOptions {
@@ -85,42 +85,42 @@ enum BenchServo {
 }
 
 impl BenchServo {
-    /// The member's `binary` and `args` lines.
-    fn member(self) -> String {
-        let params = |f: &str| {
-            let p = crate::assets::params_dir().join(f);
-            format!(
-                "binary = \"cb-servo\"\nargs = [\"--params\", {:?}]",
-                p.display().to_string()
-            )
-        };
+    /// Makes `servo` this servo: its binary and arguments.
+    fn apply(self, servo: &mut MemberSpec) {
+        let params = |f: &str| crate::assets::params_dir().join(f).display().to_string();
         match self {
-            Self::Stand => params("stand.toml"),
-            Self::Stepping => params("stepping.toml"),
-            Self::ZeroTorque => "binary = \"cb-echo\"".to_string(),
+            Self::Stand => servo.set_arg("--params", params("stand.toml")),
+            Self::Stepping => servo.set_arg("--params", params("stepping.toml")),
+            Self::ZeroTorque => {
+                servo.binary = "cb-echo".into();
+                servo.args.clear();
+            }
         }
     }
+}
+
+/// The shipped nominal group (`stepping-nominal.toml`: the sim and the servo) as group
+/// `group` in `mode`, every member at SCHED_FIFO `rt_priority` or at the default scheduling.
+fn nominal_group(group: String, mode: Mode, rt_priority: Option<u8>) -> Result<LaunchFile> {
+    let mut lf = crate::assets::shipped_launch("stepping-nominal.toml")?;
+    lf.group = group;
+    lf.mode = mode;
+    for m in &mut lf.members {
+        m.rt_priority = rt_priority.map(Priority);
+    }
+    Ok(lf)
 }
 
 /// Lockstep throughput of `cb-sim` and a servo as separate processes, ticks/s, over `seconds`
 /// of robot time (from the group being up to the sim's exit).
 fn lockstep_throughput(servo: BenchServo, seconds: f64) -> Result<f64> {
     let group = format!("bsim{}{}", std::process::id(), servo as u8);
-    let servo_member = servo.member();
-    let src = format!(
-        r#"group = "{group}"
-mode = "lockstep"
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-[[member]]
-name = "servo"
-{servo_member}
-after = ["sim"]
-"#
+    let mut lf = nominal_group(group, Mode::Lockstep, None)?;
+    servo.apply(
+        lf.member_mut("servo")
+            .context("the nominal group has no servo")?,
     );
-    let sup = bench_group(&src, seconds)?;
+    let sup = bench_group(lf, seconds)?;
     // Measure from the group being up to the clock master's exit: the summary's robot ticks
     // over the wall time of the run minus start-up.
     let t0 = monotonic_ns();
@@ -230,22 +230,12 @@ pub fn run(
 pub fn servo(seconds: f64, as_json: bool) -> Result<()> {
     let cost = servo_cost(5000)?;
     let group = format!("bsrv{}", std::process::id());
-    let src = format!(
-        r#"group = "{group}"
-mode = "realtime"
-[[member]]
-name = "sim"
-binary = "cb-sim"
-clock_master = true
-rt_priority = 80
-[[member]]
-name = "servo"
-binary = "cb-servo"
-after = ["sim"]
-rt_priority = 80
-"#
-    );
-    let sup = bench_group(&src, seconds)?;
+    // The servo on its built-in parameters.
+    let mut lf = nominal_group(group, Mode::Realtime, Some(80))?;
+    lf.member_mut("servo")
+        .context("the nominal group has no servo")?
+        .remove_arg("--params");
+    let sup = bench_group(lf, seconds)?;
     // Baseline: a plain 1 kHz absolute-deadline loop at the same priority, for the same time
     // (one extra second covers the group's start-up).
     let baseline = std::thread::spawn(move || crate::latency::baseline_loop(80, seconds + 1.0));

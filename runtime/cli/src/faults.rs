@@ -109,23 +109,10 @@ impl Setup {
     /// stall limit of the main job. Its relative paths resolve against the shipped file's
     /// folder in the source tree `cb` was built from.
     fn launch_file(self, group: &str) -> Result<LaunchFile> {
-        let (text, path) = match self {
-            Setup::Sim => (
-                include_str!("../../../assets/launch/stepping.toml"),
-                concat!(
-                    env!("CARGO_MANIFEST_DIR"),
-                    "/../../assets/launch/stepping.toml"
-                ),
-            ),
-            Setup::Hw => (
-                include_str!("../../../assets/launch/stepping-hw.toml"),
-                concat!(
-                    env!("CARGO_MANIFEST_DIR"),
-                    "/../../assets/launch/stepping-hw.toml"
-                ),
-            ),
-        };
-        let mut lf = LaunchFile::parse(text, Path::new(path))?;
+        let mut lf = crate::assets::shipped_launch(match self {
+            Setup::Sim => "stepping.toml",
+            Setup::Hw => "stepping-hw.toml",
+        })?;
         lf.group = group.into();
         if let Some(logger) = lf.member_mut("logger") {
             logger.stall_ms = Some(1000);

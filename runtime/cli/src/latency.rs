@@ -73,18 +73,11 @@ pub fn main(a: LatencyArgs) -> Result<()> {
     )
 }
 
-/// The shipped `assets/launch/stepping-nominal.toml` (the sim and the servo at SCHED_FIFO 80),
-/// what `cb latency` measures without `--launch`.
-const NOMINAL_LAUNCH: &str = include_str!("../../../assets/launch/stepping-nominal.toml");
-
-/// The default group: [`NOMINAL_LAUNCH`] as group `latency` in realtime, its relative paths
-/// resolving against its folder in the source tree `cb` was built from.
+/// The default group: the shipped `assets/launch/stepping-nominal.toml` (the sim and the servo
+/// at SCHED_FIFO 80) as group `latency` in realtime, what `cb latency` measures without
+/// `--launch`.
 pub fn default_launch() -> Result<LaunchFile> {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../assets/launch/stepping-nominal.toml"
-    );
-    let mut lf = LaunchFile::parse(NOMINAL_LAUNCH, Path::new(path))?;
+    let mut lf = crate::assets::shipped_launch("stepping-nominal.toml")?;
     lf.group = "latency".into();
     lf.mode = Mode::Realtime;
     lf.duration_s = None;

@@ -97,6 +97,10 @@ impl Supervisor {
         if let Some(c) = spec.cpu {
             cmd.env("CB_CPU", c.to_string());
         }
+        if let Some(ms) = spec.pacing_stall_ms {
+            cmd.env("CB_PACING_STALL_MS", ms.to_string());
+        }
+        cmd.envs(spec.wait.unwrap_or_default().env());
         if let Some(o) = &self.opts.out {
             // Absolute: a member resolves its own paths against the launch file's folder.
             cmd.env(

@@ -109,8 +109,7 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
                 .with_context(|| format!("learner settings {}", p.display()))?;
             // Refuse a bad file before any run starts.
             LearnerConfig::new(task, FeatureKind::Kdr, seed)
-                .with_overrides(&txt)
-                .with_context(|| format!("learner settings {}", p.display()))?;
+                .with_file(&txt, &p.display().to_string())?;
             Some(txt)
         }
         None => None,
