@@ -806,42 +806,43 @@ fn two_shards_of_one_run_merge_into_what_one_experiment_of_two_runs_writes() {
     );
 }
 
-#[test]
-fn disturbed_walking_runs_kdr_random_and_the_constant_through_the_same_pushes_and_merges() {
-    let dir = temp_dir("disturbed");
+/// A disturbed `cb experiment TASK --disturbance pushes` of 2 runs of 2 trials (20 exploration
+/// samples) with `extra` arguments, whole and as two merged shards, which must agree; the
+/// whole folder. Its three arms of two runs each are checked, and the constant's amplitude in
+/// every learning section is `constant_deg`.
+fn disturbed_experiment(
+    dir: &std::path::Path,
+    task: &str,
+    extra: &[&str],
+    constant_deg: f64,
+) -> std::path::PathBuf {
     let settings = dir.join("learner.toml");
     std::fs::write(&settings, "n_explore = 20\n").unwrap();
     let exp = |out: &std::path::Path, slice: &[&str]| {
         let mut args = vec![
             "experiment",
-            "walking",
+            task,
             "--disturbance",
             "pushes",
             "--runs",
             "2",
             "--trials",
             "2",
-            "--sweep-max-deg",
-            "1",
             "--learner",
             settings.to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
         ];
+        args.extend_from_slice(extra);
         args.extend_from_slice(slice);
         let o = run(cb(&args));
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     };
-    let (whole, merged) = whole_and_merged(&dir, exp);
+    let (whole, merged) = whole_and_merged(dir, exp);
     // The constant baseline and the sweep merge as the learners do.
     assert_same_experiment(&whole, &merged);
-    // Three arms of two runs each, the constant at 16°.
-    let csv = std::fs::read_to_string(whole.join("disturbed.csv")).unwrap();
-    let arms: Vec<&str> = csv
-        .lines()
-        .skip(1)
-        .map(|l| l.split(',').next().unwrap())
-        .collect();
+    let rows = read_csv_rows(&whole.join("disturbed.csv"));
+    let arms: Vec<&str> = rows.iter().map(|r| r[0].as_str()).collect();
     assert_eq!(
         arms,
         ["kdr", "kdr", "random", "random", "constant", "constant"]
@@ -852,8 +853,15 @@ fn disturbed_walking_runs_kdr_random_and_the_constant_through_the_same_pushes_an
     for l in &learn {
         // trial,phase,section_index,tick,time_s,psi_roll_deg,psi_pitch_rate,u_deg,...
         let u: f64 = l.split(',').nth(7).unwrap().parse().unwrap();
-        assert_eq!(u, 16.0, "{l}");
+        assert_eq!(u, constant_deg, "{l}");
     }
+    whole
+}
+
+#[test]
+fn disturbed_walking_runs_kdr_random_and_the_constant_through_the_same_pushes_and_merges() {
+    let dir = temp_dir("disturbed");
+    let whole = disturbed_experiment(&dir, "walking", &["--sweep-max-deg", "1"], 16.0);
     let s: serde_json::Value =
         serde_json::from_slice(&std::fs::read(whole.join("summary.json")).unwrap()).unwrap();
     for k in [
@@ -885,6 +893,39 @@ fn disturbed_walking_runs_kdr_random_and_the_constant_through_the_same_pushes_an
     };
     assert_eq!(first_tick("kdr"), first_tick("constant"));
     assert_eq!(first_tick("random"), first_tick("constant"));
+}
+
+#[test]
+fn pushed_stepping_runs_kdr_random_and_the_constant_through_the_same_lateral_pushes_and_merges() {
+    let dir = temp_dir("pushedstep");
+    let whole = disturbed_experiment(&dir, "stepping", &["--constant-deg", "-1.5"], -1.5);
+    let s = read_json(&whole.join("summary.json"));
+    for k in [
+        "disturbed_final_return_kdr_mean",
+        "disturbed_final_return_random_std",
+        "disturbed_final_return_constant_mean",
+        "disturbed_p_value_kdr_vs_random",
+        "disturbed_p_value_kdr_vs_constant",
+        "best_constant_deg",
+        "best_constant_return",
+    ] {
+        assert!(s[k].is_number(), "{k}: {}", s[k]);
+    }
+    assert!(s["pushes"]["direction"]
+        .as_str()
+        .unwrap()
+        .contains("lateral axis"));
+    // The sweep holds A_step over its whole range, each from both runs' resets.
+    let sweep = read_csv_rows(&whole.join("constant_sweep.csv"));
+    assert_eq!(sweep.len(), 13);
+    assert_eq!((sweep[0][0].as_str(), sweep[12][0].as_str()), ("-3", "3"));
+    assert!(sweep.iter().all(|r| r[4] == "2"), "{sweep:?}");
+    assert!(whole.join("constant_sweep.png").is_file());
+    assert!(whole.join("disturbed_learning_curves.png").is_file());
+    // Fig. 6 of the first KDR run: its last sections (fewer if its evaluation fell early).
+    assert!(whole.join("fig6_step.png").is_file());
+    let n = read_csv_rows(&whole.join("fig6_step.csv")).len();
+    assert!((1..=8).contains(&n), "{n} snapshots");
 }
 
 #[test]

@@ -26,6 +26,24 @@ pub enum FeatureKind {
     Random,
 }
 
+/// What KDR's target Y is: which variable of the next sections the feature must predict.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum KdrTarget {
+    /// The rewarded variable of the next section (the paper's): ψ_roll(k+1) stepping,
+    /// dψ_pitch/dt(k+1) walking.
+    #[default]
+    Rewarded,
+    /// How close the next two sections come to a fall: the torso's smallest tilt margin
+    /// below the fall detector's [`FALL_TILT_RAD`] over sections k+1 and k+2, rad, 0 at a
+    /// fall (docs/DECISIONS.md). The transitions into a fall are kept as samples.
+    FallMargin,
+}
+
+/// The torso tilt (roll or pitch) past which the sim counts a fall, rad
+/// (`cb_physics::SimConfig::fall_tilt`'s default; the fall-margin target measures from it).
+pub const FALL_TILT_RAD: f64 = 0.7;
+
 /// Learner settings. Defaults follow the paper where it speaks, else "chosen here".
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct LearnerConfig {
@@ -60,6 +78,9 @@ pub struct LearnerConfig {
     /// Z = Bᵀx alone, the paper's formulation (false).
     #[serde(default = "default_true")]
     pub kdr_with_action: bool,
+    /// KDR's target Y ([`KdrTarget`]; default the rewarded variable, the paper's).
+    #[serde(default)]
+    pub kdr_target: KdrTarget,
     /// Scale of the rewards inside the TD updates.
     pub reward_scale: f64,
     /// The reward the TD updates see at a fall, unscaled (the paper's: −1, Sec. IV, the
@@ -134,6 +155,7 @@ impl LearnerConfig {
             kdr_sigma: 0.75,
             kdr_eps: default_kdr_eps(),
             kdr_with_action: true,
+            kdr_target: KdrTarget::Rewarded,
             // Stepping: 1000 (chosen here, against 100) puts a section's roll error of a few
             // degrees at a TD error of ~0.1–1, within the actor's clip of 5.
             reward_scale: match task {

@@ -97,6 +97,10 @@ pub struct Transition {
     /// Place of section k in its trial: 1 is the first section after a reset.
     #[serde(default)]
     pub section: usize,
+    /// The reward of section k+1, unscaled, where `y` is not the rewarded variable
+    /// ([`KdrTarget::FallMargin`]); `None`: the reward of `y`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub reward: Option<f64>,
 }
 
 /// The learner. Serialisable as a whole: a checkpoint is this struct as JSON.
@@ -136,6 +140,10 @@ pub struct Learner {
     draws: u64,
     #[serde(skip)]
     prev: Option<(Vec<f64>, f64, f64, usize)>,
+    /// [`KdrTarget::FallMargin`]: exploration samples waiting for their second section, with
+    /// the sections seen so far.
+    #[serde(skip)]
+    pending: Vec<(Transition, usize)>,
 }
 
 impl Learner {
@@ -156,6 +164,7 @@ impl Learner {
             constant_deg: None,
             draws: 0,
             prev: None,
+            pending: Vec::new(),
         }
     }
 
@@ -235,7 +244,7 @@ impl Learner {
         let r_mean = self
             .explored
             .iter()
-            .map(|t| self.reward_of_target(t.y))
+            .map(|t| t.reward.unwrap_or_else(|| self.reward_of_target(t.y)))
             .sum::<f64>()
             / n;
         let v0 = self.cfg.reward_scale * r_mean / (1.0 - self.cfg.ac.gamma).max(1e-3);
@@ -320,6 +329,40 @@ impl Learner {
         })
     }
 
+    /// An exploration section with the fall-margin target: section `s` (reward `r`, the
+    /// trial's last when `end`) closes the margins of the samples waiting for it, and its
+    /// predecessor's sample starts waiting; a fall closes every margin at 0.
+    fn explore_fall_margin(&mut self, s: &SectionSample, r: f64, end: bool) {
+        let margin = if s.fallen != 0 {
+            0.0
+        } else {
+            (FALL_TILT_RAD - s.xf[0].abs().max(s.xf[1].abs())).max(0.0)
+        };
+        for (t, seen) in &mut self.pending {
+            t.y = t.y.min(margin);
+            *seen += 1;
+        }
+        if let Some((xf, u, psi, section)) = self.prev.take() {
+            if section > self.cfg.explore_skip_sections {
+                let t = Transition {
+                    xf,
+                    u,
+                    y: margin,
+                    psi_roll: psi,
+                    section,
+                    reward: Some(r),
+                };
+                self.pending.push((t, 1));
+            }
+        }
+        // Complete after two sections; at a trial's end with what it saw.
+        let (done, wait): (Vec<_>, Vec<_>) = std::mem::take(&mut self.pending)
+            .into_iter()
+            .partition(|(_, seen)| end || *seen >= 2);
+        self.explored.extend(done.into_iter().map(|(t, _)| t));
+        self.pending = wait;
+    }
+
     /// The feature of a section (after the fit).
     pub fn feature(&self, s: &SectionSample) -> Option<Vec<f64>> {
         self.projection.as_ref().map(|p| p.feature(&s.xf))
@@ -334,16 +377,22 @@ impl Learner {
         let end = fallen || self.section_in_trial >= self.cfg.sections_per_trial;
         if self.ac.is_none() {
             // Exploration.
-            if let Some((xf, u, psi, section)) = self.prev.take() {
-                if !fallen && section > self.cfg.explore_skip_sections {
-                    self.explored.push(Transition {
-                        xf,
-                        u,
-                        y: self.target(s),
-                        psi_roll: psi,
-                        section,
-                    });
+            match self.cfg.kdr_target {
+                KdrTarget::Rewarded => {
+                    if let Some((xf, u, psi, section)) = self.prev.take() {
+                        if !fallen && section > self.cfg.explore_skip_sections {
+                            self.explored.push(Transition {
+                                xf,
+                                u,
+                                y: self.target(s),
+                                psi_roll: psi,
+                                section,
+                                reward: None,
+                            });
+                        }
+                    }
                 }
+                KdrTarget::FallMargin => self.explore_fall_margin(s, r, end),
             }
             if self.explored.len() >= self.cfg.n_explore {
                 self.fit_features()?;

@@ -108,6 +108,7 @@ fn predictability_credits_the_state_column_the_next_target_depends_on() {
             u,
             psi_roll: rng.gen_range(-0.1..0.1),
             section: 1,
+            reward: None,
         });
     }
     let p = l.predictability().unwrap();
@@ -458,4 +459,37 @@ fn the_constant_baseline_holds_its_amplitude_and_counts_returns_as_a_learner_doe
     let d = l.on_section(&section(k + 30, psi, true)).unwrap();
     assert!(d.reset);
     assert_eq!(l.returns.last().copied(), Some(-1.0));
+}
+
+#[test]
+fn the_fall_margin_target_is_the_smallest_tilt_margin_of_the_next_two_sections_and_keeps_falls() {
+    use cb_learner::learner::{KdrTarget, FALL_TILT_RAD};
+    let mut cfg = LearnerConfig::new(LearnTask::Walking, FeatureKind::Kdr, 3)
+        .with_overrides("kdr_target = \"fall_margin\"\nexplore_skip_sections = 0")
+        .unwrap();
+    assert_eq!(cfg.kdr_target, KdrTarget::FallMargin);
+    cfg.n_explore = 1000;
+    let mut l = Learner::new(cfg);
+    // One trial: sections tilted 0.1, 0.3, 0.2 rad (roll, pitch or both), then a fall.
+    let section = |k: u64, roll: f64, pitch: f64, fallen: bool| {
+        let mut s = cb_shm_types::SectionSample::default();
+        s.section_index = k;
+        s.xf[0] = roll;
+        s.xf[1] = pitch;
+        s.fallen = u32::from(fallen);
+        s
+    };
+    let tilts = [(0.1, 0.0), (0.0, -0.3), (0.2, 0.1), (0.0, 0.0)];
+    for (k, (r, p)) in tilts.iter().enumerate() {
+        l.on_section(&section(k as u64, *r, *p, k == 3)).unwrap();
+    }
+    let ys: Vec<f64> = l.explored.iter().map(|t| t.y).collect();
+    // A sample per section with a successor: the smallest margin over its next two.
+    let m = |t: f64| FALL_TILT_RAD - t;
+    assert_eq!(ys.len(), 3, "{ys:?}");
+    assert!((ys[0] - m(0.3)).abs() < 1e-12, "{ys:?}");
+    // The sample before the fall and the one into it both end at 0.
+    assert_eq!(&ys[1..], &[0.0, 0.0], "{ys:?}");
+    // The fall's own reward is kept for the critic's start.
+    assert_eq!(l.explored[2].reward, Some(-1.0));
 }

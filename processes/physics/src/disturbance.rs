@@ -1,8 +1,8 @@
-//! Random horizontal pushes on the torso: the disturbance of `cb experiment walking
+//! Random horizontal pushes on the torso: the disturbance of `cb experiment walking|stepping
 //! --disturbance pushes` and of `cb-sim --push-impulse`.
 //!
 //! After each reset the torso is pushed at random times, each push a constant horizontal force
-//! for [`Pushes::duration_s`] in a random direction. The times, directions and magnitudes are
+//! for [`Pushes::duration_s`] in a random direction ([`PushHeading`]). The times, directions and magnitudes are
 //! drawn from the reset's seed as the robot goes ([`PushSchedule`]), so a reset with the same
 //! seed is pushed the same way in every runner and for every policy, and the 1 kHz step draws
 //! one push at a time without allocating.
@@ -23,6 +23,47 @@ pub struct Pushes {
     pub impulse_ns: [f64; 2],
     /// How long a push acts, s.
     pub duration_s: f64,
+    /// Which way a push goes.
+    #[serde(default, skip_serializing_if = "PushHeading::is_any")]
+    pub heading: PushHeading,
+}
+
+/// Which way a push goes, drawn from the push's one uniform draw of an angle θ in [0, 2π).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PushHeading {
+    /// θ itself: any horizontal direction.
+    #[default]
+    Any,
+    /// To the robot's left (θ < π) or right, within ±`spread_deg` of the lateral axis (θ's
+    /// place in its half-turn spread evenly over that arc).
+    Lateral {
+        /// Half-width of the arc about ±y, degrees.
+        spread_deg: f64,
+    },
+}
+
+impl PushHeading {
+    /// Whether pushes go any way ([`PushHeading::Any`]).
+    pub fn is_any(&self) -> bool {
+        *self == PushHeading::Any
+    }
+
+    /// The heading of a push whose uniform draw is `theta` in [0, 2π), rad (0: +x, π/2: +y).
+    pub fn of(self, theta: f64) -> f64 {
+        use std::f64::consts::{FRAC_PI_2, PI};
+        match self {
+            PushHeading::Any => theta,
+            PushHeading::Lateral { spread_deg } => {
+                let (side, within) = if theta < PI {
+                    (FRAC_PI_2, theta / PI)
+                } else {
+                    (-FRAC_PI_2, (theta - PI) / PI)
+                };
+                side + (2.0 * within - 1.0) * spread_deg.to_radians()
+            }
+        }
+    }
 }
 
 /// Why a push setting is refused.
@@ -47,6 +88,21 @@ impl Pushes {
             interval_s: [2.0, 4.0],
             impulse_ns: [3.0, 8.0],
             duration_s: 0.1,
+            heading: PushHeading::Any,
+        }
+    }
+
+    /// The pushed-stepping pushes: from 3 s after a reset (past the servo's 2 s ramp-in and
+    /// the first section), one every 2–4 s (1.3–2.5 step cycles of ~1.6 s, so at any phase),
+    /// to the robot's side within ±30° of its lateral axis (the roll that the stepping
+    /// feature reads), over 0.1 s, of [`STEPPING_IMPULSE_NS`].
+    pub fn stepping() -> Self {
+        Self {
+            first_s: 3.0,
+            interval_s: [2.0, 4.0],
+            impulse_ns: STEPPING_IMPULSE_NS,
+            duration_s: 0.1,
+            heading: PushHeading::Lateral { spread_deg: 30.0 },
         }
     }
 
@@ -89,6 +145,14 @@ impl Pushes {
         Ok(())
     }
 }
+
+/// Impulse of a pushed-stepping push, drawn uniformly in [lo, hi], N·s (0.21–0.32 m/s of COM
+/// velocity on the robot's 95 kg). Chosen here from the pushed constant sweep of A_step (`cb
+/// experiment stepping --sweep-constant --disturbance pushes --push-impulse LO,HI`, 10
+/// starts each, docs/EXPERIMENTS.md): where the constants start to fall. At 5–10 and
+/// 10–20 N·s every A_step ≤ −1° stands through all 10; at 20–30 N·s −2.5° and −1.5° fall
+/// once each; at 30–45 N·s every constant falls in 6 or more.
+pub const STEPPING_IMPULSE_NS: [f64; 2] = [20.0, 30.0];
 
 /// One reset's pushes, drawn as the robot goes: which force acts at each tick.
 #[derive(Debug, Clone)]
@@ -140,7 +204,10 @@ impl PushSchedule {
         } else {
             jlo
         };
-        let heading = self.rng.gen_range(0.0..std::f64::consts::TAU);
+        let heading = self
+            .cfg
+            .heading
+            .of(self.rng.gen_range(0.0..std::f64::consts::TAU));
         let f = impulse / self.cfg.duration_s;
         let t0 = after_s + gap;
         self.start = (t0 / self.dt).round() as u64;
@@ -230,5 +297,45 @@ mod tests {
             .with_interval(-1.0, 1.0)
             .validate()
             .is_err());
+    }
+
+    #[test]
+    fn lateral_pushes_go_to_either_side_within_their_arc_and_share_the_draws_of_any_heading() {
+        let spread = 30.0_f64;
+        let lateral = Pushes::stepping();
+        assert_eq!(lateral.heading, PushHeading::Lateral { spread_deg: spread });
+        assert!(lateral.validate().is_ok());
+        let any = Pushes {
+            heading: PushHeading::Any,
+            ..lateral
+        };
+        let (a, b) = (pushes(lateral, 3), pushes(any, 3));
+        // The same times and magnitudes: only the direction is mapped.
+        assert_eq!(a.len(), b.len());
+        let (mut left, mut right) = (0, 0);
+        for (p, q) in a.iter().zip(&b) {
+            assert_eq!((p.0, p.1), (q.0, q.1));
+            let norm = |f: &[f64; 3]| f[0].hypot(f[1]);
+            assert!((norm(&p.2) - norm(&q.2)).abs() < 1e-9);
+            // Within ±30° of the lateral axis: |x| ≤ sin 30° of the force.
+            assert!(
+                p.2[0].abs() <= norm(&p.2) * spread.to_radians().sin() + 1e-9,
+                "{p:?}"
+            );
+            if p.2[1] > 0.0 {
+                left += 1;
+            } else {
+                right += 1;
+            }
+        }
+        assert!(left > 0 && right > 0, "{left} left, {right} right");
+        // The mapping's ends and middle.
+        let h = PushHeading::Lateral { spread_deg: spread };
+        let d = |t: f64| h.of(t).to_degrees();
+        assert!(
+            (d(0.0) - 60.0).abs() < 1e-9 && (d(std::f64::consts::FRAC_PI_2) - 90.0).abs() < 1e-9
+        );
+        assert!((d(1.5 * std::f64::consts::PI) + 90.0).abs() < 1e-9);
+        assert_eq!(PushHeading::Any.of(1.25), 1.25);
     }
 }

@@ -19,6 +19,6 @@ pub mod world;
 
 pub use actuation::{Actuation, ESTOP_KD};
 pub use args::{SimArgs, CMD_WAIT_NS, HOLD_AFTER_TICKS, RESEND_NS};
-pub use disturbance::{PushSchedule, Pushes, PushesError};
+pub use disturbance::{PushHeading, PushSchedule, Pushes, PushesError, STEPPING_IMPULSE_NS};
 pub use model::{Model, ModelError, DEFAULT_URDF};
 pub use world::{Sim, SimConfig, SimError, HOLD_KD, HOLD_KP, REST_POSTURE};

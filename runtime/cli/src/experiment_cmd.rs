@@ -49,35 +49,39 @@ pub struct ExperimentArgs {
     /// unless `--params` is given.
     #[arg(long)]
     pub launch: Option<PathBuf>,
-    /// Walking: instead of learning, walk every constant A_walk from 0 to 20° in 1° steps
-    /// (`--sweep-min-deg`, `--sweep-step-deg`, `--sweep-max-deg`) from the learners'
-    /// evaluation resets (`--runs` of them, 30 s each): the baseline a learned walk must
-    /// beat.
+    /// Instead of learning, hold every constant amplitude from the learners' evaluation
+    /// resets (`--runs` of them): walking's A_walk from 0 to 20° in 1° steps, 30 s each;
+    /// stepping's A_step from −3° to 3° in 0.5° steps, 20 sections each (`--sweep-min-deg`,
+    /// `--sweep-step-deg`, `--sweep-max-deg`). The baseline a learner must beat.
     #[arg(long)]
     pub sweep_constant: bool,
-    /// Walking: `pushes` pushes the torso at random times after every reset, in the
-    /// learning runs and the evaluations (`cb_physics::Pushes::walking`), and runs the
-    /// constant baseline beside the learners; `none` leaves the robot undisturbed.
+    /// `pushes` pushes the torso at random times after every reset, in the explorations, the
+    /// learning runs and the evaluations (walking: `cb_physics::Pushes::walking`, any
+    /// direction; stepping: `Pushes::stepping`, to the side), and runs the constant baseline
+    /// and the pushed constant sweep beside the learners; `none` leaves the robot
+    /// undisturbed.
     #[arg(long, default_value = "none", value_parser = ["none", "pushes"])]
     pub disturbance: String,
     /// With `--disturbance pushes`: each push's impulse drawn from LO..HI N·s
-    /// [default: 3,8].
+    /// [default: walking 3,8; stepping `cb_physics::STEPPING_IMPULSE_NS`].
     #[arg(long, value_name = "LO,HI", value_delimiter = ',')]
     pub push_impulse: Option<Vec<f64>>,
-    /// With `--disturbance pushes`: the constant baseline's A_walk, degrees [default: 16,
-    /// the best never-falling constant of the undisturbed sweep].
+    /// With `--disturbance pushes`: the constant baseline's amplitude, degrees [default:
+    /// walking 16, the best never-falling constant of the undisturbed sweep; stepping the best
+    /// of the pushed sweep, `cb_group::experiment::STEPPING_DISTURBED_CONSTANT_DEG`].
     #[arg(long)]
     pub constant_deg: Option<f64>,
-    /// Walking: the constant sweep's top amplitude, degrees (0° to it in 1° steps).
-    #[arg(long, default_value_t = cb_group::experiment::SWEEP_MAX_DEG)]
-    pub sweep_max_deg: u32,
-    /// With `--sweep-constant`: the sweep's lowest amplitude, degrees.
-    #[arg(long, default_value_t = 0.0, requires = "sweep_constant")]
-    pub sweep_min_deg: f64,
+    /// The constant sweep's top amplitude, degrees [default: walking 20, stepping 3].
+    #[arg(long)]
+    pub sweep_max_deg: Option<u32>,
+    /// With `--sweep-constant`: the sweep's lowest amplitude, degrees [default: walking 0,
+    /// stepping −3].
+    #[arg(long, requires = "sweep_constant", allow_hyphen_values = true)]
+    pub sweep_min_deg: Option<f64>,
     /// With `--sweep-constant`: the sweep's spacing, degrees (e.g. 0.25 about the best
-    /// constant).
-    #[arg(long, default_value_t = 1.0, requires = "sweep_constant")]
-    pub sweep_step_deg: f64,
+    /// constant) [default: walking 1, stepping 0.5].
+    #[arg(long, requires = "sweep_constant")]
+    pub sweep_step_deg: Option<f64>,
     /// Run the experiment as a Slurm job array, one shard per array task, and a merge job
     /// after them (`sbatch`; prints the job ids; docs/SCALING.md). The `cb` binary and
     /// `--out` must be on a file system every node sees.
@@ -114,21 +118,25 @@ pub fn main(a: ExperimentArgs) -> Result<()> {
         );
     }
     let pushes = pushes(&a)?;
+    let stepping = a.task == "stepping";
     if a.sweep_constant {
-        if a.task != "walking" {
-            anyhow::bail!("--sweep-constant: a walking experiment only (`cb experiment walking --sweep-constant`)");
-        }
-        let params = ex::task_params(
-            cb_learner::LearnTask::Walking,
-            a.params.as_deref(),
-            a.launch.as_deref(),
-        )?;
-        let grid = ex::SweepGrid {
-            min_deg: a.sweep_min_deg,
-            step_deg: a.sweep_step_deg,
-            max_deg: f64::from(a.sweep_max_deg),
+        let task = match a.task.as_str() {
+            "walking" => cb_learner::LearnTask::Walking,
+            "stepping" => cb_learner::LearnTask::Stepping,
+            t => anyhow::bail!("--sweep-constant: a walking or stepping experiment (got `{t}`)"),
         };
-        return ex::sweep_constant(&params, pushes, a.seed, a.runs, a.jobs, grid, &a.out)
+        let params = ex::task_params(task, a.params.as_deref(), a.launch.as_deref())?;
+        let base = if stepping {
+            ex::SweepGrid::stepping()
+        } else {
+            ex::SweepGrid::default()
+        };
+        let grid = ex::SweepGrid {
+            min_deg: a.sweep_min_deg.unwrap_or(base.min_deg),
+            step_deg: a.sweep_step_deg.unwrap_or(base.step_deg),
+            max_deg: a.sweep_max_deg.map_or(base.max_deg, f64::from),
+        };
+        return ex::sweep_constant(task, &params, pushes, a.seed, a.runs, a.jobs, grid, &a.out)
             .map(|_| ());
     }
     let slurm = (a.slurm || a.slurm_script_only).then(|| cb_group::slurm::SlurmArgs {
@@ -150,8 +158,12 @@ pub fn main(a: ExperimentArgs) -> Result<()> {
         learner: a.learner,
         launch: a.launch,
         pushes,
-        constant_deg: a.constant_deg.unwrap_or(ex::DISTURBED_CONSTANT_DEG),
-        sweep_max_deg: a.sweep_max_deg,
+        constant_deg: a.constant_deg.unwrap_or(if stepping {
+            ex::STEPPING_DISTURBED_CONSTANT_DEG
+        } else {
+            ex::DISTURBED_CONSTANT_DEG
+        }),
+        sweep_max_deg: a.sweep_max_deg.unwrap_or(ex::SWEEP_MAX_DEG),
         out: a.out,
     };
     match slurm {
@@ -163,10 +175,15 @@ pub fn main(a: ExperimentArgs) -> Result<()> {
 
 /// The pushes `--disturbance` and `--push-impulse` ask for, checked.
 fn pushes(a: &ExperimentArgs) -> Result<Option<cb_sim::Pushes>> {
+    let base = if a.task == "stepping" {
+        cb_sim::Pushes::stepping()
+    } else {
+        cb_sim::Pushes::walking()
+    };
     let pushes = match (a.disturbance.as_str(), a.push_impulse.as_deref()) {
-        ("pushes", Some(&[lo, hi])) => Some(cb_sim::Pushes::walking().with_impulse(lo, hi)),
+        ("pushes", Some(&[lo, hi])) => Some(base.with_impulse(lo, hi)),
         ("pushes", Some(_)) => anyhow::bail!("--push-impulse takes two numbers, LO,HI"),
-        ("pushes", None) => Some(cb_sim::Pushes::walking()),
+        ("pushes", None) => Some(base),
         (_, Some(_)) => anyhow::bail!("--push-impulse goes with --disturbance pushes"),
         _ => None,
     };

@@ -53,7 +53,7 @@ enum Cmd {
     Kdr(kdr_cmd::KdrArgs),
     /// The paper's learning experiment, in lockstep with the group's cores: CSVs, PNG plots
     /// and summary.json in DIR.
-    Experiment(experiment_cmd::ExperimentArgs),
+    Experiment(Box<experiment_cmd::ExperimentArgs>),
     /// Record a running group into an MCAP file (attach and detach at will), or inspect or
     /// repair a log.
     #[command(args_conflicts_with_subcommands = true)]
@@ -129,7 +129,7 @@ fn run_cli() -> Result<()> {
         Cmd::Estop(a) => estop::main(&a),
         Cmd::Bench { which } => bench::main(which),
         Cmd::Kdr(a) => kdr_cmd::main(a),
-        Cmd::Experiment(a) => experiment_cmd::main(a),
+        Cmd::Experiment(a) => experiment_cmd::main(*a),
         Cmd::Log(a) => log_cmd::main(a),
         Cmd::View(a) => view_cmd::main(a),
         Cmd::Topic { cmd } => topic_cmd::main(cmd),

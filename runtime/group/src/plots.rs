@@ -188,32 +188,85 @@ pub fn walk_strip(
     urdf: &str,
     poses: &[cb_shm_types::SensorState],
 ) -> Result<()> {
+    robot_strip(path, title, urdf, poses, View::Side)
+}
+
+/// Fig. 6: a frontal view (y to the robot's left, z up, as seen from in front of it) of the
+/// robot at each of `poses` (sensor states of one stepping run), drawn as [`walk_strip`] draws
+/// them, each snapshot [`FRONT_SPACING_M`] to the right of the one before, the feet as their
+/// soles across.
+pub fn step_strip(
+    path: &Path,
+    title: &str,
+    urdf: &str,
+    poses: &[cb_shm_types::SensorState],
+) -> Result<()> {
+    robot_strip(path, title, urdf, poses, View::Front)
+}
+
+/// How far apart [`step_strip`] draws its snapshots, m (chosen here: the model's hips are
+/// 0.2 m apart, so a rolling robot stays clear of its neighbours).
+pub const FRONT_SPACING_M: f64 = 0.8;
+
+/// Which plane a strip of the robot is drawn in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum View {
+    /// x forward, z up.
+    Side,
+    /// y to the left, z up, snapshots side by side.
+    Front,
+}
+
+fn robot_strip(
+    path: &Path,
+    title: &str,
+    urdf: &str,
+    poses: &[cb_shm_types::SensorState],
+    view: View,
+) -> Result<()> {
     use nalgebra::{Point3, Vector3};
     let kin = cb_logger::kinematics::Kinematics::from_urdf(urdf)?;
     // Drawn sizes from the model (assets/cb_biped.urdf): the torso's box is 0.71 m tall from
-    // its frame, a foot's sole 0.24 m long, centred 0.03 m ahead of and 0.08 m below its frame.
+    // its frame, a foot's sole 0.24 m long and 0.12 m wide, centred 0.03 m ahead of and
+    // 0.08 m below its frame.
     const TORSO_TOP_M: f64 = 0.71;
     const SOLE: (f64, f64, f64) = (-0.09, 0.15, -0.08);
-    // (snapshot, side: 'r', 'l' or 't', the stick's two ends (x, z)).
+    const SOLE_HALF_WIDTH_M: f64 = 0.06;
+    // (snapshot, side: 'r', 'l' or 't', the stick's two ends (horizontal, z)).
     type Stick = (usize, char, [(f64, f64); 2]);
     let mut sticks: Vec<Stick> = Vec::new();
     for (k, s) in poses.iter().enumerate() {
+        let flat = |p: Point3<f64>| match view {
+            View::Side => (p.x, p.z),
+            View::Front => (p.y + k as f64 * FRONT_SPACING_M, p.z),
+        };
         let links = link_poses(&kin, s);
         for (link, parent, pose) in &links {
             let side = link.chars().next().unwrap_or('t');
             let at = pose * Point3::origin();
             if let Some((_, _, pp)) = links.iter().find(|(l, _, _)| l == parent) {
                 let from = pp * Point3::origin();
-                sticks.push((k, side, [(from.x, from.z), (at.x, at.z)]));
+                sticks.push((k, side, [flat(from), flat(at)]));
             }
             if parent == cb_logger::kinematics::WORLD_FRAME {
                 let top = pose * Point3::from(Vector3::new(0.0, 0.0, TORSO_TOP_M));
-                sticks.push((k, 't', [(at.x, at.z), (top.x, top.z)]));
+                sticks.push((k, 't', [flat(at), flat(top)]));
             }
             if link.ends_with("foot") {
-                let a = pose * Point3::new(SOLE.0, 0.0, SOLE.2);
-                let b = pose * Point3::new(SOLE.1, 0.0, SOLE.2);
-                sticks.push((k, side, [(a.x, a.z), (b.x, b.z)]));
+                let (a, b) = match view {
+                    View::Side => (
+                        Point3::new(SOLE.0, 0.0, SOLE.2),
+                        Point3::new(SOLE.1, 0.0, SOLE.2),
+                    ),
+                    View::Front => {
+                        let mid = 0.5 * (SOLE.0 + SOLE.1);
+                        (
+                            Point3::new(mid, -SOLE_HALF_WIDTH_M, SOLE.2),
+                            Point3::new(mid, SOLE_HALF_WIDTH_M, SOLE.2),
+                        )
+                    }
+                };
+                sticks.push((k, side, [flat(pose * a), flat(pose * b)]));
             }
         }
     }
@@ -237,7 +290,13 @@ pub fn walk_strip(
     let mut chart = builder.build_cartesian_2d(x0..x1, z0..z1)?;
     let mut mesh = chart.configure_mesh();
     if text {
-        mesh.x_desc("x (m)").y_desc("z (m)");
+        match view {
+            View::Side => mesh.x_desc("x (m)"),
+            View::Front => mesh.x_desc(format!(
+                "y (m), each snapshot {FRONT_SPACING_M} m to the right of the one before"
+            )),
+        };
+        mesh.y_desc("z (m)");
     } else {
         mesh.x_labels(0).y_labels(0);
     }
@@ -246,7 +305,7 @@ pub fn walk_strip(
         vec![(x0, 0.0), (x1, 0.0)],
         BLACK.stroke_width(1),
     ))?;
-    if let Some(first) = poses.first() {
+    if let (View::Side, Some(first)) = (view, poses.first()) {
         let x = first.base_pos[0];
         chart.draw_series(DashedLineSeries::new(
             vec![(x, z0), (x, z1)],

@@ -10,7 +10,7 @@
 //! absolute path it was started from, so it (and `OUT`) must be on a file system every node
 //! sees.
 
-use crate::experiment::{ExperimentArgs, DISTURBED_CONSTANT_DEG, SWEEP_MAX_DEG};
+use crate::experiment::{ExperimentArgs, SWEEP_MAX_DEG};
 use anyhow::{anyhow, bail, Context, Result};
 use std::path::{Path, PathBuf};
 
@@ -93,7 +93,11 @@ fn shared_args(a: &ExperimentArgs) -> Result<Vec<String>> {
         }
     }
     if let Some(p) = a.pushes {
-        if p != cb_sim::Pushes::walking().with_impulse(p.impulse_ns[0], p.impulse_ns[1]) {
+        let base = match a.task.as_str() {
+            "stepping" => cb_sim::Pushes::stepping(),
+            _ => cb_sim::Pushes::walking(),
+        };
+        if p != base.with_impulse(p.impulse_ns[0], p.impulse_ns[1]) {
             bail!("--slurm: pushes other than `--push-impulse` sets are not on the command line");
         }
         v.extend([
@@ -102,9 +106,7 @@ fn shared_args(a: &ExperimentArgs) -> Result<Vec<String>> {
             "--push-impulse".into(),
             format!("{},{}", p.impulse_ns[0], p.impulse_ns[1]),
         ]);
-        if a.constant_deg != DISTURBED_CONSTANT_DEG {
-            v.extend(["--constant-deg".into(), a.constant_deg.to_string()]);
-        }
+        v.extend(["--constant-deg".into(), a.constant_deg.to_string()]);
     }
     if a.sweep_max_deg != SWEEP_MAX_DEG {
         v.extend(["--sweep-max-deg".into(), a.sweep_max_deg.to_string()]);
@@ -250,7 +252,7 @@ mod tests {
             learner: Some(PathBuf::from("my settings.toml")),
             launch: None,
             pushes: None,
-            constant_deg: DISTURBED_CONSTANT_DEG,
+            constant_deg: crate::experiment::DISTURBED_CONSTANT_DEG,
             sweep_max_deg: SWEEP_MAX_DEG,
             out: out.to_path_buf(),
         }

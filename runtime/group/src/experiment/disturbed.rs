@@ -1,11 +1,13 @@
-//! The disturbed experiment's outputs: KDR, random and the constant under the same pushes.
+//! The disturbed experiments' outputs: KDR, random and the constant under the same pushes.
 
 use super::*;
 
-/// Disturbed walking: KDR against random against the constant baseline, through the same
-/// explorations, resets and pushes. Writes `disturbed.csv` (a row per run) and
-/// `disturbed_learning_curves.png`; returns the summary keys.
+/// A disturbed experiment (walking or stepping under pushes): KDR against random against the
+/// constant baseline, through the same explorations, resets and pushes. Writes
+/// `disturbed.csv` (a row per run) and `disturbed_learning_curves.png`; returns the summary
+/// keys, Welch's p of KDR against random and against the constant among them.
 pub(super) fn write_disturbed(
+    task: LearnTask,
     learners: &[RunResult],
     constants: &[RunResult],
     trials: usize,
@@ -28,9 +30,12 @@ pub(super) fn write_disturbed(
         ),
         ("constant", constants.iter().collect()),
     ];
-    let mut csv = String::from(
-        "arm,run,final_return,falls_final_trials,falls_all_trials,walk_speed_mps_10_30s,walk_fell_30s\n",
-    );
+    let walking = task == LearnTask::Walking;
+    let mut csv = String::from(if walking {
+        "arm,run,final_return,falls_final_trials,falls_all_trials,walk_speed_mps_10_30s,walk_fell_30s\n"
+    } else {
+        "arm,run,final_return,falls_final_trials,falls_all_trials\n"
+    });
     let mut keys = json!({});
     let mut finals_of = std::collections::BTreeMap::new();
     let mut series = Vec::new();
@@ -45,10 +50,14 @@ pub(super) fn write_disturbed(
                 .filter(|x| **x)
                 .count();
             let all = r.falls.iter().filter(|x| **x).count();
-            csv.push_str(&format!(
-                "{name},{},{f},{fl},{all},{},{}\n",
-                r.run, r.walk_speed_10_30, r.walk_fell
-            ));
+            if walking {
+                csv.push_str(&format!(
+                    "{name},{},{f},{fl},{all},{},{}\n",
+                    r.run, r.walk_speed_10_30, r.walk_fell
+                ));
+            } else {
+                csv.push_str(&format!("{name},{},{f},{fl},{all}\n", r.run));
+            }
             finals.push(f);
             falls.push(fl as f64);
             speeds.push(r.walk_speed_10_30);
@@ -66,17 +75,20 @@ pub(super) fn write_disturbed(
         keys[format!("disturbed_falls_{name}_per_run_mean")] = json!(lm);
         keys[format!("disturbed_falls_{name}_per_run_std")] = json!(ls);
         keys[format!("disturbed_falls_all_trials_{name}")] = json!(falls_all);
-        keys[format!("disturbed_speed_mps_10_30s_{name}_mean")] = json!(sm);
-        keys[format!("disturbed_speed_mps_10_30s_{name}_std")] = json!(ss);
-        keys[format!("disturbed_walk_falls_30s_{name}")] =
-            json!(runs.iter().filter(|r| r.walk_fell).count());
+        if walking {
+            keys[format!("disturbed_speed_mps_10_30s_{name}_mean")] = json!(sm);
+            keys[format!("disturbed_speed_mps_10_30s_{name}_std")] = json!(ss);
+            keys[format!("disturbed_walk_falls_30s_{name}")] =
+                json!(runs.iter().filter(|r| r.walk_fell).count());
+        }
         finals_of.insert(*name, finals);
         let (pts, band) = curve(runs, trials, |r| &r.returns);
         series.push(Series {
             name: match *name {
                 "kdr" => "KDR feature",
                 "random" => "random feature",
-                _ => "constant A_walk",
+                _ if walking => "constant A_walk",
+                _ => "constant A_step",
             },
             points: pts,
             band: Some(band),
@@ -88,13 +100,19 @@ pub(super) fn write_disturbed(
     if let (Some(a), Some(b)) = (finals_of.get("kdr"), finals_of.get("random")) {
         keys["disturbed_p_value_kdr_vs_random"] = json!(crate::stats::welch_p(a, b));
     }
+    if let (Some(a), Some(c)) = (finals_of.get("kdr"), finals_of.get("constant")) {
+        keys["disturbed_p_value_kdr_vs_constant"] = json!(crate::stats::welch_p(a, c));
+    }
     if let Some(c) = constants.first().and_then(|r| r.constant_deg) {
         keys["disturbed_constant_deg"] = json!(c);
     }
     std::fs::write(out.join("disturbed.csv"), csv)?;
     line_plot(
         &out.join("disturbed_learning_curves.png"),
-        "disturbed walking: learning curves under random pushes (mean ± std over runs)",
+        &format!(
+            "disturbed {}: learning curves under random pushes (mean ± std over runs)",
+            if walking { "walking" } else { "stepping" }
+        ),
         "trial",
         "return",
         &series,

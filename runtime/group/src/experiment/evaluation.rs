@@ -2,8 +2,8 @@
 
 use super::*;
 
-/// Sections of an evaluation, its (t, x) trace, whether it ended in a fall, and the Fig. 9
-/// snapshots.
+/// Sections of an evaluation, its (t, x) trace, whether it ended in a fall, and its
+/// snapshots: walking's every few steps (Fig. 9), stepping's at each section (Fig. 6).
 pub(super) type Evaluation = (Vec<SectionSample>, Vec<(f64, f64)>, bool, Vec<Snapshot>);
 
 /// Length of the walking-speed evaluation (Fig. 9: "average walking speed … for initial 20
@@ -88,40 +88,64 @@ pub(super) struct TraceNode {
     stop_at_fall: bool,
     trace: Vec<(f64, f64)>,
     fell: bool,
-    /// The first state, then one every [`SNAPSHOT_EVERY_STEPS`] touchdowns.
+    /// Walking: the first state, then one every [`SNAPSHOT_EVERY_STEPS`] touchdowns;
+    /// stepping (`at_sections`): the state at each section (Fig. 6).
     snapshots: Vec<Snapshot>,
+    /// Snapshot at each section instead of every few touchdowns.
+    at_sections: bool,
+    /// The newest state (the one a section that arrives next was taken at or just after).
+    last: Option<SensorState>,
     steps: Steps,
     touchdowns: u64,
 }
 
 impl Node for TraceNode {
     fn ports(&self) -> Ports {
-        Ports::new().input::<SensorState>(64)
+        let ports = Ports::new().input::<SensorState>(64);
+        if self.at_sections {
+            ports.input::<SectionSample>(64)
+        } else {
+            ports
+        }
     }
 
     fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
-        let Some(s) = bus.receive::<SensorState>()? else {
-            return Ok(Activity::Idle);
-        };
-        if s.header.tick.is_multiple_of(TRACE_EVERY_TICKS) {
-            self.trace.push((s.time_s, s.base_pos[0]));
-        }
-        if self.snapshots.is_empty() {
-            self.snapshots.push(Snapshot::of(&s));
-        }
-        for _ in 0..self.steps.touchdowns(s.time_s, s.foot_force) {
-            self.touchdowns += 1;
-            if self.touchdowns.is_multiple_of(SNAPSHOT_EVERY_STEPS) {
-                self.snapshots.push(Snapshot::of(&s));
+        let state = bus.receive::<SensorState>()?;
+        let mut activity = Activity::Idle;
+        if let Some(s) = state {
+            activity = Activity::Active;
+            if s.header.tick.is_multiple_of(TRACE_EVERY_TICKS) {
+                self.trace.push((s.time_s, s.base_pos[0]));
+            }
+            if self.at_sections {
+                self.last = Some(s);
+            } else {
+                if self.snapshots.is_empty() {
+                    self.snapshots.push(Snapshot::of(&s));
+                }
+                for _ in 0..self.steps.touchdowns(s.time_s, s.foot_force) {
+                    self.touchdowns += 1;
+                    if self.touchdowns.is_multiple_of(SNAPSHOT_EVERY_STEPS) {
+                        self.snapshots.push(Snapshot::of(&s));
+                    }
+                }
+            }
+            if s.flags & sensor_flags::FALLEN != 0 {
+                self.fell = true;
+                if self.stop_at_fall {
+                    return Ok(Activity::Done);
+                }
             }
         }
-        if s.flags & sensor_flags::FALLEN != 0 {
-            self.fell = true;
-            if self.stop_at_fall {
-                return Ok(Activity::Done);
+        if self.at_sections {
+            while bus.receive::<SectionSample>()?.is_some() {
+                if let Some(s) = &self.last {
+                    self.snapshots.push(Snapshot::of(s));
+                }
+                activity = Activity::Active;
             }
         }
-        Ok(Activity::Active)
+        Ok(activity)
     }
 
     cb_runtime::node_downcast!();
@@ -173,6 +197,8 @@ pub(super) fn evaluate(
             trace: Vec::new(),
             fell: false,
             snapshots: Vec::new(),
+            at_sections: task == LearnTask::Stepping,
+            last: None,
             steps: Steps::default(),
             touchdowns: 0,
         }),

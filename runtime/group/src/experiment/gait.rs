@@ -10,6 +10,10 @@ pub(super) const TOUCHDOWN_N: f64 = 50.0;
 /// paper's Fig. 9 spaces its snapshots).
 pub const SNAPSHOT_EVERY_STEPS: u64 = 3;
 
+/// Sections of the learned stepping that Fig. 6 shows, the last of its evaluation (chosen
+/// here: a few steps, past the ramp-in).
+pub const FIG6_SECTIONS: usize = 8;
+
 /// The robot's pose at one moment of a walk, for Fig. 9's snapshot strip.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Snapshot {

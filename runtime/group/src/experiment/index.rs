@@ -5,6 +5,7 @@ pub(super) fn index_md(
     st: &serde_json::Value,
     wk: &serde_json::Value,
     ds: &serde_json::Value,
+    sp: &serde_json::Value,
     wall_s: f64,
     jobs: usize,
 ) -> String {
@@ -61,8 +62,8 @@ pub(super) fn index_md(
         (
             "Fig. 6".into(),
             "a snapshot of the acquired stepping",
-            "not drawn (the walk's strip is Fig. 9)".into(),
-            "–".into(),
+            "[stepping/fig6_step.png](stepping/fig6_step.png)".into(),
+            format!("the pose at each of the last {} sections of the first KDR run's evaluation, from the front", crate::experiment::FIG6_SECTIONS),
         ),
         (
             "Fig. 7".into(),
@@ -124,6 +125,23 @@ pub(super) fn index_md(
                 pm(ds, "disturbed_speed_mps_10_30s_random"),
                 pm(ds, "disturbed_speed_mps_10_30s_constant"),
                 n(&ds["disturbed_p_value_kdr_vs_random"])
+            ),
+        ),
+        (
+            "–".into(),
+            "(beyond the paper) stepping under lateral pushes: does a policy that reads ψ_roll beat random and the best constant A_step?",
+            "[stepping-pushes/disturbed_learning_curves.png](stepping-pushes/disturbed_learning_curves.png), [stepping-pushes/constant_sweep.png](stepping-pushes/constant_sweep.png)".into(),
+            format!(
+                "final return KDR {}, random {}, constant {}° {}; falls in the final trials {} / {} / {}; Welch p KDR vs random {}, vs constant {}",
+                pm(sp, "disturbed_final_return_kdr"),
+                pm(sp, "disturbed_final_return_random"),
+                n(&sp["disturbed_constant_deg"]),
+                pm(sp, "disturbed_final_return_constant"),
+                sp["disturbed_falls_kdr"],
+                sp["disturbed_falls_random"],
+                sp["disturbed_falls_constant"],
+                n(&sp["disturbed_p_value_kdr_vs_random"]),
+                n(&sp["disturbed_p_value_kdr_vs_constant"])
             ),
         ),
     ];

@@ -145,7 +145,8 @@ pub fn learn(
         None => Vec::new(),
     };
     let (task, seed) = (setup.task, explored.seed);
-    let (after, _, _, _) = evaluate(
+    // Stepping: the state at each section is Fig. 6's.
+    let (after, _, _, step_snapshots) = evaluate(
         task,
         &setup.params,
         setup.pushes,
@@ -202,6 +203,7 @@ pub fn learn(
             Arm::Learner(_) => None,
         },
         walk_snapshots,
+        step_snapshots,
         walk_speed_nominal: explored.walk_speed_nominal,
         policy,
     })

@@ -58,6 +58,7 @@ pub fn merge(shards: &[PathBuf], out: &Path) -> Result<()> {
             a.speed_first_20.extend(&b.speed_first_20);
             a.falls += b.falls;
             a.fell.extend(&b.fell);
+            a.returns.extend(&b.returns);
         }
     }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;

@@ -300,6 +300,12 @@ pub struct ExperimentArgs {
 /// --sweep-constant`, docs/EXPERIMENTS.md; measured there, set here).
 pub const DISTURBED_CONSTANT_DEG: f64 = 16.0;
 
+/// The constant baseline's A_step in `cb experiment stepping --disturbance pushes`, degrees:
+/// the best of the pushed constant sweep (`cb experiment stepping --sweep-constant
+/// --disturbance pushes`, 10 starts: −2° stands through all 10 with a return of −0.0018;
+/// docs/EXPERIMENTS.md; measured there, set here).
+pub const STEPPING_DISTURBED_CONSTANT_DEG: f64 = -2.0;
+
 /// Top of the constant sweep that a walking experiment runs, degrees (chosen here: 0–20°,
 /// past 16°, the best constant that never falls: docs/EXPERIMENTS.md).
 pub const SWEEP_MAX_DEG: u32 = 20;

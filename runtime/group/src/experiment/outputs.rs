@@ -275,6 +275,7 @@ pub(super) fn write_outputs(shard: &Shard, out: &Path) -> Result<()> {
                 None,
             )?;
         }
+        write_fig6(show, out)?;
         let show_fr = show.feature_vs_roll();
         if !show_fr.is_empty() {
             let mut c = String::from("feature,psi_roll_deg\n");
@@ -420,19 +421,7 @@ pub(super) fn write_outputs(shard: &Shard, out: &Path) -> Result<()> {
             None,
         )?;
         // Fig. 9: the learned walk as a strip of snapshots, with their poses beside it.
-        let mut c = String::from("time_s,base_x,base_y,base_z,roll,pitch,yaw");
-        for n in cb_shm_types::JOINT_NAMES {
-            c.push_str(&format!(",{n}"));
-        }
-        c.push('\n');
-        for p in &show.walk_snapshots {
-            c.push_str(&format!("{}", p.time_s));
-            for v in p.base_pos.iter().chain(&p.base_rpy).chain(&p.joint_pos) {
-                c.push_str(&format!(",{v}"));
-            }
-            c.push('\n');
-        }
-        std::fs::write(out.join("fig9_walk.csv"), c)?;
+        write_snapshots(&out.join("fig9_walk.csv"), &show.walk_snapshots)?;
         let states: Vec<SensorState> = show.walk_snapshots.iter().map(Snapshot::state).collect();
         if !states.is_empty() {
             crate::plots::walk_strip(
@@ -448,19 +437,61 @@ pub(super) fn write_outputs(shard: &Shard, out: &Path) -> Result<()> {
                 &states,
             )?;
         }
-        if !shard.sweep.is_empty() {
-            merge_keys(
-                &mut summary,
-                write_sweep(&shard.sweep, out, shard.pushes.is_some())?,
-            );
-        }
+    }
+    if !shard.sweep.is_empty() {
+        merge_keys(
+            &mut summary,
+            write_sweep(&shard.sweep, out, shard.pushes.is_some())?,
+        );
     }
     if let Some(p) = shard.pushes {
         summary["pushes"] = pushes_json(p);
         merge_keys(
             &mut summary,
-            write_disturbed(results, &constants, trials, out)?,
+            write_disturbed(task, results, &constants, trials, out)?,
         );
     }
     write_summary(out, &summary)
+}
+
+/// Fig. 6, the learned stepping: the pose at each of the last [`FIG6_SECTIONS`] sections of
+/// the shown run's evaluation, as `fig6_step.csv` (one row per snapshot) and a frontal strip
+/// `fig6_step.png`.
+fn write_fig6(show: &RunResult, out: &Path) -> Result<()> {
+    let snaps = &show.step_snapshots[show.step_snapshots.len().saturating_sub(FIG6_SECTIONS)..];
+    if snaps.is_empty() {
+        return Ok(());
+    }
+    write_snapshots(&out.join("fig6_step.csv"), snaps)?;
+    let states: Vec<SensorState> = snaps.iter().map(Snapshot::state).collect();
+    crate::plots::step_strip(
+        &out.join("fig6_step.png"),
+        &format!(
+            "Fig. 6: the learned stepping ({:?} run {}), the pose at each section, {:.1}–{:.1} s; seen from the front",
+            show.features,
+            show.run,
+            snaps[0].time_s,
+            snaps[snaps.len() - 1].time_s
+        )
+        .to_lowercase(),
+        cb_logger::DEFAULT_URDF,
+        &states,
+    )
+}
+
+/// Snapshots as CSV: robot time, base pose and joint angles (rad, m), one row each.
+fn write_snapshots(path: &Path, snaps: &[Snapshot]) -> Result<()> {
+    let mut c = String::from("time_s,base_x,base_y,base_z,roll,pitch,yaw");
+    for n in cb_shm_types::JOINT_NAMES {
+        c.push_str(&format!(",{n}"));
+    }
+    c.push('\n');
+    for p in snaps {
+        c.push_str(&format!("{}", p.time_s));
+        for v in p.base_pos.iter().chain(&p.base_rpy).chain(&p.joint_pos) {
+            c.push_str(&format!(",{v}"));
+        }
+        c.push('\n');
+    }
+    Ok(std::fs::write(path, c)?)
 }

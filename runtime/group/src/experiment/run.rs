@@ -9,7 +9,11 @@ pub(super) fn pushes_json(p: Pushes) -> serde_json::Value {
         "interval_s": p.interval_s,
         "impulse_ns": p.impulse_ns,
         "duration_s": p.duration_s,
-        "direction": "uniform over the horizontal plane",
+        "direction": match p.heading {
+            cb_sim::PushHeading::Any => "uniform over the horizontal plane".to_string(),
+            cb_sim::PushHeading::Lateral { spread_deg } =>
+                format!("to either side, within ±{spread_deg}° of the lateral axis"),
+        },
         "drawn_from": "each reset's seed",
     })
 }
@@ -128,9 +132,6 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     if from >= to {
         bail!("--runs-from {from} --runs-to {to}: an empty slice of runs");
     }
-    if pushes.is_some() && task != LearnTask::Walking {
-        bail!("--disturbance pushes: a walking experiment only");
-    }
     if let Some(p) = pushes {
         p.validate()?;
     }
@@ -197,18 +198,16 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         },
     )?;
     reporter.stop();
-    // Walking: every constant amplitude from the same starts, the baseline to beat.
-    let sweep = if task == LearnTask::Walking {
-        sweep_rows(
-            &setup.params,
-            pushes,
-            seed,
-            from..to,
-            jobs,
-            SweepGrid::up_to(sweep_max_deg),
-        )?
-    } else {
-        Vec::new()
+    // Every constant amplitude from the same starts, the baseline to beat: walking's always,
+    // stepping's under pushes.
+    let grid = match (task, pushes) {
+        (LearnTask::Walking, _) => Some(SweepGrid::up_to(sweep_max_deg)),
+        (LearnTask::Stepping, Some(_)) => Some(SweepGrid::stepping()),
+        (LearnTask::Stepping, None) => None,
+    };
+    let sweep = match grid {
+        Some(grid) => sweep_rows(task, &setup.params, pushes, seed, from..to, jobs, grid)?,
+        None => Vec::new(),
     };
     let wall_s = t0.elapsed().as_secs_f64();
     let shard = Shard {
@@ -228,16 +227,17 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
 
 /// The experiments `cb experiment all` runs, each into its own folder of `--out`: (folder,
 /// task, disturbed).
-pub const ALL_EXPERIMENTS: [(&str, &str, bool); 3] = [
+pub const ALL_EXPERIMENTS: [(&str, &str, bool); 4] = [
     ("stepping", "stepping", false),
     ("walking", "walking", false),
     ("walking-pushes", "walking", true),
+    ("stepping-pushes", "stepping", true),
 ];
 
 /// `cb experiment all --out DIR`: the stepping experiment, the walking experiment (with its
-/// constant sweep) and the disturbed walking experiment, each into its folder of `DIR`, then
-/// `DIR/index.md`: every figure beside the paper's, with the numbers that go with it, and
-/// `DIR/summary.json` with each experiment's wall time.
+/// constant sweep), the disturbed walking and the pushed stepping experiments, each into its
+/// folder of `DIR`, then `DIR/index.md`: every figure beside the paper's, with the numbers
+/// that go with it, and `DIR/summary.json` with each experiment's wall time.
 pub fn all(args: ExperimentArgs) -> Result<()> {
     if args.slice.is_some() || args.params.is_some() || args.launch.is_some() {
         bail!("cb experiment all takes no --runs-from/--runs-to, --params or --launch (each experiment uses its task's own)");
@@ -256,10 +256,19 @@ pub fn all(args: ExperimentArgs) -> Result<()> {
                 ""
             }
         );
+        let stepping = task == "stepping";
         run(ExperimentArgs {
             task: task.into(),
             out: out.join(dir),
-            pushes: disturbed.then(|| args.pushes.unwrap_or_else(Pushes::walking)),
+            pushes: disturbed.then(|| match (stepping, args.pushes) {
+                (true, _) => Pushes::stepping(),
+                (false, p) => p.unwrap_or_else(Pushes::walking),
+            }),
+            constant_deg: if stepping {
+                STEPPING_DISTURBED_CONSTANT_DEG
+            } else {
+                args.constant_deg
+            },
             ..args.clone()
         })
         .with_context(|| format!("cb experiment all: {dir}"))?;
@@ -273,9 +282,10 @@ pub fn all(args: ExperimentArgs) -> Result<()> {
         )?)
     };
     let (st, wk, ds) = (read("stepping")?, read("walking")?, read("walking-pushes")?);
+    let sp = read("stepping-pushes")?;
     std::fs::write(
         out.join("index.md"),
-        index_md(&st, &wk, &ds, wall_s, args.jobs),
+        index_md(&st, &wk, &ds, &sp, wall_s, args.jobs),
     )?;
     write_summary(
         &out,

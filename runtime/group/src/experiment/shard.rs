@@ -46,6 +46,9 @@ pub struct RunResult {
     /// The learned walk's pose at its start and at every third step (Fig. 9; walking).
     #[serde(default)]
     pub walk_snapshots: Vec<Snapshot>,
+    /// The learned stepping's pose at each section of its evaluation (Fig. 6; stepping).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub step_snapshots: Vec<Snapshot>,
     /// Speed over the first 20 s of the nominal policy from the same start, m/s (walking).
     pub walk_speed_nominal: f64,
     /// Trials ended because the gait stalled (no section for the servo's timeout).

@@ -24,9 +24,18 @@ pub struct SweepRow {
     /// it was kept).
     #[serde(default)]
     pub fell: Vec<bool>,
+    /// Stepping: the return of each start's [`EVAL_SECTIONS`] sections, counted as a
+    /// learning trial's (eqs. 10–11, −1 at a fall); the speeds are then empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub returns: Vec<f64>,
 }
 
 impl SweepRow {
+    /// The starts this amplitude was held from.
+    pub fn starts(&self) -> usize {
+        self.fell.len().max(self.speed_10_30.len())
+    }
+
     /// The mean speed over 10–30 s of the walks that did not fall, m/s: how fast the gait is
     /// at this amplitude when it stays up (`None` if every walk fell or the falls were not
     /// kept per walk).
@@ -76,7 +85,16 @@ impl SweepGrid {
         }
     }
 
-    /// The amplitudes, degrees, lowest first; refused unless `0 ≤ min ≤ max`, the step is
+    /// Stepping's sweep: A_step over its range, −3° to 3° in 0.5° steps.
+    pub fn stepping() -> Self {
+        Self {
+            min_deg: -3.0,
+            step_deg: 0.5,
+            max_deg: 3.0,
+        }
+    }
+
+    /// The amplitudes, degrees, lowest first; refused unless `min ≤ max`, the step is
     /// positive and there are at most 1 000 of them.
     pub fn amplitudes(&self) -> Result<Vec<f64>> {
         let Self {
@@ -85,11 +103,10 @@ impl SweepGrid {
             max_deg,
         } = *self;
         let ok = [min_deg, step_deg, max_deg].iter().all(|v| v.is_finite())
-            && 0.0 <= min_deg
             && min_deg <= max_deg
             && step_deg > 0.0;
         if !ok {
-            anyhow::bail!("the constant sweep needs 0 ≤ min ≤ max and a positive step (got {min_deg}:{step_deg}:{max_deg}°)");
+            anyhow::bail!("the constant sweep needs min ≤ max and a positive step (got {min_deg}:{step_deg}:{max_deg}°)");
         }
         // A hair of tolerance so that 15 + 12·0.25 reaches 18.
         let n = ((max_deg - min_deg) / step_deg + 1e-9).floor() as usize + 1;
@@ -100,11 +117,13 @@ impl SweepGrid {
     }
 }
 
-/// The constant sweep's walks: every constant amplitude of `grid` (the servo's A_walk range
-/// widened to its top), each walked for [`SWEEP_WALK_S`] from the resets of the learners'
-/// evaluations of runs `runs` (group seeds `seed + r`, the same perturbed starts as their
-/// Fig. 9 walks), pushed by `pushes` if given.
+/// The constant sweep's walks: every constant amplitude of `grid` (the servo's amplitude range
+/// widened to it), each held from the resets of the learners' evaluations of runs `runs`
+/// (group seeds `seed + r`, the same perturbed starts as their Fig. 9 walks), pushed by
+/// `pushes` if given: walking for [`SWEEP_WALK_S`], stepping for [`EVAL_SECTIONS`] sections.
+#[allow(clippy::too_many_arguments)]
 pub fn sweep_rows(
+    task: LearnTask,
     params: &ServoParams,
     pushes: Option<Pushes>,
     seed: u64,
@@ -115,7 +134,12 @@ pub fn sweep_rows(
     let amplitudes = grid.amplitudes()?;
     // The servo clamps a policy's A_walk to its range (0–16° for walking): widened here to the
     // sweep's top, or the amplitudes above it would all walk as its top.
-    let params = &sweep_params(params, grid.max_deg);
+    let params = &sweep_params(task, params, grid);
+    let scorer = cb_learner::Learner::new(cb_learner::LearnerConfig::new(
+        LearnTask::Stepping,
+        FeatureKind::Random,
+        0,
+    ));
     let cases: Vec<(usize, usize)> = (0..amplitudes.len())
         .flat_map(|a| runs.clone().map(move |r| (a, r)))
         .collect();
@@ -125,52 +149,75 @@ pub fn sweep_rows(
         jobs,
         |&(a, r)| format!("constant {}° from the reset of run {r}", amplitudes[a]),
         |&(a, r)| {
-            let (_, trace, fell, _) = evaluate(
-                LearnTask::Walking,
-                params,
-                pushes,
-                eval_seed(seed.wrapping_add(r as u64)),
-                usize::MAX,
-                SWEEP_WALK_S,
-                Policy::Constant(amplitudes[a]),
-            )?;
+            let seed = eval_seed(seed.wrapping_add(r as u64));
+            let u = Policy::Constant(amplitudes[a]);
+            let walk = if task == LearnTask::Stepping {
+                let (sections, _, fell, _) =
+                    evaluate(task, params, pushes, seed, EVAL_SECTIONS, EVAL_LIMIT_S, u)?;
+                // A trial's return: every section's reward but the first's (it belongs to no
+                // action), −1 at a fall.
+                let ret = sections.iter().skip(1).map(|s| scorer.reward(s)).sum();
+                (0.0, 0.0, fell, Some(ret))
+            } else {
+                let (_, trace, fell, _) =
+                    evaluate(task, params, pushes, seed, usize::MAX, SWEEP_WALK_S, u)?;
+                (
+                    window_speed(&trace),
+                    x_at(&trace, WALK_EVAL_S) / WALK_EVAL_S,
+                    fell,
+                    None,
+                )
+            };
             bar.inc(1);
-            Ok((
-                window_speed(&trace),
-                x_at(&trace, WALK_EVAL_S) / WALK_EVAL_S,
-                fell,
-            ))
+            Ok(walk)
         },
     )?;
     bar.finish_and_clear();
     Ok((0..amplitudes.len())
         .map(|a| {
-            let of_a: Vec<&(f64, f64, bool)> = cases
+            let of_a: Vec<&(f64, f64, bool, Option<f64>)> = cases
                 .iter()
                 .zip(&walks)
                 .filter(|((ca, _), _)| *ca == a)
                 .map(|(_, w)| w)
                 .collect();
+            let walking = task == LearnTask::Walking;
             SweepRow {
                 amplitude_deg: amplitudes[a],
-                speed_10_30: of_a.iter().map(|w| w.0).collect(),
-                speed_first_20: of_a.iter().map(|w| w.1).collect(),
+                speed_10_30: of_a.iter().filter(|_| walking).map(|w| w.0).collect(),
+                speed_first_20: of_a.iter().filter(|_| walking).map(|w| w.1).collect(),
                 falls: of_a.iter().filter(|w| w.2).count(),
                 fell: of_a.iter().map(|w| w.2).collect(),
+                returns: of_a.iter().filter_map(|w| w.3).collect(),
             }
         })
         .collect())
 }
 
-/// The servo parameters of a sweep up to `max_deg`: A_walk's range widened to it.
-pub(super) fn sweep_params(params: &ServoParams, max_deg: f64) -> ServoParams {
+/// The servo parameters of a `task` sweep over `grid`: walking's A_walk range widened to
+/// its top, stepping's A_step range to the whole grid.
+pub(super) fn sweep_params(task: LearnTask, params: &ServoParams, grid: SweepGrid) -> ServoParams {
     let mut params = params.clone();
-    params.a_walk_range_deg[1] = params.a_walk_range_deg[1].max(max_deg);
+    match task {
+        LearnTask::Walking => {
+            params.a_walk_range_deg[1] = params.a_walk_range_deg[1].max(grid.max_deg);
+        }
+        LearnTask::Stepping => {
+            let [lo, hi] = params.a_step_range_deg;
+            params.a_step_range_deg = [lo.min(grid.min_deg), hi.max(grid.max_deg)];
+        }
+    }
     params
 }
 
-/// The best constant amplitude of a sweep: the fastest over 10–30 s of those that never fell.
+/// The best constant amplitude of a sweep: walking's fastest over 10–30 s of those that never
+/// fell; stepping's of the highest mean return (its falls counted in it).
 pub(super) fn best_constant(rows: &[SweepRow]) -> Option<&SweepRow> {
+    if rows.iter().any(|r| !r.returns.is_empty()) {
+        return rows
+            .iter()
+            .max_by(|a, b| mean_std(&a.returns).0.total_cmp(&mean_std(&b.returns).0));
+    }
     rows.iter().filter(|r| r.falls == 0).max_by(|a, b| {
         mean_std(&a.speed_10_30)
             .0
@@ -185,6 +232,9 @@ pub(super) fn write_sweep(
     out: &Path,
     pushed: bool,
 ) -> Result<serde_json::Value> {
+    if rows.iter().any(|r| !r.returns.is_empty()) {
+        return write_stepping_sweep(rows, out, pushed);
+    }
     let mut csv = String::from(
         "amplitude_deg,speed_mps_10_30s_mean,speed_mps_10_30s_std,speed_mps_first_20s_mean,falls,walks,speed_mps_10_30s_standing_mean\n",
     );
@@ -234,17 +284,7 @@ pub(super) fn write_sweep(
                 color: RGBColor(150, 150, 150),
                 scatter: false,
             },
-            Series {
-                name: "an amplitude with a fall",
-                points: rows
-                    .iter()
-                    .filter(|r| r.falls > 0)
-                    .map(|r| (r.amplitude_deg, mean_std(&r.speed_10_30).0))
-                    .collect(),
-                band: None,
-                color: RGBColor(200, 30, 30),
-                scatter: true,
-            },
+            with_a_fall(rows, |r| &r.speed_10_30),
         ],
         None,
     )?;
@@ -263,10 +303,79 @@ pub(super) fn write_sweep(
     }))
 }
 
+/// The amplitudes of `rows` with a fall, at the mean of what `of` picks: red points.
+fn with_a_fall(rows: &[SweepRow], of: fn(&SweepRow) -> &Vec<f64>) -> Series<'static> {
+    Series {
+        name: "an amplitude with a fall",
+        points: rows
+            .iter()
+            .filter(|r| r.falls > 0)
+            .map(|r| (r.amplitude_deg, mean_std(of(r)).0))
+            .collect(),
+        band: None,
+        color: RGBColor(200, 30, 30),
+        scatter: true,
+    }
+}
+
+/// [`write_sweep`] of stepping: the return and the falls of each constant A_step.
+fn write_stepping_sweep(rows: &[SweepRow], out: &Path, pushed: bool) -> Result<serde_json::Value> {
+    let mut csv = String::from("amplitude_deg,return_mean,return_std,falls,starts\n");
+    for r in rows {
+        let (m, sd) = mean_std(&r.returns);
+        csv.push_str(&format!(
+            "{},{m},{sd},{},{}\n",
+            r.amplitude_deg,
+            r.falls,
+            r.starts()
+        ));
+    }
+    std::fs::write(out.join("constant_sweep.csv"), csv)?;
+    let best = best_constant(rows);
+    let starts = rows.first().map_or(0, SweepRow::starts);
+    line_plot(
+        &out.join("constant_sweep.png"),
+        &format!(
+            "constant A_step, {starts} perturbed starts each{}: return of {EVAL_SECTIONS} sections; best: {}",
+            if pushed { ", pushed" } else { "" },
+            best.map_or("none".to_string(), |b| format!("{}°", b.amplitude_deg))
+        ),
+        "A_step (deg)",
+        "return",
+        &[
+            Series {
+                name: "return, mean ± std",
+                points: rows
+                    .iter()
+                    .map(|r| (r.amplitude_deg, mean_std(&r.returns).0))
+                    .collect(),
+                band: Some(rows.iter().map(|r| mean_std(&r.returns).1).collect()),
+                color: BLUE,
+                scatter: false,
+            },
+            with_a_fall(rows, |r| &r.returns),
+        ],
+        None,
+    )?;
+    Ok(json!({
+        "sweep_amplitudes_deg": rows.iter().map(|r| r.amplitude_deg).collect::<Vec<_>>(),
+        "sweep_starts_per_amplitude": starts,
+        "sweep_sections": EVAL_SECTIONS,
+        "sweep_return_mean": rows.iter().map(|r| mean_std(&r.returns).0).collect::<Vec<_>>(),
+        "sweep_return_std": rows.iter().map(|r| mean_std(&r.returns).1).collect::<Vec<_>>(),
+        "sweep_falls": rows.iter().map(|r| r.falls).collect::<Vec<_>>(),
+        "best_constant_deg": best.map(|b| b.amplitude_deg),
+        "best_constant_return": best.map(|b| mean_std(&b.returns).0),
+        "best_constant_falls": best.map(|b| b.falls),
+    }))
+}
+
 /// `cb experiment walking --sweep-constant`: the constant sweep alone ([`sweep_rows`] over
 /// runs `0..runs`). Writes `constant_sweep.csv`, `constant_sweep.png` and `summary.json` into
 /// `out`: the best amplitude that never fell is the baseline a learned walk must beat.
+#[allow(clippy::too_many_arguments)]
 pub fn sweep_constant(
+    task: LearnTask,
     params: &ServoParams,
     pushes: Option<Pushes>,
     seed: u64,
@@ -278,15 +387,30 @@ pub fn sweep_constant(
     let t0 = Instant::now();
     grid.amplitudes()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let rows = sweep_rows(params, pushes, seed, 0..runs, jobs, grid)?;
-    let mut summary = json!({
-        "task": "walking",
-        "sweep": "constant A_walk",
-        "sweep_grid_deg": [grid.min_deg, grid.step_deg, grid.max_deg],
-        "servo_a_walk_range_deg": sweep_params(params, grid.max_deg).a_walk_range_deg,
-        "pushes": pushes.map(pushes_json),
-        "seed": seed,
-    });
+    let rows = sweep_rows(task, params, pushes, seed, 0..runs, jobs, grid)?;
+    let swept = sweep_params(task, params, grid);
+    let mut summary = if task == LearnTask::Stepping {
+        json!({
+            "task": "stepping",
+            "sweep": "constant A_step",
+            "sweep_grid_deg": [grid.min_deg, grid.step_deg, grid.max_deg],
+            "servo_a_step_range_deg": swept.a_step_range_deg,
+        })
+    } else {
+        json!({
+            "task": "walking",
+            "sweep": "constant A_walk",
+            "sweep_grid_deg": [grid.min_deg, grid.step_deg, grid.max_deg],
+            "servo_a_walk_range_deg": swept.a_walk_range_deg,
+        })
+    };
+    merge_keys(
+        &mut summary,
+        json!({
+            "pushes": pushes.map(pushes_json),
+            "seed": seed,
+        }),
+    );
     merge_keys(&mut summary, write_sweep(&rows, out, pushes.is_some())?);
     summary["wall_s"] = json!(t0.elapsed().as_secs_f64());
     write_summary(out, &summary)?;

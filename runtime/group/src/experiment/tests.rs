@@ -17,6 +17,9 @@ fn a_sweep_grid_lists_its_amplitudes_and_refuses_an_empty_or_endless_one() {
     assert_eq!(a.len(), 13);
     assert_eq!((a[0], a[2], a[12]), (15.0, 15.5, 18.0));
     assert_eq!(SweepGrid::default().amplitudes().unwrap().len(), 21);
+    // Stepping's A_step runs below 0: −3° to 3° in 0.5° steps.
+    let step = SweepGrid::stepping().amplitudes().unwrap();
+    assert_eq!((step.len(), step[0], step[6], step[12]), (13, -3.0, 0.0, 3.0));
     // The standing speed leaves out the walks that fell, and is none when all did.
     let row = SweepRow {
         amplitude_deg: 17.0,
@@ -24,6 +27,7 @@ fn a_sweep_grid_lists_its_amplitudes_and_refuses_an_empty_or_endless_one() {
         speed_first_20: vec![0.2; 3],
         falls: 1,
         fell: vec![false, true, false],
+        returns: Vec::new(),
     };
     assert!((row.standing_speed_10_30().unwrap() - 0.30).abs() < 1e-12);
     let all_fell = SweepRow {
@@ -46,10 +50,6 @@ fn a_sweep_grid_lists_its_amplitudes_and_refuses_an_empty_or_endless_one() {
             ..fine
         },
         SweepGrid {
-            min_deg: -1.0,
-            ..fine
-        },
-        SweepGrid {
             step_deg: f64::NAN,
             ..fine
         },
@@ -66,6 +66,7 @@ fn a_sweep_grid_lists_its_amplitudes_and_refuses_an_empty_or_endless_one() {
 fn the_constant_sweep_walks_each_amplitude_from_the_same_starts_and_names_the_best() {
     let dir = std::env::temp_dir().join(format!("cb-sweep-{}", std::process::id()));
     let rows = sweep_constant(
+        LearnTask::Walking,
         &default_params(LearnTask::Walking),
         None,
         1,
@@ -145,4 +146,33 @@ fn a_walk_that_falls_counts_its_distance_over_the_whole_20_s() {
     let fell = vec![(0.0, 0.0), (6.0, 0.6), (12.0, 1.5)];
     assert!((walk_speed(&fell) - 0.075).abs() < 1e-12);
     assert_eq!(walk_speed(&[]), 0.0);
+}
+
+#[test]
+fn a_stepping_evaluation_keeps_the_state_at_each_section_for_fig6() {
+    let (sections, _, _, snaps) = evaluate(
+        LearnTask::Stepping,
+        &default_params(LearnTask::Stepping),
+        None,
+        eval_seed(1),
+        6,
+        EVAL_LIMIT_S,
+        Policy::Nominal,
+    )
+    .unwrap();
+    assert_eq!(sections.len(), 6);
+    // One per section but the last, which ends the evaluation before the trace is stepped.
+    assert_eq!(snaps.len(), 5, "one snapshot per section");
+    // Each at its section's robot time (the state the section was taken at, or the tick before).
+    for (sec, snap) in sections.iter().zip(&snaps) {
+        let t = sec.header.tick as f64 * 1e-3;
+        assert!((snap.time_s - t).abs() <= 1.5e-3, "{} vs {t}", snap.time_s);
+    }
+    let dir = std::env::temp_dir().join(format!("cb-fig6-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = dir.join("fig6.png");
+    let states: Vec<SensorState> = snaps.iter().map(Snapshot::state).collect();
+    crate::plots::step_strip(&p, "test", cb_logger::DEFAULT_URDF, &states).unwrap();
+    assert!(std::fs::metadata(&p).unwrap().len() > 1000);
+    let _ = std::fs::remove_dir_all(&dir);
 }
