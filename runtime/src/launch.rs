@@ -221,6 +221,12 @@ pub struct MemberSpec {
     pub wait: Option<WaitSpec>,
 }
 
+/// Longest `pacing_stall_ms`, ms (chosen here: an hour; a recorder silent longer is gone).
+pub const MAX_PACING_STALL_MS: u64 = 3_600_000;
+
+/// Longest phase of a `wait`, µs (chosen here: a second, a thousand ticks).
+pub const MAX_WAIT_US: u64 = 1_000_000;
+
 /// A launch file's `wait = { spin_us = 20, yield_us = 200, nap_us = 50 }`: a lockstep
 /// member's wait for its input (spin, then yield, then nap), each phase optional.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, serde::Serialize)]
@@ -530,11 +536,31 @@ impl LaunchFile {
             if m.binary.trim().is_empty() {
                 return Err(invalid(off, Some("binary".into()), "is empty".into()));
             }
-            if m.pacing_stall_ms == Some(0) {
+            if m.pacing_stall_ms
+                .is_some_and(|ms| ms == 0 || ms > MAX_PACING_STALL_MS)
+            {
                 return Err(invalid(
                     member_key_offset(src, i, "pacing_stall_ms"),
                     Some("pacing_stall_ms".into()),
-                    format!("member `{}`: must be at least 1 ms", m.name.0),
+                    format!(
+                        "member `{}`: must be 1 to {MAX_PACING_STALL_MS} ms",
+                        m.name.0
+                    ),
+                ));
+            }
+            if let Some(w) = m.wait.filter(|w| {
+                [w.spin_us, w.yield_us, w.nap_us]
+                    .iter()
+                    .flatten()
+                    .any(|us| *us > MAX_WAIT_US)
+            }) {
+                return Err(invalid(
+                    member_key_offset(src, i, "wait"),
+                    Some("wait".into()),
+                    format!(
+                        "member `{}`: each phase is at most {MAX_WAIT_US} µs (got {w:?})",
+                        m.name.0
+                    ),
                 ));
             }
             if m.stall_ms.is_some_and(|s| s < MIN_STALL_MS) {

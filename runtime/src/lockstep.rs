@@ -64,7 +64,7 @@ impl WaitPolicy {
             std::env::var(k)
                 .ok()
                 .and_then(|v| v.parse::<u64>().ok())
-                .map(|us| us * 1000)
+                .map(|us| us.saturating_mul(1000))
         };
         if let Some(v) = get("CB_WAIT_SPIN_US") {
             p.spin_ns = v;

@@ -39,7 +39,7 @@ pub fn stall_ns_from_env() -> Result<u64, BadStallLimit> {
     match std::env::var("CB_PACING_STALL_MS") {
         Err(_) => Ok(STALL_NS),
         Ok(v) => match v.trim().parse::<u64>() {
-            Ok(ms) if ms > 0 => Ok(ms * 1_000_000),
+            Ok(ms) if ms > 0 => ms.checked_mul(1_000_000).ok_or(BadStallLimit(v)),
             _ => Err(BadStallLimit(v)),
         },
     }

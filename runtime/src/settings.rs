@@ -3,9 +3,9 @@
 //!
 //! A member's settings file (the servo's parameters, the learner's settings) holds any subset
 //! of the settings' keys; the rest keep their defaults. [`overlay`] refuses what it cannot
-//! lay over: a syntax error, a key the settings lack, a value of the wrong type. An
-//! application's own range checks come after, and [`SettingsError::naming`] puts their
-//! message at the line of the key it names.
+//! lay over: a syntax error, a key the settings lack, a value of the wrong type.
+//! [`overlay_checked`] runs an application's own range checks after, and puts a refusal at the
+//! line of the key that causes it.
 
 use serde::{de::DeserializeOwned, Serialize};
 use serde_json::Value;
@@ -22,24 +22,6 @@ pub struct SettingsError {
     pub key: Option<String>,
     /// What is wrong.
     pub message: String,
-}
-
-impl SettingsError {
-    /// An application's error `message` about the settings of `src` (from `file`), placed at
-    /// the first key the file sets whose name `message` mentions.
-    pub fn naming(src: &str, file: &str, message: impl Into<String>) -> Self {
-        let message = message.into();
-        let at = key_lines(src).into_iter().find(|(path, _)| {
-            let name = path.rsplit('.').next().unwrap_or(path);
-            mentions(&message, name)
-        });
-        Self {
-            file: file.to_string(),
-            line: at.as_ref().map(|(_, l)| *l),
-            key: at.map(|(p, _)| p),
-            message,
-        }
-    }
 }
 
 /// Whether `text` has `word` as a whole word (its neighbours not `[A-Za-z0-9_]`).
@@ -112,6 +94,50 @@ pub fn overlay<T: Serialize + DeserializeOwned>(
             Err(error(None, None, e.to_string()))
         }
     }
+}
+
+/// [`overlay`], then `check` on the result: a refusal names the key of the file that causes it,
+/// one the message mentions and which, alone over the defaults, `check` refuses too (no line
+/// where no single key does).
+pub fn overlay_checked<T, E>(
+    defaults: &T,
+    src: &str,
+    file: &str,
+    check: impl Fn(&T) -> Result<(), E>,
+) -> Result<T, SettingsError>
+where
+    T: Serialize + DeserializeOwned,
+    E: std::fmt::Display,
+{
+    let t = overlay(defaults, src, file)?;
+    let Err(e) = check(&t) else {
+        return Ok(t);
+    };
+    let message = e.to_string();
+    let over: Option<Value> = toml::from_str::<toml::Table>(src)
+        .ok()
+        .and_then(|t| serde_json::to_value(t).ok());
+    let base = serde_json::to_value(defaults).ok();
+    let alone_refused = |path: &str| -> bool {
+        let (Some(over), Some(mut one)) = (over.as_ref(), base.clone()) else {
+            return false;
+        };
+        let Some(v) = lookup(over, path) else {
+            return false;
+        };
+        set(&mut one, path, v.clone()).is_ok()
+            && serde_json::from_value::<T>(one).is_ok_and(|t| check(&t).is_err())
+    };
+    let at = key_lines(src).into_iter().find(|(path, _)| {
+        let name = path.rsplit('.').next().unwrap_or(path);
+        mentions(&message, name) && alone_refused(path)
+    });
+    Err(SettingsError {
+        file: file.to_string(),
+        line: at.as_ref().map(|(_, l)| *l),
+        key: at.map(|(p, _)| p),
+        message,
+    })
 }
 
 /// Merges `over` into `base`; the dotted path of a key `base` lacks is the error.
@@ -265,16 +291,32 @@ mod tests {
     }
 
     #[test]
-    fn an_application_error_is_put_at_the_key_it_names() {
+    fn an_application_error_is_put_at_the_key_that_causes_it() {
+        let check = |s: &S| {
+            if s.rate > 0.0 && s.inner.gamma <= 1.0 {
+                Ok(())
+            } else {
+                Err("rate must be positive and gamma at most 1")
+            }
+        };
+        // `rate` is mentioned and set, but valid: the line is gamma's.
         let src = "rate = 2.0\n[inner]\ngamma = 1.5\n";
-        let e = SettingsError::naming(src, "f.toml", "gamma must lie in [0, 1]");
+        let e = overlay_checked(&defaults(), src, "f.toml", check).unwrap_err();
         assert_eq!(
             e.to_string(),
-            "f.toml:3: `inner.gamma`: gamma must lie in [0, 1]"
+            "f.toml:3: `inner.gamma`: rate must be positive and gamma at most 1"
         );
-        // A name inside another word is not a mention.
-        let e = SettingsError::naming("rate = 2.0\n", "f.toml", "the sampling_rate is off");
-        assert_eq!(e.to_string(), "f.toml: the sampling_rate is off");
+        assert!(overlay_checked(&defaults(), "rate = 2.0\n", "f.toml", check).is_ok());
+        // A name inside another word is not a mention; no key alone: no line.
+        let e = overlay_checked(&defaults(), "count = 2\n", "f.toml", |s: &S| {
+            if s.count == 2 {
+                Err("the sampling_count is off")
+            } else {
+                Ok(())
+            }
+        })
+        .unwrap_err();
+        assert_eq!(e.to_string(), "f.toml: the sampling_count is off");
     }
 
     #[test]

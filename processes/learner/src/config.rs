@@ -36,7 +36,7 @@ pub enum KdrTarget {
     Rewarded,
     /// How close the next two sections come to a fall: the torso's smallest tilt margin
     /// below the fall detector's [`FALL_TILT_RAD`] over sections k+1 and k+2, rad, 0 at a
-    /// fall (docs/DECISIONS.md). The transitions into a fall are kept as samples.
+    /// fall or a stall (docs/DECISIONS.md). The transitions into a fall are kept as samples.
     FallMargin,
 }
 
@@ -179,15 +179,15 @@ impl LearnerConfig {
     /// [`with_overrides`](Self::with_overrides) for the text of settings file `file`, which
     /// errors name with the line and the key: `learner.toml:3: `ac.gamma`: …`.
     pub fn with_file(&self, toml: &str, file: &str) -> Result<Self, LearnerError> {
-        let bad = |e: cb_runtime::settings::SettingsError| LearnerError::Config(e.to_string());
-        let cfg: Self = cb_runtime::settings::overlay(self, toml, file).map_err(bad)?;
-        cfg.validate().map_err(|e| match e {
-            LearnerError::Config(m) => {
-                bad(cb_runtime::settings::SettingsError::naming(toml, file, m))
-            }
-            other => other,
-        })?;
-        Ok(cfg)
+        // The check's own words, without the error's "learner settings:" prefix.
+        let check = |c: &Self| {
+            c.validate().map_err(|e| match e {
+                LearnerError::Config(m) => m,
+                other => other.to_string(),
+            })
+        };
+        cb_runtime::settings::overlay_checked(self, toml, file, check)
+            .map_err(|e| LearnerError::Config(e.to_string()))
     }
 
     /// Refuses settings the learner cannot run on: non-finite or non-positive rates and

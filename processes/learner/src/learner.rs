@@ -97,8 +97,9 @@ pub struct Transition {
     /// Place of section k in its trial: 1 is the first section after a reset.
     #[serde(default)]
     pub section: usize,
-    /// The reward of section k+1, unscaled, where `y` is not the rewarded variable
-    /// ([`KdrTarget::FallMargin`]); `None`: the reward of `y`.
+    /// The training reward of section k+1, unscaled ([`LearnerConfig::fall_reward`] at a
+    /// fall), where `y` is not the rewarded variable ([`KdrTarget::FallMargin`]); `None`: the
+    /// reward of `y`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reward: Option<f64>,
 }
@@ -331,7 +332,8 @@ impl Learner {
 
     /// An exploration section with the fall-margin target: section `s` (reward `r`, the
     /// trial's last when `end`) closes the margins of the samples waiting for it, and its
-    /// predecessor's sample starts waiting; a fall closes every margin at 0.
+    /// predecessor's sample starts waiting; a fall, or a stall (which ends a trial as a fall
+    /// does), closes every margin at 0.
     fn explore_fall_margin(&mut self, s: &SectionSample, r: f64, end: bool) {
         let margin = if s.fallen != 0 {
             0.0
@@ -350,7 +352,8 @@ impl Learner {
                     y: margin,
                     psi_roll: psi,
                     section,
-                    reward: Some(r),
+                    // What the critic learns from: the fall's training reward.
+                    reward: Some(self.training_reward(r, s.fallen != 0)),
                 };
                 self.pending.push((t, 1));
             }

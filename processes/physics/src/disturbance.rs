@@ -35,8 +35,9 @@ pub enum PushHeading {
     /// θ itself: any horizontal direction.
     #[default]
     Any,
-    /// To the robot's left (θ < π) or right, within ±`spread_deg` of the lateral axis (θ's
-    /// place in its half-turn spread evenly over that arc).
+    /// Along the world's +y (θ < π) or −y, within ±`spread_deg` of it (θ's place in its
+    /// half-turn spread evenly over that arc): the robot's left or right while it faces +x,
+    /// as a stepping robot does.
     Lateral {
         /// Half-width of the arc about ±y, degrees.
         spread_deg: f64,
@@ -94,8 +95,8 @@ impl Pushes {
 
     /// The pushed-stepping pushes: from 3 s after a reset (past the servo's 2 s ramp-in and
     /// the first section), one every 2–4 s (1.3–2.5 step cycles of ~1.6 s, so at any phase),
-    /// to the robot's side within ±30° of its lateral axis (the roll that the stepping
-    /// feature reads), over 0.1 s, of [`STEPPING_IMPULSE_NS`].
+    /// along the world's ±y within ±30° (the side of a robot facing +x, as a stepping one
+    /// does: the roll that the stepping feature reads), over 0.1 s, of [`STEPPING_IMPULSE_NS`].
     pub fn stepping() -> Self {
         Self {
             first_s: 3.0,

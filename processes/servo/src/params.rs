@@ -231,11 +231,8 @@ impl ServoParams {
             Task::Stepping => Self::stepping(),
             Task::Walking => Self::walking(),
         };
-        let p = cb_runtime::settings::overlay(&base, src, source)
+        let p = cb_runtime::settings::overlay_checked(&base, src, source, Self::validate)
             .map_err(|e| ParamsError(e.to_string()))?;
-        p.validate().map_err(|e| {
-            ParamsError(cb_runtime::settings::SettingsError::naming(src, source, e).to_string())
-        })?;
         Ok(p)
     }
 

@@ -69,14 +69,16 @@ pub struct ExperimentArgs {
     /// With `--disturbance pushes`: the constant baseline's amplitude, degrees [default:
     /// walking 16, the best never-falling constant of the undisturbed sweep; stepping the best
     /// of the pushed sweep, `cb_group::experiment::STEPPING_DISTURBED_CONSTANT_DEG`].
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     pub constant_deg: Option<f64>,
-    /// The constant sweep's top amplitude, degrees [default: walking 20, stepping 3].
+    /// The constant sweep's top amplitude, degrees: walking's experiment and any
+    /// `--sweep-constant` [default: walking 20, stepping 3]. A stepping experiment's pushed
+    /// sweep always holds −3° to 3° in 0.5° steps, A_step's range.
     #[arg(long)]
     pub sweep_max_deg: Option<u32>,
     /// With `--sweep-constant`: the sweep's lowest amplitude, degrees [default: walking 0,
     /// stepping −3].
-    #[arg(long, requires = "sweep_constant", allow_hyphen_values = true)]
+    #[arg(long, requires = "sweep_constant", allow_negative_numbers = true)]
     pub sweep_min_deg: Option<f64>,
     /// With `--sweep-constant`: the sweep's spacing, degrees (e.g. 0.25 about the best
     /// constant) [default: walking 1, stepping 0.5].
@@ -136,8 +138,25 @@ pub fn main(a: ExperimentArgs) -> Result<()> {
             step_deg: a.sweep_step_deg.unwrap_or(base.step_deg),
             max_deg: a.sweep_max_deg.map_or(base.max_deg, f64::from),
         };
-        return ex::sweep_constant(task, &params, pushes, a.seed, a.runs, a.jobs, grid, &a.out)
-            .map(|_| ());
+        let overrides = match &a.learner {
+            Some(p) => Some(
+                std::fs::read_to_string(p)
+                    .map_err(|e| anyhow::anyhow!("learner settings {}: {e}", p.display()))?,
+            ),
+            None => None,
+        };
+        return ex::sweep_constant(
+            task,
+            &params,
+            overrides.as_deref(),
+            pushes,
+            a.seed,
+            a.runs,
+            a.jobs,
+            grid,
+            &a.out,
+        )
+        .map(|_| ());
     }
     let slurm = (a.slurm || a.slurm_script_only).then(|| cb_group::slurm::SlurmArgs {
         partition: a.partition.clone(),

@@ -106,7 +106,8 @@ fn shared_args(a: &ExperimentArgs) -> Result<Vec<String>> {
             "--push-impulse".into(),
             format!("{},{}", p.impulse_ns[0], p.impulse_ns[1]),
         ]);
-        v.extend(["--constant-deg".into(), a.constant_deg.to_string()]);
+        // One word: a negative amplitude is not taken for a flag.
+        v.push(format!("--constant-deg={}", a.constant_deg));
     }
     if a.sweep_max_deg != SWEEP_MAX_DEG {
         v.extend(["--sweep-max-deg".into(), a.sweep_max_deg.to_string()]);
@@ -285,6 +286,16 @@ mod tests {
         assert!(m.contains("experiment merge "));
         assert!(m.contains("/shards/shard-0 "));
         assert!(m.contains("/shards/shard-2 --out "));
+        // Pushed stepping: its pushes and its negative constant, one word each.
+        let mut pushed = args(&out);
+        pushed.pushes = Some(cb_sim::Pushes::stepping());
+        pushed.constant_deg = -2.0;
+        let jobs = submit(&pushed, &s, Path::new("/opt/cb/bin/cb")).unwrap();
+        let a = std::fs::read_to_string(&jobs.shards_script).unwrap();
+        assert!(
+            a.contains(" --disturbance pushes --push-impulse 20,30 --constant-deg=-2 "),
+            "{a}"
+        );
         // A shard slice of its own, or no runs, is refused.
         let mut bad = args(&out);
         bad.slice = Some((0, 1));

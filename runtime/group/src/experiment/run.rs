@@ -206,7 +206,16 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
         (LearnTask::Stepping, None) => None,
     };
     let sweep = match grid {
-        Some(grid) => sweep_rows(task, &setup.params, pushes, seed, from..to, jobs, grid)?,
+        Some(grid) => sweep_rows(
+            task,
+            &setup.params,
+            setup.overrides.as_deref(),
+            pushes,
+            seed,
+            from..to,
+            jobs,
+            grid,
+        )?,
         None => Vec::new(),
     };
     let wall_s = t0.elapsed().as_secs_f64();
@@ -237,7 +246,9 @@ pub const ALL_EXPERIMENTS: [(&str, &str, bool); 4] = [
 /// `cb experiment all --out DIR`: the stepping experiment, the walking experiment (with its
 /// constant sweep), the disturbed walking and the pushed stepping experiments, each into its
 /// folder of `DIR`, then `DIR/index.md`: every figure beside the paper's, with the numbers
-/// that go with it, and `DIR/summary.json` with each experiment's wall time.
+/// that go with it, and `DIR/summary.json` with each experiment's wall time. A
+/// `--push-impulse` applies to the disturbed walking; pushed stepping has its own pushes
+/// (`Pushes::stepping`) and constant.
 pub fn all(args: ExperimentArgs) -> Result<()> {
     if args.slice.is_some() || args.params.is_some() || args.launch.is_some() {
         bail!("cb experiment all takes no --runs-from/--runs-to, --params or --launch (each experiment uses its task's own)");

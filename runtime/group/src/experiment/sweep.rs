@@ -120,11 +120,13 @@ impl SweepGrid {
 /// The constant sweep's walks: every constant amplitude of `grid` (the servo's amplitude range
 /// widened to it), each held from the resets of the learners' evaluations of runs `runs`
 /// (group seeds `seed + r`, the same perturbed starts as their Fig. 9 walks), pushed by
-/// `pushes` if given: walking for [`SWEEP_WALK_S`], stepping for [`EVAL_SECTIONS`] sections.
+/// `pushes` if given: walking for [`SWEEP_WALK_S`], stepping for [`EVAL_SECTIONS`] sections,
+/// scored with the learner settings `overrides` (TOML over the task's defaults) put over them.
 #[allow(clippy::too_many_arguments)]
 pub fn sweep_rows(
     task: LearnTask,
     params: &ServoParams,
+    overrides: Option<&str>,
     pushes: Option<Pushes>,
     seed: u64,
     runs: std::ops::Range<usize>,
@@ -135,11 +137,17 @@ pub fn sweep_rows(
     // The servo clamps a policy's A_walk to its range (0–16° for walking): widened here to the
     // sweep's top, or the amplitudes above it would all walk as its top.
     let params = &sweep_params(task, params, grid);
-    let scorer = cb_learner::Learner::new(cb_learner::LearnerConfig::new(
-        LearnTask::Stepping,
-        FeatureKind::Random,
-        0,
-    ));
+    if task == LearnTask::Walking && grid.min_deg < 0.0 {
+        anyhow::bail!(
+            "a walking sweep starts at 0° or above (got {}°)",
+            grid.min_deg
+        );
+    }
+    let mut cfg = cb_learner::LearnerConfig::new(task, FeatureKind::Random, 0);
+    if let Some(o) = overrides {
+        cfg = cfg.with_overrides(o)?;
+    }
+    let scorer = cb_learner::Learner::new(cfg);
     let cases: Vec<(usize, usize)> = (0..amplitudes.len())
         .flat_map(|a| runs.clone().map(move |r| (a, r)))
         .collect();
@@ -155,8 +163,13 @@ pub fn sweep_rows(
                 let (sections, _, fell, _) =
                     evaluate(task, params, pushes, seed, EVAL_SECTIONS, EVAL_LIMIT_S, u)?;
                 // A trial's return: every section's reward but the first's (it belongs to no
-                // action), −1 at a fall.
-                let ret = sections.iter().skip(1).map(|s| scorer.reward(s)).sum();
+                // action) unless it is a fall, −1 at a fall.
+                let ret = sections
+                    .iter()
+                    .enumerate()
+                    .filter(|(i, s)| *i > 0 || s.fallen != 0)
+                    .map(|(_, s)| scorer.reward(s))
+                    .sum();
                 (0.0, 0.0, fell, Some(ret))
             } else {
                 let (_, trace, fell, _) =
@@ -377,6 +390,7 @@ fn write_stepping_sweep(rows: &[SweepRow], out: &Path, pushed: bool) -> Result<s
 pub fn sweep_constant(
     task: LearnTask,
     params: &ServoParams,
+    overrides: Option<&str>,
     pushes: Option<Pushes>,
     seed: u64,
     runs: usize,
@@ -387,7 +401,7 @@ pub fn sweep_constant(
     let t0 = Instant::now();
     grid.amplitudes()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    let rows = sweep_rows(task, params, pushes, seed, 0..runs, jobs, grid)?;
+    let rows = sweep_rows(task, params, overrides, pushes, seed, 0..runs, jobs, grid)?;
     let swept = sweep_params(task, params, grid);
     let mut summary = if task == LearnTask::Stepping {
         json!({

@@ -19,7 +19,10 @@ fn a_sweep_grid_lists_its_amplitudes_and_refuses_an_empty_or_endless_one() {
     assert_eq!(SweepGrid::default().amplitudes().unwrap().len(), 21);
     // Stepping's A_step runs below 0: −3° to 3° in 0.5° steps.
     let step = SweepGrid::stepping().amplitudes().unwrap();
-    assert_eq!((step.len(), step[0], step[6], step[12]), (13, -3.0, 0.0, 3.0));
+    assert_eq!(
+        (step.len(), step[0], step[6], step[12]),
+        (13, -3.0, 0.0, 3.0)
+    );
     // The standing speed leaves out the walks that fell, and is none when all did.
     let row = SweepRow {
         amplitude_deg: 17.0,
@@ -68,6 +71,7 @@ fn the_constant_sweep_walks_each_amplitude_from_the_same_starts_and_names_the_be
     let rows = sweep_constant(
         LearnTask::Walking,
         &default_params(LearnTask::Walking),
+        None,
         None,
         1,
         1,
