@@ -421,22 +421,19 @@ pub(super) fn write_outputs(shard: &Shard, out: &Path) -> Result<()> {
             None,
         )?;
         // Fig. 9: the learned walk as a strip of snapshots, with their poses beside it.
-        write_snapshots(&out.join("fig9_walk.csv"), &show.walk_snapshots)?;
-        let states: Vec<SensorState> = show.walk_snapshots.iter().map(Snapshot::state).collect();
-        if !states.is_empty() {
-            crate::plots::walk_strip(
-                &out.join("fig9_walk.png"),
-                &format!(
-                    "Fig. 9: the learned walk ({:?} run {}), every {SNAPSHOT_EVERY_STEPS} steps over {:.0} s; dashed: the start",
-                    show.features,
-                    show.run,
-                    show.walk_snapshots.last().map_or(0.0, |p| p.time_s)
-                )
-                .to_lowercase(),
-                cb_logger::DEFAULT_URDF,
-                &states,
-            )?;
-        }
+        let title = format!(
+            "Fig. 9: the learned walk ({:?} run {}), every {SNAPSHOT_EVERY_STEPS} steps over {:.0} s; dashed: the start",
+            show.features,
+            show.run,
+            show.walk_snapshots.last().map_or(0.0, |p| p.time_s)
+        );
+        write_strip(
+            out,
+            "fig9_walk",
+            &title,
+            &show.walk_snapshots,
+            crate::plots::walk_strip,
+        )?;
     }
     if !shard.sweep.is_empty() {
         merge_keys(
@@ -462,18 +459,33 @@ fn write_fig6(show: &RunResult, out: &Path) -> Result<()> {
     if snaps.is_empty() {
         return Ok(());
     }
-    write_snapshots(&out.join("fig6_step.csv"), snaps)?;
+    let title = format!(
+        "Fig. 6: the learned stepping ({:?} run {}), the pose at each section, {:.1}–{:.1} s; seen from the front",
+        show.features,
+        show.run,
+        snaps[0].time_s,
+        snaps[snaps.len() - 1].time_s
+    );
+    write_strip(out, "fig6_step", &title, snaps, crate::plots::step_strip)
+}
+
+/// A strip figure of snapshots: `STEM.csv` (their poses) and, when there are any, `STEM.png`
+/// drawn by `draw` with `title` (lower-cased) from the model's URDF.
+fn write_strip(
+    out: &Path,
+    stem: &str,
+    title: &str,
+    snaps: &[Snapshot],
+    draw: fn(&Path, &str, &str, &[SensorState]) -> Result<()>,
+) -> Result<()> {
+    write_snapshots(&out.join(format!("{stem}.csv")), snaps)?;
     let states: Vec<SensorState> = snaps.iter().map(Snapshot::state).collect();
-    crate::plots::step_strip(
-        &out.join("fig6_step.png"),
-        &format!(
-            "Fig. 6: the learned stepping ({:?} run {}), the pose at each section, {:.1}–{:.1} s; seen from the front",
-            show.features,
-            show.run,
-            snaps[0].time_s,
-            snaps[snaps.len() - 1].time_s
-        )
-        .to_lowercase(),
+    if states.is_empty() {
+        return Ok(());
+    }
+    draw(
+        &out.join(format!("{stem}.png")),
+        &title.to_lowercase(),
         cb_logger::DEFAULT_URDF,
         &states,
     )
