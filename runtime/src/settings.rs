@@ -81,12 +81,8 @@ pub fn overlay<T: Serialize + DeserializeOwned>(
         Err(e) => {
             // The first key of the file that, alone over the defaults, is refused.
             for (path, line) in &lines {
-                let mut one = base.clone();
-                let Some(v) = lookup(&over, path) else {
-                    continue;
-                };
-                if set(&mut one, path, v.clone()).is_ok()
-                    && serde_json::from_value::<T>(one).is_err()
+                if alone(&base, &over, path)
+                    .is_some_and(|one| serde_json::from_value::<T>(one).is_err())
                 {
                     return Err(error(Some(*line), Some(path.clone()), e.to_string()));
                 }
@@ -119,14 +115,12 @@ where
         .and_then(|t| serde_json::to_value(t).ok());
     let base = serde_json::to_value(defaults).ok();
     let alone_refused = |path: &str| -> bool {
-        let (Some(over), Some(mut one)) = (over.as_ref(), base.clone()) else {
+        let (Some(over), Some(base)) = (over.as_ref(), base.as_ref()) else {
             return false;
         };
-        let Some(v) = lookup(over, path) else {
-            return false;
-        };
-        set(&mut one, path, v.clone()).is_ok()
-            && serde_json::from_value::<T>(one).is_ok_and(|t| check(&t).is_err())
+        alone(base, over, path)
+            .and_then(|one| serde_json::from_value::<T>(one).ok())
+            .is_some_and(|t| check(&t).is_err())
     };
     let at = key_lines(src).into_iter().find(|(path, _)| {
         let name = path.rsplit('.').next().unwrap_or(path);
@@ -169,6 +163,14 @@ fn has_null(v: &Value) -> bool {
         Value::Object(o) => o.values().any(has_null),
         _ => false,
     }
+}
+
+/// `base` with only the value at dotted `path` of `over` put over it; `None` when `over` has
+/// no such value or `base` no such place.
+fn alone(base: &Value, over: &Value, path: &str) -> Option<Value> {
+    let mut one = base.clone();
+    set(&mut one, path, lookup(over, path)?.clone()).ok()?;
+    Some(one)
 }
 
 /// The value at dotted `path` in `v`.

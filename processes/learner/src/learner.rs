@@ -358,12 +358,15 @@ impl Learner {
                 self.pending.push((t, 1));
             }
         }
-        // Complete after two sections; at a trial's end with what it saw.
-        let (done, wait): (Vec<_>, Vec<_>) = std::mem::take(&mut self.pending)
-            .into_iter()
-            .partition(|(_, seen)| end || *seen >= 2);
-        self.explored.extend(done.into_iter().map(|(t, _)| t));
-        self.pending = wait;
+        // Complete after two sections, oldest first; at a trial's end with what it saw.
+        while self
+            .pending
+            .first()
+            .is_some_and(|(_, seen)| end || *seen >= 2)
+        {
+            let (t, _) = self.pending.remove(0);
+            self.explored.push(t);
+        }
     }
 
     /// The feature of a section (after the fit).

@@ -194,11 +194,12 @@ pub fn sweep_rows(
                 .filter(|((ca, _), _)| *ca == a)
                 .map(|(_, w)| w)
                 .collect();
-            let walking = task == LearnTask::Walking;
+            // Stepping's holds have a return instead of speeds.
+            let walks = || of_a.iter().filter(|w| w.3.is_none());
             SweepRow {
                 amplitude_deg: amplitudes[a],
-                speed_10_30: of_a.iter().filter(|_| walking).map(|w| w.0).collect(),
-                speed_first_20: of_a.iter().filter(|_| walking).map(|w| w.1).collect(),
+                speed_10_30: walks().map(|w| w.0).collect(),
+                speed_first_20: walks().map(|w| w.1).collect(),
                 falls: of_a.iter().filter(|w| w.2).count(),
                 fell: of_a.iter().map(|w| w.2).collect(),
                 returns: of_a.iter().filter_map(|w| w.3).collect(),
