@@ -170,10 +170,17 @@ pub struct MemberSpec {
     pub name: MemberName,
     /// Executable: a bare name is looked up beside `cb` and then on PATH; a name with `/` is
     /// a path, relative ones against the launch file's folder.
+    #[serde(default)]
     pub binary: String,
     /// Arguments.
     #[serde(default)]
     pub args: Vec<String>,
+    /// The whole command line in one key, in place of `binary` and `args`
+    /// (`command = ["python3", "-m", "cb.rule", "--trials", "3"]`, a member in another
+    /// language): its first word is the binary, the rest the arguments. A parsed file holds
+    /// it as `binary` and `args`, so this field is empty after [`LaunchFile::parse`].
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub command: Vec<String>,
     /// SCHED_FIFO priority of the member's hard loop.
     #[serde(default)]
     pub rt_priority: Option<Priority>,
@@ -524,6 +531,24 @@ impl LaunchFile {
                 "the group has no [[member]]".into(),
             ));
         }
+        for (i, m) in lf.members.iter_mut().enumerate() {
+            if m.command.is_empty() {
+                continue;
+            }
+            if !m.binary.is_empty() || !m.args.is_empty() {
+                return Err(invalid(
+                    member_key_offset(src, i, "command"),
+                    Some("command".into()),
+                    format!(
+                        "member `{}`: give either `command` or `binary` and `args`, not both",
+                        m.name.0
+                    ),
+                ));
+            }
+            let mut words = std::mem::take(&mut m.command).into_iter();
+            m.binary = words.next().unwrap_or_default();
+            m.args = words.collect();
+        }
         for (i, m) in lf.members.iter().enumerate() {
             let off = member_offset(src, i);
             if lf.members[..i].iter().any(|o| o.name == m.name) {
@@ -534,7 +559,11 @@ impl LaunchFile {
                 ));
             }
             if m.binary.trim().is_empty() {
-                return Err(invalid(off, Some("binary".into()), "is empty".into()));
+                return Err(invalid(
+                    off,
+                    Some("binary".into()),
+                    "is empty (give `binary`, or `command` with at least one word)".into(),
+                ));
             }
             if m.pacing_stall_ms
                 .is_some_and(|ms| ms == 0 || ms > MAX_PACING_STALL_MS)
@@ -809,6 +838,39 @@ rt_priority = 50
         assert_eq!(lf.members[1].restart, RestartPolicy::OnFailure);
         assert_eq!(lf.members[1].rt_priority, Some(Priority(50)));
         assert_eq!(lf.start_order().unwrap(), vec![1, 0]);
+    }
+
+    #[test]
+    fn a_command_key_is_the_binary_and_its_arguments() {
+        let src = GOOD.replace(
+            "binary = \"cb-ticker\"",
+            "command = [\"python3\", \"-m\", \"cb.rule\", \"--trials\", \"3\"]",
+        );
+        let lf = LaunchFile::parse(&src, Path::new("x.toml")).unwrap();
+        let a = lf.member("a").unwrap();
+        assert_eq!(a.binary, "python3");
+        assert_eq!(a.args, ["-m", "cb.rule", "--trials", "3"]);
+        assert!(a.command.is_empty());
+        // Written back, it reads as the same member.
+        let again = LaunchFile::parse(&lf.to_toml(), Path::new("y.toml")).unwrap();
+        assert_eq!(again.member("a"), lf.member("a"));
+        // Both forms in one member, or an empty command, are refused at their line.
+        let both = GOOD.replace(
+            "binary = \"cb-ticker\"",
+            "binary = \"cb-ticker\"\ncommand = [\"python3\"]",
+        );
+        let e = err(&both);
+        assert!(
+            e.contains("field `command`") && e.contains("not both"),
+            "{e}"
+        );
+        assert!(e.starts_with("x.toml:8:"), "{e}");
+        let empty = GOOD.replace("binary = \"cb-ticker\"", "command = []");
+        assert!(
+            err(&empty).contains("field `binary`: is empty"),
+            "{}",
+            err(&empty)
+        );
     }
 
     #[test]

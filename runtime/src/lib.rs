@@ -13,6 +13,7 @@
 //! * [`node`]: a member's behaviour as a node with typed ports, stepping on a bus.
 //! * [`runner`]: a node as a member process (realtime or lockstep, over iceoryx2).
 //! * [`inprocess`]: every node of a group in one process, and a bus that replays a record.
+//! * [`contract`]: the shared-memory contract as text and fingerprint, for non-Rust members.
 //! * [`seed`]: the seeds every member derives from the group seed.
 //! * [`settings`]: a member's TOML settings file over its defaults, with file:line errors.
 //!
@@ -23,6 +24,7 @@
 #![deny(missing_docs)]
 
 pub mod clock;
+pub mod contract;
 pub mod fuzz;
 pub mod histogram;
 pub mod inprocess;

@@ -19,6 +19,7 @@
 //! | `CB_SEED` | the group seed every member derives its seeds from ([`crate::seed`]) |
 //! | `CB_VERBOSE` | `1` when the run is verbose (`cb launch --verbose`) |
 //! | `CB_RESTART` | how many times the supervisor restarted this member (0: first start) |
+//! | `CB_CONTRACT` | the fingerprint of the shared-memory contract the group's binaries were built with ([`crate::contract`]); a member in another language checks its own tables against it |
 //! | `CB_ERROR_FILE` | where the member writes the error it exits with ([`reporting_errors`]), so the supervisor names it |
 
 use crate::clock::monotonic_ns;

@@ -41,6 +41,11 @@ pub struct LearnerArgs {
     /// which carries its own.
     #[arg(long)]
     pub settings: Option<PathBuf>,
+    /// A fixed rule in the learner's place: `U0,GAIN` answers each section with
+    /// u = U0 + GAIN · ψ_roll (degrees, clipped to the task's range; `0,0` is the nominal
+    /// policy), for `--trials` trials ([`crate::rule::RuleNode`]).
+    #[arg(long, value_name = "U0,GAIN", allow_hyphen_values = true)]
+    pub rule: Option<String>,
 }
 
 /// Errors of the learner's arguments.
@@ -84,6 +89,27 @@ impl LearnerArgs {
                 "--features {f}: `kdr` or `random`"
             ))),
         }
+    }
+
+    /// The rule of `--rule`, `(u0_deg, gain)`, if one is given.
+    pub fn rule(&self) -> Result<Option<(f64, f64)>, LearnerArgsError> {
+        let Some(r) = &self.rule else {
+            return Ok(None);
+        };
+        let bad = || {
+            LearnerArgsError::Value(format!(
+                "--rule {r}: `U0,GAIN`, two finite numbers (degrees, degrees per degree)"
+            ))
+        };
+        let (a, b) = r.split_once(',').ok_or_else(bad)?;
+        let (u0, gain) = (
+            a.trim().parse::<f64>().map_err(|_| bad())?,
+            b.trim().parse::<f64>().map_err(|_| bad())?,
+        );
+        if !(u0.is_finite() && gain.is_finite()) {
+            return Err(bad());
+        }
+        Ok(Some((u0, gain)))
     }
 
     /// The learner's configuration for the group seeded `group_seed`, with the settings

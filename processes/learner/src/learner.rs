@@ -203,10 +203,7 @@ impl Learner {
     /// The reward of a section (eqs. 10, 11; −1 at a fall), unscaled: what a trial's return
     /// counts.
     pub fn reward(&self, s: &SectionSample) -> f64 {
-        if s.fallen != 0 {
-            return PAPER_FALL_REWARD;
-        }
-        self.reward_of_target(self.target(s))
+        section_reward(self.cfg.task, self.cfg.psi_d_deg, s)
     }
 
     /// The reward the TD updates learn from, unscaled: [`reward`](Self::reward), except
@@ -222,10 +219,7 @@ impl Learner {
     /// The reward (unscaled) of a section whose target (ψ_roll or dψ_pitch/dt) is `y`, the
     /// robot standing: eqs. 10, 11 as functions of the target.
     fn reward_of_target(&self, y: f64) -> f64 {
-        match self.cfg.task {
-            LearnTask::Stepping => -0.1 * (self.cfg.psi_d_deg.to_radians() - y).powi(2),
-            LearnTask::Walking => 0.1 * y,
-        }
+        reward_of_target(self.cfg.task, self.cfg.psi_d_deg, y)
     }
 
     fn target(&self, s: &SectionSample) -> f64 {
@@ -548,5 +542,27 @@ impl Learner {
         };
         let txt = std::fs::read(path).map_err(|e| err(e.to_string()))?;
         serde_json::from_slice(&txt).map_err(|e| err(e.to_string()))
+    }
+}
+
+/// The reward of section `s` for `task` (eq. 10 with ψ_d = `psi_d_deg` stepping, eq. 11
+/// walking; the paper's −1 at a fall), unscaled: what a trial's return counts.
+pub fn section_reward(task: LearnTask, psi_d_deg: f64, s: &SectionSample) -> f64 {
+    if s.fallen != 0 {
+        return PAPER_FALL_REWARD;
+    }
+    let y = match task {
+        LearnTask::Stepping => s.psi_roll,
+        LearnTask::Walking => s.psi_pitch_rate,
+    };
+    reward_of_target(task, psi_d_deg, y)
+}
+
+/// Eqs. 10, 11 as functions of the target `y` (ψ_roll stepping, dψ_pitch/dt walking), the robot
+/// standing.
+fn reward_of_target(task: LearnTask, psi_d_deg: f64, y: f64) -> f64 {
+    match task {
+        LearnTask::Stepping => -0.1 * (psi_d_deg.to_radians() - y).powi(2),
+        LearnTask::Walking => 0.1 * y,
     }
 }

@@ -9,6 +9,8 @@
 //!   random).
 //! * [`node`]: [`LearnerNode`], the learner as a node of the group: its answers, resets and
 //!   their seeds, run files.
+//! * [`rule`]: [`rule::RuleNode`], a fixed linear rule in the learner's place (the twin of the
+//!   Python package's `cb.rule`).
 //! * [`args`]: its command line and settings file.
 //! * [`member`]: its one constructor ([`member::node`], the node table's [`NODE`]), which
 //!   `main.rs` and the in-process runner call.
@@ -23,6 +25,7 @@ pub mod member;
 pub mod ngnet;
 pub mod node;
 pub mod projection;
+pub mod rule;
 
 pub use learner::{Decision, FeatureKind, LearnTask, Learner, LearnerConfig};
 pub use member::NODE;

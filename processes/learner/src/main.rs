@@ -25,6 +25,6 @@ fn run() -> Result<()> {
     signals::install();
     let env = MemberEnv::from_env("learner").map_err(anyhow::Error::msg)?;
     let settings = GroupSettings::from_env().map_err(anyhow::Error::msg)?;
-    let mut node = cb_learner::member::node_from_args(&args.learner, &env, &settings)?;
-    runner::run_member(&env, &mut node).with_context(|| format!("member `{}`", env.member))
+    let mut node = cb_learner::member::any_node_from_args(&args.learner, &env, &settings)?;
+    runner::run_member(&env, node.as_mut()).with_context(|| format!("member `{}`", env.member))
 }

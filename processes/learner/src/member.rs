@@ -2,6 +2,7 @@
 //! runner alike ([`NODE`] in the node table of `cb-locomotion`).
 
 use crate::node::LearnerArgsError;
+use crate::rule::{Rule, RuleNode};
 use crate::{Learner, LearnerArgs, LearnerNode, LearnerRun};
 use cb_locomotion::{GroupSettings, NodeKind};
 use cb_runtime::node::Node;
@@ -52,6 +53,29 @@ pub fn node_from_args(
     node(Learner::new(cfg), member_run(args, env, settings))
 }
 
+/// The member's node: the rule of `--rule` ([`RuleNode`]) where one is given, else the learner
+/// ([`node_from_args`]).
+pub fn any_node_from_args(
+    args: &LearnerArgs,
+    env: &MemberEnv,
+    settings: &GroupSettings,
+) -> Result<Box<dyn Node>, LearnerArgsError> {
+    let Some((u0_deg, gain)) = args.rule()? else {
+        return Ok(Box::new(node_from_args(args, env, settings)?));
+    };
+    let run = member_run(args, env, settings);
+    Ok(Box::new(RuleNode::new(Rule {
+        task: args.task()?,
+        u0_deg,
+        gain,
+        trials: run.trials,
+        group_seed: run.group_seed,
+        perturbation: run.perturbation,
+        out: run.out,
+        resume: run.resume,
+    })))
+}
+
 /// The learner arguments of a member's `args`, parsed as the process parses them.
 pub fn parse_args(args: &[String]) -> Result<LearnerArgs, String> {
     cb_locomotion::node_kind::parse_args(env!("CARGO_PKG_NAME"), args)
@@ -62,9 +86,6 @@ pub const NODE: NodeKind = NodeKind {
     binary: "cb-learner",
     build: |args, env, settings| {
         let a = parse_args(args)?;
-        Ok(
-            Box::new(node_from_args(&a, env, settings).map_err(|e| e.to_string())?)
-                as Box<dyn Node>,
-        )
+        any_node_from_args(&a, env, settings).map_err(|e| e.to_string())
     },
 };

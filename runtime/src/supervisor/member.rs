@@ -87,6 +87,10 @@ impl Supervisor {
         )
         .env("CB_BASE_DIR", self.launch.base_dir())
         .env("CB_RESTART", self.members[i].restarts.to_string())
+        .env(
+            crate::contract::CONTRACT_ENV,
+            crate::contract::fingerprint_hex(),
+        )
         .stdin(Stdio::null());
         if let Some(d) = self.duration_s {
             cmd.env("CB_DURATION_S", d.to_string());
