@@ -13,6 +13,7 @@ mod hosts;
 mod latency;
 mod locomotion;
 mod logger;
+mod python;
 mod replay;
 mod robotlink;
 mod slurm;

@@ -27,7 +27,7 @@ import iceoryx2 as iox2
 from . import contract, seed
 from .payloads import PAYLOADS, ContractError, encode_name
 
-__all__ = ["MemberEnv", "Group", "Publisher", "Subscriber", "Heartbeat", "run", "stopping"]
+__all__ = ["MemberEnv", "Group", "Publisher", "Subscriber", "Heartbeat", "LoopStats", "run", "stopping"]
 
 #: Heartbeat period, s (``cb_runtime::member::HEARTBEAT_INTERVAL_NS``).
 HEARTBEAT_INTERVAL_S = 0.020
@@ -210,6 +210,27 @@ class Heartbeat:
             self._beat.state = state
             self._beat.progress = progress
             self._pub.publish(self._beat, progress)
+
+
+class LoopStats:
+    """The member's loop statistics on ``loop_stats``, about once a second: cycles, and the
+    samples its subscribers missed (the summary's and ``cb status``'s columns)."""
+
+    INTERVAL_S = 1.0
+
+    def __init__(self, group: Group):
+        self._pub = group.publisher("LoopStats")
+        self._stats = PAYLOADS["LoopStats"]()
+        self._stats.member = encode_name(group.env.member)
+        self._next = 0.0
+
+    def publish(self, cycles: int, missed: int, tick: int, force: bool = False):
+        now = time.monotonic()
+        if force or now >= self._next:
+            self._next = now + self.INTERVAL_S
+            self._stats.cycles = cycles
+            self._stats.missed_samples = missed
+            self._pub.publish(self._stats, tick)
 
 
 def _stop_with_parent():

@@ -188,10 +188,13 @@ def main(env: member.MemberEnv, argv=None):
     stats = group.publisher("LearnerStats")
     control = group.publisher("SimControl")
     hb = member.Heartbeat(group)
+    loop = member.LoopStats(group)
+    cycles = 0
     node = RuleNode(a.task, u0, gain, a.trials, env.seed, env.out, env.restart > 0)
     hb.beat(member.RUNNING, node.trial, force=True)
     while not member.stopping():
         hb.beat(member.RUNNING, node.trial)
+        loop.publish(cycles, sections.missed, 0)
         s = sections.receive()
         if s is None:
             time.sleep(NAP_S)
@@ -201,6 +204,7 @@ def main(env: member.MemberEnv, argv=None):
             newer = sections.receive()
             while newer is not None:
                 s, newer = newer, sections.receive()
+        cycles += 1
         answer = node.on_section(s)
         if answer is None:
             continue
@@ -220,6 +224,7 @@ def main(env: member.MemberEnv, argv=None):
         if reset is not None and node.done():
             break
     node.write_files()
+    loop.publish(cycles, sections.missed, 0, force=True)
     hb.beat(member.STOPPING, node.trial, force=True)
 
 
