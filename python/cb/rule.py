@@ -81,6 +81,8 @@ class RuleNode:
         self.trial_return = 0.0
         self.stale_reset = None
         self.rows = []
+        #: A trial ended: the files are written once its answer is out.
+        self.files_due = False
 
     def amplitude(self, s) -> float:
         lo, hi = U_RANGE[self.task]
@@ -128,7 +130,7 @@ class RuleNode:
         self.trial += 1
         self.section_in_trial = 0
         self.trial_return = 0.0
-        self.write_files()
+        self.files_due = True
         return u, seed.reset_seed(self.group_seed, max(self.resets, 1))
 
     def write_files(self):
@@ -221,6 +223,9 @@ def main(env: member.MemberEnv, argv=None):
         st = PAYLOADS["LearnerStats"]()
         st.trial, st.section_in_trial, st.phase = node.trial, node.section_in_trial, 1
         stats.publish(st, s.tick)
+        if node.files_due:
+            node.files_due = False
+            node.write_files()
         if reset is not None and node.done():
             break
     node.write_files()

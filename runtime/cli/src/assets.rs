@@ -34,6 +34,10 @@ const LAUNCH_FILES: &[(&str, &str)] = &[
         "stepping-nominal-hw.toml",
         include_str!("../../../assets/launch/stepping-nominal-hw.toml"),
     ),
+    (
+        "stepping-python.toml",
+        include_str!("../../../assets/launch/stepping-python.toml"),
+    ),
 ];
 
 /// The shipped launch file `assets/launch/NAME`, embedded in `cb`, to change through the

@@ -1,7 +1,7 @@
 //! `cb bench`: each benchmark prints p50/p99/p99.9/max and its ratio against a baseline run
 //! in the same invocation.
 
-use crate::{bench_hw, bench_ipc, bench_sim, kdr_cmd, log_cmd, topic_cmd};
+use crate::{bench_hw, bench_ipc, bench_learner, bench_sim, kdr_cmd, log_cmd, topic_cmd};
 use anyhow::Result;
 use std::path::PathBuf;
 
@@ -75,6 +75,9 @@ pub enum BenchCmd {
         #[arg(long)]
         json: bool,
     },
+    /// Section → policy latency of the Python rule learner against its Rust twin, each alone
+    /// in a realtime group, this process in the servo's place.
+    Learner(bench_learner::LearnerBenchArgs),
     /// KDR fit time at the paper's sizes and larger, against a numpy reference.
     Kdr {
         /// One JSON object on stdout.
@@ -98,5 +101,6 @@ pub fn main(cmd: BenchCmd) -> Result<()> {
         BenchCmd::Topic { seconds, json } => topic_cmd::bench(seconds, json),
         BenchCmd::Servo { seconds, json } => bench_sim::servo(seconds, json),
         BenchCmd::Hw { seconds, out, json } => bench_hw::run(seconds, out, json),
+        BenchCmd::Learner(a) => bench_learner::run(a),
     }
 }

@@ -4,6 +4,7 @@ mod assets;
 mod bench;
 mod bench_hw;
 mod bench_ipc;
+mod bench_learner;
 mod bench_sim;
 mod build_hint;
 mod certs;
