@@ -222,3 +222,32 @@ fn a_python_member_built_for_another_contract_refuses_to_start_and_says_why() {
         cb_runtime::contract::fingerprint_hex()
     );
 }
+
+#[test]
+fn the_gymnasium_environments_pass_check_env_are_deterministic_and_match_the_group() {
+    if !python_has(&["iceoryx2", "gymnasium", "numpy"]) {
+        return;
+    }
+    let dir = temp_dir("pygym");
+    let (u0, gain) = ("0.5", "-0.1");
+    let group = launch(
+        &mut rule_group(&unique_group("pygym"), false, &format!("{u0},{gain}"), 3),
+        &dir,
+        "group",
+    );
+    let o = run(Command::new("python3")
+        .arg(repo_root().join("tests/python/check_gym.py"))
+        .arg(group.join("sections.csv"))
+        .args([u0, gain, "3"])
+        .env("PYTHONPATH", python_path())
+        .env("CB_NATIVE_LIB", bin_dir().join("lib_native.so")));
+    assert!(o.status.success(), "check_gym.py failed");
+    let said = String::from_utf8_lossy(&o.stdout);
+    for line in [
+        "check_env CbStepping-v0: ok",
+        "check_env CbWalking-v0: ok",
+        "equality: 60 sections",
+    ] {
+        assert!(said.contains(line), "{said}");
+    }
+}

@@ -61,6 +61,30 @@ def fmt(x: float, digits: int) -> str:
     return "%.*f" % (digits, x)
 
 
+def rule_amplitude(task: str, u0_deg: float, gain: float, psi_roll: float) -> float:
+    """u = U0 + GAIN · ψ_roll (degrees; ψ_roll in rad), clipped to the task's range."""
+    lo, hi = U_RANGE[task]
+    return min(max(u0_deg + gain * math.degrees(psi_roll), lo), hi)
+
+
+def section_row(trial: int, s, u_deg: float, reward: float) -> str:
+    """One ``sections.csv`` row of the rule (phase ``rule``, value 0, no feature) for section
+    ``s`` (anything with the SectionSample's ``section_index``, ``tick``, ``time_s``,
+    ``psi_roll``, ``psi_pitch_rate`` and ``fallen``), as ``cb_learner::rule::RuleNode`` writes it."""
+    return "%d,rule,%d,%d,%s,%s,%s,%s,%s,%s,NaN,NaN,NaN,%d\n" % (
+        trial,
+        s.section_index,
+        s.tick,
+        fmt(s.time_s, 6),
+        fmt(math.degrees(s.psi_roll), 6),
+        fmt(s.psi_pitch_rate, 6),
+        fmt(u_deg, 6),
+        fmt(reward, 8),
+        fmt(0.0, 8),
+        s.fallen,
+    )
+
+
 class RuleNode:
     """The rule and its run, stepping on section samples (no IPC: :func:`main` wires it)."""
 
@@ -85,8 +109,7 @@ class RuleNode:
         self.files_due = False
 
     def amplitude(self, s) -> float:
-        lo, hi = U_RANGE[self.task]
-        return min(max(self.u0 + self.gain * math.degrees(s.psi_roll), lo), hi)
+        return rule_amplitude(self.task, self.u0, self.gain, s.psi_roll)
 
     def done(self) -> bool:
         return self.trials > 0 and self.trial >= self.trials
@@ -107,21 +130,7 @@ class RuleNode:
             self.trial_return += reward
         end = fallen or self.section_in_trial >= SECTIONS_PER_TRIAL
         u = self.u0 if end else self.amplitude(s)
-        self.rows.append(
-            "%d,rule,%d,%d,%s,%s,%s,%s,%s,%s,NaN,NaN,NaN,%d\n"
-            % (
-                self.trial,
-                s.section_index,
-                s.tick,
-                fmt(s.time_s, 6),
-                fmt(math.degrees(s.psi_roll), 6),
-                fmt(s.psi_pitch_rate, 6),
-                fmt(u, 6),
-                fmt(reward, 8),
-                fmt(0.0, 8),
-                s.fallen,
-            )
-        )
+        self.rows.append(section_row(self.trial, s, u, reward))
         if not end:
             return u, None
         self.resets += 1

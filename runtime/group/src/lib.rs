@@ -2,6 +2,8 @@
 //!
 //! * [`members`]: which node each binary of a launch file stands for, and
 //!   [`members::launch_in_process`] (`cb launch FILE --in-process`).
+//! * [`env`]: the task as an environment with one step per section ([`env::SectionEnv`], for
+//!   the Python package's Gymnasium environments).
 //! * [`experiment`]: the paper's learning experiments (`cb experiment`), each run a launch
 //!   file in the in-process runner.
 //! * [`replay`]: a node fed its inputs from an MCAP log, its outputs compared with the logged
@@ -15,6 +17,7 @@
 
 #![deny(missing_docs)]
 
+pub mod env;
 pub mod experiment;
 pub mod members;
 pub mod plots;
