@@ -5,7 +5,6 @@
 //! passes, unless `CB_REQUIRE_PYTHON=1` (set by `.ci/run`, which installs them) makes that a
 //! failure.
 
-use crate::*;
 use cb_integration_tests::*;
 use std::process::Command;
 use std::time::Duration;
