@@ -120,6 +120,10 @@ pub struct SectionEnv {
     done: bool,
 }
 
+/// The group's run length, s of robot time: the launch file's (an hour for stepping) would end
+/// a long training run; this is ~32 000 years (chosen here).
+const ENDLESS_S: f64 = 1e12;
+
 /// The member name of the learner in the task's launch file (the agent's place).
 const LEARNER: &str = "learner";
 
@@ -167,6 +171,8 @@ impl SectionEnv {
         let launch = task_launch(self.task, None).map_err(|e| EnvError::Group(e.to_string()))?;
         let run = GroupRun {
             seed: Some(seed),
+            // Episodes go on for as long as the caller steps: no end of robot time.
+            duration_s: Some(ENDLESS_S),
             ..GroupRun::default()
         };
         let (mut group, _left_out) =
