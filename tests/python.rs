@@ -121,7 +121,8 @@ fn a_python_member_killed_with_sigkill_is_seen_dead_restarted_and_resumes() {
     }
     let dir = temp_dir("pykill");
     let group = unique_group("pykill");
-    let mut lf = rule_group(&group, true, "0.5,-0.1", 4);
+    // A negative U0: the launch file hands `--rule` and `-0.2,-0.1` over as two words.
+    let mut lf = rule_group(&group, true, "-0.2,-0.1", 4);
     let path = dir.join("kill.toml");
     lf.write(&path).unwrap();
     let out = dir.join("run");

@@ -2,10 +2,11 @@
 ``CbStepping-v0`` with the full 26-D state, against the paper's learner on its KDR feature.
 
     pip install stable-baselines3 torch   # not installed by CI: PyTorch is a large download
-    python3 -m cb.deep_rl --algos ppo,sac --seeds 3 --budget 20000 --out runs/deep-rl
+    python3 -m cb.deep_rl --algos ppo,sac --seeds 3 --budget 10000 --out runs/deep-rl
 
-Each run learns for ``--budget`` sections (environment steps; default 20 000, 25x the KDR
-learner's 800 learning sections plus its 200 exploration samples) from group seed 1 + seed.
+Each run learns for ``--budget`` environment steps (default 10 000 sections, 10x the KDR
+learner's 1 000: 200 exploration samples and 40 trials of 20 sections) on the group of seed
+1 + seed.
 Two invocations may share ``--out`` (``--algos ppo`` and ``--algos sac`` side by side on
 two cores): each run writes its own ``episodes-<algo>-<seed>.csv``, and ``--report-only``
 gathers them. Writes into ``--out``:
@@ -63,8 +64,30 @@ def running_mean(x, w):
     return np.array([x[max(0, i - w + 1): i + 1].mean() for i in range(len(x))])
 
 
+class _Ends:
+    """How each episode ended (a gym wrapper): 1 when the robot fell, else 0 (stood to the
+    trial's end, or the gait stalled)."""
+
+    @staticmethod
+    def wrap(env):
+        import gymnasium as gym
+
+        class Ends(gym.Wrapper):
+            def __init__(self, env):
+                super().__init__(env)
+                self.fell = []
+
+            def step(self, action):
+                obs, r, term, trunc, info = self.env.step(action)
+                if term or trunc:
+                    self.fell.append(int(term and info.get("fallen") == 1))
+                return obs, r, term, trunc, info
+
+        return Ends(env)
+
+
 def train(algo, seed, budget, out):
-    """One run: ``algo`` from group seed 1 + ``seed`` for ``budget`` sections; writes
+    """One run: ``algo`` on the group of seed 1 + ``seed`` for ``budget`` sections; writes
     ``episodes-<algo>-<seed>.csv`` and returns its wall time."""
     sb3 = need("stable_baselines3", "stable-baselines3 torch")
     torch = need("torch", "torch")
@@ -74,21 +97,23 @@ def train(algo, seed, budget, out):
 
     import cb.gym
 
-    env = Monitor(cb.gym.CbSectionEnv("stepping"))
-    env.reset(seed=1 + seed)
+    ends = _Ends.wrap(cb.gym.CbSectionEnv("stepping"))
+    env = Monitor(ends)
     t0 = time.perf_counter()
     cls = {"ppo": sb3.PPO, "sac": sb3.SAC}[algo]
-    model = cls("MlpPolicy", env, seed=seed, verbose=0)
+    # SB3 seeds the environment's first reset with the model's seed: the group seed.
+    model = cls("MlpPolicy", env, seed=1 + seed, verbose=0)
     model.learn(total_timesteps=budget, progress_bar=False)
     wall = time.perf_counter() - t0
     rets, lens = env.get_episode_rewards(), env.get_episode_lengths()
-    seen = np.cumsum(lens)
+    # Sections seen, as the KDR learner's are counted: each episode's first section (from its
+    # reset) and one per step.
+    seen = np.cumsum([n + 1 for n in lens])
     with open(os.path.join(out, "episodes-%s-%d.csv" % (algo, seed)), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["algo", "seed", "episode", "sections_seen", "return", "fell", "wall_s"])
-        for k, (r, n, l) in enumerate(zip(rets, seen, lens)):
-            # A standing trial is 19 steps (sections 2 to 20); a shorter one fell or stalled.
-            w.writerow([algo, seed, k + 1, int(n), r, int(l < SECTIONS_PER_TRIAL - 1), round(wall, 1)])
+        for k, (r, n, fell) in enumerate(zip(rets, seen, ends.fell)):
+            w.writerow([algo, seed, k + 1, int(n), r, fell, round(wall, 1)])
     print("%s seed %d: %d episodes, mean return of the last %d %.4f, %.0f s"
           % (algo, seed, len(rets), FINAL_EPISODES, float(np.mean(rets[-FINAL_EPISODES:])), wall), flush=True)
     return wall
@@ -103,7 +128,15 @@ def report(out, curves, budget):
     import matplotlib.pyplot as plt
 
     kdr = kdr_curves(curves)
-    kdr_final = float(np.mean(kdr["kdr"][1][-10:]))
+    # The experiment's own figure where its summary lies beside the curves.
+    side = os.path.join(os.path.dirname(curves), "summary.json")
+    if os.path.isfile(side):
+        with open(side) as f:
+            kdr_final = float(json.load(f)["final_return_kdr_mean"])
+        kdr_final_of = "final_return_kdr_mean of %s" % side
+    else:
+        kdr_final = float(np.mean(kdr["kdr"][1][-10:]))
+        kdr_final_of = "mean of the KDR learners' last 10 trials in %s" % curves
     runs = {}
     for name in sorted(os.listdir(out)):
         if name.startswith("episodes-") and name.endswith(".csv"):
@@ -113,7 +146,7 @@ def report(out, curves, budget):
     if not runs:
         sys.exit("no runs in %s" % out)
     summary = {"budget_sections": budget, "kdr_final_return": kdr_final,
-               "kdr_final_return_of": "mean of the KDR learners' last 10 trials, docs/results/stepping"}
+               "kdr_final_return_of": kdr_final_of}
     with open(os.path.join(out, "episodes.csv"), "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["algo", "seed", "episode", "sections_seen", "return", "fell"])
@@ -180,7 +213,7 @@ def main():
     p = argparse.ArgumentParser(prog="python3 -m cb.deep_rl", description=__doc__.splitlines()[0])
     p.add_argument("--algos", default="ppo,sac")
     p.add_argument("--seeds", type=int, default=3)
-    p.add_argument("--budget", type=int, default=20000, help="sections (environment steps) per run")
+    p.add_argument("--budget", type=int, default=10000, help="environment steps (sections) per run")
     p.add_argument("--curves", default=os.path.join(root, "docs", "results", "stepping", "learning_curves.csv"))
     p.add_argument("--out", default="runs/deep-rl")
     p.add_argument("--report-only", action="store_true",

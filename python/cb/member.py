@@ -131,7 +131,8 @@ class Subscriber:
         sample.delete()
         if self.last_seq and value.seq > self.last_seq + 1:
             self.missed += value.seq - self.last_seq - 1
-        self.last_seq = max(self.last_seq, value.seq)
+        # A restarted publisher counts from 1 again: follow it, as the Rust subscriber does.
+        self.last_seq = value.seq
         return value
 
     def publishers(self) -> int:

@@ -17,6 +17,7 @@ import argparse
 import json
 import math
 import os
+import sys
 import time
 
 from . import member, seed
@@ -39,6 +40,8 @@ FALL_REWARD = -1.0
 RESET_PERTURBATION = 0.01
 #: ``sim_command::RESET``.
 RESET = 1
+#: ``sensor_flags::RESET_REFUSED``: the robot did not take the last reset asked for.
+RESET_REFUSED = 1 << 6
 #: Lockstep: how long the member naps between polls of its input, s (chosen here: it acts
 #: once per section, every few hundred ticks, while the servo holds the section for it).
 NAP_S = 0.000_05
@@ -107,6 +110,8 @@ class RuleNode:
         self.rows = []
         #: A trial ended: the files are written once its answer is out.
         self.files_due = False
+        #: The reward of the section last answered (None: a resume's answer).
+        self.reward = None
 
     def amplitude(self, s) -> float:
         return rule_amplitude(self.task, self.u0, self.gain, s.psi_roll)
@@ -115,15 +120,24 @@ class RuleNode:
         return self.trials > 0 and self.trial >= self.trials
 
     def on_section(self, s):
-        """The answer to section ``s``: ``(u_deg, reset_seed or None)``, or None to skip it."""
-        if self.stale_reset is not None and s.reset_count <= self.stale_reset:
+        """The answer to section ``s``: ``(u_deg, reset_seed or None)``, or None to skip it.
+        ``self.reward`` is the section's reward afterwards (None for a resume's answer)."""
+        # A section of the trial it ended is skipped until the reset shows, unless the robot
+        # refused the reset: then the next trial starts from where the robot stands.
+        if (
+            self.stale_reset is not None
+            and s.reset_count <= self.stale_reset
+            and s.flags & RESET_REFUSED == 0
+        ):
             return None
         self.stale_reset = None
+        self.reward = None
         if self.resume_pending:
             self.resume_pending = False
             self.stale_reset = s.reset_count
             return self.u0, seed.reset_seed(self.group_seed, max(self.resets, 1))
         reward = section_reward(self.task, s)
+        self.reward = reward
         self.section_in_trial += 1
         fallen = s.fallen != 0
         if self.section_in_trial > 1 or fallen:
@@ -181,7 +195,20 @@ def parse(argv=None):
     p.add_argument("--trials", type=int, default=0, help="trials before it is done (0: never)")
     p.add_argument("--perturbation", type=float, default=RESET_PERTURBATION,
                    help="reset perturbation, rad")
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # A launch file's `--rule`, `-0.5,1` are two words: join them, so argparse does not read
+    # the negative value as a flag.
+    for i in range(len(argv) - 1):
+        if argv[i] == "--rule":
+            argv[i : i + 2] = ["--rule=" + argv[i + 1]]
+            break
     a = p.parse_args(argv)
+    # `cb launch --trials N` (CB_TRIALS) over the member's own --trials, as for the learner.
+    if os.environ.get("CB_TRIALS"):
+        try:
+            a.trials = int(os.environ["CB_TRIALS"])
+        except ValueError:
+            p.error("CB_TRIALS: `%s` is not a whole number" % os.environ["CB_TRIALS"])
     try:
         u0, gain = (float(x) for x in a.rule.split(","))
     except ValueError:
@@ -210,6 +237,9 @@ def main(env: member.MemberEnv, argv=None):
         if s is None:
             time.sleep(NAP_S)
             continue
+        if node.resume_pending and node.done():
+            # Restarted after its last trial: nothing left to do.
+            break
         if node.resume_pending:
             # Restarted: the newest section there is (the topic's history comes first).
             newer = sections.receive()
@@ -229,9 +259,12 @@ def main(env: member.MemberEnv, argv=None):
         cmd = policy_command(a.task, u, s.section_index)
         cmd.request_reset = 1 if reset is not None else 0
         policy.publish(cmd, s.tick)
-        st = PAYLOADS["LearnerStats"]()
-        st.trial, st.section_in_trial, st.phase = node.trial, node.section_in_trial, 1
-        stats.publish(st, s.tick)
+        if node.reward is not None:
+            # After the trial's end, as the learner's statistics: the trials done so far.
+            st = PAYLOADS["LearnerStats"]()
+            st.trial, st.section_in_trial, st.phase = node.trial, node.section_in_trial, 1
+            st.reward, st.trial_return = node.reward, node.trial_return
+            stats.publish(st, s.tick)
         if node.files_due:
             node.files_due = False
             node.write_files()

@@ -12,13 +12,11 @@
 //! its payload classes from; at import the package recomputes the fingerprint from its
 //! tables and refuses to run when it differs from its recorded one or from `CB_CONTRACT`.
 
-use crate::ipc::{MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS};
+pub use crate::ipc::MAX_BORROWED_SAMPLES;
+use crate::ipc::{MAX_NODES, MAX_PUBLISHERS, MAX_SUBSCRIBERS, SAFE_OVERFLOW};
 use cb_shm_types::describe::{Describe, Field, Scalar, HEADER_FIELDS};
 use cb_shm_types::Payload;
 use std::fmt::Write;
-
-/// Samples a subscriber may hold borrowed at once, on every service (`ipc`'s setting).
-pub const MAX_BORROWED_SAMPLES: usize = 2;
 
 /// The environment variable that carries [`fingerprint`] to a member.
 pub const CONTRACT_ENV: &str = "CB_CONTRACT";
@@ -88,7 +86,8 @@ fn field_line(out: &mut String, f: &Field) {
 /// The Python package builds the same text from its tables, byte for byte.
 pub fn text() -> String {
     let mut out = format!(
-        "services safe_overflow=1 max_publishers={MAX_PUBLISHERS} max_subscribers={MAX_SUBSCRIBERS} max_nodes={MAX_NODES} max_borrowed={MAX_BORROWED_SAMPLES}\n"
+        "services safe_overflow={} max_publishers={MAX_PUBLISHERS} max_subscribers={MAX_SUBSCRIBERS} max_nodes={MAX_NODES} max_borrowed={MAX_BORROWED_SAMPLES}\n",
+        u8::from(SAFE_OVERFLOW)
     );
     for p in payloads() {
         let _ = write!(
@@ -133,7 +132,11 @@ pub fn python_module() -> String {
          # test fails while this file differs from what the Rust side generates.\n\
          \"\"\"The group's shared-memory contract: service settings and every payload's fields.\"\"\"\n\n",
     );
-    let _ = writeln!(out, "SAFE_OVERFLOW = True");
+    let _ = writeln!(
+        out,
+        "SAFE_OVERFLOW = {}",
+        if SAFE_OVERFLOW { "True" } else { "False" }
+    );
     let _ = writeln!(out, "MAX_PUBLISHERS = {MAX_PUBLISHERS}");
     let _ = writeln!(out, "MAX_SUBSCRIBERS = {MAX_SUBSCRIBERS}");
     let _ = writeln!(out, "MAX_NODES = {MAX_NODES}");

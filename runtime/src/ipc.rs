@@ -213,10 +213,10 @@ impl GroupContext {
         self.node
             .service_builder(&sname)
             .publish_subscribe::<T>()
-            .enable_safe_overflow(true)
+            .enable_safe_overflow(SAFE_OVERFLOW)
             .subscriber_max_buffer_size(T::BUFFER)
             .history_size(T::HISTORY)
-            .subscriber_max_borrowed_samples(2)
+            .subscriber_max_borrowed_samples(MAX_BORROWED_SAMPLES)
             .max_publishers(MAX_PUBLISHERS)
             .max_subscribers(MAX_SUBSCRIBERS)
             .max_nodes(MAX_NODES)
@@ -287,6 +287,11 @@ impl GroupContext {
     }
 }
 
+/// Every service overflows safely: a slow subscriber loses its own oldest samples, the
+/// publisher never blocks.
+pub const SAFE_OVERFLOW: bool = true;
+/// Samples a subscriber may hold borrowed at once, on every service.
+pub const MAX_BORROWED_SAMPLES: usize = 2;
 /// Most publishers one topic may have (e.g. a sim and a restarted sim during hand-over).
 pub const MAX_PUBLISHERS: usize = 8;
 /// Most subscribers one topic may have (the application's nodes, a logger, the supervisor, `cb status`, ...).

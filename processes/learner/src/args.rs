@@ -43,7 +43,8 @@ pub struct LearnerArgs {
     pub settings: Option<PathBuf>,
     /// A fixed rule in the learner's place: `U0,GAIN` answers each section with
     /// u = U0 + GAIN · ψ_roll (degrees, clipped to the task's range; `0,0` is the nominal
-    /// policy), for `--trials` trials ([`crate::rule::RuleNode`]).
+    /// policy), for `--trials` trials ([`crate::rule::RuleNode`]). The rule uses the task's
+    /// default action range, ψ_d and trial length; `--settings` is refused beside it.
     #[arg(long, value_name = "U0,GAIN", allow_hyphen_values = true)]
     pub rule: Option<String>,
 }
@@ -108,6 +109,11 @@ impl LearnerArgs {
         );
         if !(u0.is_finite() && gain.is_finite()) {
             return Err(bad());
+        }
+        if self.settings.is_some() {
+            return Err(LearnerArgsError::Value(
+                "--rule takes the task's default settings: --settings is for the learner".into(),
+            ));
         }
         Ok(Some((u0, gain)))
     }

@@ -19,7 +19,7 @@ use crate::node::{policy_command, reset_seed, SECTIONS_HEADER, SECTION_DEPTH};
 use crate::{FeatureKind, LearnTask, LearnerConfig};
 use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
 use cb_shm_types::{
-    section_end, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl,
+    section_end, sensor_flags, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl,
 };
 use std::path::PathBuf;
 
@@ -185,7 +185,12 @@ impl Node for RuleNode {
         let Some(mut s) = bus.receive::<SectionSample>()? else {
             return Ok(Activity::Idle);
         };
-        if self.stale_reset.is_some_and(|r| s.reset_count <= r) {
+        // A section of the trial it ended is skipped until the reset shows, unless the robot
+        // refused the reset (a bridge without `--allow-reset`): then the next trial starts
+        // from where the robot stands, as the learner's does.
+        if self.stale_reset.is_some_and(|r| s.reset_count <= r)
+            && s.flags & sensor_flags::RESET_REFUSED == 0
+        {
             return Ok(Activity::Active);
         }
         self.stale_reset = None;
@@ -224,6 +229,13 @@ impl Node for RuleNode {
         let mut cmd = policy_command(self.rule.task, u, s.section_index);
         cmd.request_reset = u32::from(end);
         bus.publish(cmd, s.header.tick)?;
+        if end {
+            self.returns.push(self.trial_return);
+            self.trial += 1;
+            self.section_in_trial = 0;
+            self.trial_return = 0.0;
+        }
+        // After the trial's end, as the learner's statistics: the trials done so far.
         let mut st = LearnerStats::default();
         st.trial = self.trial;
         st.section_in_trial = self.section_in_trial as u64;
@@ -232,10 +244,6 @@ impl Node for RuleNode {
         st.phase = 1;
         bus.publish(st, s.header.tick)?;
         if end {
-            self.returns.push(self.trial_return);
-            self.trial += 1;
-            self.section_in_trial = 0;
-            self.trial_return = 0.0;
             self.write_files()?;
             if self.rule.trials > 0 && self.trial >= self.rule.trials {
                 return Ok(Activity::Done);

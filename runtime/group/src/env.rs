@@ -13,7 +13,8 @@
 //! reset asks the sim for reset n with the learner's seed for it
 //! (`cb_learner::node::reset_seed`), answering the last section as the learner answers a
 //! trial's end. A rule stepped through it gives the sections of the group run of that rule
-//! (`cb-learner --rule`) with the same seed.
+//! (`cb-learner --rule`) with the same seed. One difference: a trial already over at its first
+//! section (a fall from the reset) is no episode here, and the next reset follows at once.
 
 use crate::experiment::task_launch;
 use crate::members::{build_group, GroupRun};
@@ -123,6 +124,10 @@ pub struct SectionEnv {
 /// The group's run length, s of robot time: the launch file's (an hour for stepping) would end
 /// a long training run; this is ~32 000 years (chosen here).
 const ENDLESS_S: f64 = 1e12;
+
+/// Resets in a row whose first section is already a fall before [`SectionEnv::reset`] gives
+/// up (chosen here: a robot that falls from every reset is broken, not unlucky).
+const MAX_DEAD_STARTS: usize = 10;
 
 /// The member name of the learner in the task's launch file (the agent's place).
 const LEARNER: &str = "learner";
@@ -258,7 +263,22 @@ impl SectionEnv {
                 }
             }
         }
-        let s = self.next_section()?;
+        let mut s = self.next_section()?;
+        // A trial that is over at its first section (a fall or a stall already) is no
+        // episode: the group's learner counts it as a trial of return −1, an environment
+        // cannot end an episode in its reset. Skipped, by the next reset.
+        let mut skipped = 0;
+        while s.fallen != section_end::NONE {
+            if skipped == MAX_DEAD_STARTS {
+                return Err(EnvError::Ended(format!(
+                    "{MAX_DEAD_STARTS} resets in a row ended at their first section"
+                )));
+            }
+            self.current = Some(s);
+            self.answer(self.reset_amplitude(), true)?;
+            s = self.next_section()?;
+            skipped += 1;
+        }
         self.current = Some(s);
         self.section_in_trial = 1;
         self.done = false;
