@@ -193,12 +193,13 @@ def report(out, curves, budget):
                 continue
             n = [int(r["sections_seen"]) for r in rows]
             r = running_mean([float(r["return"]) for r in rows], WINDOW)
-            ax.plot(n, r, color=colour, alpha=0.7, label=("%s, full state (per seed)" % algo.upper()) if first else None)
+            ax.plot(n, r, color=colour, alpha=0.7,
+                    label=("%s, full state (per seed, running mean of %d episodes)" % (algo.upper(), WINDOW)) if first else None)
             first = False
-    ax.axhline(kdr_final, color="tab:blue", ls=":", lw=1)
+    ax.axhline(kdr_final, color="tab:blue", ls=":", lw=1, label="KDR learner's final return")
     ax.set_xscale("log")
     ax.set_xlabel("sections seen")
-    ax.set_ylabel("return per trial (running mean of %d)" % WINDOW)
+    ax.set_ylabel("return per trial")
     ax.set_title("Stepping: sample efficiency")
     ax.legend(loc="lower right")
     fig.tight_layout()
