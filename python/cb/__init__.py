@@ -10,6 +10,11 @@
   ``cb-learner --rule``.
 * ``cb.gym``: Gymnasium environments over the in-process runner (needs the native module,
   built by ``pip install ./python``).
+* ``cb.bench_gym``: the environment's sections per second against the in-process runner.
+* ``cb.deep_rl``: Stable-Baselines3's PPO and SAC on ``CbStepping-v0`` against the KDR
+  learner (needs ``stable-baselines3`` and ``torch``).
+
+docs/PYTHON.md has the whole story.
 """
 
 __all__ = ["contract", "payloads", "member", "seed", "rule"]
