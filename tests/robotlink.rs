@@ -11,6 +11,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
+/// The two tests of this file run one after the other: each runs a realtime robot-emu, bridge
+/// and servo at SCHED_FIFO, and two such groups side by side on two cores starve each other's
+/// link (a CI run saw the fault-free case's bridge miss 185 commands and re-key its session,
+/// its robot refusing 3 packets of the old key as forged).
+fn one_link_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    static LINK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    LINK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn counters(out: &Path, member: &str) -> serde_json::Value {
     read_json(&out.join(format!("latency-{member}.json")))["counters"].clone()
 }
@@ -21,6 +30,7 @@ fn counters(out: &Path, member: &str) -> serde_json::Value {
 /// namespaces is measured beside the loopback path in the same test.
 #[test]
 fn the_robot_link_joins_two_network_namespaces_authenticated() {
+    let _one_at_a_time = one_link_at_a_time();
     let dir = temp_dir("netns");
     let key = dir.join("link.key");
     assert!(run(cb(&["key", "new", key.to_str().unwrap()]))
@@ -248,6 +258,7 @@ fn proxy(
 /// longer than the robot's 20 ms watchdog engages it.
 #[test]
 fn the_robot_link_through_loss_duplication_reordering_delay_and_an_outage() {
+    let _one_at_a_time = one_link_at_a_time();
     let cases = [
         Fault {
             name: "none",
