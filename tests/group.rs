@@ -123,13 +123,7 @@ fn a_killed_member_is_reported_dead_restarted_and_the_group_keeps_working() {
     );
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["members"]["echo"]["restarts"], 1, "{s}");
-    let died = s["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|e| e["member"] == "echo" && e["what"] == "died")
-        .expect("a death event")
-        .clone();
+    let died = death_event(&s, "echo");
     assert!(
         died["detail"].as_str().unwrap().contains("signal 9"),
         "{died}"

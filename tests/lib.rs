@@ -278,6 +278,17 @@ pub fn member_pids(
     panic!("group `{group}` never came up");
 }
 
+/// The first `died` event of member `member` in a run's `summary.json`; panics without one.
+pub fn death_event(summary: &serde_json::Value, member: &str) -> serde_json::Value {
+    summary["events"]
+        .as_array()
+        .into_iter()
+        .flatten()
+        .find(|e| e["member"] == member && e["what"] == "died")
+        .unwrap_or_else(|| panic!("no death event of `{member}`: {summary}"))
+        .clone()
+}
+
 /// The pid of member `name` in [`member_pids`]'s answer.
 pub fn pid_of(pids: &[(String, i32)], name: &str) -> i32 {
     pids.iter()

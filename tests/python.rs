@@ -163,13 +163,7 @@ fn a_python_member_killed_with_sigkill_is_seen_dead_restarted_and_resumes() {
     );
     let s = read_json(&out.join("summary.json"));
     assert_eq!(s["members"]["learner"]["restarts"], 1, "{s}");
-    let died = s["events"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|e| e["member"] == "learner" && e["what"] == "died")
-        .expect("a death event")
-        .clone();
+    let died = death_event(&s, "learner");
     assert!(
         died["detail"].as_str().unwrap().contains("signal 9"),
         "{died}"

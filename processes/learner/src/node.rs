@@ -62,6 +62,43 @@ pub fn policy_command(task: LearnTask, u_deg: f64, section: u64) -> PolicyComman
     c
 }
 
+/// The ports of a node in the learner's place (the learner, the rule, an environment's
+/// agent): section samples in; policy commands, learner statistics and resets out.
+pub fn learner_ports() -> Ports {
+    Ports::new()
+        .input::<SectionSample>(SECTION_DEPTH)
+        .output::<PolicyCommand>()
+        .output::<LearnerStats>()
+        .output::<SimControl>()
+}
+
+/// Appends `rows` to `dir/sections.csv` (the folder made if need be), starting the file anew
+/// with its header while `fresh`; clears `rows` and `fresh`.
+pub(crate) fn append_sections(
+    dir: &Path,
+    fresh: &mut bool,
+    rows: &mut String,
+) -> Result<(), NodeError> {
+    use std::io::Write;
+    let io = |what: &str, e: std::io::Error| NodeError::Node(format!("writing {what}: {e}"));
+    std::fs::create_dir_all(dir).map_err(|e| io("the run folder", e))?;
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(!*fresh)
+        .write(true)
+        .truncate(*fresh)
+        .open(dir.join("sections.csv"))
+        .map_err(|e| io("sections.csv", e))?;
+    if *fresh {
+        writeln!(f, "{SECTIONS_HEADER}").map_err(|e| io("sections.csv", e))?;
+        *fresh = false;
+    }
+    f.write_all(rows.as_bytes())
+        .map_err(|e| io("sections.csv", e))?;
+    rows.clear();
+    Ok(())
+}
+
 /// What a learner node is told beyond its [`LearnerConfig`].
 #[derive(Debug, Clone)]
 pub struct LearnerRun {
@@ -271,23 +308,7 @@ impl LearnerNode {
             return Ok(());
         };
         let io = |what: &str, e: std::io::Error| NodeError::Node(format!("writing {what}: {e}"));
-        std::fs::create_dir_all(dir).map_err(|e| io("the run folder", e))?;
-        let p = dir.join("sections.csv");
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(!self.fresh_file)
-            .write(true)
-            .truncate(self.fresh_file)
-            .open(&p)
-            .map_err(|e| io("sections.csv", e))?;
-        use std::io::Write;
-        if self.fresh_file {
-            writeln!(f, "{SECTIONS_HEADER}").map_err(|e| io("sections.csv", e))?;
-            self.fresh_file = false;
-        }
-        f.write_all(self.pending_rows.as_bytes())
-            .map_err(|e| io("sections.csv", e))?;
-        self.pending_rows.clear();
+        append_sections(dir, &mut self.fresh_file, &mut self.pending_rows)?;
         let mut csv = String::from("trial,return\n");
         for (k, r) in self.learner.returns.iter().enumerate() {
             csv.push_str(&format!("{},{r}\n", k + 1));
@@ -320,11 +341,7 @@ impl LearnerNode {
 
 impl Node for LearnerNode {
     fn ports(&self) -> Ports {
-        Ports::new()
-            .input::<SectionSample>(SECTION_DEPTH)
-            .output::<PolicyCommand>()
-            .output::<LearnerStats>()
-            .output::<SimControl>()
+        learner_ports()
     }
 
     fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {

@@ -15,11 +15,11 @@
 //! started the interrupted trial, as the learner does.
 
 use crate::learner::section_reward;
-use crate::node::{policy_command, reset_seed, SECTIONS_HEADER, SECTION_DEPTH};
+use crate::node::{append_sections, learner_ports, policy_command, reset_seed};
 use crate::{FeatureKind, LearnTask, LearnerConfig};
 use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
 use cb_shm_types::{
-    section_end, sensor_flags, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl,
+    section_end, sensor_flags, sim_command, LearnerStats, SectionSample, SimControl,
 };
 use std::path::PathBuf;
 
@@ -121,22 +121,7 @@ impl RuleNode {
             return Ok(());
         };
         let io = |what: &str, e: std::io::Error| NodeError::Node(format!("writing {what}: {e}"));
-        std::fs::create_dir_all(dir).map_err(|e| io("the run folder", e))?;
-        let mut f = std::fs::OpenOptions::new()
-            .create(true)
-            .append(!self.fresh_file)
-            .write(true)
-            .truncate(self.fresh_file)
-            .open(dir.join("sections.csv"))
-            .map_err(|e| io("sections.csv", e))?;
-        use std::io::Write;
-        if self.fresh_file {
-            writeln!(f, "{SECTIONS_HEADER}").map_err(|e| io("sections.csv", e))?;
-            self.fresh_file = false;
-        }
-        f.write_all(self.rows.as_bytes())
-            .map_err(|e| io("sections.csv", e))?;
-        self.rows.clear();
+        append_sections(dir, &mut self.fresh_file, &mut self.rows)?;
         let mut csv = String::from("trial,return\n");
         for (k, r) in self.returns.iter().enumerate() {
             csv.push_str(&format!("{},{r:.8}\n", k + 1));
@@ -174,11 +159,7 @@ impl RuleNode {
 
 impl Node for RuleNode {
     fn ports(&self) -> Ports {
-        Ports::new()
-            .input::<SectionSample>(SECTION_DEPTH)
-            .output::<PolicyCommand>()
-            .output::<LearnerStats>()
-            .output::<SimControl>()
+        learner_ports()
     }
 
     fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
@@ -276,6 +257,7 @@ mod tests {
     use super::*;
     use cb_runtime::inprocess::ReplayBus;
     use cb_runtime::Mode;
+    use cb_shm_types::PolicyCommand;
 
     fn section(i: u64, psi_roll_deg: f64, fallen: u32) -> SectionSample {
         let mut s = SectionSample::default();

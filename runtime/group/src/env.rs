@@ -19,13 +19,11 @@
 use crate::experiment::task_launch;
 use crate::members::{build_group, GroupRun};
 use cb_learner::learner::section_reward;
-use cb_learner::node::{policy_command, reset_seed, RESET_PERTURBATION, SECTION_DEPTH};
+use cb_learner::node::{learner_ports, policy_command, reset_seed, RESET_PERTURBATION};
 use cb_learner::{FeatureKind, LearnTask, LearnerConfig};
 use cb_runtime::inprocess::{InProcessGroup, RunEnd};
 use cb_runtime::node::{Activity, Bus, Node, NodeError, Ports, StepContext};
-use cb_shm_types::{
-    section_end, sim_command, LearnerStats, PolicyCommand, SectionSample, SimControl, STATE_DIM,
-};
+use cb_shm_types::{section_end, sim_command, PolicyCommand, SectionSample, SimControl, STATE_DIM};
 
 /// Errors of the environment.
 #[derive(Debug, thiserror::Error)]
@@ -58,11 +56,7 @@ pub struct AgentNode {
 
 impl Node for AgentNode {
     fn ports(&self) -> Ports {
-        Ports::new()
-            .input::<SectionSample>(SECTION_DEPTH)
-            .output::<PolicyCommand>()
-            .output::<LearnerStats>()
-            .output::<SimControl>()
+        learner_ports()
     }
 
     fn step(&mut self, _cx: &StepContext, bus: &mut dyn Bus) -> Result<Activity, NodeError> {
