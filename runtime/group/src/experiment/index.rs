@@ -1,26 +1,125 @@
-//! `index.md` of `cb experiment all`: every figure, with the paper's claim and ours.
+//! `index.md` of `cb experiment all`: every figure, with the paper's claim and ours, and
+//! every experiment past the paper with its question, its table and its answer.
 
-/// `index.md` of `cb experiment all`: each of the paper's figures beside ours.
-pub(super) fn index_md(
-    st: &serde_json::Value,
-    wk: &serde_json::Value,
-    ds: &serde_json::Value,
-    sp: &serde_json::Value,
-    wall_s: f64,
-    jobs: usize,
-) -> String {
-    let n = |v: &serde_json::Value| match v.as_f64() {
+use serde_json::Value;
+
+/// The `summary.json` of each experiment of `cb experiment all`.
+pub(super) struct Summaries {
+    pub stepping: Value,
+    pub walking: Value,
+    pub walking_pushes: Value,
+    pub walking_pushes_fall_margin: Value,
+    pub stepping_pushes: Value,
+}
+
+/// A number as the index prints it: an integer plainly, else three decimals; "–" if absent.
+fn n(v: &Value) -> String {
+    match v.as_f64() {
         Some(x) if x.fract() == 0.0 && x.abs() < 1e6 => format!("{x:.0}"),
         Some(x) => format!("{x:.3}"),
         None => "–".to_string(),
+    }
+}
+
+/// `KEY_mean ± KEY_std` of `v`.
+fn pm(v: &Value, k: &str) -> String {
+    format!(
+        "{} ± {}",
+        n(&v[format!("{k}_mean")]),
+        n(&v[format!("{k}_std")])
+    )
+}
+
+/// The significance level the answers use (chosen here, the usual 5 %).
+const ALPHA: f64 = 0.05;
+
+/// The answer to "is KDR ahead of `other` on the final return?" in a disturbed summary:
+/// ahead or behind, and whether Welch's p (`p_key`) is below [`ALPHA`].
+fn kdr_against(v: &Value, other: &str, p_key: &str) -> String {
+    let k = v["disturbed_final_return_kdr_mean"].as_f64();
+    let o = v[format!("disturbed_final_return_{other}_mean")].as_f64();
+    let p = v[p_key].as_f64();
+    match (k, o, p) {
+        (Some(k), Some(o), Some(p)) => format!(
+            "KDR is {} {other} by {:.3} (p = {:.3}, {})",
+            if k > o { "ahead of" } else { "behind" },
+            (k - o).abs(),
+            p,
+            if p < ALPHA {
+                "significant at 5 %"
+            } else {
+                "not significant at 5 %"
+            }
+        ),
+        _ => format!("KDR against {other}: not in the summary"),
+    }
+}
+
+/// A disturbed experiment's section: its question, the table of its three arms, its answer.
+fn disturbed_section(
+    s: &mut String,
+    title: &str,
+    dir: &str,
+    question: &str,
+    v: &Value,
+    speed: bool,
+) {
+    s.push_str(&format!("\n## {title}\n\n**Question.** {question}\n\n"));
+    s.push_str(&format!(
+        "Figures: [{dir}/disturbed_learning_curves.png]({dir}/disturbed_learning_curves.png), \
+         [{dir}/constant_sweep.png]({dir}/constant_sweep.png); per-run rows in \
+         `{dir}/disturbed.csv`.\n\n"
+    ));
+    s.push_str(&format!(
+        "| {} runs each | final return (last {} trials) | falls in the last trials, all runs | falls, all trials |{}\n|---|---|---|---|{}\n",
+        n(&v["runs_kdr"]),
+        n(&v["disturbed_final_trials"]),
+        if speed { " speed 10–30 s, m/s |" } else { "" },
+        if speed { "---|" } else { "" },
+    ));
+    for (arm, name) in [
+        ("kdr", "KDR".to_string()),
+        ("random", "random".to_string()),
+        (
+            "constant",
+            format!("constant {}°", n(&v["disturbed_constant_deg"])),
+        ),
+    ] {
+        s.push_str(&format!(
+            "| {name} | {} | {} | {} |{}\n",
+            pm(v, &format!("disturbed_final_return_{arm}")),
+            n(&v[format!("disturbed_falls_{arm}")]),
+            n(&v[format!("disturbed_falls_all_trials_{arm}")]),
+            if speed {
+                format!(" {} |", pm(v, &format!("disturbed_speed_mps_10_30s_{arm}")))
+            } else {
+                String::new()
+            },
+        ));
+    }
+    let fk = v["disturbed_falls_kdr"].as_f64();
+    let fewer = |o: &str| match (fk, v[format!("disturbed_falls_{o}")].as_f64()) {
+        (Some(k), Some(x)) if k < x => {
+            format!("fewer falls in the last trials than {o} ({k:.0} against {x:.0})")
+        }
+        (Some(k), Some(x)) => {
+            format!("not fewer falls in the last trials than {o} ({k:.0} against {x:.0})")
+        }
+        _ => String::new(),
     };
-    let pm = |v: &serde_json::Value, k: &str| {
-        format!(
-            "{} ± {}",
-            n(&v[format!("{k}_mean")]),
-            n(&v[format!("{k}_std")])
-        )
-    };
+    s.push_str(&format!(
+        "\n**Answer.** {}; {}. {}; {}.\n",
+        kdr_against(v, "random", "disturbed_p_value_kdr_vs_random"),
+        kdr_against(v, "constant", "disturbed_p_value_kdr_vs_constant"),
+        fewer("random"),
+        fewer("constant"),
+    ));
+}
+
+/// `index.md` of `cb experiment all`: each of the paper's figures beside ours, then the
+/// experiments past the paper.
+pub(super) fn index_md(all: &Summaries, wall_s: f64, jobs: usize) -> String {
+    let (st, wk) = (&all.stepping, &all.walking);
     let mut s = String::from("# The paper's figures, reproduced\n\n");
     s.push_str(&format!(
         "Written by `cb experiment all` in {:.0} s ({:.1} min) with `--jobs {jobs}`. Each folder \
@@ -109,44 +208,80 @@ pub(super) fn index_md(
                 n(&wk["walk_speed_mps_10_30s_random"])
             ),
         ),
-        (
-            "–".into(),
-            "(beyond the paper) walking under random pushes: KDR, random, constant",
-            "[walking-pushes/disturbed_learning_curves.png](walking-pushes/disturbed_learning_curves.png), [walking-pushes/constant_sweep.png](walking-pushes/constant_sweep.png)".into(),
-            format!(
-                "final return KDR {}, random {}, constant {}; falls in the final trials {} / {} / {}; speed 10–30 s {} / {} / {} m/s; Welch p (KDR vs random) {}",
-                pm(ds, "disturbed_final_return_kdr"),
-                pm(ds, "disturbed_final_return_random"),
-                pm(ds, "disturbed_final_return_constant"),
-                ds["disturbed_falls_kdr"],
-                ds["disturbed_falls_random"],
-                ds["disturbed_falls_constant"],
-                pm(ds, "disturbed_speed_mps_10_30s_kdr"),
-                pm(ds, "disturbed_speed_mps_10_30s_random"),
-                pm(ds, "disturbed_speed_mps_10_30s_constant"),
-                n(&ds["disturbed_p_value_kdr_vs_random"])
-            ),
-        ),
-        (
-            "–".into(),
-            "(beyond the paper) stepping under lateral pushes: does a policy that reads ψ_roll beat random and the best constant A_step?",
-            "[stepping-pushes/disturbed_learning_curves.png](stepping-pushes/disturbed_learning_curves.png), [stepping-pushes/constant_sweep.png](stepping-pushes/constant_sweep.png)".into(),
-            format!(
-                "final return KDR {}, random {}, constant {}° {}; falls in the final trials {} / {} / {}; Welch p KDR vs random {}, vs constant {}",
-                pm(sp, "disturbed_final_return_kdr"),
-                pm(sp, "disturbed_final_return_random"),
-                n(&sp["disturbed_constant_deg"]),
-                pm(sp, "disturbed_final_return_constant"),
-                sp["disturbed_falls_kdr"],
-                sp["disturbed_falls_random"],
-                sp["disturbed_falls_constant"],
-                n(&sp["disturbed_p_value_kdr_vs_random"]),
-                n(&sp["disturbed_p_value_kdr_vs_constant"])
-            ),
-        ),
     ];
     for (fig, claim, ours, nums) in rows {
         s.push_str(&format!("| {fig} | {claim} | {ours} | {nums} |\n"));
     }
+    s.push_str(
+        "\n# Past the paper\n\nEach experiment below runs KDR, random and a constant \
+        amplitude on the same explorations, resets and pushes; p is Welch's t-test of the final \
+        returns. docs/EXPERIMENTS.md discusses them.\n",
+    );
+    disturbed_section(
+        &mut s,
+        "Walking under random pushes (KDR on dψ_pitch/dt, the paper's target)",
+        "walking-pushes",
+        "under pushes at any phase of the gait, does a learner on a feature of the state beat a random feature and the best constant A_walk?",
+        &all.walking_pushes,
+        true,
+    );
+    disturbed_section(
+        &mut s,
+        "Walking under random pushes, KDR fitted to the fall margin",
+        "walking-pushes-fall-margin",
+        "with KDR fitted to how close the next two sections come to a fall (`kdr_target = \"fall_margin\"`), does the KDR learner beat random and the constant?",
+        &all.walking_pushes_fall_margin,
+        true,
+    );
+    disturbed_section(
+        &mut s,
+        "Stepping under lateral pushes",
+        "stepping-pushes",
+        "with the roll at the section spread by lateral pushes, does a policy that reads ψ_roll beat random and the best constant A_step of the pushed sweep?",
+        &all.stepping_pushes,
+        false,
+    );
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::json;
+
+    #[test]
+    fn the_answer_follows_the_numbers() {
+        let v = json!({
+            "disturbed_final_return_kdr_mean": 0.5,
+            "disturbed_final_return_random_mean": 0.2,
+            "disturbed_final_return_constant_mean": 0.6,
+            "disturbed_p_value_kdr_vs_random": 0.01,
+            "disturbed_p_value_kdr_vs_constant": 0.3,
+            "disturbed_falls_kdr": 1,
+            "disturbed_falls_random": 4,
+            "disturbed_falls_constant": 1,
+        });
+        let a = kdr_against(&v, "random", "disturbed_p_value_kdr_vs_random");
+        assert!(a.starts_with("KDR is ahead of random by 0.300"), "{a}");
+        assert!(
+            a.ends_with("significant at 5 %)") && !a.contains("not"),
+            "{a}"
+        );
+        let c = kdr_against(&v, "constant", "disturbed_p_value_kdr_vs_constant");
+        assert!(c.starts_with("KDR is behind constant by 0.100"), "{c}");
+        assert!(c.contains("not significant"), "{c}");
+        let mut s = String::new();
+        disturbed_section(&mut s, "T", "d", "Q?", &v, false);
+        assert!(
+            s.contains("fewer falls in the last trials than random (1 against 4)"),
+            "{s}"
+        );
+        assert!(
+            s.contains("not fewer falls in the last trials than constant"),
+            "{s}"
+        );
+        // A summary without the keys says so rather than guessing.
+        let none = kdr_against(&json!({}), "random", "p");
+        assert!(none.contains("not in the summary"), "{none}");
+    }
 }

@@ -54,7 +54,6 @@ mod sweep;
 use disturbed::*;
 use evaluation::*;
 pub use gait::*;
-use index::*;
 pub use learning::*;
 pub use merge::*;
 use outputs::*;

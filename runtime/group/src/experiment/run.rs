@@ -234,44 +234,110 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     write_outputs(&shard, &out)
 }
 
-/// The experiments `cb experiment all` runs, each into its own folder of `--out`: (folder,
-/// task, disturbed).
-pub const ALL_EXPERIMENTS: [(&str, &str, bool); 4] = [
-    ("stepping", "stepping", false),
-    ("walking", "walking", false),
-    ("walking-pushes", "walking", true),
-    ("stepping-pushes", "stepping", true),
+/// One experiment of `cb experiment all`.
+#[derive(Debug, Clone, Copy)]
+pub struct AllExperiment {
+    /// Its folder in `--out`.
+    pub dir: &'static str,
+    /// `stepping` or `walking`.
+    pub task: &'static str,
+    /// Pushed (`--disturbance pushes`).
+    pub disturbed: bool,
+    /// Learner settings over the task's defaults (TOML), written to `DIR/<dir>/learner.toml`
+    /// and passed as `--learner`; `None`: the task's defaults.
+    pub learner: Option<&'static str>,
+}
+
+/// The learner settings of the fall-aware walking experiment: KDR fitted to the torso's
+/// smallest tilt margin over the next two sections (docs/DECISIONS.md).
+pub const FALL_MARGIN_LEARNER: &str = "kdr_target = \"fall_margin\"\n";
+
+/// The experiments `cb experiment all` runs, in this order, each into its own folder of
+/// `--out`.
+pub const ALL_EXPERIMENTS: [AllExperiment; 5] = [
+    AllExperiment {
+        dir: "stepping",
+        task: "stepping",
+        disturbed: false,
+        learner: None,
+    },
+    AllExperiment {
+        dir: "walking",
+        task: "walking",
+        disturbed: false,
+        learner: None,
+    },
+    AllExperiment {
+        dir: "walking-pushes",
+        task: "walking",
+        disturbed: true,
+        learner: None,
+    },
+    AllExperiment {
+        dir: "walking-pushes-fall-margin",
+        task: "walking",
+        disturbed: true,
+        learner: Some(FALL_MARGIN_LEARNER),
+    },
+    AllExperiment {
+        dir: "stepping-pushes",
+        task: "stepping",
+        disturbed: true,
+        learner: None,
+    },
 ];
 
 /// `cb experiment all --out DIR`: the stepping experiment, the walking experiment (with its
-/// constant sweep), the disturbed walking and the pushed stepping experiments, each into its
-/// folder of `DIR`, then `DIR/index.md`: every figure beside the paper's, with the numbers
-/// that go with it, and `DIR/summary.json` with each experiment's wall time. A
-/// `--push-impulse` applies to the disturbed walking; pushed stepping has its own pushes
-/// (`Pushes::stepping`) and constant.
+/// constant sweep), the disturbed walking on the dψ_pitch/dt and on the fall-margin feature,
+/// and the pushed stepping experiment, each into its folder of `DIR`, then `DIR/index.md`:
+/// every figure beside the paper's and every experiment past it with its question, table and
+/// answer, and `DIR/summary.json` with each experiment's wall time. A `--push-impulse`
+/// applies to the disturbed walking; pushed stepping has its own pushes (`Pushes::stepping`)
+/// and constant.
 pub fn all(args: ExperimentArgs) -> Result<()> {
     if args.slice.is_some() || args.params.is_some() || args.launch.is_some() {
         bail!("cb experiment all takes no --runs-from/--runs-to, --params or --launch (each experiment uses its task's own)");
+    }
+    if args.learner.is_some() {
+        bail!("cb experiment all takes no --learner (each experiment uses its own settings)");
     }
     let t0 = Instant::now();
     let out = args.out.clone();
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     let mut walls = serde_json::Map::new();
-    for (dir, task, disturbed) in ALL_EXPERIMENTS {
+    for e in ALL_EXPERIMENTS {
         let t = Instant::now();
+        let dir = out.join(e.dir);
+        let learner = match e.learner {
+            Some(toml) => {
+                std::fs::create_dir_all(&dir)
+                    .with_context(|| format!("creating {}", dir.display()))?;
+                let p = dir.join("learner.toml");
+                std::fs::write(&p, toml).with_context(|| format!("writing {}", p.display()))?;
+                Some(p)
+            }
+            None => None,
+        };
         eprintln!(
-            "[experiment all] {dir}: cb experiment {task}{}",
-            if disturbed {
+            "[experiment all] {}: cb experiment {}{}{}",
+            e.dir,
+            e.task,
+            if e.disturbed {
                 " --disturbance pushes"
             } else {
                 ""
+            },
+            match &learner {
+                Some(p) => format!(" --learner {}", p.display()),
+                None => String::new(),
             }
         );
-        let stepping = task == "stepping";
+        let stepping = e.task == "stepping";
         run(ExperimentArgs {
-            task: task.into(),
-            out: out.join(dir),
-            pushes: disturbed.then(|| match (stepping, args.pushes) {
+            task: e.task.into(),
+            out: dir,
+            learner,
+            pushes: e.disturbed.then(|| match (stepping, args.pushes) {
                 (true, _) => Pushes::stepping(),
                 (false, p) => p.unwrap_or_else(Pushes::walking),
             }),
@@ -282,8 +348,8 @@ pub fn all(args: ExperimentArgs) -> Result<()> {
             },
             ..args.clone()
         })
-        .with_context(|| format!("cb experiment all: {dir}"))?;
-        walls.insert(dir.into(), json!(t.elapsed().as_secs_f64()));
+        .with_context(|| format!("cb experiment all: {}", e.dir))?;
+        walls.insert(e.dir.into(), json!(t.elapsed().as_secs_f64()));
     }
     let wall_s = t0.elapsed().as_secs_f64();
     let read = |dir: &str| -> Result<serde_json::Value> {
@@ -292,16 +358,21 @@ pub fn all(args: ExperimentArgs) -> Result<()> {
             &std::fs::read(&p).with_context(|| format!("reading {}", p.display()))?,
         )?)
     };
-    let (st, wk, ds) = (read("stepping")?, read("walking")?, read("walking-pushes")?);
-    let sp = read("stepping-pushes")?;
+    let summaries = index::Summaries {
+        stepping: read("stepping")?,
+        walking: read("walking")?,
+        walking_pushes: read("walking-pushes")?,
+        walking_pushes_fall_margin: read("walking-pushes-fall-margin")?,
+        stepping_pushes: read("stepping-pushes")?,
+    };
     std::fs::write(
         out.join("index.md"),
-        index_md(&st, &wk, &ds, &sp, wall_s, args.jobs),
+        index::index_md(&summaries, wall_s, args.jobs),
     )?;
     write_summary(
         &out,
         &json!({
-            "experiments": ALL_EXPERIMENTS.iter().map(|e| e.0).collect::<Vec<_>>(),
+            "experiments": ALL_EXPERIMENTS.iter().map(|e| e.dir).collect::<Vec<_>>(),
             "wall_s": wall_s,
             "wall_s_each": walls,
             "jobs": args.jobs,
