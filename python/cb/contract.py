@@ -11,7 +11,7 @@ MAX_BORROWED = 2
 NAME_LEN = 32
 
 # The fingerprint of the contract this file was generated from (CB_CONTRACT).
-FINGERPRINT = "cfc7439ab3df135d"
+FINGERPRINT = "76c03ec266aca190"
 
 # (name, scalar, shape, offset in bytes, unit) of the common header.
 HEADER = [
@@ -78,12 +78,13 @@ PAYLOADS = {
       ("flags", "u32", (), 344, ""),
       ("reserved", "u32", (), 348, ""),
   ]),
-  "PolicyCommand": ("cb.PolicyCommand.v1", "policy", 56, 256, 1, [
+  "PolicyCommand": ("cb.PolicyCommand.v2", "policy", 64, 256, 1, [
       ("section_index", "u64", (), 24, ""),
       ("a_step", "f64", (), 32, "rad"),
       ("a_walk", "f64", (), 40, "rad"),
       ("request_reset", "u32", (), 48, ""),
       ("reset_seed", "u32", (), 52, ""),
+      ("torso_gain_log2", "f64", (), 56, ""),
   ]),
   "LearnerStats": ("cb.LearnerStats.v1", "learner_stats", 736, 256, 1, [
       ("trial", "u64", (), 24, ""),

@@ -183,6 +183,7 @@ describe!(PolicyCommand {
     a_walk: F64 [] "rad",
     request_reset: U32 [] "",
     reset_seed: U32 [] "",
+    torso_gain_log2: F64 [] "",
 });
 
 describe!(LearnerStats {

@@ -289,7 +289,7 @@ pub mod section_end {
 /// Amplitude modulation from the learner, applied by the servo from the next tick on.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[repr(C)]
-#[type_name("cb.PolicyCommand.v1")]
+#[type_name("cb.PolicyCommand.v2")]
 pub struct PolicyCommand {
     /// Common header; `tick` is the tick of the section sample it answers.
     pub header: Header,
@@ -303,6 +303,11 @@ pub struct PolicyCommand {
     pub request_reset: u32,
     /// Seed for the reset's perturbation.
     pub reset_seed: u32,
+    /// The torso balance's gains for the next step, as log₂ of the factor on the servo
+    /// parameters' `torso_feedback` (dimensionless): 0 leaves them as they are, 1 doubles
+    /// them. A lever past the paper's controller (docs/EXPERIMENTS.md); the servo clamps it
+    /// to its `torso_gain_log2_range`.
+    pub torso_gain_log2: f64,
 }
 
 /// Learner progress, once per section.
@@ -572,7 +577,7 @@ payload!(
 payload!(
     PolicyCommand,
     "policy",
-    "cb.PolicyCommand.v1",
+    "cb.PolicyCommand.v2",
     buffer = 256,
     history = 1
 );
@@ -667,7 +672,7 @@ assert_layout!(
 assert_layout!(JointCommand, 24 + 8 + 80 + 8);
 assert_layout!(OscillatorState, 24 + 32 + 7 * 8 + 80 + 16 + 8);
 assert_layout!(SectionSample, 24 + 8 + 8 + 208 + 5 * 8 + 48 + 8 + 8);
-assert_layout!(PolicyCommand, 24 + 8 + 16 + 8);
+assert_layout!(PolicyCommand, 24 + 8 + 16 + 8 + 8);
 assert_layout!(LearnerStats, 24 + 16 + 32 + 24 + 8 + 624 + 8);
 assert_layout!(LoopStats, 24 + 32 + 24 + 32 + 32 + 8 + 8 + 8);
 assert_layout!(Heartbeat, 24 + 32 + 8 + 8);

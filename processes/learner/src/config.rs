@@ -40,6 +40,52 @@ pub enum KdrTarget {
     FallMargin,
 }
 
+/// The second action past the paper's controller: at each section, beside the amplitude, the
+/// torso balance's gains for the next step, as log₂ of the factor on the servo's
+/// `torso_feedback` (a policy command's `torso_gain_log2`; 0 leaves them as they are).
+/// Exploration draws it uniformly over `range`; learning draws it from its own Gaussian head
+/// on the same features (`ActorCritic::with_second`). Set by a `[torso_gain]` table in the
+/// learner settings; chosen here (docs/EXPERIMENTS.md, "One more lever").
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TorsoGain {
+    /// The range of log₂ of the factor: [−1, 1], factors ½ to 2 by default. The pushed sweep
+    /// over the factor at 12–16° falls most at ½ and least at 1–2 (docs/EXPERIMENTS.md).
+    #[serde(default = "TorsoGain::default_range")]
+    pub range: [f64; 2],
+    /// The initial policy's mean: 0, the servo parameters' own gains.
+    #[serde(default)]
+    pub init: f64,
+    /// σ's range in log₂ units: [1/16, 1/4], the same shares of the range as A_walk's
+    /// [0.5°, 2°] of its 16°.
+    #[serde(default = "TorsoGain::default_sigma_range")]
+    pub sigma_range: [f64; 2],
+    /// The initial σ: 1/8, as A_walk's 1° of 16°.
+    #[serde(default = "TorsoGain::default_sigma_init")]
+    pub sigma_init: f64,
+}
+
+impl TorsoGain {
+    fn default_range() -> [f64; 2] {
+        [-1.0, 1.0]
+    }
+    fn default_sigma_range() -> [f64; 2] {
+        [0.0625, 0.25]
+    }
+    fn default_sigma_init() -> f64 {
+        0.125
+    }
+
+    /// The actor-critic's head for it.
+    pub fn head(&self) -> crate::actor_critic::HeadConfig {
+        crate::actor_critic::HeadConfig {
+            u_range: self.range,
+            u_init: self.init,
+            sigma_range: self.sigma_range,
+            sigma_init: self.sigma_init,
+        }
+    }
+}
+
 /// The torso tilt (roll or pitch) past which the sim counts a fall, rad
 /// (`cb_physics::SimConfig::fall_tilt`'s default; the fall-margin target measures from it).
 pub const FALL_TILT_RAD: f64 = 0.7;
@@ -91,6 +137,11 @@ pub struct LearnerConfig {
     pub fall_reward: f64,
     /// Actor-critic settings (u in degrees).
     pub ac: AcConfig,
+    /// The torso gain as a second action beside the amplitude ([`TorsoGain`]); `None`, the
+    /// default: the amplitude alone, the paper's. (Written as null when unset, so that a
+    /// settings file's `[torso_gain]` table has a key to go over.)
+    #[serde(default)]
+    pub torso_gain: Option<TorsoGain>,
     /// Seed (exploration, policy noise, random projection).
     pub seed: u64,
 }
@@ -164,6 +215,7 @@ impl LearnerConfig {
             },
             fall_reward: PAPER_FALL_REWARD,
             ac,
+            torso_gain: None,
             seed,
         }
     }
@@ -232,6 +284,16 @@ impl LearnerConfig {
         }
         if self.n_explore < 10 || self.sections_per_trial < 2 || a.grid < 2 {
             return bad("n_explore ≥ 10, sections_per_trial ≥ 2 and grid ≥ 2 are needed");
+        }
+        if let Some(g) = &self.torso_gain {
+            let [lo, hi] = g.range;
+            let [slo, shi] = g.sigma_range;
+            let range_ok =
+                lo.is_finite() && hi.is_finite() && lo < hi && (lo..=hi).contains(&g.init);
+            let sigma_ok = slo.is_finite() && shi.is_finite() && 0.0 < slo && slo < shi;
+            if !(range_ok && sigma_ok && (slo..=shi).contains(&g.sigma_init)) {
+                return bad("torso_gain: range and sigma_range must be finite and increasing (sigma_range positive), with init and sigma_init inside them");
+            }
         }
         if self.explore_skip_sections + 2 > self.sections_per_trial {
             return bad("explore_skip_sections must leave a transition in each trial: at most sections_per_trial − 2");

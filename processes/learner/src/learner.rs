@@ -44,6 +44,9 @@ pub struct Decision {
     pub sigma: f64,
     /// Whether the learner is still exploring.
     pub exploring: bool,
+    /// The torso gain for the next step, log₂ of the factor ([`LearnerConfig::torso_gain`]);
+    /// 0, the servo's own gains, without it.
+    pub torso_gain_log2: f64,
     /// Return of the trial that just ended (with `reset`).
     pub trial_return: Option<f64>,
 }
@@ -102,6 +105,49 @@ pub struct Transition {
     /// reward of `y`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub reward: Option<f64>,
+    /// The torso gain of section k, log₂ of the factor, where it is an action
+    /// ([`LearnerConfig::torso_gain`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub torso_gain_log2: Option<f64>,
+}
+
+impl Transition {
+    /// The actions of section k: u(k), and the torso gain where it is one.
+    pub fn action(&self) -> Vec<f64> {
+        std::iter::once(self.u)
+            .chain(self.torso_gain_log2)
+            .collect()
+    }
+}
+
+/// The last exploration section, waiting for the next one to close its transition.
+#[derive(Debug, Clone)]
+struct Explored {
+    /// x^f(k).
+    xf: Vec<f64>,
+    /// u(k), degrees.
+    u: f64,
+    /// ψ_roll(k), rad.
+    psi_roll: f64,
+    /// Its place in the trial (1: the first after a reset).
+    section: usize,
+    /// Its torso gain, where that is an action.
+    torso_gain_log2: Option<f64>,
+}
+
+impl Explored {
+    /// Its transition to a next section of target `y` (and training reward `reward`).
+    fn transition(self, y: f64, reward: Option<f64>) -> Transition {
+        Transition {
+            xf: self.xf,
+            u: self.u,
+            y,
+            psi_roll: self.psi_roll,
+            section: self.section,
+            reward,
+            torso_gain_log2: self.torso_gain_log2,
+        }
+    }
 }
 
 /// The learner. Serialisable as a whole: a checkpoint is this struct as JSON.
@@ -140,7 +186,7 @@ pub struct Learner {
     rng_state: u64,
     draws: u64,
     #[serde(skip)]
-    prev: Option<(Vec<f64>, f64, f64, usize)>,
+    prev: Option<Explored>,
     /// [`KdrTarget::FallMargin`]: exploration samples waiting for their second section, with
     /// the sections seen so far.
     #[serde(skip)]
@@ -200,6 +246,14 @@ impl Learner {
         }
     }
 
+    /// One exploration torso gain, log₂ of the factor, uniform over its range; `None` without
+    /// the torso gain as an action (and then no draw, so the amplitudes' draws are those of a
+    /// learner without it).
+    fn explore_torso_gain(&mut self) -> Option<f64> {
+        let [lo, hi] = self.cfg.torso_gain.as_ref()?.range;
+        Some(self.rng().gen_range(lo..hi))
+    }
+
     /// The reward of a section (eqs. 10, 11; −1 at a fall), unscaled: what a trial's return
     /// counts.
     pub fn reward(&self, s: &SectionSample) -> f64 {
@@ -234,7 +288,10 @@ impl Learner {
     /// gives TD errors of one sign for tens of trials, and the actor's and σ's steps follow
     /// their noise.
     fn initial_actor_critic(&self) -> ActorCritic {
-        let mut ac = ActorCritic::new(self.cfg.dim(), self.cfg.ac.clone());
+        let mut ac = match &self.cfg.torso_gain {
+            Some(g) => ActorCritic::with_second(self.cfg.dim(), self.cfg.ac.clone(), g.head()),
+            None => ActorCritic::new(self.cfg.dim(), self.cfg.ac.clone()),
+        };
         let n = self.explored.len().max(1) as f64;
         let r_mean = self
             .explored
@@ -298,11 +355,15 @@ impl Learner {
                 Ok((cols(tr, f), cols(te, f)))
             })
         };
-        let u = plain(&|t| vec![t.u])?;
-        let u_psi_roll = plain(&|t| vec![t.u, t.psi_roll])?;
+        let u = plain(&|t| t.action())?;
+        let u_psi_roll = plain(&|t| {
+            let mut v = t.action();
+            v.push(t.psi_roll);
+            v
+        })?;
         let live = live_columns(data);
         let u_state = plain(&|t| {
-            let mut v = vec![t.u];
+            let mut v = t.action();
             v.extend(live.iter().map(|&c| t.xf[c]));
             v
         })?;
@@ -310,7 +371,7 @@ impl Learner {
             let train: Vec<Transition> = tr.iter().map(|&i| data[i].clone()).collect();
             let p = fit_projection(&self.cfg, &train)?;
             let f = |t: &Transition| {
-                let mut v = vec![t.u];
+                let mut v = t.action();
                 v.extend(p.feature(&t.xf));
                 v
             };
@@ -338,17 +399,10 @@ impl Learner {
             t.y = t.y.min(margin);
             *seen += 1;
         }
-        if let Some((xf, u, psi, section)) = self.prev.take() {
-            if section > self.cfg.explore_skip_sections {
-                let t = Transition {
-                    xf,
-                    u,
-                    y: margin,
-                    psi_roll: psi,
-                    section,
-                    // What the critic learns from: the fall's training reward.
-                    reward: Some(self.training_reward(r, s.fallen != 0)),
-                };
+        if let Some(e) = self.prev.take() {
+            if e.section > self.cfg.explore_skip_sections {
+                // What the critic learns from: the fall's training reward.
+                let t = e.transition(margin, Some(self.training_reward(r, s.fallen != 0)));
                 self.pending.push((t, 1));
             }
         }
@@ -379,16 +433,9 @@ impl Learner {
             // Exploration.
             match self.cfg.kdr_target {
                 KdrTarget::Rewarded => {
-                    if let Some((xf, u, psi, section)) = self.prev.take() {
-                        if !fallen && section > self.cfg.explore_skip_sections {
-                            self.explored.push(Transition {
-                                xf,
-                                u,
-                                y: self.target(s),
-                                psi_roll: psi,
-                                section,
-                                reward: None,
-                            });
+                    if let Some(e) = self.prev.take() {
+                        if !fallen && e.section > self.cfg.explore_skip_sections {
+                            self.explored.push(e.transition(self.target(s), None));
                         }
                     }
                 }
@@ -409,17 +456,24 @@ impl Learner {
                     sigma: self.cfg.ac.sigma_init,
                     exploring: false,
                     trial_return: None,
+                    torso_gain_log2: 0.0,
                 });
             }
-            let u = if end {
-                self.cfg.ac.u_init
+            let (u, g) = if end {
+                (self.cfg.ac.u_init, None)
             } else {
-                self.explore_amplitude()
+                (self.explore_amplitude(), self.explore_torso_gain())
             };
             if end {
                 self.section_in_trial = 0;
             } else {
-                self.prev = Some((s.xf.to_vec(), u, s.psi_roll, self.section_in_trial));
+                self.prev = Some(Explored {
+                    xf: s.xf.to_vec(),
+                    u,
+                    psi_roll: s.psi_roll,
+                    section: self.section_in_trial,
+                    torso_gain_log2: g,
+                });
             }
             return Ok(Decision {
                 u_deg: u,
@@ -431,6 +485,7 @@ impl Learner {
                 sigma: 0.0,
                 exploring: true,
                 trial_return: None,
+                torso_gain_log2: g.unwrap_or(0.0),
             });
         }
         let x = self.feature(s).unwrap_or_default();
@@ -465,6 +520,7 @@ impl Learner {
                 reset: true,
                 reward: r,
                 td_error: td,
+                torso_gain_log2: ac.mean_second(&x).unwrap_or(0.0),
                 feature: x,
                 value,
                 sigma,
@@ -472,7 +528,7 @@ impl Learner {
                 trial_return: Some(ret),
             });
         }
-        let u = ac.act(&x, &mut rng);
+        let (u, g) = ac.act_both(&x, &mut rng);
         Ok(Decision {
             u_deg: u,
             reset: false,
@@ -483,11 +539,13 @@ impl Learner {
             sigma,
             exploring: false,
             trial_return: None,
+            torso_gain_log2: g.unwrap_or(0.0),
         })
     }
 
     /// A section of the constant baseline: the return counted as [`on_section`](Self::on_section)
-    /// counts it, the amplitude `u` whatever the state.
+    /// counts it, the amplitude `u` whatever the state, and the torso gain held at its
+    /// initial mean ([`TorsoGain::init`]; the servo's own gains without it).
     fn hold(&mut self, u: f64, r: f64, fallen: bool, end: bool, x: Vec<f64>) -> Decision {
         if self.section_in_trial > 1 || fallen {
             self.trial_return += r;
@@ -510,7 +568,14 @@ impl Learner {
             sigma: 0.0,
             exploring: false,
             trial_return,
+            torso_gain_log2: self.constant_torso_gain(),
         }
+    }
+
+    /// The constant baseline's torso gain, log₂ of the factor: the settings' initial mean, the
+    /// same for the baseline and the learners' first policy.
+    fn constant_torso_gain(&self) -> f64 {
+        self.cfg.torso_gain.as_ref().map_or(0.0, |g| g.init)
     }
 
     /// The greedy amplitude (policy mean) for a section, degrees.
@@ -520,6 +585,20 @@ impl Learner {
             return Some(u);
         }
         Some(self.ac.as_ref()?.mean(&self.feature(s)?))
+    }
+
+    /// The greedy torso gain (its policy mean) for a section, log₂ of the factor; the constant
+    /// baseline's is its held gain; 0, the servo's own gains, without it as an action and
+    /// before learning.
+    pub fn greedy_torso_gain(&self, s: &SectionSample) -> f64 {
+        if self.constant_deg.is_some() {
+            return self.constant_torso_gain();
+        }
+        self.ac
+            .as_ref()
+            .zip(self.feature(s))
+            .and_then(|(ac, x)| ac.mean_second(&x))
+            .unwrap_or(0.0)
     }
 
     /// Writes a checkpoint (JSON) atomically.

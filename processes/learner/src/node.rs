@@ -34,8 +34,13 @@ pub use crate::args::{LearnerArgs, LearnerArgsError};
 /// (the exploration phase holds trial 0's row numbers too), `psi_roll_deg` is ψ_roll at the
 /// section, `u_deg` the amplitude chosen for the next step, `feature*` the learner's input
 /// (NaN while exploring or beyond the feature dimension), `fallen` how the trial stands
-/// (`cb_shm_types::section_end`).
+/// (`cb_shm_types::section_end`). A learner with the torso gain as an action adds
+/// [`TORSO_GAIN_COLUMN`].
 pub const SECTIONS_HEADER: &str = "trial,phase,section_index,tick,time_s,psi_roll_deg,psi_pitch_rate,u_deg,reward,value,feature0,feature1,feature2,fallen";
+
+/// The last column of `sections.csv` where the torso gain is an action
+/// (`LearnerConfig::torso_gain`): the gain chosen for the next step, log₂ of the factor.
+pub const TORSO_GAIN_COLUMN: &str = "torso_gain_log2";
 
 /// Standard deviation of the joint offsets of each reset, rad (chosen here: small against
 /// the gait's 5° amplitudes, large enough that no two trials start alike).
@@ -73,11 +78,13 @@ pub fn learner_ports() -> Ports {
 }
 
 /// Appends `rows` to `dir/sections.csv` (the folder made if need be), starting the file anew
-/// with its header while `fresh`; clears `rows` and `fresh`.
+/// with its header ([`SECTIONS_HEADER`], and `extra` columns after it) while `fresh`; clears
+/// `rows` and `fresh`.
 pub(crate) fn append_sections(
     dir: &Path,
     fresh: &mut bool,
     rows: &mut String,
+    extra: Option<&str>,
 ) -> Result<(), NodeError> {
     use std::io::Write;
     let io = |what: &str, e: std::io::Error| NodeError::Node(format!("writing {what}: {e}"));
@@ -90,7 +97,11 @@ pub(crate) fn append_sections(
         .open(dir.join("sections.csv"))
         .map_err(|e| io("sections.csv", e))?;
     if *fresh {
-        writeln!(f, "{SECTIONS_HEADER}").map_err(|e| io("sections.csv", e))?;
+        match extra {
+            Some(x) => writeln!(f, "{SECTIONS_HEADER},{x}"),
+            None => writeln!(f, "{SECTIONS_HEADER}"),
+        }
+        .map_err(|e| io("sections.csv", e))?;
         *fresh = false;
     }
     f.write_all(rows.as_bytes())
@@ -281,7 +292,7 @@ impl LearnerNode {
     fn row(&mut self, s: &SectionSample, d: &Decision) {
         use std::fmt::Write;
         let f = |k: usize| d.feature.get(k).copied().unwrap_or(f64::NAN);
-        let _ = writeln!(
+        let _ = write!(
             self.pending_rows,
             "{},{},{},{},{:.6},{:.6},{:.6},{:.6},{:.8},{:.8},{:.8},{:.8},{:.8},{}",
             self.learner.trial,
@@ -299,6 +310,10 @@ impl LearnerNode {
             f(2),
             s.fallen
         );
+        if self.learner.cfg.torso_gain.is_some() {
+            let _ = write!(self.pending_rows, ",{:.6}", d.torso_gain_log2);
+        }
+        self.pending_rows.push('\n');
     }
 
     /// Writes the pending `sections.csv` rows and the learning curve.
@@ -308,7 +323,13 @@ impl LearnerNode {
             return Ok(());
         };
         let io = |what: &str, e: std::io::Error| NodeError::Node(format!("writing {what}: {e}"));
-        append_sections(dir, &mut self.fresh_file, &mut self.pending_rows)?;
+        let extra = self
+            .learner
+            .cfg
+            .torso_gain
+            .is_some()
+            .then_some(TORSO_GAIN_COLUMN);
+        append_sections(dir, &mut self.fresh_file, &mut self.pending_rows, extra)?;
         let mut csv = String::from("trial,return\n");
         for (k, r) in self.learner.returns.iter().enumerate() {
             csv.push_str(&format!("{},{r}\n", k + 1));
@@ -413,6 +434,7 @@ impl Node for LearnerNode {
             self.ask_reset(bus, &s)?;
         }
         let mut cmd = policy_command(self.learner.cfg.task, d.u_deg, s.section_index);
+        cmd.torso_gain_log2 = d.torso_gain_log2;
         cmd.request_reset = u32::from(d.reset);
         bus.publish(cmd, tick)?;
         bus.publish(self.stats(&d), tick)?;

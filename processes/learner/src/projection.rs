@@ -52,7 +52,9 @@ pub fn fit_projection(
     let map = Standardizer::fit(&xl, "x^f", true)?;
     let bl = match cfg.features {
         FeatureKind::Kdr => {
-            let u = DMatrix::from_fn(n, 1, |r, _| data[r].u);
+            // The actions: u(k), and the torso gain where it is one.
+            let w = data.first().map_or(1, |t| t.action().len());
+            let u = DMatrix::from_fn(n, w, |r, c| data[r].action()[c]);
             let y = DMatrix::from_fn(n, 1, |r, _| data[r].y);
             let opts = KdrOptions {
                 dim: d,

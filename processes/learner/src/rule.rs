@@ -121,7 +121,7 @@ impl RuleNode {
             return Ok(());
         };
         let io = |what: &str, e: std::io::Error| NodeError::Node(format!("writing {what}: {e}"));
-        append_sections(dir, &mut self.fresh_file, &mut self.rows)?;
+        append_sections(dir, &mut self.fresh_file, &mut self.rows, None)?;
         let mut csv = String::from("trial,return\n");
         for (k, r) in self.returns.iter().enumerate() {
             csv.push_str(&format!("{},{r:.8}\n", k + 1));

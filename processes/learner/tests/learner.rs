@@ -109,6 +109,7 @@ fn predictability_credits_the_state_column_the_next_target_depends_on() {
             psi_roll: rng.gen_range(-0.1..0.1),
             section: 1,
             reward: None,
+            torso_gain_log2: None,
         });
     }
     let p = l.predictability().unwrap();
@@ -492,4 +493,92 @@ fn the_fall_margin_target_is_the_smallest_tilt_margin_of_the_next_two_sections_a
     assert_eq!(&ys[1..], &[0.0, 0.0], "{ys:?}");
     // The fall's own reward is kept for the critic's start.
     assert_eq!(l.explored[2].reward, Some(-1.0));
+}
+
+#[test]
+fn the_torso_gain_is_a_second_action_explored_fitted_learned_and_checkpointed() {
+    let walking = |seed| {
+        let mut cfg = LearnerConfig::new(LearnTask::Walking, FeatureKind::Kdr, seed);
+        cfg.n_explore = 40;
+        cfg.explore_skip_sections = 0;
+        cfg.sections_per_trial = 8;
+        cfg
+    };
+    let with = walking(5)
+        .with_overrides("[torso_gain]\nrange = [-0.5, 1.0]\n")
+        .unwrap();
+    let g = with.torso_gain.clone().expect("the table sets it");
+    assert_eq!(g.range, [-0.5, 1.0]);
+    assert_eq!(
+        (g.init, g.sigma_init),
+        (0.0, 0.125),
+        "defaults fill the rest"
+    );
+    assert!(walking(5)
+        .with_overrides("[torso_gain]\nrange = [1.0, -1.0]\n")
+        .is_err());
+    assert!(walking(5)
+        .with_overrides("[torso_gain]\ninit = 3.0\n")
+        .is_err());
+    // The walking "plant": the pitch rate grows with the amplitude and the gain.
+    let plant = |k: u64, u: f64, gain: f64| {
+        let mut s = section(k, 0.0, false);
+        s.psi_pitch_rate = 0.02 * u + 0.05 * gain + 0.3 * s.xf[3];
+        s
+    };
+    let run = |cfg: LearnerConfig, sections: u64| {
+        let mut l = Learner::new(cfg);
+        let (mut u, mut gain, mut out) = (8.0, 0.0, Vec::new());
+        for k in 0..sections {
+            let d = l.on_section(&plant(k, u, gain)).unwrap();
+            (u, gain) = if d.reset {
+                (8.0, 0.0)
+            } else {
+                (d.u_deg, d.torso_gain_log2)
+            };
+            out.push((d.u_deg, d.torso_gain_log2, d.exploring, d.reset));
+        }
+        (l, out)
+    };
+    let (l, out) = run(with.clone(), 200);
+    // Exploration draws it uniformly over its range and keeps it with each sample.
+    let explored: Vec<f64> = l
+        .explored
+        .iter()
+        .map(|t| t.torso_gain_log2.unwrap())
+        .collect();
+    assert!(explored.iter().all(|g| (-0.5..1.0).contains(g)));
+    let spread = explored.iter().cloned().fold(f64::MIN, f64::max)
+        - explored.iter().cloned().fold(f64::MAX, f64::min);
+    assert!(spread > 0.8, "drawn over its range: spread {spread}");
+    assert_eq!(
+        l.explored[0].action().len(),
+        2,
+        "KDR conditions on both actions"
+    );
+    // Learning draws it from its own head, inside its range, and it varies.
+    let learned: Vec<f64> = out
+        .iter()
+        .filter(|(_, _, e, r)| !e && !r)
+        .map(|o| o.1)
+        .collect();
+    assert!(learned.len() > 50);
+    assert!(learned.iter().all(|g| (-0.5..=1.0).contains(g)));
+    assert!(learned.iter().any(|g| *g != learned[0]));
+    let sec = plant(999, 8.0, 0.0);
+    assert!((-0.5..=1.0).contains(&l.greedy_torso_gain(&sec)));
+    // A checkpoint carries the second head.
+    let back: Learner = serde_json::from_str(&serde_json::to_string(&l).unwrap()).unwrap();
+    assert_eq!(back.ac, l.ac);
+    assert!(back.ac.as_ref().unwrap().second.is_some());
+    // Without it: no gain, and the amplitudes of a learner that never heard of it.
+    let (plain, out_plain) = run(walking(5), 200);
+    assert!(out_plain.iter().all(|o| o.1 == 0.0));
+    assert!(plain.explored.iter().all(|t| t.torso_gain_log2.is_none()));
+    assert_eq!(plain.greedy_torso_gain(&sec), 0.0);
+    let json = serde_json::to_string(&plain).unwrap();
+    assert!(
+        json.contains("\"torso_gain\":null") && !json.contains("second"),
+        "the paper's learner has no second head"
+    );
 }

@@ -95,6 +95,11 @@ pub struct ServoParams {
     pub torso_feedback: [f64; 2],
     /// θ_ref of the torso balance, rad.
     pub torso_pitch_ref: f64,
+    /// The range a policy command's `torso_gain_log2` is clamped to: log₂ of the factor on
+    /// `torso_feedback` (dimensionless; must hold 0, the factor 1 of a command that leaves
+    /// the gains alone). [−2, 2] (factors ¼ to 4) by default, chosen here: the pushed sweep
+    /// over the factor falls in every walk at 0 and keeps falling at ½ (docs/EXPERIMENTS.md).
+    pub torso_gain_log2_range: [f64; 2],
     /// Ankle strategy [k_θ, k_v] (rad per rad, rad per m/s): both ankles' desired pitch gain
     /// k_θ·(θ − θ_ref) + k_v·ẋ_com of the base pitch θ (θ_ref: `torso_pitch_ref`) and the COM's
     /// forward velocity, each ankle weighted by its foot's share of the load (0, 0: off).
@@ -164,6 +169,7 @@ impl ServoParams {
             rate_filter_hz: 10.0,
             torso_feedback: [0.0, 0.0],
             torso_pitch_ref: 0.0,
+            torso_gain_log2_range: [-2.0, 2.0],
             ankle_feedback: [0.0, 0.0],
             section_refractory_s: 0.5,
             // The pendulum's turning point (chosen here, docs/CONTROLLER.md): the
@@ -268,6 +274,10 @@ impl ServoParams {
             .any(|v| !v.is_finite() || *v < 0.0)
         {
             return Err("gains and effort limits must be finite and non-negative".into());
+        }
+        let [glo, ghi] = self.torso_gain_log2_range;
+        if !(glo.is_finite() && ghi.is_finite() && glo <= 0.0 && 0.0 <= ghi) {
+            return Err("torso_gain_log2_range must be finite and hold 0".into());
         }
         if self.a_step_range_deg[0] > self.a_step_range_deg[1]
             || self.a_walk_range_deg[0] > self.a_walk_range_deg[1]

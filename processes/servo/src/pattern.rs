@@ -13,7 +13,7 @@ use cb_shm_types::joint::*;
 use cb_shm_types::N_JOINTS;
 
 /// Amplitudes in force, rad.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Amplitudes {
     /// A_h_roll.
     pub hip_roll: f64,
@@ -25,6 +25,23 @@ pub struct Amplitudes {
     pub step: f64,
     /// A_walk (policy output for walking).
     pub walk: f64,
+    /// The factor on the torso balance's gains (a policy command's `2^torso_gain_log2`;
+    /// 1 leaves [`ServoParams::torso_feedback`] as it is), dimensionless.
+    pub torso_gain: f64,
+}
+
+impl Default for Amplitudes {
+    /// Every amplitude 0, the torso balance's gains as the parameters give them.
+    fn default() -> Self {
+        Self {
+            hip_roll: 0.0,
+            ankle_roll: 0.0,
+            pitch: 0.0,
+            step: 0.0,
+            walk: 0.0,
+            torso_gain: 1.0,
+        }
+    }
 }
 
 /// Desired joint angles for oscillator phases `phase` (φ_c^1..4).
@@ -67,9 +84,10 @@ pub fn desired_angles(p: &ServoParams, a: &Amplitudes, phase: &[f64; 4]) -> [f64
 }
 
 /// Adds the torso balance to the stance leg's desired hip pitch (the leg with the larger
-/// `foot_force`, N): k_θ·(θ − θ_ref) + k_ω·ω of the base pitch θ (rad) and pitch rate ω (rad/s),
-/// with [`ServoParams::torso_feedback`] = [k_θ, k_ω]. A positive hip pitch turns the pelvis back
-/// against the stance thigh (docs/CONTROLLER.md). Nothing when both gains are zero.
+/// `foot_force`, N): g·(k_θ·(θ − θ_ref) + k_ω·ω) of the base pitch θ (rad) and pitch rate ω
+/// (rad/s), with [`ServoParams::torso_feedback`] = [k_θ, k_ω] and the factor `gain` = g
+/// ([`Amplitudes::torso_gain`]). A positive hip pitch turns the pelvis back against the stance
+/// thigh (docs/CONTROLLER.md). Nothing when both gains are zero.
 #[inline]
 pub fn add_torso_balance(
     p: &ServoParams,
@@ -77,8 +95,10 @@ pub fn add_torso_balance(
     foot_force: &[f64; 2],
     pitch: f64,
     pitch_rate: f64,
+    gain: f64,
 ) {
     let [kt, kw] = p.torso_feedback;
+    let (kt, kw) = (gain * kt, gain * kw);
     if kt == 0.0 && kw == 0.0 {
         return;
     }
@@ -146,6 +166,7 @@ mod tests {
             pitch: 6f64.to_radians(),
             step: 1f64.to_radians(),
             walk: 0.0,
+            torso_gain: 1.0,
         };
         // φ_c^1 = π/2: sin = 1; φ_c^3 = 3π/2: sin = −1.
         let phase = [PI / 2.0, PI, 3.0 * PI / 2.0, 0.0];

@@ -189,7 +189,7 @@ impl Servo {
             self.policy = None;
             return;
         }
-        if !cmd.a_step.is_finite() || !cmd.a_walk.is_finite() {
+        if !cmd.a_step.is_finite() || !cmd.a_walk.is_finite() || !cmd.torso_gain_log2.is_finite() {
             self.policy_clamped += 1;
             return;
         }
@@ -201,12 +201,15 @@ impl Servo {
             self.p.a_walk_range_deg[0].to_radians(),
             self.p.a_walk_range_deg[1].to_radians(),
         );
+        let [g0, g1] = self.p.torso_gain_log2_range;
         let (a, w) = (cmd.a_step.clamp(s0, s1), cmd.a_walk.clamp(w0, w1));
-        if a != cmd.a_step || w != cmd.a_walk {
+        let g = cmd.torso_gain_log2.clamp(g0, g1);
+        if a != cmd.a_step || w != cmd.a_walk || g != cmd.torso_gain_log2 {
             self.policy_clamped += 1;
         }
         cmd.a_step = a;
         cmd.a_walk = w;
+        cmd.torso_gain_log2 = g;
         self.policy = Some((cmd, self.tick));
     }
 
@@ -220,11 +223,13 @@ impl Servo {
             self.tick.saturating_sub(*at) <= p.policy_max_age_ticks
                 && self.section_index <= c.section_index + p.policy_max_sections
         });
-        let (step, walk) = match fresh {
-            Some((c, _)) => (c.a_step, c.a_walk),
+        let (step, walk, torso_gain) = match fresh {
+            // 2⁰ = 1 exactly: a command that leaves the gains alone multiplies them by 1.
+            Some((c, _)) => (c.a_step, c.a_walk, c.torso_gain_log2.exp2()),
             None => (
                 p.a_step_nominal_deg.to_radians(),
                 p.a_walk_nominal_deg.to_radians(),
+                1.0,
             ),
         };
         self.walk_smoothed = if p.walk_amplitude_tau_s > 0.0 {
@@ -245,6 +250,7 @@ impl Servo {
                 pitch: ramp * p.a_pitch_deg.to_radians(),
                 step: ramp * step,
                 walk: walk_ramp * self.walk_smoothed,
+                torso_gain,
             },
             fresh.is_some(),
         )
@@ -372,6 +378,7 @@ impl Servo {
             &s.foot_force,
             s.base_rpy[1],
             s.base_rpy_rate[1],
+            amp.torso_gain,
         );
         add_ankle_strategy(
             &self.p,
@@ -551,6 +558,46 @@ mod tests {
     }
 
     #[test]
+    fn a_policy_commands_torso_gain_scales_the_balance_and_is_checked() {
+        let mut s = state([0.0, 0.0, 0.8], [0.0, 0.0]);
+        s.base_rpy[1] = 0.1;
+        s.base_rpy_rate[1] = -0.5;
+        s.foot_force = [800.0, 100.0]; // right stance
+        let mut on = ServoParams::walking();
+        on.torso_feedback = [1.0, 0.2];
+        let mut off = on.clone();
+        off.torso_feedback = [0.0, 0.0];
+        let p = on.clone();
+        let hip = cb_shm_types::joint::HIP_PITCH;
+        let term = |log2: f64| {
+            let cmd = PolicyCommand {
+                a_step: p.a_step_nominal_deg.to_radians(),
+                a_walk: p.a_walk_nominal_deg.to_radians(),
+                torso_gain_log2: log2,
+                ..Default::default()
+            };
+            let mut with = Servo::new(on.clone());
+            let mut without = Servo::new(off.clone());
+            with.set_policy(cmd);
+            without.set_policy(cmd);
+            let d = with.step(Some(&s)).oscillator.desired_pos[hip]
+                - without.step(Some(&s)).oscillator.desired_pos[hip];
+            (d, with.policy_clamped)
+        };
+        let want = 0.1 + 0.2 * -0.5;
+        let (one, c) = term(0.0);
+        assert!((one - want).abs() < 1e-12 && c == 0, "{one} {c}");
+        let (two, _) = term(1.0);
+        assert!((two - 2.0 * want).abs() < 1e-12, "{two}");
+        // Past the range: clamped to its top, 2² = 4, and counted.
+        let (top, c) = term(9.0);
+        assert!((top - 4.0 * want).abs() < 1e-12 && c == 1, "{top} {c}");
+        // Not finite: the command is dropped, the nominal gains stay.
+        let (nan, c) = term(f64::NAN);
+        assert!((nan - want).abs() < 1e-12 && c == 1, "{nan} {c}");
+    }
+
+    #[test]
     fn the_ankle_strategy_moves_the_ankle_pitches_by_load_share() {
         let mut s = state([0.0, 0.0, 0.8], [0.0, 0.0]);
         s.base_rpy[1] = 0.05;
@@ -629,6 +676,7 @@ mod tests {
             a_walk: target,
             request_reset: 0,
             reset_seed: 0,
+            torso_gain_log2: 0.0,
         };
         // The paper's switch: the next tick runs the commanded amplitude.
         let mut instant = Servo::new(p.clone());

@@ -125,6 +125,7 @@ fn main() -> anyhow::Result<()> {
                         a_walk: if back_off { low } else { nominal + fb }.to_radians(),
                         request_reset: 0,
                         reset_seed: 0,
+                        torso_gain_log2: 0.0,
                     });
                     sections += 1;
                     backoffs += u64::from(back_off);

@@ -84,6 +84,16 @@ pub struct ExperimentArgs {
     /// constant) [default: walking 1, stepping 0.5].
     #[arg(long, requires = "sweep_constant")]
     pub sweep_step_deg: Option<f64>,
+    /// With `--sweep-constant` (walking): the sweep at each of these constant torso gains, log₂
+    /// of the factor on the servo's `torso_feedback` (e.g. `-1,-0.5,0,0.5,1`), into
+    /// `torso_gain_sweep.csv`/`.png`: the baseline of the torso gain as a second action.
+    #[arg(
+        long,
+        requires = "sweep_constant",
+        value_delimiter = ',',
+        allow_negative_numbers = true
+    )]
+    pub torso_gains: Option<Vec<f64>>,
     /// Run the experiment as a Slurm job array, one shard per array task, and a merge job
     /// after them (`sbatch`; prints the job ids; docs/SCALING.md). The `cb` binary and
     /// `--out` must be on a file system every node sees.
@@ -145,6 +155,22 @@ pub fn main(a: ExperimentArgs) -> Result<()> {
             ),
             None => None,
         };
+        if let Some(gains) = &a.torso_gains {
+            if stepping {
+                anyhow::bail!("--torso-gains: a walking sweep (stepping has no torso balance)");
+            }
+            return ex::sweep_torso_gain(
+                &params,
+                overrides.as_deref(),
+                pushes,
+                a.seed,
+                a.runs,
+                a.jobs,
+                grid,
+                gains,
+                &a.out,
+            );
+        }
         return ex::sweep_constant(
             task,
             &params,

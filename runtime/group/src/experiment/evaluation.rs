@@ -72,10 +72,11 @@ impl Node for PolicyNode {
                 LearnTask::Walking => l.cfg.ac.u_init,
             }),
         };
-        bus.publish(
-            policy_command(self.task, u, sec.section_index),
-            sec.header.tick,
-        )?;
+        let mut cmd = policy_command(self.task, u, sec.section_index);
+        if let Policy::Greedy(l) = &self.policy {
+            cmd.torso_gain_log2 = l.greedy_torso_gain(&sec);
+        }
+        bus.publish(cmd, sec.header.tick)?;
         Ok(Activity::Active)
     }
 

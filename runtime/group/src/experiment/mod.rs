@@ -50,6 +50,7 @@ mod progress;
 mod run;
 mod shard;
 mod sweep;
+mod torso_gain;
 
 use disturbed::*;
 use evaluation::*;
@@ -61,6 +62,7 @@ pub use progress::*;
 pub use run::*;
 pub use shard::*;
 pub use sweep::*;
+pub use torso_gain::*;
 
 /// The stepping experiment's group: the main job's launch file.
 pub const STEPPING_LAUNCH: &str = include_str!("../../../../assets/launch/stepping.toml");
