@@ -4,8 +4,9 @@ assets/learner/walking-torso-gain.toml --out DIR``) chose in their final trials.
 
 For each arm (kdr, random, constant) and run, from ``DIR/runs/<arm>-<r>/sections.csv``: the mean
 and spread of the torso gain (log2 of the factor on the servo's gains) and of A_walk over the
-learning sections of the last ``--final`` trials, and the correlation of the gain with the
-torso's pitch rate at the section. Prints one row per arm (means ± std over runs) and writes
+learning sections of the last ``--final`` trials (the rows that ask for a reset left out: the
+servo applies none of their values), and the correlation of the gain with
+dψ_pitch/dt at the section (the COM–pivot pendulum's pitch rate, walking's rewarded variable). Prints one row per arm (means ± std over runs) and writes
 ``DIR/torso_gain_final.csv`` with one row per run. Standard library only.
 """
 
@@ -40,9 +41,13 @@ def run_rows(path, final):
         rows = [r for r in csv.DictReader(f) if r["phase"] == "learn"]
     if rows and "torso_gain_log2" not in rows[0]:
         sys.exit(f"{path}: no torso_gain_log2 column (a run without [torso_gain])")
-    trials = sorted({int(r["trial"]) for r in rows})
-    keep = set(trials[-final:])
-    return [r for r in rows if int(r["trial"]) in keep]
+    by_trial = {}
+    for r in rows:
+        by_trial.setdefault(int(r["trial"]), []).append(r)
+    # A trial's rows open with the reset row of the trial before (the learner counts the new
+    # trial as it answers the old one's last section): its values are not applied.
+    trials = [rs[1:] for _, rs in sorted(by_trial.items()) if len(rs) > 1]
+    return [r for rs in trials[-final:] for r in rs]
 
 
 def main():

@@ -47,6 +47,7 @@ pub enum KdrTarget {
 /// on the same features (`ActorCritic::with_second`). Set by a `[torso_gain]` table in the
 /// learner settings; chosen here (docs/EXPERIMENTS.md, "One more lever").
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct TorsoGain {
     /// The range of log₂ of the factor: [−1, 1], factors ½ to 2 by default. The pushed sweep
     /// over the factor at 12–16° falls most at ½ and least at 1–2 (docs/EXPERIMENTS.md).
@@ -286,6 +287,9 @@ impl LearnerConfig {
             return bad("n_explore ≥ 10, sections_per_trial ≥ 2 and grid ≥ 2 are needed");
         }
         if let Some(g) = &self.torso_gain {
+            if self.task == LearnTask::Stepping {
+                return bad("torso_gain is a walking action: stepping has no torso balance");
+            }
             let [lo, hi] = g.range;
             let [slo, shi] = g.sigma_range;
             let range_ok =

@@ -2,7 +2,8 @@
 //!
 //! 1. Exploration: the amplitude u is drawn uniformly from its range at every section, and the
 //!    transitions (x^f(k), u(k), y(k+1)) are kept until [`LearnerConfig::n_explore`] of them
-//!    are in (the paper uses 200).
+//!    are in (the paper uses 200). With [`LearnerConfig::torso_gain`], u(k) is the amplitude
+//!    and the torso gain, both drawn over their ranges.
 //! 2. Features: KDR fits B on X = x^f, pass-through u, Y = ψ_roll(k+1) (stepping, d = 1) or
 //!    dψ_pitch/dt(k+1) (walking, d = 3), s = 0.75 on standardised data (Sec. IV); or the
 //!    random-projection baseline. The feature is x = Bᵀ·standardise(x^f).
@@ -73,7 +74,9 @@ pub enum LearnerError {
     },
 }
 
-/// Cross-validated R² of y(k+1) from the exploration data ([`Learner::predictability`]).
+/// Cross-validated R² of y(k+1) from the exploration data ([`Learner::predictability`]). u(k)
+/// is the section's actions ([`Transition::action`]: the amplitude, and the torso gain where
+/// it is one).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Predictability {
     /// From u(k) alone.

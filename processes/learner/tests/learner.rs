@@ -520,6 +520,15 @@ fn the_torso_gain_is_a_second_action_explored_fitted_learned_and_checkpointed() 
     assert!(walking(5)
         .with_overrides("[torso_gain]\ninit = 3.0\n")
         .is_err());
+    let typo = walking(5).with_overrides("[torso_gain]\nsigma_int = 0.2\n");
+    assert!(
+        typo.as_ref()
+            .is_err_and(|e| e.to_string().contains("sigma_int")),
+        "{typo:?}"
+    );
+    let stepping = LearnerConfig::new(LearnTask::Stepping, FeatureKind::Kdr, 5)
+        .with_overrides("[torso_gain]\n");
+    assert!(stepping.is_err(), "stepping has no torso balance");
     // The walking "plant": the pitch rate grows with the amplitude and the gain.
     let plant = |k: u64, u: f64, gain: f64| {
         let mut s = section(k, 0.0, false);

@@ -97,8 +97,9 @@ pub struct ServoParams {
     pub torso_pitch_ref: f64,
     /// The range a policy command's `torso_gain_log2` is clamped to: log₂ of the factor on
     /// `torso_feedback` (dimensionless; must hold 0, the factor 1 of a command that leaves
-    /// the gains alone). [−2, 2] (factors ¼ to 4) by default, chosen here: the pushed sweep
-    /// over the factor falls in every walk at 0 and keeps falling at ½ (docs/EXPERIMENTS.md).
+    /// the gains alone). [−2, 2] (factors ¼ to 4) by default, chosen here: wider than the
+    /// learner's own range (`TorsoGain`, [−1, 1]), so that the servo's clamp only guards
+    /// against a faulty command.
     pub torso_gain_log2_range: [f64; 2],
     /// Ankle strategy [k_θ, k_v] (rad per rad, rad per m/s): both ankles' desired pitch gain
     /// k_θ·(θ − θ_ref) + k_v·ẋ_com of the base pitch θ (θ_ref: `torso_pitch_ref`) and the COM's

@@ -8,9 +8,10 @@ use std::path::PathBuf;
 /// `cb experiment`'s arguments.
 #[derive(clap::Args)]
 pub struct ExperimentArgs {
-    /// `stepping` or `walking`; `all` (stepping, walking with its constant sweep, and
-    /// walking disturbed by pushes, with an index.md of every figure); or `merge` followed
-    /// by the shards' folders.
+    /// `stepping` or `walking`; `all` (stepping, walking with its constant sweep, walking
+    /// disturbed by pushes on the dψ_pitch/dt and on the fall-margin feature, and stepping
+    /// under lateral pushes, with an index.md of every figure and every experiment past the
+    /// paper); or `merge` followed by the shards' folders.
     pub task: String,
     /// With `merge`: the shards' output folders.
     pub shards: Vec<PathBuf>,

@@ -41,9 +41,19 @@ fn kdr_against(v: &Value, other: &str, p_key: &str) -> String {
     let p = v[p_key].as_f64();
     match (k, o, p) {
         (Some(k), Some(o), Some(p)) => format!(
-            "KDR is {} {other} by {:.3} (p = {:.3}, {})",
-            if k > o { "ahead of" } else { "behind" },
-            (k - o).abs(),
+            "KDR is {} {other}{} (p = {:.3}, {})",
+            if k > o {
+                "ahead of"
+            } else if k < o {
+                "behind"
+            } else {
+                "level with"
+            },
+            if k == o {
+                String::new()
+            } else {
+                format!(" by {:.3}", (k - o).abs())
+            },
             p,
             if p < ALPHA {
                 "significant at 5 %"
@@ -221,7 +231,7 @@ pub(super) fn index_md(all: &Summaries, wall_s: f64, jobs: usize) -> String {
         &mut s,
         "Walking under random pushes (KDR on dψ_pitch/dt, the paper's target)",
         "walking-pushes",
-        "under pushes at any phase of the gait, does a learner on a feature of the state beat a random feature and the best constant A_walk?",
+        "under pushes at any phase of the gait, does a learner on a feature of the state beat a random feature and the constant A_walk of 16° (the undisturbed sweep's best)?",
         &all.walking_pushes,
         true,
     );
