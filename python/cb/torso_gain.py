@@ -18,6 +18,11 @@ import re
 import sys
 
 
+# `cb_learner::node::SECTIONS_HEADER` and `TORSO_GAIN_COLUMN`.
+COLUMNS = ("trial,phase,section_index,tick,time_s,psi_roll_deg,psi_pitch_rate,u_deg,reward,value,"
+           "feature0,feature1,feature2,fallen,torso_gain_log2").split(",")
+
+
 def mean_std(v):
     if not v:
         return float("nan"), float("nan")
@@ -38,7 +43,11 @@ def corr(a, b):
 def run_rows(path, final):
     """The learning rows of the last `final` trials of one run's sections.csv."""
     with open(path, newline="") as f:
-        rows = [r for r in csv.DictReader(f) if r["phase"] == "learn"]
+        first = f.readline()
+        f.seek(0)
+        # The arms forked from the KDR run's exploration append to a file without a header.
+        names = None if first.startswith("trial,") else COLUMNS
+        rows = [r for r in csv.DictReader(f, fieldnames=names) if r["phase"] == "learn"]
     if rows and "torso_gain_log2" not in rows[0]:
         sys.exit(f"{path}: no torso_gain_log2 column (a run without [torso_gain])")
     by_trial = {}
