@@ -38,31 +38,28 @@ const ALPHA: f64 = 0.05;
 fn kdr_against(v: &Value, other: &str, p_key: &str) -> String {
     let k = v["disturbed_final_return_kdr_mean"].as_f64();
     let o = v[format!("disturbed_final_return_{other}_mean")].as_f64();
-    let p = v[p_key].as_f64();
-    match (k, o, p) {
-        (Some(k), Some(o), Some(p)) => format!(
-            "KDR is {} {other}{} (p = {:.3}, {})",
-            if k > o {
-                "ahead of"
-            } else if k < o {
-                "behind"
-            } else {
-                "level with"
-            },
-            if k == o {
-                String::new()
-            } else {
-                format!(" by {:.3}", (k - o).abs())
-            },
-            p,
-            if p < ALPHA {
-                "significant at 5 %"
-            } else {
-                "not significant at 5 %"
-            }
-        ),
-        _ => format!("KDR against {other}: not in the summary"),
-    }
+    let (Some(k), Some(o)) = (k, o) else {
+        return format!("KDR against {other}: not in the summary");
+    };
+    let how = if k > o {
+        "ahead of"
+    } else if k < o {
+        "behind"
+    } else {
+        "level with"
+    };
+    let by = if k == o {
+        String::new()
+    } else {
+        format!(" by {:.3}", (k - o).abs())
+    };
+    let test = match v[p_key].as_f64() {
+        Some(p) if p < ALPHA => format!("p = {p:.3}, significant at 5 %"),
+        Some(p) => format!("p = {p:.3}, not significant at 5 %"),
+        // Welch's test needs two runs an arm.
+        None => "no p-value".to_string(),
+    };
+    format!("KDR is {how} {other}{by} ({test})")
 }
 
 /// A disturbed experiment's section: its question, the table of its three arms, its answer.
@@ -110,12 +107,12 @@ fn disturbed_section(
     let fk = v["disturbed_falls_kdr"].as_f64();
     let fewer = |o: &str| match (fk, v[format!("disturbed_falls_{o}")].as_f64()) {
         (Some(k), Some(x)) if k < x => {
-            format!("fewer falls in the last trials than {o} ({k:.0} against {x:.0})")
+            format!("KDR fell less than {o} in the last trials ({k:.0} against {x:.0})")
         }
         (Some(k), Some(x)) => {
-            format!("not fewer falls in the last trials than {o} ({k:.0} against {x:.0})")
+            format!("KDR did not fall less than {o} in the last trials ({k:.0} against {x:.0})")
         }
-        _ => String::new(),
+        _ => format!("falls against {o}: not in the summary"),
     };
     s.push_str(&format!(
         "\n**Answer.** {}; {}. {}; {}.\n",
@@ -283,13 +280,15 @@ mod tests {
         let mut s = String::new();
         disturbed_section(&mut s, "T", "d", "Q?", &v, false);
         assert!(
-            s.contains("fewer falls in the last trials than random (1 against 4)"),
+            s.contains("KDR fell less than random in the last trials (1 against 4)"),
             "{s}"
         );
-        assert!(
-            s.contains("not fewer falls in the last trials than constant"),
-            "{s}"
-        );
+        assert!(s.contains("KDR did not fall less than constant"), "{s}");
+        // One run an arm: no p-value, and the answer says so.
+        let mut one = v.clone();
+        one["disturbed_p_value_kdr_vs_random"] = serde_json::Value::Null;
+        let a = kdr_against(&one, "random", "disturbed_p_value_kdr_vs_random");
+        assert!(a.ends_with("(no p-value)"), "{a}");
         // A summary without the keys says so rather than guessing.
         let none = kdr_against(&json!({}), "random", "p");
         assert!(none.contains("not in the summary"), "{none}");
