@@ -53,8 +53,9 @@ pub fn fit_projection(
     let bl = match cfg.features {
         FeatureKind::Kdr => {
             // The actions: u(k), and the torso gain where it is one.
-            let w = data.first().map_or(1, |t| t.action().len());
-            let u = DMatrix::from_fn(n, w, |r, c| data[r].action()[c]);
+            let actions: Vec<Vec<f64>> = data.iter().map(Transition::action).collect();
+            let w = actions.first().map_or(1, Vec::len);
+            let u = DMatrix::from_fn(n, w, |r, c| actions[r][c]);
             let y = DMatrix::from_fn(n, 1, |r, _| data[r].y);
             let opts = KdrOptions {
                 dim: d,

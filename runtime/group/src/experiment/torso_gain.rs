@@ -72,10 +72,10 @@ pub fn sweep_torso_gain(
     }
     std::fs::write(out.join("torso_gain_sweep.csv"), csv)?;
     let palette = [
-        RGBColor(31, 119, 180),
+        BLUE,
         RGBColor(255, 127, 14),
         RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
+        RED,
         RGBColor(148, 103, 189),
         RGBColor(140, 86, 75),
         RGBColor(127, 127, 127),
