@@ -29,11 +29,10 @@ fn a_lockstep_pair_exchanges_10000_samples_in_order_without_loss() {
     assert_eq!(s["members"]["ticker"]["exit_code"], 0);
     assert_eq!(s["members"]["echo"]["restarts"], 0);
     // A clean stop leaves nothing of the group in /dev/shm.
-    let prefix = format!("cb_{group}_");
     assert!(
-        shm_files(&prefix).is_empty(),
+        group_shm_files(&group).is_empty(),
         "left in /dev/shm: {:?}",
-        shm_files(&prefix)
+        group_shm_files(&group)
     );
     assert_eq!(s["shm_leftovers"].as_array().map(Vec::len), Some(0));
 }
@@ -333,7 +332,7 @@ fn status_shows_a_running_group_and_stop_ends_it_cleanly() {
         .unwrap();
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v[0]["running"], false);
-    assert!(shm_files(&format!("cb_{group}_")).is_empty());
+    assert!(group_shm_files(&group).is_empty());
 }
 
 #[test]

@@ -101,7 +101,7 @@ fn stepping_over_the_bridge_keeps_stepping_for_30_s_like_the_sim() {
         (30_001..=30_001 + resent).contains(&forwarded),
         "bridge forwarded {forwarded} commands; robot sent 30 001 + {resent} states again"
     );
-    assert!(shm_files(&format!("cb_{group}_")).is_empty());
+    assert!(group_shm_files(&group).is_empty());
 
     // The same servo on the sim, same physics seed (none), same 30 s.
     let simdir = temp_dir("hwstep-sim");
@@ -248,8 +248,12 @@ fn a_fuzzed_packet_stream_is_counted_packet_by_packet_and_never_crashes_the_brid
 
     // Subscribe to what the bridge publishes.
     let state = read_json(&state_dir.join(format!("{group}.json")));
-    let ctx = cb_runtime::GroupContext::new(&group, "fuzzcheck", state["prefix"].as_str().unwrap())
-        .unwrap();
+    let ctx = cb_runtime::GroupContext::new(
+        &group,
+        "fuzzcheck",
+        &cb_runtime::Domain::from_state(&state).unwrap(),
+    )
+    .unwrap();
     let mut sensor = ctx.subscriber::<SensorState>(4096).unwrap();
 
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);

@@ -185,6 +185,28 @@ pub fn nominal_hw(
     lf
 }
 
+/// Files of `group`'s runs by this user in /dev/shm: every run's domain prefix starts
+/// `cb<uid>_<group>_` ([`cb_runtime::domain`]).
+pub fn group_shm_files(group: &str) -> Vec<String> {
+    // SAFETY: geteuid has no preconditions.
+    let uid = unsafe { libc::geteuid() };
+    shm_files(&format!("cb{uid}_{group}_"))
+}
+
+/// A domain of its own for a test that starts members by hand (removed when dropped), and the
+/// environment that gives it to a member.
+pub fn scratch_domain(group: &str) -> cb_runtime::domain::ScratchDomain {
+    cb_runtime::domain::ScratchDomain::new(group).expect("a scratch iceoryx2 domain")
+}
+
+/// The environment that gives `d` to a member started by hand.
+pub fn domain_env(d: &cb_runtime::Domain) -> [(&'static str, String); 2] {
+    [
+        (cb_runtime::domain::PREFIX_ENV, d.prefix().to_string()),
+        (cb_runtime::domain::ROOT_ENV, d.root().display().to_string()),
+    ]
+}
+
 /// Files of `prefix` in /dev/shm.
 pub fn shm_files(prefix: &str) -> Vec<String> {
     std::fs::read_dir("/dev/shm")

@@ -25,7 +25,7 @@ fn launch(file: &str, tag: &str, duration: &str) -> serde_json::Value {
         "no per-section ψ_roll lines printed with --verbose"
     );
     let s = read_json(&out.join("summary.json"));
-    assert!(shm_files(&format!("cb_{group}_")).is_empty());
+    assert!(group_shm_files(&group).is_empty());
     s
 }
 
@@ -164,8 +164,12 @@ fn a_learner_killed_mid_run_leaves_the_servo_stepping_on_the_nominal_amplitude()
         "learner",
     );
     let state = read_json(&state_dir.join(format!("{group}.json")));
-    let ctx = cb_runtime::GroupContext::new(&group, "killcheck", state["prefix"].as_str().unwrap())
-        .unwrap();
+    let ctx = cb_runtime::GroupContext::new(
+        &group,
+        "killcheck",
+        &cb_runtime::Domain::from_state(&state).unwrap(),
+    )
+    .unwrap();
     let mut policy = ctx.subscriber::<PolicyCommand>(256).unwrap();
     let mut osc = ctx.subscriber::<OscillatorState>(4096).unwrap();
     let mut sections = ctx.subscriber::<SectionSample>(256).unwrap();

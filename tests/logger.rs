@@ -3,7 +3,7 @@
 //! bad output path stops the logger, not the group.
 
 use cb_integration_tests::*;
-use cb_runtime::ipc::{default_prefix, GroupContext};
+use cb_runtime::ipc::{Domain, GroupContext};
 use cb_shm_types::*;
 use mcap::read::{MessageStream, Options, Summary};
 use std::collections::BTreeMap;
@@ -11,18 +11,24 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// `cb-logger` as a member of `group`, writing `out`.
-fn spawn_logger(group: &str, out: &std::path::Path, extra: &[&str]) -> Child {
-    spawn_logger_as(group, out, extra, "logger")
+fn spawn_logger(group: &str, d: &Domain, out: &std::path::Path, extra: &[&str]) -> Child {
+    spawn_logger_as(group, d, out, extra, "logger")
 }
 
 /// `cb-logger` as member `member` of `group`, writing `out`.
-fn spawn_logger_as(group: &str, out: &std::path::Path, extra: &[&str], member: &str) -> Child {
+fn spawn_logger_as(
+    group: &str,
+    d: &Domain,
+    out: &std::path::Path,
+    extra: &[&str],
+    member: &str,
+) -> Child {
     Command::new(bin("cb-logger"))
         .args(["--out", out.to_str().unwrap()])
         .args(extra)
         .env("CB_GROUP", group)
         .env("CB_MEMBER", member)
-        .env("CB_IOX_PREFIX", default_prefix(group))
+        .envs(domain_env(d))
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -139,9 +145,16 @@ fn every_logged_message_decodes_to_the_value_published() {
     let out = dir.join("a.mcap");
     let out_json = dir.join("a.json.mcap");
     // Two loggers of the same samples: the default encoding (CDR) and JSON.
-    let logger = spawn_logger(&group, &out, &[]);
-    let logger_json = spawn_logger_as(&group, &out_json, &["--encoding", "json"], "logger-json");
-    let ctx = GroupContext::new(&group, "producer", &default_prefix(&group)).unwrap();
+    let d = scratch_domain(&group);
+    let logger = spawn_logger(&group, &d, &out, &[]);
+    let logger_json = spawn_logger_as(
+        &group,
+        &d,
+        &out_json,
+        &["--encoding", "json"],
+        "logger-json",
+    );
+    let ctx = GroupContext::new(&group, "producer", &d).unwrap();
     wait_ready_all(&ctx, &["logger", "logger-json"]);
     let mut sp = ctx.publisher::<SensorState>().unwrap();
     let mut cp = ctx.publisher::<JointCommand>().unwrap();
@@ -361,8 +374,9 @@ fn a_killed_logger_keeps_every_flushed_chunk_and_recover_makes_it_whole() {
     let dir = temp_dir("logkill");
     let group = unique_group("logkill");
     let out = dir.join("killed.mcap");
-    let logger = spawn_logger(&group, &out, &["--flush-ms", "200"]);
-    let ctx = GroupContext::new(&group, "producer", &default_prefix(&group)).unwrap();
+    let d = scratch_domain(&group);
+    let logger = spawn_logger(&group, &d, &out, &["--flush-ms", "200"]);
+    let ctx = GroupContext::new(&group, "producer", &d).unwrap();
     wait_ready(&ctx);
     let mut sp = ctx.publisher::<SensorState>().unwrap();
     // ~2 kHz for 2 s, then the kill, then a little more nobody logs.
@@ -527,7 +541,7 @@ fn an_unwritable_path_or_a_full_disk_stops_the_logger_not_the_group() {
         s["members"]["logger"]
     );
     // The ticker's echoes kept coming: nothing stopped the pair.
-    assert!(shm_files(&format!("cb_{group}_")).is_empty());
+    assert!(group_shm_files(&group).is_empty());
 }
 
 /// A finished run of `assets/launch/stepping-logged.toml`.
@@ -619,7 +633,7 @@ fn logged_lockstep_run(
         .unwrap();
     let info: serde_json::Value = serde_json::from_slice(&info.stdout).unwrap();
     assert_eq!(info["finished"], true);
-    assert!(shm_files(&format!("cb_{group}_")).is_empty());
+    assert!(group_shm_files(&group).is_empty());
     LoggedRun {
         group,
         stderr,
@@ -692,12 +706,13 @@ fn a_logger_silent_past_the_stall_limit_is_given_up_and_the_run_goes_on() {
 #[test]
 fn a_malformed_stall_limit_is_a_clear_error_of_the_lockstep_sim() {
     let group = unique_group("badstall");
+    let d = scratch_domain(&group);
     let o = Command::new(bin("cb-sim"))
         .env("CB_GROUP", &group)
         .env("CB_MEMBER", "sim")
         .env("CB_MODE", "lockstep")
         .env("CB_DURATION_S", "0.01")
-        .env("CB_IOX_PREFIX", default_prefix(&group))
+        .envs(domain_env(&d))
         .env("CB_PACING_STALL_MS", "soon")
         .output()
         .expect("spawn cb-sim");
@@ -710,7 +725,7 @@ fn a_malformed_stall_limit_is_a_clear_error_of_the_lockstep_sim() {
         err.contains("CB_PACING_STALL_MS") && err.contains("soon") && !err.contains("panicked"),
         "{err}"
     );
-    assert!(shm_files(&format!("cb_{group}_")).is_empty());
+    assert!(group_shm_files(&group).is_empty());
 }
 
 #[test]

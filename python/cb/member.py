@@ -3,8 +3,9 @@
 What a Rust member gets from ``cb_runtime`` (``member``, ``ipc``, ``runner``), for Python:
 
 * :class:`MemberEnv`: what the supervisor tells a member through its environment
-  (``CB_GROUP``, ``CB_MEMBER``, ``CB_MODE``, ``CB_IOX_PREFIX``, ``CB_OUT``, ``CB_SEED``,
-  ``CB_RESTART``, ``CB_ERROR_FILE``; a member run by hand takes the defaults).
+  (``CB_GROUP``, ``CB_MEMBER``, ``CB_MODE``, ``CB_IOX_PREFIX``, ``CB_IOX_ROOT``, ``CB_OUT``,
+  ``CB_SEED``, ``CB_RESTART``, ``CB_ERROR_FILE``; a member run by hand beside a running group
+  finds the group's iceoryx2 domain through its state file, :func:`find_domain`).
 * :class:`Group`: the member's iceoryx2 node in the group's own prefix, and typed
   :class:`Publisher` and :class:`Subscriber` ports on ``cb/<group>/<topic>``, opened with the
   service settings of the contract, so Rust and Python members share the same services.
@@ -48,6 +49,44 @@ def _on_signal(_signum, _frame):
     _stop = True
 
 
+def state_dir() -> str:
+    """The private state directory (``cb_runtime::state_dir::state_dir``)."""
+    d = os.environ.get("CB_STATE_DIR")
+    if d:
+        return d
+    x = os.environ.get("XDG_RUNTIME_DIR")
+    if x:
+        return os.path.join(x, "cb")
+    return "/tmp/cb-state-%d" % os.geteuid()
+
+
+def find_domain(group: str):
+    """The iceoryx2 domain (prefix, root) of the running ``group``, from its state file.
+
+    The state directory must be this user's and not writable by others, and the file is read
+    without following a link, as ``cb`` reads it; the domain's names are never rebuilt from
+    the group's (they carry a random part per run)."""
+    import json
+    import stat
+
+    if not group or len(group) > 32 or not all(c.isalnum() and c.isascii() or c in "_-" for c in group):
+        raise ValueError("group name `%s` must be 1-32 characters of [A-Za-z0-9_-]" % group)
+    d = state_dir()
+    st = os.lstat(d)
+    if not stat.S_ISDIR(st.st_mode) or st.st_uid != os.geteuid() or st.st_mode & 0o022:
+        raise ContractError("state directory %s is not private to this user" % d)
+    path = os.path.join(d, group + ".json")
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW)
+    except OSError as e:
+        raise ContractError("group `%s` is not running (no %s: %s)" % (group, path, e)) from None
+    with os.fdopen(fd) as f:
+        state = json.load(f)
+    if not state.get("prefix") or not state.get("iox_root"):
+        raise ContractError("%s names no iceoryx2 domain" % path)
+    return state["prefix"], state["iox_root"]
+
+
 class MemberEnv:
     """The member's view of its group (``cb_runtime::member::MemberEnv``)."""
 
@@ -58,7 +97,10 @@ class MemberEnv:
         self.mode = env("CB_MODE") or "realtime"
         if self.mode not in ("realtime", "lockstep"):
             raise ValueError("CB_MODE: `%s` is neither `realtime` nor `lockstep`" % self.mode)
-        self.prefix = env("CB_IOX_PREFIX") or "cb_%s_" % self.group
+        self.prefix = env("CB_IOX_PREFIX")
+        self.root = env("CB_IOX_ROOT")
+        if not (self.prefix and self.root):
+            self.prefix, self.root = find_domain(self.group)
         self.out = env("CB_OUT")
         self.restart = int(env("CB_RESTART") or 0)
         s = env("CB_SEED")
@@ -150,6 +192,7 @@ class Group:
         self.env = env
         config = iox2.config.default()
         config.global_cfg.prefix = iox2.FileName.new(env.prefix)
+        config.global_cfg.root_path = iox2.Path.new(env.root.rstrip("/") + "/")
         self.config = config
         self.node = (
             iox2.NodeBuilder.new()

@@ -1,13 +1,15 @@
 //! Typed publish/subscribe over iceoryx2 `ipc` services named `cb/<group>/<topic>`.
 //!
-//! * [`GroupContext`] owns the iceoryx2 node of one member of one group, with the group's own
-//!   iceoryx2 prefix, so resources of different groups never mix.
+//! * [`GroupContext`] owns the iceoryx2 node of one member of one group, in the group's own
+//!   iceoryx2 [`Domain`] (a private root and an unguessable prefix), so resources of different
+//!   groups and users never mix.
 //! * [`Publisher`] stamps the [`Header`](cb_shm_types::Header) (seq, `CLOCK_MONOTONIC` time,
 //!   tick) and never blocks: services use safe overflow, so a slow subscriber loses its own
 //!   oldest samples.
 //! * [`Subscriber`] counts the samples it missed from gaps in `seq`.
 
 use crate::clock::monotonic_ns;
+pub use crate::domain::Domain;
 use cb_shm_types::{service_name, Payload};
 use iceoryx2::port::publisher::Publisher as IoxPublisher;
 use iceoryx2::port::subscriber::Subscriber as IoxSubscriber;
@@ -54,6 +56,14 @@ pub enum IpcError {
         /// iceoryx2's error.
         detail: String,
     },
+    /// A member was started without a domain and its group is not running.
+    #[error("group `{group}`: {why}")]
+    NoDomain {
+        /// Group.
+        group: String,
+        /// Why none was found.
+        why: String,
+    },
     /// Sending failed (the shared memory is exhausted or corrupted).
     #[error("send failed: {0}")]
     Send(String),
@@ -71,10 +81,10 @@ pub struct ServiceInfo {
     pub type_name: String,
 }
 
-/// Every publish-subscribe service of the iceoryx2 domain `prefix` whose name starts with
-/// `name_prefix` (a group's services: `cb/<group>/`).
-pub fn list_services(prefix: &str, name_prefix: &str) -> Result<Vec<ServiceInfo>, IpcError> {
-    let config = group_config(prefix)?;
+/// Every publish-subscribe service of `domain` whose name starts with `name_prefix` (a
+/// group's services: `cb/<group>/`).
+pub fn list_services(domain: &Domain, name_prefix: &str) -> Result<Vec<ServiceInfo>, IpcError> {
+    let config = domain.config()?;
     let mut out = Vec::new();
     ipc::Service::list(&config, |details| {
         let name = details.static_details.name().as_str().to_string();
@@ -91,22 +101,6 @@ pub fn list_services(prefix: &str, name_prefix: &str) -> Result<Vec<ServiceInfo>
     .map_err(|e| IpcError::Receive(format!("listing services: {e:?}")))?;
     out.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(out)
-}
-
-/// Default iceoryx2 file prefix of a group: `cb_<group>_`.
-pub fn default_prefix(group: &str) -> String {
-    format!("cb_{group}_")
-}
-
-/// The iceoryx2 configuration of a group: the default configuration with `prefix` as the
-/// global prefix, so each group's (and each test's) files in /dev/shm and /tmp are its own.
-pub fn group_config(prefix: &str) -> Result<Config, IpcError> {
-    let mut config = Config::default();
-    config.global.prefix = FileName::new(prefix.as_bytes()).map_err(|e| IpcError::InvalidName {
-        name: prefix.to_string(),
-        reason: format!("{e:?}"),
-    })?;
-    Ok(config)
 }
 
 /// One member's connection to its group: the iceoryx2 node and the group's naming.
@@ -143,14 +137,14 @@ fn check_name(name: &str) -> Result<(), IpcError> {
 }
 
 impl GroupContext {
-    /// Joins `group` as `member`, with the iceoryx2 prefix `prefix` (see [`default_prefix`]).
+    /// Joins `group` as `member`, in the iceoryx2 domain `domain`.
     ///
     /// iceoryx2's own signal handling is disabled: members handle SIGINT/SIGTERM themselves
     /// (see [`crate::signals`]).
-    pub fn new(group: &str, member: &str, prefix: &str) -> Result<Self, IpcError> {
+    pub fn new(group: &str, member: &str, domain: &Domain) -> Result<Self, IpcError> {
         check_name(group)?;
         check_name(member)?;
-        let config = group_config(prefix)?;
+        let config = domain.config()?;
         let node_name = NodeName::new(member).map_err(|e| IpcError::InvalidName {
             name: member.into(),
             reason: format!("{e:?}"),
@@ -183,7 +177,7 @@ impl GroupContext {
         &self.member
     }
 
-    /// The iceoryx2 configuration (with the group's prefix).
+    /// The iceoryx2 configuration (with the group's prefix and root).
     pub fn config(&self) -> &Config {
         &self.config
     }

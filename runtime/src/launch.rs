@@ -141,6 +141,34 @@ impl<'de> Deserialize<'de> for Priority {
     }
 }
 
+/// A group name that is not 1–32 characters of `[A-Za-z0-9_-]`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("group name `{0}` must be 1-32 characters of [A-Za-z0-9_-]")]
+pub struct BadGroupName(pub String);
+
+impl BadGroupName {
+    /// The rule, with the name, as a launch file's error states it.
+    pub fn reason(&self) -> String {
+        format!("`{}` must be 1-32 characters of [A-Za-z0-9_-]", self.0)
+    }
+}
+
+/// The rule for a group name, in a launch file and on every command that names a group
+/// (`cb stop --group`, `cb estop --group`, ...): 1–32 characters of `[A-Za-z0-9_-]`, so a
+/// name is never a path (`../x`) and always fits an iceoryx2 name.
+pub fn check_group_name(group: &str) -> Result<(), BadGroupName> {
+    let ok = !group.is_empty()
+        && group.len() <= 32
+        && group
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+    if ok {
+        Ok(())
+    } else {
+        Err(BadGroupName(group.into()))
+    }
+}
+
 /// A member name: 1–32 characters of `[A-Za-z0-9_-]`.
 #[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, serde::Serialize)]
 pub struct MemberName(pub String);
@@ -495,18 +523,8 @@ impl LaunchFile {
         let at = |v: &Option<toml::Spanned<toml::Value>>| v.as_ref().map_or(0, |v| v.span().start);
 
         let group_off = at(&spans.group);
-        let group_ok = !lf.group.is_empty()
-            && lf.group.len() <= 32
-            && lf
-                .group
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
-        if !group_ok {
-            return Err(invalid(
-                group_off,
-                Some("group".into()),
-                format!("`{}` must be 1-32 characters of [A-Za-z0-9_-]", lf.group),
-            ));
+        if let Err(e) = check_group_name(&lf.group) {
+            return Err(invalid(group_off, Some("group".into()), e.reason()));
         }
         if let Some(d) = lf.duration_s {
             if !(d.is_finite() && d > 0.0) {

@@ -2,6 +2,8 @@
 //! supervisor. Knows the payloads of `cb-shm-types` (its own heartbeat and loop statistics
 //! among them) but no process's logic. Depends on iceoryx2, serde and libc only.
 //!
+//! * [`deadline`]: a deadline on opening a group's shared memory, so no tool hangs.
+//! * [`domain`]: a group's iceoryx2 domain, private to its user and unguessable.
 //! * [`ipc`]: typed, never-blocking publishers and gap-counting subscribers on
 //!   `cb/<group>/<topic>`.
 //! * [`periodic`]: the absolute-deadline 1 kHz loop with wake-up and compute histograms.
@@ -25,6 +27,8 @@
 
 pub mod clock;
 pub mod contract;
+pub mod deadline;
+pub mod domain;
 pub mod fuzz;
 pub mod histogram;
 pub mod inprocess;
@@ -46,6 +50,7 @@ pub mod signals;
 pub mod state_dir;
 pub mod supervisor;
 
+pub use domain::Domain;
 pub use histogram::Histogram;
 pub use ipc::{GroupContext, IpcError, Publisher, Subscriber};
 pub use launch::{LaunchFile, MemberName, MemberSpec, Mode};

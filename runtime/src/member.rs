@@ -9,7 +9,8 @@
 //! | `CB_GROUP` | group name |
 //! | `CB_MEMBER` | this member's name in the launch file |
 //! | `CB_MODE` | `realtime` or `lockstep` |
-//! | `CB_IOX_PREFIX` | iceoryx2 file prefix of the group |
+//! | `CB_IOX_PREFIX` | iceoryx2 file prefix of the group's run ([`crate::domain`]) |
+//! | `CB_IOX_ROOT` | iceoryx2 root directory of the group's run, in the private state directory |
 //! | `CB_DURATION_S` | run length, s of robot time (the clock master stops after it) |
 //! | `CB_RT_PRIORITY` | SCHED_FIFO priority for the member's hard loop (realtime mode only) |
 //! | `CB_CPU` | CPU to pin the hard loop to |
@@ -23,7 +24,8 @@
 //! | `CB_ERROR_FILE` | where the member writes the error it exits with ([`reporting_errors`]), so the supervisor names it |
 
 use crate::clock::monotonic_ns;
-use crate::ipc::{default_prefix, GroupContext, IpcError, Publisher};
+use crate::domain::Domain;
+use crate::ipc::{GroupContext, IpcError, Publisher};
 use crate::launch::Mode;
 use crate::rt::RtRequest;
 use cb_shm_types::{encode_name, Heartbeat};
@@ -38,8 +40,10 @@ pub struct MemberEnv {
     pub member: String,
     /// Timing mode.
     pub mode: Mode,
-    /// iceoryx2 prefix.
-    pub prefix: String,
+    /// The group's iceoryx2 domain: given by the supervisor, else found through the group's
+    /// state file (a member started by hand beside a running group); `None` when neither
+    /// names one (the in-process runner, which needs none).
+    pub domain: Option<Domain>,
     /// Run length, s of robot time; `None` runs until stopped.
     pub duration_s: Option<f64>,
     /// Real-time request for the hard loop.
@@ -64,7 +68,7 @@ impl MemberEnv {
             group: group.into(),
             member: member.into(),
             mode,
-            prefix: default_prefix(group),
+            domain: None,
             duration_s: None,
             rt: RtRequest::default(),
             out: None,
@@ -89,7 +93,7 @@ impl MemberEnv {
             None => Mode::Realtime,
             Some(m) => m.parse().map_err(|e| format!("CB_MODE: {e}"))?,
         };
-        let prefix = var("CB_IOX_PREFIX").unwrap_or_else(|| default_prefix(&group));
+        let domain = Domain::for_member(&group).ok();
         let duration_s = match var("CB_DURATION_S") {
             None => None,
             Some(s) => Some(
@@ -134,7 +138,7 @@ impl MemberEnv {
             group,
             member,
             mode,
-            prefix,
+            domain,
             duration_s,
             rt: RtRequest {
                 // Lockstep is a simulation run as fast as the cores allow: its members spin and
@@ -158,11 +162,38 @@ impl MemberEnv {
         })
     }
 
-    /// Joins the group as this member.
+    /// The group's domain, or the error that says why there is none.
+    pub fn domain(&self) -> Result<&Domain, IpcError> {
+        self.domain.as_ref().ok_or_else(|| IpcError::NoDomain {
+            group: self.group.clone(),
+            why: Domain::for_member(&self.group)
+                .err()
+                .map_or_else(String::new, |e| e.to_string()),
+        })
+    }
+
+    /// Joins the group as this member, in its domain, within [`MEMBER_OPEN_DEADLINE`]: a
+    /// member whose shared memory does not open in time writes that to its error file and
+    /// exits ([`crate::deadline`]), so `cb launch` names it rather than waiting.
     pub fn connect(&self) -> Result<GroupContext, IpcError> {
-        GroupContext::new(&self.group, &self.member, &self.prefix)
+        let domain = self.domain()?;
+        let deadline = crate::deadline::OpenDeadline::arm(
+            MEMBER_OPEN_DEADLINE,
+            format!(
+                "member `{}`: group `{}`'s shared memory",
+                self.member, self.group
+            ),
+            String::new,
+        );
+        let ctx = GroupContext::new(&self.group, &self.member, domain);
+        deadline.disarm();
+        ctx
     }
 }
+
+/// How long a member's join of its group may take before it gives up (5 s; chosen here: a
+/// healthy join takes milliseconds, and the launch's startup timeout is longer).
+pub const MEMBER_OPEN_DEADLINE: std::time::Duration = std::time::Duration::from_secs(5);
 
 /// The environment variable naming a member's error file.
 pub const ERROR_FILE_ENV: &str = "CB_ERROR_FILE";

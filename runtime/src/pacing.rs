@@ -276,18 +276,24 @@ impl PacingGate {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ipc::default_prefix;
+    use crate::domain::ScratchDomain;
+
+    /// The nodes of a test group, closed before its domain goes.
+    struct Held(
+        #[allow(dead_code)] [GroupContext; 2],
+        #[allow(dead_code)] ScratchDomain,
+    );
 
     /// A clock master's gate and a recorder's reporter in a group of their own (the contexts
     /// are returned to keep the nodes alive).
-    fn gate_and_reporter(tag: &str) -> ([GroupContext; 2], PacingGate, ProgressReporter) {
+    fn gate_and_reporter(tag: &str) -> (Held, PacingGate, ProgressReporter) {
         let g = format!("u{}{tag}", std::process::id());
-        let p = default_prefix(&g);
-        let master = GroupContext::new(&g, "sim", &p).unwrap();
-        let recorder = GroupContext::new(&g, "logger", &p).unwrap();
+        let d = ScratchDomain::new(&g).unwrap();
+        let master = GroupContext::new(&g, "sim", &d).unwrap();
+        let recorder = GroupContext::new(&g, "logger", &d).unwrap();
         let gate = PacingGate::new(&master).unwrap();
         let rep = ProgressReporter::new(&recorder).unwrap();
-        ([master, recorder], gate, rep)
+        (Held([master, recorder], d), gate, rep)
     }
 
     #[test]

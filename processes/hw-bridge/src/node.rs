@@ -305,6 +305,11 @@ impl BridgeNode {
             }
             self.core.set_estop(engage);
         }
+        if cb_runtime::signals::take_estop_request() {
+            // The e-stop's second path (`cb estop` without shared memory): latch, as an
+            // `estop` request would; only a release on the topic lifts it.
+            self.core.set_estop(true);
+        }
         if let Some(w) = self.core.poll(monotonic_ns()) {
             hw.write(&w).map_err(err)?;
         }

@@ -55,8 +55,8 @@ pub const RESCAN_NS: u64 = 1_000_000_000;
 pub struct RecordOptions {
     /// Group to record.
     pub group: String,
-    /// iceoryx2 prefix of the group.
-    pub prefix: String,
+    /// The group's iceoryx2 domain (`None`: the member was given none, an error at the start).
+    pub domain: Option<cb_runtime::Domain>,
     /// iceoryx2 node name of the logger (unique in the group).
     pub member: String,
     /// Output file.
@@ -120,7 +120,14 @@ pub fn record(
     progress: &mut dyn FnMut(u64, &BTreeMap<String, TopicCount>),
 ) -> Result<RecordReport, RecordError> {
     let mut sink = McapSink::create(&opts.out, opts.sink.clone(), &opts.run)?;
-    let mut rec = Recorder::attach(&opts.group, &opts.member, &opts.prefix)?;
+    let domain = opts
+        .domain
+        .as_ref()
+        .ok_or_else(|| cb_runtime::IpcError::NoDomain {
+            group: opts.group.clone(),
+            why: "the logger was given no iceoryx2 domain (CB_IOX_PREFIX, CB_IOX_ROOT)".into(),
+        })?;
+    let mut rec = Recorder::attach(&opts.group, &opts.member, domain)?;
     if opts.subscribe_known {
         rec.subscribe_known()?;
     }

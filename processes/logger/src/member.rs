@@ -89,7 +89,7 @@ impl LoggerArgs {
         });
         Ok(RecordOptions {
             group: env.group.clone(),
-            prefix: env.prefix.clone(),
+            domain: env.domain.clone(),
             member: env.member.clone(),
             out,
             subscribe_known: true,

@@ -7,7 +7,7 @@
 //! logger's progress reports (`cb_runtime::pacing`), so a lockstep log loses nothing.
 
 use crate::sink::{McapSink, SinkError};
-use cb_runtime::ipc::{list_services, GroupContext, IpcError, ServiceInfo, Subscriber};
+use cb_runtime::ipc::{list_services, Domain, GroupContext, IpcError, ServiceInfo, Subscriber};
 use cb_shm_types::describe::as_bytes;
 use cb_shm_types::*;
 use std::collections::{BTreeSet, HashSet};
@@ -80,7 +80,7 @@ fn tap_for(ctx: &GroupContext, type_name: &str) -> Option<Result<Box<dyn Tap>, I
 /// Subscriptions to every known service of one group.
 pub struct Recorder {
     ctx: GroupContext,
-    prefix: String,
+    domain: Domain,
     taps: Vec<Box<dyn Tap>>,
     subscribed: HashSet<String>,
     foreign: BTreeSet<String>,
@@ -89,22 +89,22 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Joins `group` (iceoryx2 prefix `prefix`) as node `member` and subscribes to the
+    /// Joins `group` (in `domain`) as node `member` and subscribes to the
     /// services that exist now.
-    pub fn attach(group: &str, member: &str, prefix: &str) -> Result<Self, RecordError> {
-        Self::join(group, member, prefix, None)
+    pub fn attach(group: &str, member: &str, domain: &Domain) -> Result<Self, RecordError> {
+        Self::join(group, member, domain, None)
     }
 
     fn join(
         group: &str,
         member: &str,
-        prefix: &str,
+        domain: &Domain,
         only: Option<BTreeSet<String>>,
     ) -> Result<Self, RecordError> {
-        let ctx = GroupContext::new(group, member, prefix)?;
+        let ctx = GroupContext::new(group, member, domain)?;
         let mut r = Self {
             ctx,
-            prefix: prefix.to_string(),
+            domain: domain.clone(),
             taps: Vec::new(),
             subscribed: HashSet::new(),
             foreign: BTreeSet::new(),
@@ -119,10 +119,10 @@ impl Recorder {
     pub fn only(
         group: &str,
         member: &str,
-        prefix: &str,
+        domain: &Domain,
         services: BTreeSet<String>,
     ) -> Result<Self, RecordError> {
-        Self::join(group, member, prefix, Some(services))
+        Self::join(group, member, domain, Some(services))
     }
 
     fn wanted(&self, service: &str) -> bool {
@@ -155,7 +155,7 @@ impl Recorder {
     /// another program's) is not subscribed to and is listed in [`foreign`](Self::foreign).
     pub fn rescan(&mut self) -> Result<usize, RecordError> {
         let group_prefix = format!("cb/{}/", self.ctx.group());
-        let found: Vec<ServiceInfo> = list_services(&self.prefix, &group_prefix)?;
+        let found: Vec<ServiceInfo> = list_services(&self.domain, &group_prefix)?;
         let mut added = 0;
         for s in found {
             if self.subscribed.contains(&s.name)

@@ -170,6 +170,12 @@ impl SimNode {
         while let Some(e) = bus.receive::<EStop>()? {
             self.act.estop_request(&e);
         }
+        if cb_runtime::signals::take_estop_request() {
+            // The e-stop's second path (`cb estop` without shared memory), as a request.
+            let mut e = EStop::default();
+            e.engage = cb_shm_types::estop_command::ENGAGE;
+            self.act.estop_request(&e);
+        }
         let mut reset = false;
         while let Some(c) = bus.receive::<SimControl>()? {
             match (self.rebuilder.as_mut(), Sim::reset_request(&c)) {

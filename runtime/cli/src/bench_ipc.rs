@@ -11,7 +11,7 @@
 use crate::stats;
 use anyhow::{bail, Context, Result};
 use cb_runtime::clock::monotonic_ns;
-use cb_runtime::ipc::GroupContext;
+use cb_runtime::ipc::{Domain, GroupContext};
 use cb_runtime::Histogram;
 use cb_shm_types::SensorState;
 use iceoryx2::prelude::*;
@@ -31,10 +31,40 @@ pub struct PeerArgs {
 const WARMUP: usize = 500;
 const PAYLOAD_BYTES: usize = core::mem::size_of::<SensorState>();
 
+/// The benchmark's own iceoryx2 domain, made once per process and passed to the peer in its
+/// environment (the members' `CB_IOX_PREFIX` and `CB_IOX_ROOT`); removed when the run ends.
+fn bench_domain() -> Result<Domain> {
+    if let Some(d) = Domain::from_env() {
+        return Ok(d);
+    }
+    Ok(Domain::create("bench")?)
+}
+
+static DOMAIN: std::sync::OnceLock<Domain> = std::sync::OnceLock::new();
+
+/// This process's benchmark domain ([`bench_domain`], made at the first call).
+fn shared_domain() -> Result<Domain> {
+    if let Some(d) = DOMAIN.get() {
+        return Ok(d.clone());
+    }
+    let d = bench_domain()?;
+    Ok(DOMAIN.get_or_init(|| d).clone())
+}
+
+fn bench_domain_env() -> Vec<(&'static str, String)> {
+    DOMAIN.get().map_or_else(Vec::new, |d| {
+        vec![
+            (cb_runtime::domain::PREFIX_ENV, d.prefix().to_string()),
+            (cb_runtime::domain::ROOT_ENV, d.root().display().to_string()),
+        ]
+    })
+}
+
 fn spawn_peer(kind: &str, tag: &str) -> Result<Child> {
     let exe = std::env::current_exe()?;
     Command::new(exe)
         .args(["bench-peer", kind, tag])
+        .envs(bench_domain_env())
         .spawn()
         .context("spawning the bench peer")
 }
@@ -55,9 +85,9 @@ fn spin_until<T>(mut f: impl FnMut() -> Option<T>, timeout_ns: u64) -> Option<T>
 /// Ping-pong with the runtime's helpers; `event` wakes by iceoryx2 events instead of polling.
 fn runtime_rtt(samples: usize, event: bool) -> Result<Histogram> {
     let tag = format!("cbb{}{}", std::process::id(), if event { "e" } else { "r" });
-    let prefix = format!("{tag}_");
-    let ping_ctx = GroupContext::new(&format!("{tag}a"), "bench", &prefix)?;
-    let pong_ctx = GroupContext::new(&format!("{tag}b"), "bench", &prefix)?;
+    let domain = shared_domain()?;
+    let ping_ctx = GroupContext::new(&format!("{tag}a"), "bench", &domain)?;
+    let pong_ctx = GroupContext::new(&format!("{tag}b"), "bench", &domain)?;
     let mut ping = ping_ctx.publisher::<SensorState>()?;
     let mut pong = pong_ctx.subscriber::<SensorState>(16)?;
     let (notifier, listener) = if event {
@@ -154,8 +184,8 @@ fn bare_service(node: &Node<ipc::Service>, name: &str) -> Result<BareSvc> {
         .map_err(|e| anyhow::anyhow!("{e:?}"))
 }
 
-fn bare_node(tag: &str) -> Result<Node<ipc::Service>> {
-    let config = cb_runtime::ipc::group_config(&format!("{tag}_"))?;
+fn bare_node() -> Result<Node<ipc::Service>> {
+    let config = shared_domain()?.config()?;
     NodeBuilder::new()
         .config(&config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
@@ -166,7 +196,7 @@ fn bare_node(tag: &str) -> Result<Node<ipc::Service>> {
 /// Ping-pong with bare iceoryx2 calls (the baseline).
 fn bare_rtt(samples: usize) -> Result<Histogram> {
     let tag = format!("cbb{}b", std::process::id());
-    let node = bare_node(&tag)?;
+    let node = bare_node()?;
     let ping_s = bare_service(&node, &format!("{tag}/ping"))?;
     let pong_s = bare_service(&node, &format!("{tag}/pong"))?;
     let ping = ping_s
@@ -248,9 +278,9 @@ pub fn peer(kind: &str, tag: &str) -> Result<()> {
     match kind {
         "runtime" | "event" => {
             let event = kind == "event";
-            let prefix = format!("{tag}_");
-            let ping_ctx = GroupContext::new(&format!("{tag}a"), "peer", &prefix)?;
-            let pong_ctx = GroupContext::new(&format!("{tag}b"), "peer", &prefix)?;
+            let domain = shared_domain()?;
+            let ping_ctx = GroupContext::new(&format!("{tag}a"), "peer", &domain)?;
+            let pong_ctx = GroupContext::new(&format!("{tag}b"), "peer", &domain)?;
             let mut ping = ping_ctx.subscriber::<SensorState>(16)?;
             let mut pong = pong_ctx.publisher::<SensorState>()?;
             let (notifier, listener) = if event {
@@ -315,7 +345,7 @@ pub fn peer(kind: &str, tag: &str) -> Result<()> {
             Ok(())
         }
         "bare" => {
-            let node = bare_node(tag)?;
+            let node = bare_node()?;
             let ping_s = bare_service(&node, &format!("{tag}/ping"))?;
             let pong_s = bare_service(&node, &format!("{tag}/pong"))?;
             let ping = ping_s
@@ -361,9 +391,18 @@ pub fn peer(kind: &str, tag: &str) -> Result<()> {
 
 pub fn run(samples: usize, as_json: bool) -> Result<()> {
     let samples = samples.max(100);
-    let rt = runtime_rtt(samples, false)?;
-    let bare = bare_rtt(samples)?;
-    let ev = runtime_rtt(samples / 4, true)?;
+    let measured = (|| -> Result<_> {
+        Ok((
+            runtime_rtt(samples, false)?,
+            bare_rtt(samples)?,
+            runtime_rtt(samples / 4, true)?,
+        ))
+    })();
+    // Every node is closed by now: the domain goes, whatever the measurements gave.
+    if let Some(d) = DOMAIN.get() {
+        d.remove();
+    }
+    let (rt, bare, ev) = measured?;
     let udp = udp_rtt(samples)?;
     let p = |h: &Histogram, q: f64| h.percentile(q) as f64 / 1e3;
     let v = stats::merge(&[

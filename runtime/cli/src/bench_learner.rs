@@ -12,7 +12,6 @@
 
 use crate::stats;
 use anyhow::{bail, Context, Result};
-use cb_runtime::ipc::default_prefix;
 use cb_runtime::{GroupContext, Histogram, LaunchFile, Mode};
 use cb_shm_types::{PolicyCommand, SectionSample};
 use serde_json::json;
@@ -97,7 +96,16 @@ fn time_one(name: &str, python: bool, a: &LearnerBenchArgs, dir: &Path) -> Resul
 }
 
 fn drive(group: &str, a: &LearnerBenchArgs) -> Result<Timed> {
-    let ctx = GroupContext::new(group, "bench", &default_prefix(group))?;
+    // The group's domain, once its supervisor has written the state file.
+    let t0 = Instant::now();
+    let domain = loop {
+        match crate::attach::running(group) {
+            Ok((_, d)) => break d,
+            Err(e) if t0.elapsed() > Duration::from_secs(30) => return Err(e),
+            Err(_) => std::thread::sleep(Duration::from_millis(20)),
+        }
+    };
+    let ctx = GroupContext::new(group, "bench", &domain)?;
     let mut sections = ctx.publisher::<SectionSample>()?;
     let mut answers = ctx.subscriber::<PolicyCommand>(256)?;
     let t0 = Instant::now();

@@ -230,6 +230,8 @@ struct CaseRun {
     group: String,
     out: PathBuf,
     seen: BTreeSet<i32>,
+    /// The group's domain, from its state file once it was up.
+    domain: Option<cb_runtime::Domain>,
 }
 
 /// When the fault struck and ended, `CLOCK_MONOTONIC` ns.
@@ -306,11 +308,15 @@ fn start_case(exe: &Path, dir: &Path, idx: usize, case: &Case) -> Result<CaseRun
         }
         std::thread::sleep(Duration::from_millis(20));
     }
+    let domain = supervisor::read_state(&group)
+        .as_ref()
+        .and_then(cb_runtime::Domain::from_state);
     Ok(CaseRun {
         sup,
         group,
         out,
         seen,
+        domain,
     })
 }
 
@@ -387,15 +393,18 @@ fn stop_case(run: &mut CaseRun) -> Result<Stopped> {
         std::thread::sleep(Duration::from_millis(10));
     }
     let orphans = run.seen.iter().filter(|p| pid_alive(**p)).count();
+    let domain = supervisor::read_state(&run.group)
+        .as_ref()
+        .and_then(cb_runtime::Domain::from_state)
+        .or_else(|| run.domain.clone());
     if supervisor::read_state(&run.group).is_some() {
         // The supervisor died without cleaning up: what `cb stop` does then.
         let _ = supervisor::stop_group(&run.group, 5_000_000_000);
     }
-    let prefix = cb_runtime::ipc::default_prefix(&run.group);
     Ok(Stopped {
         by_us,
         orphans,
-        shm_left: shm_leftovers(&prefix).len(),
+        shm_left: domain.as_ref().map_or(0, |d| shm_leftovers(d).len()),
     })
 }
 

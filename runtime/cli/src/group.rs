@@ -121,7 +121,6 @@ pub fn launch(a: LaunchArgs) -> Result<()> {
             mode,
             duration_s: duration,
             out: out.clone(),
-            prefix: None,
             verbose,
             seed,
             env: cb_locomotion::GroupSettings {
@@ -295,13 +294,15 @@ fn print_summary(s: &Value) {
     }
 }
 
-fn loop_stats_of(group: &str, prefix: &str) -> Vec<LoopStats> {
-    let Ok(ctx) = GroupContext::new(group, &format!("status{}", std::process::id()), prefix) else {
+fn loop_stats_of(group: &str, domain: &cb_runtime::Domain) -> Vec<LoopStats> {
+    let deadline = crate::attach::open_deadline(group);
+    let Ok(ctx) = GroupContext::new(group, &format!("status{}", std::process::id()), domain) else {
         return Vec::new();
     };
     let Ok(mut sub) = ctx.subscriber::<LoopStats>(256) else {
         return Vec::new();
     };
+    deadline.disarm();
     // Members publish loop statistics about once a second; history hands over the latest
     // ones when a publisher next sends, so listen for a little over a second.
     let mut v = Vec::new();
@@ -317,6 +318,9 @@ fn loop_stats_of(group: &str, prefix: &str) -> Vec<LoopStats> {
 
 pub fn status(a: StatusArgs) -> Result<()> {
     let (group, as_json) = (a.group, a.json);
+    if let Some(g) = &group {
+        cb_runtime::launch::check_group_name(g)?;
+    }
     let groups = match group {
         Some(g) => vec![g],
         None => supervisor::running_groups(),
@@ -332,8 +336,9 @@ pub fn status(a: StatusArgs) -> Result<()> {
             continue;
         };
         let sup = state["supervisor_pid"].as_i64().unwrap_or(0) as i32;
-        let prefix = state["prefix"].as_str().unwrap_or_default().to_string();
-        let stats = loop_stats_of(&g, &prefix);
+        let stats = cb_runtime::Domain::from_state(&state)
+            .map(|d| loop_stats_of(&g, &d))
+            .unwrap_or_default();
         let mut members = Vec::new();
         for m in state["members"].as_array().cloned().unwrap_or_default() {
             let name = m["name"].as_str().unwrap_or_default().to_string();

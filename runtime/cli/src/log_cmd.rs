@@ -2,8 +2,8 @@
 
 use anyhow::{bail, Context, Result};
 use cb_logger::{record, RecordOptions, RunInfo, SinkOptions};
-use cb_runtime::ipc::{default_prefix, list_services};
-use cb_runtime::{signals, supervisor};
+use cb_runtime::ipc::list_services;
+use cb_runtime::signals;
 use std::path::{Path, PathBuf};
 
 #[derive(clap::Subcommand)]
@@ -84,15 +84,18 @@ pub fn attach(
         }
     }
     signals::install();
-    let state = supervisor::read_state(group);
-    let prefix = state
-        .as_ref()
-        .and_then(|s| s["prefix"].as_str().map(str::to_string))
-        .unwrap_or_else(|| default_prefix(group));
-    let services = list_services(&prefix, &format!("cb/{group}/"))
+    let (state, domain) = crate::attach::running(group)?;
+    let state = Some(state);
+    let deadline = crate::attach::open_deadline(group);
+    let services = list_services(&domain, &format!("cb/{group}/"))
         .with_context(|| format!("listing the services of group `{group}`"))?;
+    deadline.disarm();
+    crate::attach::probe(group, &domain)?;
     if services.is_empty() {
-        bail!("group `{group}` is not running: no services under cb/{group}/ (iceoryx2 prefix `{prefix}`)");
+        bail!(
+            "group `{group}` is not running: no services under cb/{group}/ (iceoryx2 prefix `{}`)",
+            domain.prefix()
+        );
     }
     let mut run = RunInfo {
         group: group.to_string(),
@@ -115,7 +118,7 @@ pub fn attach(
     }
     let opts = RecordOptions {
         group: group.to_string(),
-        prefix,
+        domain: Some(domain),
         member: format!("cblog{}", std::process::id()),
         out: out.to_path_buf(),
         subscribe_known: false,

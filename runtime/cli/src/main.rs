@@ -1,6 +1,7 @@
 //! `cb`: launch and inspect process groups, and run the benchmarks and experiments.
 
 mod assets;
+mod attach;
 mod bench;
 mod bench_hw;
 mod bench_ipc;

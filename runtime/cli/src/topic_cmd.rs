@@ -9,8 +9,8 @@ use anyhow::{bail, Context, Result};
 use cb_logger::Recorder;
 use cb_runtime::clock::{monotonic_ns, sleep_ns};
 use cb_runtime::histogram::Histogram;
-use cb_runtime::ipc::{default_prefix, list_services};
-use cb_runtime::{signals, supervisor};
+use cb_runtime::ipc::{list_services, Domain};
+use cb_runtime::signals;
 use cb_shm_types::describe::fields_of;
 use std::collections::{BTreeSet, HashMap};
 use std::io::Write;
@@ -95,12 +95,9 @@ const POLL_NS: u64 = 1_000_000;
 const APPEAR_NS: u64 = 10_000_000_000;
 const ABSENT_NS: u64 = 2_000_000_000;
 
-/// The iceoryx2 prefix of a running group: from its state file, else the default.
-fn prefix_of(group: &str) -> String {
-    supervisor::read_state(group)
-        .as_ref()
-        .and_then(|s| s["prefix"].as_str().map(str::to_string))
-        .unwrap_or_else(|| default_prefix(group))
+/// The iceoryx2 domain of a running group, from its state file.
+fn domain_of(group: &str) -> Result<Domain> {
+    Ok(crate::attach::running(group)?.1)
 }
 
 /// The service name of `topic` in `group`: `sensor` and `cb/<group>/sensor` both name it.
@@ -115,11 +112,16 @@ pub fn service_of(group: &str, topic: &str) -> String {
 
 /// `cb topic list --group G`: every service of the group, with its payload type.
 pub fn list(group: &str, as_json: bool) -> Result<()> {
-    let prefix = prefix_of(group);
-    let services = list_services(&prefix, &format!("cb/{group}/"))
+    let domain = domain_of(group)?;
+    let deadline = crate::attach::open_deadline(group);
+    let services = list_services(&domain, &format!("cb/{group}/"))
         .with_context(|| format!("listing the services of group `{group}`"))?;
+    deadline.disarm();
     if services.is_empty() {
-        bail!("group `{group}` is not running: no services under cb/{group}/ (iceoryx2 prefix `{prefix}`)");
+        bail!(
+            "group `{group}` is not running: no services under cb/{group}/ (iceoryx2 prefix `{}`)",
+            domain.prefix()
+        );
     }
     if as_json {
         let v: Vec<_> = services
@@ -148,15 +150,26 @@ pub fn list(group: &str, as_json: bool) -> Result<()> {
 
 /// Joins `group` and subscribes to `service` alone, waiting up to [`APPEAR_NS`] for it.
 fn subscribe(group: &str, service: &str, what: &str) -> Result<Recorder> {
-    let prefix = prefix_of(group);
+    // A group that is starting has its state file within moments: wait for it as for a topic.
+    let start = monotonic_ns();
+    let domain = loop {
+        match domain_of(group) {
+            Ok(d) => break d,
+            Err(e) if monotonic_ns() - start > APPEAR_NS || signals::terminate_requested() => {
+                return Err(e)
+            }
+            Err(_) => sleep_ns(100_000_000),
+        }
+    };
     let mut only = BTreeSet::new();
     only.insert(service.to_string());
     let member = format!("cbtopic{what}{}", std::process::id());
-    let mut r = Recorder::only(group, &member, &prefix, only)
+    let deadline = crate::attach::open_deadline(group);
+    let mut r = Recorder::only(group, &member, &domain, only)
         .with_context(|| format!("joining group `{group}`"))?;
-    let start = monotonic_ns();
+    deadline.disarm();
     while r.topics().is_empty() {
-        let names: Vec<String> = list_services(&prefix, &format!("cb/{group}/"))
+        let names: Vec<String> = list_services(&domain, &format!("cb/{group}/"))
             .unwrap_or_default()
             .into_iter()
             .map(|s| s.name)

@@ -24,8 +24,7 @@ use anyhow::{bail, Context, Result};
 use cb_logger::kinematics::{Kinematics, LinkTransform};
 use cb_logger::{cdr, foxglove, Recorder};
 use cb_runtime::clock::{monotonic_ns, sleep_ns};
-use cb_runtime::ipc::default_prefix;
-use cb_runtime::{signals, supervisor};
+use cb_runtime::signals;
 use cb_shm_types::describe::{fields_of, from_bytes, topic_of};
 use cb_shm_types::{
     service_name, JointCommand, OscillatorState, Payload, SensorState, ALL_TYPE_NAMES, TICK_NS,
@@ -337,10 +336,8 @@ pub fn view(o: &ViewOptions) -> Result<()> {
     }
     signals::install();
     let group = &o.group;
-    let prefix = supervisor::read_state(group)
-        .as_ref()
-        .and_then(|s| s["prefix"].as_str().map(str::to_string))
-        .unwrap_or_else(|| default_prefix(group));
+    let (_, domain) = crate::attach::running(group)?;
+    crate::attach::probe(group, &domain)?;
     let urdf = cb_logger::DEFAULT_URDF;
     let kin = Kinematics::from_urdf(urdf).context("the robot model")?;
     let chans = channels(group, true);
@@ -360,7 +357,7 @@ pub fn view(o: &ViewOptions) -> Result<()> {
         id_of(Kind::JointStates),
         id_of(Kind::RobotDescription),
     );
-    let mut recorder = Recorder::attach(group, &format!("cbview{}", std::process::id()), &prefix)
+    let mut recorder = Recorder::attach(group, &format!("cbview{}", std::process::id()), &domain)
         .with_context(|| format!("joining group `{group}`"))?;
     let listener =
         TcpListener::bind(&o.bind).with_context(|| format!("listening on {}", o.bind))?;

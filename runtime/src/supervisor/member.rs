@@ -80,7 +80,12 @@ impl Supervisor {
         .env("CB_MEMBER", &spec.name.0)
         .env("CB_MODE", self.mode.to_string())
         .env("CB_VERBOSE", if self.opts.verbose { "1" } else { "0" })
-        .env("CB_IOX_PREFIX", &self.prefix)
+        .envs(self.domain.iter().flat_map(|d| {
+            [
+                (crate::domain::PREFIX_ENV, d.prefix().to_string()),
+                (crate::domain::ROOT_ENV, d.root().display().to_string()),
+            ]
+        }))
         .env(
             "CB_LAUNCH",
             std::path::absolute(&self.launch.path).unwrap_or_else(|_| self.launch.path.clone()),

@@ -37,7 +37,8 @@ pub use state::{read_state, running_groups, state_dir, state_file};
 pub use stop::{stop_group, StopReport, STOP_GRACE_NS};
 
 use crate::clock::monotonic_ns;
-use crate::ipc::{default_prefix, IpcError};
+use crate::domain::{Domain, DomainError};
+use crate::ipc::IpcError;
 use crate::launch::{LaunchError, LaunchFile, Mode};
 use crate::state_dir::StateDirError;
 use member::Member;
@@ -80,6 +81,9 @@ pub enum SupervisorError {
     /// The state directory is not private to this user.
     #[error(transparent)]
     StateDir(#[from] StateDirError),
+    /// The group's iceoryx2 domain is not this user's alone.
+    #[error("the group's shared memory: {0}")]
+    Domain(#[from] DomainError),
     /// The group is already running under another supervisor.
     #[error("group `{group}` is already running (supervisor pid {pid}); `cb stop --group {group}` first")]
     AlreadyRunning {
@@ -103,7 +107,8 @@ pub struct Supervisor {
     launch: LaunchFile,
     group: String,
     mode: Mode,
-    prefix: String,
+    /// The run's iceoryx2 domain, made when the run starts ([`crate::domain`]).
+    domain: Option<Domain>,
     opts: RunOptions,
     duration_s: Option<f64>,
     members: Vec<Member>,
@@ -114,6 +119,9 @@ pub struct Supervisor {
     failure: Option<String>,
     /// The run's secret, where a member's arguments name `{run_key}` ([`crate::run_key`]).
     run_key: Option<PathBuf>,
+    /// A file of another user's found in the group's domain while it ran (the run ends
+    /// `degraded`).
+    intrusion: Option<String>,
 }
 
 impl Supervisor {
@@ -122,10 +130,6 @@ impl Supervisor {
         let binaries = launch.resolve_binaries()?;
         let group = opts.group.clone().unwrap_or_else(|| launch.group.clone());
         let mode = opts.mode.unwrap_or(launch.mode);
-        let prefix = opts
-            .prefix
-            .clone()
-            .unwrap_or_else(|| default_prefix(&group));
         let duration_s = opts.duration_s.or(launch.duration_s);
         let members = binaries
             .into_iter()
@@ -136,7 +140,7 @@ impl Supervisor {
             launch,
             group,
             mode,
-            prefix,
+            domain: None,
             opts,
             duration_s,
             members,
@@ -144,6 +148,7 @@ impl Supervisor {
             start_ns: monotonic_ns(),
             failure: None,
             run_key: None,
+            intrusion: None,
         })
     }
 

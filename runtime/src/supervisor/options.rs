@@ -34,8 +34,6 @@ pub struct RunOptions {
     pub duration_s: Option<f64>,
     /// Run folder (gets `summary.json`).
     pub out: Option<PathBuf>,
-    /// iceoryx2 prefix instead of `cb_<group>_`.
-    pub prefix: Option<String>,
     /// Verbose: members' starts are printed, members get `CB_VERBOSE=1`, and the monitor is
     /// asked for its own lines.
     pub verbose: bool,

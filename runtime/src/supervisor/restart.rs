@@ -5,7 +5,6 @@
 //! [`RESTART_BACKOFF_MAX_NS`].
 
 use super::member::describe_exit;
-use super::shm::remove_stale_resources;
 use super::{Supervisor, SupervisorError};
 use crate::clock::monotonic_ns;
 use crate::launch::{OnStall, RestartPolicy};
@@ -133,7 +132,7 @@ impl Supervisor {
                 AfterFailure::Restart { n, wait_ns } => {
                     // The dead node's shared-memory resources go now, so peers that watch for
                     // a publisher see it is gone while the restart waits out its back-off.
-                    let _ = remove_stale_resources(&self.prefix);
+                    self.remove_stale();
                     self.members[i].restarts = n;
                     self.members[i].restart_at = Some(monotonic_ns() + wait_ns);
                     self.event(
@@ -149,7 +148,7 @@ impl Supervisor {
                 AfterFailure::GoOn => {
                     // Its ports go, so peers that watch for a publisher (a lockstep member
                     // waiting for an answer) see it is gone.
-                    let _ = remove_stale_resources(&self.prefix);
+                    self.remove_stale();
                     self.event(
                         "group",
                         "continuing",
@@ -175,7 +174,7 @@ impl Supervisor {
         let now = monotonic_ns();
         for i in 0..self.members.len() {
             if self.members[i].restart_at.is_some_and(|t| now >= t) {
-                let _ = remove_stale_resources(&self.prefix);
+                self.remove_stale();
                 self.spawn(i)?;
                 let spec = &self.launch.members[self.members[i].idx];
                 let (name, limit) = (spec.name.0.clone(), spec.restart_limit);

@@ -13,6 +13,10 @@ use crate::launch::Mode;
 use crate::node::{IoxBus, StepContext};
 use crate::signals;
 use crate::state_dir as private_dir;
+
+/// How often the supervisor seals the group's domain while it runs, ns (1 s; chosen here: a
+/// readdir of /dev/shm each time).
+const SEAL_EVERY_NS: u64 = 1_000_000_000;
 use cb_shm_types::{Heartbeat, LoopStats};
 use serde_json::Value;
 
@@ -47,13 +51,7 @@ impl Supervisor {
                 source,
             })?;
         }
-        let stale = remove_stale_resources(&self.prefix)?;
-        if stale > 0 {
-            eprintln!(
-                "[cb] {}: removed the resources of {stale} dead node(s)",
-                self.group
-            );
-        }
+        self.domain = Some(crate::domain::Domain::create(&self.group)?);
         if crate::run_key::wanted(self.launch.members.iter().flat_map(|m| m.args.iter())) {
             let p = crate::run_key::create(&dir, &self.group).map_err(|source| {
                 SupervisorError::Io {
@@ -90,8 +88,10 @@ impl Supervisor {
             }
             _ => None,
         };
-        let _ = remove_stale_resources(&self.prefix);
-        remove_domain_if_unused(&self.prefix);
+        self.remove_stale();
+        if let Some(d) = &self.domain {
+            remove_domain_if_unused(d);
+        }
         let mut summary = self.summary(error, alarms);
         summary.extend(fields.unwrap_or_default());
         let summary = Value::Object(summary);
@@ -108,9 +108,17 @@ impl Supervisor {
     }
 
     fn run_inner(&mut self, watching: &mut Option<Watching>) -> Result<(), SupervisorError> {
-        let ctx = GroupContext::new(&self.group, "supervisor", &self.prefix)?;
+        let Some(domain) = self.domain.clone() else {
+            return Err(SupervisorError::Startup {
+                member: "supervisor".into(),
+                reason: "no iceoryx2 domain".into(),
+            });
+        };
+        let ctx = GroupContext::new(&self.group, "supervisor", &domain)?;
         let mut health = ctx.subscriber::<Heartbeat>(256)?;
         let mut stats = ctx.subscriber::<LoopStats>(256)?;
+        // iceoryx2 made the management segment 0666: close that before any member starts.
+        domain.seal()?;
         *watching = self.watching(&ctx)?;
         let order = self
             .launch
@@ -131,6 +139,7 @@ impl Supervisor {
                 self.drain_health(&mut health, &mut stats);
                 self.watch_run(watching);
                 if self.members[i].health.first_beat {
+                    self.seal_domain();
                     break;
                 }
                 if let Some(child) = self.members[i].child.as_mut() {
@@ -184,6 +193,7 @@ impl Supervisor {
         });
         let run_t0 = monotonic_ns();
         let mut next_progress = run_t0 + PROGRESS_EVERY_NS;
+        let mut next_seal = run_t0;
         loop {
             // The round's time is taken before the beats are drained, so a pause of the
             // supervisor itself (SIGSTOP, a preempted core) between draining and judging
@@ -212,6 +222,10 @@ impl Supervisor {
                     break;
                 }
             }
+            if round_ns >= next_seal {
+                next_seal = round_ns + SEAL_EVERY_NS;
+                self.seal_domain();
+            }
             let mut end = self.watch_stalls(round_ns);
             self.restart_due()?;
             if self.reap() {
@@ -227,6 +241,27 @@ impl Supervisor {
         self.drain_health(&mut health, &mut stats);
         self.watch_run(watching);
         Ok(())
+    }
+
+    /// Removes the iceoryx2 resources of the group's dead nodes (a member that died).
+    pub(super) fn remove_stale(&self) {
+        if let Some(d) = &self.domain {
+            let _ = remove_stale_resources(d);
+        }
+    }
+
+    /// Seals the group's domain again ([`crate::domain::Domain::seal`]): a segment a member
+    /// created since with group or other bits loses them; a file of another user's in the
+    /// domain is an event, once, and makes the run `degraded`.
+    fn seal_domain(&mut self) {
+        let Some(d) = &self.domain else { return };
+        if let Err(e) = d.seal() {
+            if self.intrusion.is_none() {
+                let msg = e.to_string();
+                self.intrusion = Some(msg.clone());
+                self.event("group", "intruded", msg);
+            }
+        }
     }
 
     /// The run monitor the application's factory builds for this launch file, on its ports;

@@ -1,13 +1,15 @@
-//! The group's shared memory: the iceoryx2 resources of dead nodes and the domain segment,
-//! removed so a clean stop leaves nothing in /dev/shm.
+//! The group's shared memory: the iceoryx2 resources of dead nodes, and the whole domain
+//! ([`Domain`]) once no node of it is alive, so a clean stop leaves nothing in /dev/shm or
+//! under the domain's root.
 
-use crate::ipc::{group_config, IpcError};
+use crate::domain::Domain;
+use crate::ipc::IpcError;
 use iceoryx2::prelude::*;
 use std::path::PathBuf;
 
-/// Removes the iceoryx2 resources of dead nodes under `prefix`; returns how many it removed.
-pub fn remove_stale_resources(prefix: &str) -> Result<usize, IpcError> {
-    let config = group_config(prefix)?;
+/// Removes the iceoryx2 resources of dead nodes of `domain`; returns how many it removed.
+pub fn remove_stale_resources(domain: &Domain) -> Result<usize, IpcError> {
+    let config = domain.config()?;
     let mut dead = Vec::new();
     let _ = Node::<ipc::Service>::list(&config, |state| {
         if let NodeState::Dead(view) = state {
@@ -24,10 +26,10 @@ pub fn remove_stale_resources(prefix: &str) -> Result<usize, IpcError> {
     Ok(n)
 }
 
-/// Removes the group's iceoryx2 domain segment once no node of `prefix` is alive, so a clean
-/// stop leaves nothing in /dev/shm. Returns whether it removed it.
-pub fn remove_domain_if_unused(prefix: &str) -> bool {
-    let Ok(config) = group_config(prefix) else {
+/// Removes `domain` whole (its management segment, every other segment of its prefix, its
+/// root) once no node of it is alive. Returns whether it did.
+pub fn remove_domain_if_unused(domain: &Domain) -> bool {
+    let Ok(config) = domain.config() else {
         return false;
     };
     let mut alive = 0;
@@ -37,21 +39,17 @@ pub fn remove_domain_if_unused(prefix: &str) -> bool {
         }
         CallbackProgression::Continue
     });
+    if alive > 0 {
+        return false;
+    }
     // SAFETY: no node of this (group-private) domain is alive, which is the function's
     // precondition; a process that joins the domain concurrently recreates the segment.
-    alive == 0
-        && unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) }
-            .unwrap_or(false)
+    let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&config) };
+    domain.remove();
+    true
 }
 
-/// Files of `prefix` left in /dev/shm (a clean stop leaves none).
-pub fn shm_leftovers(prefix: &str) -> Vec<PathBuf> {
-    std::fs::read_dir("/dev/shm")
-        .map(|rd| {
-            rd.filter_map(|e| e.ok())
-                .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
-                .map(|e| e.path())
-                .collect()
-        })
-        .unwrap_or_default()
+/// Files of `domain` left in /dev/shm (a clean stop leaves none).
+pub fn shm_leftovers(domain: &Domain) -> Vec<PathBuf> {
+    domain.segments()
 }

@@ -29,6 +29,7 @@ impl Supervisor {
                 let spec = &self.launch.members[m.idx];
                 json!({
                     "name": self.name(i),
+                    "binary": m.binary.file_name().map(|b| b.to_string_lossy().into_owned()),
                     "pid": m.pid,
                     "pid_start": m.pid_start,
                     "restarts": m.restarts,
@@ -43,7 +44,8 @@ impl Supervisor {
         json!({
             "group": self.group,
             "mode": self.mode.to_string(),
-            "prefix": self.prefix,
+            "prefix": self.domain.as_ref().map(|d| d.prefix()),
+            "iox_root": self.domain.as_ref().map(|d| d.root().display().to_string()),
             "supervisor_pid": std::process::id(),
             "supervisor_start": process::start_time(std::process::id() as i32),
             "launch_file": self.launch.path.display().to_string(),
@@ -76,6 +78,8 @@ pub(super) fn running_supervisor(state: &Value) -> Option<i32> {
 /// `group`'s state file in `dir`, parsed: read from a directory private to this user, without
 /// following a link; the error says which of these failed.
 fn load_state_in(dir: &Path, group: &str) -> Result<Value, String> {
+    // A name is checked before anything is read: `../x` is not a group, it is a path.
+    crate::launch::check_group_name(group).map_err(|e| e.to_string())?;
     private_dir::check_private(dir).map_err(|e| e.to_string())?;
     let p = dir.join(state_file_name(group));
     let txt = private_dir::read_file(dir, &state_file_name(group))
@@ -83,8 +87,9 @@ fn load_state_in(dir: &Path, group: &str) -> Result<Value, String> {
     serde_json::from_str(&txt).map_err(|e| format!("{}: {e}", p.display()))
 }
 
-/// `group`'s state file, parsed ([`load_state_in`] of the state directory).
-pub(super) fn load_state(group: &str) -> Result<Value, String> {
+/// `group`'s state file, parsed ([`load_state_in`] of the state directory); the error says
+/// why there is none (a bad group name, a state directory that is not private, no file).
+pub fn load_state(group: &str) -> Result<Value, String> {
     load_state_in(&state_dir(), group)
 }
 

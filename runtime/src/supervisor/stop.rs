@@ -146,16 +146,16 @@ fn stop_orphans(group: &str, state: &Value, supervisor_pid: i32) -> StopReport {
     while pids.iter().any(|p| pid_alive(*p)) && monotonic_ns() - t0 < ORPHAN_GRACE_NS {
         sleep_ns(10_000_000);
     }
-    let prefix = state["prefix"]
-        .as_str()
-        .map_or_else(|| crate::ipc::default_prefix(group), String::from);
-    let _ = remove_stale_resources(&prefix);
-    let _ = remove_domain_if_unused(&prefix);
+    let domain = crate::domain::Domain::from_state(state);
+    if let Some(d) = &domain {
+        let _ = remove_stale_resources(d);
+        let _ = remove_domain_if_unused(d);
+    }
     let _ = std::fs::remove_file(state_file(group));
     StopReport {
         supervisor_pid,
         supervisor_was_gone: true,
         orphans_stopped: pids.len(),
-        shm_left: shm_leftovers(&prefix).len(),
+        shm_left: domain.as_ref().map_or(0, |d| shm_leftovers(d).len()),
     }
 }

@@ -2,7 +2,8 @@
 //! run monitor adds its own fields ([`super::monitor`]).
 //!
 //! **Status.** `failed` when the run ended on an error; `degraded` when a hard member stalled
-//! or a member raised an alarm ([`crate::node::Node::alarms`]); `ok` otherwise.
+//! or a member raised an alarm ([`crate::node::Node::alarms`]), or another user's file appeared in
+//! the group's shared-memory domain; `ok` otherwise.
 
 use super::member::describe_exit;
 use super::shm::shm_leftovers;
@@ -92,7 +93,7 @@ impl Supervisor {
             self.members[i].health.stalls > 0
                 && self.launch.members[self.members[i].idx].class() == MemberClass::Hard
         });
-        let alarmed = alarms.as_object().is_some_and(|a| !a.is_empty());
+        let alarmed = alarms.as_object().is_some_and(|a| !a.is_empty()) || self.intrusion.is_some();
         let status = match (&error, hard_stalled || alarmed) {
             (Some(_), _) => "failed",
             (None, true) => "degraded",
@@ -109,7 +110,7 @@ impl Supervisor {
             "wall_s": (monotonic_ns() - self.start_ns) as f64 * 1e-9,
             "members": members,
             "events": self.events,
-            "shm_leftovers": shm_leftovers(&self.prefix).iter().map(|p| p.display().to_string()).collect::<Vec<_>>(),
+            "shm_leftovers": self.domain.iter().flat_map(shm_leftovers).map(|p| p.display().to_string()).collect::<Vec<_>>(),
         });
         match v {
             Value::Object(m) => m,
