@@ -136,11 +136,27 @@ fn cb_view_serves_the_robot_model_and_every_topic_over_the_foxglove_websocket_pr
     .env("CB_STATE_DIR", &state_dir)
     .spawn()
     .unwrap();
-    let mut req = format!("ws://{bind}").into_client_request().unwrap();
-    req.headers_mut().insert(
-        "Sec-WebSocket-Protocol",
-        "foxglove.websocket.v1".parse().unwrap(),
-    );
+    // The run's token, in the private state directory once cb view is up.
+    let token_file = state_dir.join(format!("{group}.view-token"));
+    let t0 = std::time::Instant::now();
+    let token = loop {
+        match std::fs::read_to_string(&token_file) {
+            Ok(t) if t.len() == 32 => break t,
+            _ if t0.elapsed() < Duration::from_secs(10) => {
+                std::thread::sleep(Duration::from_millis(50))
+            }
+            _ => panic!("cb view wrote no token to {}", token_file.display()),
+        }
+    };
+    let request = |url: String| {
+        let mut r = url.into_client_request().unwrap();
+        r.headers_mut().insert(
+            "Sec-WebSocket-Protocol",
+            "foxglove.websocket.v1".parse().unwrap(),
+        );
+        r
+    };
+    let req = request(format!("ws://{bind}/?token={token}"));
     let t0 = std::time::Instant::now();
     let (mut ws, resp) = loop {
         match tungstenite::connect(req.clone()) {
@@ -270,6 +286,28 @@ fn cb_view_serves_the_robot_model_and_every_topic_over_the_foxglove_websocket_pr
     // Its handshake slot frees as soon as it goes.
     drop(silent);
     std::thread::sleep(Duration::from_millis(300));
+    // Another local user has no token: refused with 401, whether it finishes its handshake or
+    // holds eight connections open without a word; neither takes a served client's place.
+    match tungstenite::connect(request(format!("ws://{bind}/"))) {
+        Err(tungstenite::Error::Http(resp)) => assert_eq!(resp.status(), 401),
+        Err(e) => panic!("refused, but not with 401: {e}"),
+        Ok(_) => panic!("a client without the token was served"),
+    }
+    match tungstenite::connect(request(format!("ws://{bind}/?token={}", "0".repeat(32)))) {
+        Err(tungstenite::Error::Http(resp)) => assert_eq!(resp.status(), 401),
+        Err(e) => panic!("refused, but not with 401: {e}"),
+        Ok(_) => panic!("a client with a wrong token was served"),
+    }
+    let idle: Vec<std::net::TcpStream> = (0..8)
+        .map(|_| std::net::TcpStream::connect(&bind).unwrap())
+        .collect();
+    std::thread::sleep(Duration::from_millis(100));
+    let (mut ninth, _) =
+        tungstenite::connect(req.clone()).expect("served beside eight idle strangers");
+    assert_eq!(text(&mut ninth)["op"], "serverInfo");
+    drop(ninth);
+    drop(idle);
+    std::thread::sleep(Duration::from_millis(300));
     // A page of another site, through the user's browser, is refused; a local one is served.
     let with_origin = |origin: &str| {
         let mut r = req.clone();
@@ -290,6 +328,9 @@ fn cb_view_serves_the_robot_model_and_every_topic_over_the_foxglove_websocket_pr
     for _ in 0..6 {
         kept.push(tungstenite::connect(req.clone()).expect("within the cap").0);
     }
+    // Once the eight are served (their handshakes are off the serving loop), a 9th is closed
+    // at once.
+    std::thread::sleep(Duration::from_millis(300));
     assert!(
         tungstenite::connect(req.clone()).is_err(),
         "a 9th client was served"

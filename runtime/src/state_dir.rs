@@ -28,6 +28,17 @@ pub enum StateDirError {
         /// The OS error.
         source: std::io::Error,
     },
+    /// A folder on its path, or a run folder, could be changed by another user.
+    #[error(
+        "{path} could be changed by another user ({why}): use a folder whose every parent \
+         belongs to you or root and is not writable by others (unless sticky, as /tmp)"
+    )]
+    Untrusted {
+        /// The folder or link.
+        path: PathBuf,
+        /// What is wrong.
+        why: String,
+    },
     /// It is not a private directory of this user.
     #[error(
         "state directory {path} is not private to this user ({why}): remove it, or set \
@@ -71,7 +82,109 @@ pub fn ensure_private(dir: &Path) -> Result<(), StateDirError> {
     check_private(dir)
 }
 
-/// Checks, without creating anything, that `dir` is a private directory of this user.
+/// Checks that no other user can replace `path` or a folder on its way: every link on the
+/// path belongs to this user or root, and every folder above the path's final target belongs
+/// to this user or root and is writable by no one else, unless it is sticky (as /tmp is, where
+/// nobody but an entry's owner may rename or remove it).
+pub fn check_ancestors(path: &Path) -> Result<(), StateDirError> {
+    let uid = current_uid();
+    let untrusted = |p: &Path, why: String| StateDirError::Untrusted {
+        path: p.to_path_buf(),
+        why,
+    };
+    let abs = std::path::absolute(path).map_err(|source| StateDirError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    // The links on the path as written.
+    let mut prefix = PathBuf::new();
+    for c in abs.components() {
+        prefix.push(c);
+        if let Ok(md) = std::fs::symlink_metadata(&prefix) {
+            if md.file_type().is_symlink() && md.uid() != uid && md.uid() != 0 {
+                return Err(untrusted(
+                    &prefix,
+                    format!("a link owned by uid {}", md.uid()),
+                ));
+            }
+        }
+    }
+    // The folders above the final target.
+    let real = std::fs::canonicalize(&abs).map_err(|source| StateDirError::Io {
+        path: abs.clone(),
+        source,
+    })?;
+    for dir in real.ancestors().skip(1) {
+        let md = std::fs::metadata(dir).map_err(|source| StateDirError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        if md.uid() != uid && md.uid() != 0 {
+            return Err(untrusted(dir, format!("owned by uid {}", md.uid())));
+        }
+        let mode = md.permissions().mode();
+        if mode & 0o022 != 0 && mode & 0o1000 == 0 {
+            return Err(untrusted(
+                dir,
+                format!(
+                    "mode {:04o}, writable by others and not sticky",
+                    mode & 0o7777
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
+/// Creates the run folder `dir` (parents as needed) if it is missing, then checks that it is
+/// this user's, no link, not writable by group or others, and on a path no other user can
+/// change ([`check_ancestors`]): a folder another user made first, with links planted in it,
+/// is refused rather than written through.
+pub fn ensure_run_folder(dir: &Path) -> Result<(), StateDirError> {
+    if std::fs::symlink_metadata(dir).is_err() {
+        std::fs::DirBuilder::new()
+            .recursive(true)
+            .create(dir)
+            .map_err(|source| StateDirError::Io {
+                path: dir.to_path_buf(),
+                source,
+            })?;
+    }
+    let md = std::fs::symlink_metadata(dir).map_err(|source| StateDirError::Io {
+        path: dir.to_path_buf(),
+        source,
+    })?;
+    let refuse = |why: String| {
+        Err(StateDirError::Untrusted {
+            path: dir.to_path_buf(),
+            why,
+        })
+    };
+    if md.file_type().is_symlink() {
+        return refuse("the run folder is a link".into());
+    }
+    if !md.is_dir() {
+        return refuse("not a directory".into());
+    }
+    if md.uid() != current_uid() {
+        return refuse(format!("the run folder is owned by uid {}", md.uid()));
+    }
+    let mode = md.permissions().mode() & 0o7777;
+    if mode & 0o022 != 0 {
+        return refuse(format!(
+            "the run folder's mode {mode:04o} lets others write in it"
+        ));
+    }
+    check_ancestors(dir)
+}
+
+fn current_uid() -> u32 {
+    // SAFETY: geteuid has no preconditions.
+    unsafe { libc::geteuid() }
+}
+
+/// Checks, without creating anything, that `dir` is a private directory of this user, on a
+/// path no other user can change ([`check_ancestors`]).
 pub fn check_private(dir: &Path) -> Result<(), StateDirError> {
     let md = std::fs::symlink_metadata(dir).map_err(|source| StateDirError::Io {
         path: dir.to_path_buf(),
@@ -98,7 +211,7 @@ pub fn check_private(dir: &Path) -> Result<(), StateDirError> {
     if mode & 0o022 != 0 {
         return refuse(format!("mode {mode:04o}, writable by group or others"));
     }
-    Ok(())
+    check_ancestors(dir)
 }
 
 /// Writes `bytes` to `dir/name` through a fresh temporary in `dir` (`O_CREAT | O_EXCL |

@@ -11,6 +11,44 @@ use std::io::{Read, Write};
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
 
+/// Opens a secret file (a link key, a TLS private key) for reading, refusing, by the rule of
+/// the module docs, a symlink or anything but a regular file, a file of another user's, and one
+/// whose mode gives group or others any access. Its length is the caller's to check.
+pub fn open_secret(path: &Path) -> Result<std::fs::File, KeyError> {
+    let p = || path.to_path_buf();
+    let f = std::fs::OpenOptions::new()
+        .read(true)
+        .custom_flags(libc::O_NOFOLLOW | libc::O_NOCTTY | libc::O_NONBLOCK)
+        .open(path)
+        .map_err(|source| {
+            if source.raw_os_error() == Some(libc::ELOOP) {
+                KeyError::NotRegular { path: p() }
+            } else {
+                KeyError::Io { path: p(), source }
+            }
+        })?;
+    let m = f
+        .metadata()
+        .map_err(|source| KeyError::Io { path: p(), source })?;
+    if !m.file_type().is_file() {
+        return Err(KeyError::NotRegular { path: p() });
+    }
+    // SAFETY: geteuid has no preconditions.
+    let uid = unsafe { libc::geteuid() };
+    if m.uid() != uid {
+        return Err(KeyError::Owner {
+            path: p(),
+            owner: m.uid(),
+            uid,
+        });
+    }
+    let mode = m.mode() & 0o7777;
+    if mode & 0o077 != 0 {
+        return Err(KeyError::Mode { path: p(), mode });
+    }
+    Ok(f)
+}
+
 /// Bytes of a link key.
 pub const KEY_LEN: usize = 32;
 
@@ -100,36 +138,10 @@ impl LinkKey {
     /// Reads a key file, refusing any that others could read or change (module docs).
     pub fn load(path: &Path) -> Result<Self, KeyError> {
         let p = || path.to_path_buf();
-        let mut f = std::fs::OpenOptions::new()
-            .read(true)
-            .custom_flags(libc::O_NOFOLLOW | libc::O_NOCTTY | libc::O_NONBLOCK)
-            .open(path)
-            .map_err(|source| {
-                if source.raw_os_error() == Some(libc::ELOOP) {
-                    KeyError::NotRegular { path: p() }
-                } else {
-                    KeyError::Io { path: p(), source }
-                }
-            })?;
+        let mut f = open_secret(path)?;
         let m = f
             .metadata()
             .map_err(|source| KeyError::Io { path: p(), source })?;
-        if !m.file_type().is_file() {
-            return Err(KeyError::NotRegular { path: p() });
-        }
-        // SAFETY: geteuid has no preconditions.
-        let uid = unsafe { libc::geteuid() };
-        if m.uid() != uid {
-            return Err(KeyError::Owner {
-                path: p(),
-                owner: m.uid(),
-                uid,
-            });
-        }
-        let mode = m.mode() & 0o7777;
-        if mode & 0o077 != 0 {
-            return Err(KeyError::Mode { path: p(), mode });
-        }
         if m.len() != KEY_LEN as u64 {
             return Err(KeyError::Length {
                 path: p(),

@@ -118,10 +118,11 @@ fn run() -> Result<()> {
         imports,
         probe_local: args.probe_local,
         tls: match (&args.tls_ca, &args.tls_cert, &args.tls_key, &args.peer_name) {
+            // Relative paths resolve as every member's do: against the launch file's folder.
             (Some(ca), Some(cert), Some(key), Some(peer)) => Some(cb_zenoh::security::Tls {
-                ca: ca.clone(),
-                cert: cert.clone(),
-                key: key.clone(),
+                ca: env.resolve(ca),
+                cert: env.resolve(cert),
+                key: env.resolve(key),
                 peer_name: peer.clone(),
             }),
             (None, None, None, None) => None,

@@ -29,6 +29,9 @@ pub enum SecurityError {
     /// An endpoint this bridge does not speak.
     #[error("endpoint `{0}`: a bridge speaks `tcp/HOST:PORT` (loopback only) or `tls/HOST:PORT`")]
     Protocol(String),
+    /// A private key file that others could read or change, or a link.
+    #[error("--tls-key: {0}")]
+    Key(String),
     /// A file that cannot be read.
     #[error("{path}: {source}")]
     File {
@@ -80,12 +83,14 @@ pub fn check_endpoints(endpoints: &[String], tls: Option<&Tls>) -> Result<(), Se
         }
     }
     if let Some(t) = tls {
-        for p in [&t.ca, &t.cert, &t.key] {
+        for p in [&t.ca, &t.cert] {
             std::fs::metadata(p).map_err(|source| SecurityError::File {
                 path: p.clone(),
                 source,
             })?;
         }
+        // The private key is held to the link key's rule: this user's, 0600 or 0400, no link.
+        cb_wire::key::open_secret(&t.key).map_err(|e| SecurityError::Key(e.to_string()))?;
     }
     Ok(())
 }
@@ -145,11 +150,19 @@ pub fn acl_json(
 mod tests {
     use super::*;
 
+    /// TLS files that exist: a world-readable CA and certificate, and a private key of this
+    /// user's with mode 0600 (made once per test process).
     fn tls() -> Tls {
+        use std::os::unix::fs::PermissionsExt;
+        let key = std::env::temp_dir().join(format!("cb-zenoh-sec-{}.key", std::process::id()));
+        if !key.exists() {
+            std::fs::write(&key, b"k").unwrap();
+            std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o600)).unwrap();
+        }
         Tls {
             ca: "/etc/hostname".into(),
             cert: "/etc/hostname".into(),
-            key: "/etc/hostname".into(),
+            key,
             peer_name: "workstation".into(),
         }
     }
@@ -180,10 +193,31 @@ mod tests {
             Err(SecurityError::Protocol(_))
         ));
         let mut missing = tls();
-        missing.key = "/nonexistent/key.pem".into();
+        missing.cert = "/nonexistent/cert.pem".into();
         assert!(matches!(
             ok(&["tls/10.0.0.2:7447"], Some(&missing)),
             Err(SecurityError::File { .. })
         ));
+        // A private key others can read, or a link to one, is refused by the link key's rule.
+        let mut open = tls();
+        open.key = "/etc/hostname".into();
+        let e = ok(&["tls/10.0.0.2:7447"], Some(&open))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("/etc/hostname") && e.contains("--tls-key"),
+            "{e}"
+        );
+        let link = std::env::temp_dir().join(format!("cb-zenoh-sec-{}.link", std::process::id()));
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink(tls().key, &link).unwrap();
+        let mut linked = tls();
+        linked.key = link.clone();
+        let e = ok(&["tls/10.0.0.2:7447"], Some(&linked))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        let _ = std::fs::remove_file(&link);
+        let _ = std::fs::remove_file(tls().key);
     }
 }

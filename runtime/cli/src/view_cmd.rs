@@ -9,12 +9,20 @@
 //! channel's newest message is kept and sent to a client when it subscribes, so the robot
 //! description reaches a client that connects late.
 //!
-//! Who may connect: at most [`MAX_CLIENTS`] clients; each handshake runs on a thread of its
-//! own with a [`HANDSHAKE_TIMEOUT`], so a client that never finishes it delays nobody; a browser
-//! page whose `Origin` is not local (`http(s)://localhost`, `127.0.0.1`, `[::1]`, any port) is
-//! refused with 403 unless `--allow-origin` names it exactly (a page on another site must not
-//! read the robot's telemetry through the user's browser). Clients that send no `Origin`
-//! (Foxglove's desktop app, scripts) are not browsers' pages and are served.
+//! Who may connect: only a client that presents this run's token, 128 random bits that
+//! `cb view` makes at its start, prints in its URL (`ws://127.0.0.1:8765/?token=…`, as notebook
+//! servers do; Foxglove keeps the query when it connects) and writes to
+//! `<state dir>/<group>.view-token` (mode 0600, removed at the end); any other is refused
+//! with 401 (docs/DECISIONS.md, "Who may open cb view"). At most [`MAX_CLIENTS`] clients are
+//! served; at most [`MAX_PENDING`] handshakes are under way at once, [`MAX_PENDING_PER_SOURCE`]
+//! of them from one address, each on a thread of its own with a [`HANDSHAKE_TIMEOUT`], so a
+//! client that never finishes it delays nobody and strangers cannot fill the served clients'
+//! places. A served client whose messages have not drained for [`STALL_TIMEOUT`] (it does not
+//! read) is dropped; a client's message is at most [`MAX_CLIENT_MESSAGE`] bytes, and one
+//! `subscribe` sends each channel's newest message once, however many entries name it. A
+//! browser page whose `Origin` is not local (`http(s)://localhost`, `127.0.0.1`, `[::1]`, any
+//! port) is refused with 403 unless `--allow-origin` names it exactly (a page on another site
+//! must not read the robot's telemetry through the user's browser).
 //!
 //! Protocol: <https://github.com/foxglove/ws-protocol> (v1): `serverInfo` and `advertise` as
 //! text frames, `subscribe`/`unsubscribe` from the client, messages as binary frames of opcode
@@ -79,11 +87,24 @@ const POLL_NS: u64 = 1_000_000;
 /// few seconds of the decimated channels): a slow client loses messages, never the server.
 const MAX_QUEUED_BYTES: usize = 8 << 20;
 
-/// Most clients served at once, handshakes under way included (chosen here: a lab's screens;
-/// each costs the loop a copy of every message).
+/// Most clients served at once (chosen here: a lab's screens; each costs the loop a copy of
+/// every message).
 pub const MAX_CLIENTS: usize = 8;
+/// Most handshakes under way at once (chosen here: each is a thread for at most
+/// [`HANDSHAKE_TIMEOUT`]).
+pub const MAX_PENDING: usize = 32;
+/// Most handshakes under way from one address (chosen here).
+pub const MAX_PENDING_PER_SOURCE: usize = 16;
 /// Longest a client may take to finish its WebSocket handshake (chosen here).
 pub const HANDSHAKE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(2);
+/// Longest a served client's messages may stay undrained before it is dropped (chosen here: a
+/// few times a slow network's hiccup).
+pub const STALL_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+/// Largest message (and frame) a client may send, bytes (chosen here: a `subscribe` to every
+/// channel is about 2 KiB).
+pub const MAX_CLIENT_MESSAGE: usize = 64 << 10;
+/// Random bytes in a run's token (128 bits; chosen here).
+const TOKEN_BYTES: usize = 16;
 
 /// What `cb view` serves.
 #[derive(Debug, Clone)]
@@ -144,6 +165,8 @@ struct Client {
     /// Channel id → subscription id.
     subs: HashMap<u32, u32>,
     dropped: u64,
+    /// Since when its messages have not drained (`CLOCK_MONOTONIC` ns), if they have not.
+    stalled_since: Option<u64>,
 }
 
 fn channels(group: &str, urdf: bool) -> Vec<Channel> {
@@ -235,7 +258,11 @@ fn read_client(c: &mut Client, latest: &HashMap<u32, (u64, Vec<u8>)>, n_channels
                 };
                 match v["op"].as_str() {
                     Some("subscribe") => {
-                        for s in v["subscriptions"].as_array().into_iter().flatten() {
+                        // Each channel's newest message goes once per message, however many
+                        // entries name it; entries past one per channel are not read.
+                        let mut sent = std::collections::HashSet::new();
+                        let entries = v["subscriptions"].as_array().into_iter().flatten();
+                        for s in entries.take(n_channels as usize) {
                             let (Some(id), Some(ch)) = (s["id"].as_u64(), s["channelId"].as_u64())
                             else {
                                 continue;
@@ -245,6 +272,9 @@ fn read_client(c: &mut Client, latest: &HashMap<u32, (u64, Vec<u8>)>, n_channels
                                 continue;
                             }
                             c.subs.insert(ch, id as u32);
+                            if !sent.insert(ch) {
+                                continue;
+                            }
                             if let Some((t, data)) = latest.get(&ch) {
                                 if !send(c, Message::Binary(frame(id as u32, *t, data))) {
                                     return false;
@@ -270,15 +300,26 @@ fn read_client(c: &mut Client, latest: &HashMap<u32, (u64, Vec<u8>)>, n_channels
 
 /// The WebSocket handshake of one connection, on its own thread: blocking, with
 /// [`HANDSHAKE_TIMEOUT`] on reads and writes.
-fn handshake(stream: TcpStream, allowed: &[String]) -> Result<WebSocket<TcpStream>> {
+fn handshake(stream: TcpStream, allowed: &[String], token: &str) -> Result<WebSocket<TcpStream>> {
     stream.set_nonblocking(false)?;
     stream.set_read_timeout(Some(HANDSHAKE_TIMEOUT))?;
     stream.set_write_timeout(Some(HANDSHAKE_TIMEOUT))?;
     let config = WebSocketConfig {
         max_write_buffer_size: MAX_QUEUED_BYTES,
+        max_message_size: Some(MAX_CLIENT_MESSAGE),
+        max_frame_size: Some(MAX_CLIENT_MESSAGE),
         ..Default::default()
     };
     let callback = |req: &Request, mut resp: Response| {
+        if !token_presented(req.uri().query().unwrap_or(""), token) {
+            let mut r = tungstenite::http::Response::new(Some(
+                "cb view serves the clients that present its token: connect to the URL it \
+                 printed (ws://HOST:PORT/?token=...)"
+                    .to_string(),
+            ));
+            *r.status_mut() = tungstenite::http::StatusCode::UNAUTHORIZED;
+            return Err(r);
+        }
         if let Some(origin) = req.headers().get("Origin") {
             let o = origin.to_str().unwrap_or("");
             if !origin_allowed(o, allowed) {
@@ -315,6 +356,7 @@ fn greet(ws: WebSocket<TcpStream>, hello: &[String]) -> Result<Client> {
         ws,
         subs: HashMap::new(),
         dropped: 0,
+        stalled_since: None,
     };
     for h in hello {
         if !send(&mut c, Message::Text(h.clone())) {
@@ -322,6 +364,42 @@ fn greet(ws: WebSocket<TcpStream>, hello: &[String]) -> Result<Client> {
         }
     }
     Ok(c)
+}
+
+/// Whether the URL's query `query` carries `token=<token>` (compared in constant time).
+pub fn token_presented(query: &str, token: &str) -> bool {
+    query.split('&').any(|kv| {
+        kv.strip_prefix("token=").is_some_and(|t| {
+            t.len() == token.len()
+                && t.bytes()
+                    .zip(token.bytes())
+                    .fold(0u8, |acc, (a, b)| acc | (a ^ b))
+                    == 0
+        })
+    })
+}
+
+/// The token's file, removed when `cb view` ends however it ends.
+struct TokenFile(std::path::PathBuf);
+
+impl Drop for TokenFile {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
+}
+
+/// A fresh token for this run, written to the private state directory as
+/// `<group>.view-token` (mode 0600); returns it and the file.
+fn new_token(group: &str) -> Result<(String, TokenFile)> {
+    let mut b = [0u8; TOKEN_BYTES];
+    cb_runtime::domain::random_bytes(&mut b).context("drawing cb view's token")?;
+    let token: String = b.iter().map(|x| format!("{x:02x}")).collect();
+    let dir = cb_runtime::state_dir::state_dir();
+    cb_runtime::state_dir::ensure_private(&dir)?;
+    let name = format!("{group}.view-token");
+    cb_runtime::state_dir::write_file(&dir, &name, token.as_bytes())
+        .with_context(|| format!("writing {}", dir.join(&name).display()))?;
+    Ok((token, TokenFile(dir.join(name))))
 }
 
 /// `cb view`: serves the group until Ctrl-C or `--duration`.
@@ -361,6 +439,7 @@ pub fn view(o: &ViewOptions) -> Result<()> {
         .with_context(|| format!("joining group `{group}`"))?;
     let listener =
         TcpListener::bind(&o.bind).with_context(|| format!("listening on {}", o.bind))?;
+    let (token, _token_file) = new_token(group)?;
     listener.set_nonblocking(true)?;
     let addr = listener.local_addr()?;
     let hello = vec![
@@ -376,7 +455,7 @@ pub fn view(o: &ViewOptions) -> Result<()> {
         advertise(&chans),
     ];
     println!(
-        "cb view: ws://{addr} (Foxglove: Open connection → Foxglove WebSocket), group `{group}`, {} channels; Ctrl-C to stop",
+        "cb view: ws://{addr}/?token={token} (Foxglove: Open connection → Foxglove WebSocket), group `{group}`, {} channels; Ctrl-C to stop",
         chans.len()
     );
     let mut latest: HashMap<u32, (u64, Vec<u8>)> = HashMap::new();
@@ -396,20 +475,29 @@ pub fn view(o: &ViewOptions) -> Result<()> {
     ];
     type Shaken = (std::net::SocketAddr, Result<WebSocket<TcpStream>>);
     let (done_tx, done_rx) = std::sync::mpsc::channel::<Shaken>();
-    let mut shaking = 0usize;
+    // Handshakes under way, by source address.
+    let mut shaking: HashMap<std::net::IpAddr, usize> = HashMap::new();
     while !signals::terminate_requested() && end.is_none_or(|e| monotonic_ns() < e) {
         loop {
             match listener.accept() {
                 Ok((stream, peer)) => {
-                    if clients.len() + shaking >= MAX_CLIENTS {
+                    let pending: usize = shaking.values().sum();
+                    let from_peer = shaking.get(&peer.ip()).copied().unwrap_or(0);
+                    if clients.len() >= MAX_CLIENTS {
                         eprintln!("[view] client {peer} refused: {MAX_CLIENTS} clients already");
                         drop(stream);
                         continue;
                     }
-                    shaking += 1;
-                    let (tx, allowed) = (done_tx.clone(), o.allow_origins.clone());
+                    if pending >= MAX_PENDING || from_peer >= MAX_PENDING_PER_SOURCE {
+                        eprintln!("[view] client {peer} refused: too many handshakes under way");
+                        drop(stream);
+                        continue;
+                    }
+                    *shaking.entry(peer.ip()).or_default() += 1;
+                    let (tx, allowed, token) =
+                        (done_tx.clone(), o.allow_origins.clone(), token.clone());
                     std::thread::spawn(move || {
-                        let _ = tx.send((peer, handshake(stream, &allowed)));
+                        let _ = tx.send((peer, handshake(stream, &allowed, &token)));
                     });
                 }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => break,
@@ -417,7 +505,16 @@ pub fn view(o: &ViewOptions) -> Result<()> {
             }
         }
         while let Ok((peer, r)) = done_rx.try_recv() {
-            shaking -= 1;
+            if let Some(n) = shaking.get_mut(&peer.ip()) {
+                *n = n.saturating_sub(1);
+                if *n == 0 {
+                    shaking.remove(&peer.ip());
+                }
+            }
+            if r.is_ok() && clients.len() >= MAX_CLIENTS {
+                eprintln!("[view] client {peer} refused: {MAX_CLIENTS} clients already");
+                continue;
+            }
             match r.and_then(|ws| greet(ws, &hello)) {
                 Ok(c) => {
                     eprintln!("[view] client {peer} connected");
@@ -470,9 +567,22 @@ pub fn view(o: &ViewOptions) -> Result<()> {
             });
             latest.insert(id, (t, data));
         }
+        let now = monotonic_ns();
         clients.retain_mut(|c| match c.ws.flush() {
-            Ok(()) => true,
-            Err(tungstenite::Error::Io(e)) if e.kind() == ErrorKind::WouldBlock => true,
+            Ok(()) => {
+                c.stalled_since = None;
+                true
+            }
+            Err(tungstenite::Error::Io(e)) if e.kind() == ErrorKind::WouldBlock => {
+                // A client that does not read is dropped once its queue has not drained for
+                // STALL_TIMEOUT.
+                let since = *c.stalled_since.get_or_insert(now);
+                let stalled = now - since > STALL_TIMEOUT.as_nanos() as u64;
+                if stalled {
+                    eprintln!("[view] a client that stopped reading was dropped");
+                }
+                !stalled
+            }
             Err(_) => false,
         });
         sleep_ns(POLL_NS);
@@ -492,7 +602,24 @@ pub fn view(o: &ViewOptions) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::origin_allowed;
+    use super::{origin_allowed, token_presented};
+
+    #[test]
+    fn only_the_exact_token_in_the_query_opens_the_viewer() {
+        let t = "00112233445566778899aabbccddeeff";
+        assert!(token_presented(&format!("token={t}"), t));
+        assert!(token_presented(&format!("a=1&token={t}&b=2"), t));
+        for q in [
+            "",
+            "token=",
+            "token=00112233445566778899aabbccddeefe",
+            "token=00112233445566778899aabbccddeeff00",
+            "token=0011223344556677",
+            "xtoken=00112233445566778899aabbccddeeff",
+        ] {
+            assert!(!token_presented(q, t), "{q}");
+        }
+    }
 
     #[test]
     fn local_origins_pass_and_others_only_when_named() {

@@ -245,15 +245,17 @@ pub fn launch_in_process(path: &Path, run: &GroupRun) -> Result<Value, MembersEr
         obj.extend(mon.summary(&empty, &Map::new()));
     }
     if let Some(o) = &run.out {
-        std::fs::create_dir_all(o).map_err(|source| MembersError::Io {
+        cb_runtime::state_dir::ensure_run_folder(o).map_err(|e| MembersError::Io {
             path: o.display().to_string(),
-            source,
+            source: std::io::Error::other(e.to_string()),
         })?;
         let p = o.join("summary.json");
         let txt = serde_json::to_string_pretty(&summary).unwrap_or_default();
-        std::fs::write(&p, txt).map_err(|source| MembersError::Io {
-            path: p.display().to_string(),
-            source,
+        cb_runtime::state_dir::write_file(o, "summary.json", txt.as_bytes()).map_err(|source| {
+            MembersError::Io {
+                path: p.display().to_string(),
+                source,
+            }
         })?;
     }
     if end == RunEnd::Stalled {

@@ -46,10 +46,8 @@ impl Supervisor {
             });
         }
         if let Some(out) = &self.opts.out {
-            std::fs::create_dir_all(out).map_err(|source| SupervisorError::Io {
-                path: out.clone(),
-                source,
-            })?;
+            // A folder another user made first (links planted in it) is refused.
+            private_dir::ensure_run_folder(out)?;
         }
         self.domain = Some(crate::domain::Domain::create(&self.group)?);
         if crate::run_key::wanted(self.launch.members.iter().flat_map(|m| m.args.iter())) {
@@ -97,12 +95,17 @@ impl Supervisor {
         let summary = Value::Object(summary);
         if let Some(out) = &self.opts.out {
             let p = out.join("summary.json");
-            std::fs::write(&p, serde_json::to_vec_pretty(&summary).unwrap_or_default()).map_err(
-                |source| SupervisorError::Io {
-                    path: p.clone(),
-                    source,
-                },
-            )?;
+            // Through a fresh temporary renamed into place: a link in the folder is replaced,
+            // never written through.
+            private_dir::write_file(
+                out,
+                "summary.json",
+                &serde_json::to_vec_pretty(&summary).unwrap_or_default(),
+            )
+            .map_err(|source| SupervisorError::Io {
+                path: p.clone(),
+                source,
+            })?;
         }
         result.map(|_| summary)
     }

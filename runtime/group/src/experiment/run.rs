@@ -142,7 +142,8 @@ pub fn run(args: ExperimentArgs) -> Result<()> {
     let setup_key = format!(
         "task={task:?} kinds={kinds:?} trials={trials} seed={seed} params={servo_params:?} learner={overrides:?} launch={launch_file:?} pushes={pushes:?} arms={arms:?} sweep_max_deg={sweep_max_deg}"
     );
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    // A folder another user made first (links planted in it) is refused.
+    cb_runtime::state_dir::ensure_run_folder(&out)?;
     let setup = Setup {
         task,
         params: servo_params,
@@ -303,7 +304,8 @@ pub fn all(args: ExperimentArgs) -> Result<()> {
     }
     let t0 = Instant::now();
     let out = args.out.clone();
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    // A folder another user made first (links planted in it) is refused.
+    cb_runtime::state_dir::ensure_run_folder(&out)?;
     let mut walls = serde_json::Map::new();
     for e in ALL_EXPERIMENTS {
         let t = Instant::now();
