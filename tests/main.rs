@@ -11,6 +11,7 @@ mod group;
 mod hardware;
 mod hosts;
 mod latency;
+mod local_users;
 mod locomotion;
 mod logger;
 mod python;
