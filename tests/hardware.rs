@@ -457,7 +457,7 @@ fn the_sim_honours_the_estop_too_and_bad_bridge_settings_are_clear_errors() {
     // No group: a clear error, not a hang.
     let n = run(cb(&["estop", "--group", "nosuchgroup", "--timeout", "0.3"]));
     assert!(!n.status.success());
-    assert!(String::from_utf8_lossy(&n.stderr).contains("no sensor state"));
+    assert!(String::from_utf8_lossy(&n.stderr).contains("group `nosuchgroup` is not running"));
 
     let bad = dir.join("bad.urdf");
     std::fs::write(&bad, "<robot name='x'><link").unwrap();
