@@ -399,6 +399,14 @@ fn members_of_a_killed_supervisor_stop_within_a_second_and_stop_cleans_up_after_
         alive.is_empty(),
         "members still running 1 s after the supervisor died: {alive:?}"
     );
+    // `cb stop` cleans up after the dead supervisor: its state file and its shared memory.
+    let o = run(cb(&["stop", "--group", &group]).env("CB_STATE_DIR", &state_dir));
+    assert!(o.status.success());
+    assert!(
+        group_shm_files(&group).is_empty(),
+        "{:?}",
+        group_shm_files(&group)
+    );
 }
 
 #[test]

@@ -522,40 +522,6 @@ fn an_open_key_file_and_an_unkeyed_off_machine_link_are_refused() {
 
 /// Sends `payload` as a UDP datagram from `127.0.0.1:src_port` to `127.0.0.1:dst_port`
 /// through a raw socket (root): a forger on this machine using the bridge's own address.
-fn send_spoofed(raw: i32, src_port: u16, dst_port: u16, payload: &[u8]) {
-    let mut d = Vec::with_capacity(8 + payload.len());
-    d.extend_from_slice(&src_port.to_be_bytes());
-    d.extend_from_slice(&dst_port.to_be_bytes());
-    d.extend_from_slice(&((8 + payload.len()) as u16).to_be_bytes());
-    d.extend_from_slice(&[0, 0]); // no checksum (IPv4 allows it)
-    d.extend_from_slice(payload);
-    let addr = libc::sockaddr_in {
-        sin_family: libc::AF_INET as libc::sa_family_t,
-        sin_port: 0,
-        sin_addr: libc::in_addr {
-            s_addr: u32::from_ne_bytes([127, 0, 0, 1]),
-        },
-        sin_zero: [0; 8],
-    };
-    // SAFETY: a valid buffer and address of the given sizes.
-    let r = unsafe {
-        libc::sendto(
-            raw,
-            d.as_ptr().cast(),
-            d.len(),
-            0,
-            (&addr as *const libc::sockaddr_in).cast(),
-            std::mem::size_of::<libc::sockaddr_in>() as u32,
-        )
-    };
-    assert_eq!(
-        r as usize,
-        d.len(),
-        "raw send: {}",
-        std::io::Error::last_os_error()
-    );
-}
-
 /// Spoofing from the bridge's address: a realtime stepping group, and
 /// after a few seconds a second program sends 4 000 command packets with the bridge's source
 /// address, valid framing, 250 N·m on every joint and sequence numbers from 2^63. The robot
@@ -744,13 +710,17 @@ fn a_command_of_an_earlier_session_replayed_into_a_new_one_is_refused_as_stale()
             }),
         })
         .unwrap();
-        // The robot's states of the new session arrive once it took the confirmation.
+        // The robot's states of the new session arrive once it took the confirmation; the
+        // commands then answer the robot's own ticks (a realtime robot refuses ones too old).
         let t0 = std::time::Instant::now();
+        let mut tick = 0;
         while l.counters().accepted < 5 && t0.elapsed() < Duration::from_secs(5) {
-            let _ = l.recv(10_000_000).unwrap();
+            if let Some(p) = l.recv(10_000_000).unwrap() {
+                tick = p.header().tick;
+            }
         }
         assert!(l.counters().accepted >= 5, "no session: {:?}", l.counters());
-        l
+        (l, tick)
     };
     let command = |tick: u64| WireCommand {
         tick,
@@ -759,14 +729,14 @@ fn a_command_of_an_earlier_session_replayed_into_a_new_one_is_refused_as_stale()
         mode: 0,
         flags: 0,
     };
-    let mut first = open(&key);
+    let (mut first, tick) = open(&key);
     let mut captured = Vec::new();
     for t in 0..50 {
-        first.send_command(&command(t)).unwrap();
+        first.send_command(&command(tick + t)).unwrap();
         captured.push(first.last_sent().to_vec());
     }
     drop(first);
-    let mut second = open(&key);
+    let (mut second, tick) = open(&key);
     // SAFETY: plain socket call.
     let raw = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, libc::IPPROTO_UDP) };
     assert!(
@@ -781,7 +751,7 @@ fn a_command_of_an_earlier_session_replayed_into_a_new_one_is_refused_as_stale()
     // SAFETY: the socket opened above.
     unsafe { libc::close(raw) };
     for t in 0..50 {
-        second.send_command(&command(1000 + t)).unwrap();
+        second.send_command(&command(tick + t)).unwrap();
         let _ = second.recv(0);
     }
     drop(second);
@@ -790,6 +760,7 @@ fn a_command_of_an_earlier_session_replayed_into_a_new_one_is_refused_as_stale()
     eprintln!("robot {emu}");
     assert_eq!(emu["sessions"], 2);
     assert_eq!(emu["stale_session"], 50, "every replayed command");
+    assert_eq!(emu["stale_commands"], 0, "{emu}");
     assert_eq!(emu["bad_mac"], 0);
     assert!(
         emu["commands"].as_u64().unwrap() >= 50,

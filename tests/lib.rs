@@ -433,3 +433,148 @@ pub fn cb_in(ns: &str, args: &[&str]) -> std::process::Command {
         .current_dir(repo_root());
     c
 }
+
+/// A raw IPv4 socket for UDP (root only): what a host that can spoof a source address sends
+/// with ([`send_spoofed`]).
+pub fn raw_udp_socket() -> i32 {
+    // SAFETY: plain socket call.
+    let raw = unsafe { libc::socket(libc::AF_INET, libc::SOCK_RAW, libc::IPPROTO_UDP) };
+    assert!(
+        raw >= 0,
+        "a raw socket needs root: {}",
+        std::io::Error::last_os_error()
+    );
+    raw
+}
+
+/// Sends `payload` to 127.0.0.1:`dst_port` as if from 127.0.0.1:`src_port`, through the raw
+/// socket `raw`.
+pub fn send_spoofed(raw: i32, src_port: u16, dst_port: u16, payload: &[u8]) {
+    let mut d = Vec::with_capacity(8 + payload.len());
+    d.extend_from_slice(&src_port.to_be_bytes());
+    d.extend_from_slice(&dst_port.to_be_bytes());
+    d.extend_from_slice(&((8 + payload.len()) as u16).to_be_bytes());
+    d.extend_from_slice(&[0, 0]); // no checksum (IPv4 allows it)
+    d.extend_from_slice(payload);
+    let addr = libc::sockaddr_in {
+        sin_family: libc::AF_INET as libc::sa_family_t,
+        sin_port: 0,
+        sin_addr: libc::in_addr {
+            s_addr: u32::from_ne_bytes([127, 0, 0, 1]),
+        },
+        sin_zero: [0; 8],
+    };
+    // SAFETY: a valid buffer and address of the given sizes.
+    let r = unsafe {
+        libc::sendto(
+            raw,
+            d.as_ptr().cast(),
+            d.len(),
+            0,
+            (&addr as *const libc::sockaddr_in).cast(),
+            std::mem::size_of::<libc::sockaddr_in>() as u32,
+        )
+    };
+    assert_eq!(
+        r as usize,
+        d.len(),
+        "raw send: {}",
+        std::io::Error::last_os_error()
+    );
+}
+
+/// Captures for `dur` the UDP payloads that cross loopback from port `src` to port `dst`,
+/// handing each to `each` (an `AF_PACKET` socket on `lo`: root only, what a host that sees the
+/// robot's network captures). Returns how many it saw.
+pub fn sniff_udp(
+    src: u16,
+    dst: u16,
+    dur: std::time::Duration,
+    mut each: impl FnMut(&[u8]),
+) -> usize {
+    const ETH_P_IP: u16 = 0x0800;
+    // SAFETY: plain socket call.
+    let fd = unsafe {
+        libc::socket(
+            libc::AF_PACKET,
+            libc::SOCK_DGRAM,
+            i32::from(ETH_P_IP.to_be()),
+        )
+    };
+    assert!(
+        fd >= 0,
+        "a packet socket needs root: {}",
+        std::io::Error::last_os_error()
+    );
+    let lo = std::ffi::CString::new("lo").unwrap();
+    // SAFETY: a valid C string.
+    let ifindex = unsafe { libc::if_nametoindex(lo.as_ptr()) };
+    let mut sll: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
+    sll.sll_family = libc::AF_PACKET as u16;
+    sll.sll_protocol = ETH_P_IP.to_be();
+    sll.sll_ifindex = ifindex as i32;
+    // SAFETY: a valid sockaddr_ll of its size.
+    let r = unsafe {
+        libc::bind(
+            fd,
+            (&sll as *const libc::sockaddr_ll).cast(),
+            std::mem::size_of::<libc::sockaddr_ll>() as u32,
+        )
+    };
+    assert_eq!(r, 0, "bind to lo: {}", std::io::Error::last_os_error());
+    let tv = libc::timeval {
+        tv_sec: 0,
+        tv_usec: 20_000,
+    };
+    // SAFETY: a valid timeval of its size.
+    unsafe {
+        libc::setsockopt(
+            fd,
+            libc::SOL_SOCKET,
+            libc::SO_RCVTIMEO,
+            (&tv as *const libc::timeval).cast(),
+            std::mem::size_of::<libc::timeval>() as u32,
+        )
+    };
+    let mut buf = vec![0u8; 4096];
+    let t0 = std::time::Instant::now();
+    let mut seen = 0;
+    while t0.elapsed() < dur {
+        let mut from: libc::sockaddr_ll = unsafe { std::mem::zeroed() };
+        let mut len = std::mem::size_of::<libc::sockaddr_ll>() as u32;
+        // SAFETY: a valid buffer and address of the given sizes.
+        let n = unsafe {
+            libc::recvfrom(
+                fd,
+                buf.as_mut_ptr().cast(),
+                buf.len(),
+                0,
+                (&mut from as *mut libc::sockaddr_ll).cast(),
+                &mut len,
+            )
+        };
+        // Each loopback packet passes twice: as sent and as received; take it once.
+        if n <= 0 || from.sll_pkttype == libc::PACKET_OUTGOING {
+            continue;
+        }
+        let p = &buf[..n as usize];
+        if p.len() < 28 || p[0] >> 4 != 4 || p[9] != 17 {
+            continue;
+        }
+        let ihl = usize::from(p[0] & 0x0f) * 4;
+        if p.len() < ihl + 8 {
+            continue;
+        }
+        let (sp, dp) = (
+            u16::from_be_bytes([p[ihl], p[ihl + 1]]),
+            u16::from_be_bytes([p[ihl + 2], p[ihl + 3]]),
+        );
+        if sp == src && dp == dst {
+            seen += 1;
+            each(&p[ihl + 8..]);
+        }
+    }
+    // SAFETY: the socket opened above.
+    unsafe { libc::close(fd) };
+    seen
+}

@@ -399,3 +399,268 @@ fn the_robot_link_through_loss_duplication_reordering_delay_and_an_outage() {
         rows.join("\n")
     );
 }
+
+/// A realtime robot-emu, bridge and servo on loopback ports `ports` (robot, bridge) for
+/// `duration` s, with the provisioned key `key` (else the run's own key); the supervisor, the
+/// run folder and the state directory.
+fn attacked_group(
+    dir: &Path,
+    group: &str,
+    ports: (u16, u16),
+    key: Option<&Path>,
+    duration: &str,
+) -> (std::process::Child, std::path::PathBuf, std::path::PathBuf) {
+    let (robot, bridge) = (
+        format!("127.0.0.1:{}", ports.0),
+        format!("127.0.0.1:{}", ports.1),
+    );
+    let mut lf = nominal_hw(group, "realtime", (&robot, &bridge), (&bridge, &robot));
+    if let Some(k) = key {
+        for m in ["robot-emu", "hw-bridge"] {
+            lf.member_mut(m)
+                .unwrap()
+                .set_arg("--key-file", k.to_str().unwrap());
+        }
+    }
+    let file = dir.join(format!("{group}.toml"));
+    lf.write(&file).unwrap();
+    let out = dir.join(format!("run-{group}"));
+    let state_dir = dir.join("state");
+    let sup = cb(&[
+        "launch",
+        file.to_str().unwrap(),
+        "--duration",
+        duration,
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ])
+    .env("CB_STATE_DIR", &state_dir)
+    .stdout(std::process::Stdio::null())
+    .spawn()
+    .unwrap();
+    assert!(
+        wait_members_alive(group, &state_dir, 3, Duration::from_secs(20)),
+        "the group never came up"
+    );
+    (sup, out, state_dir)
+}
+
+fn events_of(summary: &serde_json::Value) -> String {
+    summary["events"].to_string()
+}
+
+/// Reflection: a host that sees the robot's network sends the robot its own authenticated
+/// sensor states back from the bridge's address, every one it sees for 3 s (1 kHz). Each is
+/// refused as `reflected` and moves nothing: the bridge's commands go on being taken, no
+/// command is refused as out of the window, and the run ends `degraded` naming them.
+#[test]
+fn reflected_sensor_states_move_nothing_and_the_bridges_commands_go_on() {
+    let _one_at_a_time = one_link_at_a_time();
+    let dir = temp_dir("reflect");
+    let group = unique_group("reflect");
+    let ports = free_udp_ports();
+    let (mut sup, out, _state) = attacked_group(&dir, &group, ports, None, "7");
+    std::thread::sleep(Duration::from_secs(1));
+    let raw = raw_udp_socket();
+    let mut sent = 0u64;
+    sniff_udp(ports.0, ports.1, Duration::from_secs(3), |payload| {
+        send_spoofed(raw, ports.1, ports.0, payload);
+        sent += 1;
+    });
+    // SAFETY: the socket opened above.
+    unsafe { libc::close(raw) };
+    assert!(sup.wait().unwrap().code().is_some());
+    let emu = counters(&out, "robot-emu");
+    let s = read_json(&out.join("summary.json"));
+    eprintln!("reflected {sent} sensor states; robot {emu}");
+    assert!(sent >= 1000, "only {sent} sensor states seen in 3 s");
+    assert_eq!(
+        emu["reflected"].as_u64(),
+        Some(sent),
+        "every reflection refused as such"
+    );
+    assert_eq!(emu["out_of_window"], 0, "a genuine command was refused");
+    assert_eq!(emu["wrong_kind"], 0);
+    assert_eq!(emu["sessions"], 1);
+    let (ticks, commands) = (
+        emu["ticks"].as_u64().unwrap(),
+        emu["commands"].as_u64().unwrap(),
+    );
+    assert!(
+        commands * 10 >= ticks * 9,
+        "{commands} commands in {ticks} ticks"
+    );
+    assert!(
+        emu["robot_watchdog_ticks"].as_u64().unwrap() < 100,
+        "the robot's watchdog held it: {emu}"
+    );
+    assert_eq!(s["falls"], 0);
+    assert_eq!(s["status"], "degraded");
+    assert!(events_of(&s).contains("reflected"), "{}", events_of(&s));
+}
+
+/// A hello recorded in one run with a provisioned key, replayed from the bridge's address at
+/// about 20 000 a second into the next run with the same key: the robot answers none of them
+/// (their cookie is not this run's, or too many come in one millisecond to look at), opens one
+/// session, the bridge's, and takes its commands as in an undisturbed run.
+#[test]
+fn a_hello_recorded_in_one_run_opens_nothing_in_the_next() {
+    use cb_wire::protocol::{open, Framing, PacketKind};
+    let _one_at_a_time = one_link_at_a_time();
+    let dir = temp_dir("hellorep");
+    let key = dir.join("link.key");
+    assert!(run(cb(&["key", "new", key.to_str().unwrap()]))
+        .status
+        .success());
+    // Run 1: record the bridge's opening hellos (with and without the robot's cookie).
+    let ports = free_udp_ports();
+    let g1 = unique_group("hellorec");
+    let recorder = std::thread::spawn(move || {
+        let mut hellos: Vec<Vec<u8>> = Vec::new();
+        sniff_udp(ports.1, ports.0, Duration::from_secs(6), |p| {
+            if let Ok(f) = open(p, Framing::Mac) {
+                if f.kind() == PacketKind::Hello && f.session() == 0 {
+                    hellos.push(p.to_vec());
+                }
+            }
+        });
+        hellos
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    let (mut sup, _, _) = attacked_group(&dir, &g1, ports, Some(&key), "3");
+    assert!(sup.wait().unwrap().success());
+    let hellos = recorder.join().unwrap();
+    assert!(
+        hellos.len() >= 2,
+        "{} opening hellos recorded",
+        hellos.len()
+    );
+    // Run 2, same key, same ports: the hellos replayed from the bridge's address.
+    let g2 = unique_group("hellorep");
+    let (mut sup, out, _) = attacked_group(&dir, &g2, ports, Some(&key), "6");
+    std::thread::sleep(Duration::from_millis(500));
+    let raw = raw_udp_socket();
+    let t0 = Instant::now();
+    let mut sent = 0u64;
+    while t0.elapsed() < Duration::from_secs(3) {
+        for h in &hellos {
+            send_spoofed(raw, ports.1, ports.0, h);
+            sent += 1;
+        }
+        if sent.is_multiple_of(20) {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+    // SAFETY: the socket opened above.
+    unsafe { libc::close(raw) };
+    assert!(sup.wait().unwrap().code().is_some());
+    let emu = counters(&out, "robot-emu");
+    let s = read_json(&out.join("summary.json"));
+    let rate = sent as f64 / 3.0;
+    eprintln!("replayed {sent} hellos ({rate:.0}/s); robot {emu}");
+    // Every replay that reached the robot is accounted for: refused (its cookie stale, or
+    // past the millisecond's budget) or, cookie-less, answered with a cookie and nothing else.
+    let n = |k: &str| emu[k].as_u64().unwrap();
+    let accounted = n("stale_hello") + n("hello_limited") + n("handshakes");
+    let reached = n("received") - n("accepted");
+    assert!(
+        accounted >= reached * 9 / 10,
+        "{accounted} of {reached} datagrams accounted for"
+    );
+    assert!(n("stale_hello") > 1000, "{emu}");
+    assert_eq!(emu["sessions"], 1, "a replay opened a session");
+    assert_eq!(emu["replayed_hello"], 0);
+    let (ticks, commands) = (
+        emu["ticks"].as_u64().unwrap(),
+        emu["commands"].as_u64().unwrap(),
+    );
+    assert!(
+        commands * 10 >= ticks * 9,
+        "{commands} commands in {ticks} ticks"
+    );
+    assert_eq!(s["status"], "degraded");
+    assert!(events_of(&s).contains("stale_hello"), "{}", events_of(&s));
+}
+
+/// The p99 of a loop-statistics histogram in a latency report, ns.
+fn p99(out: &Path, member: &str, histogram: &str) -> f64 {
+    read_json(&out.join(format!("latency-{member}.json")))["histograms"][histogram]["p99_ns"]
+        .as_f64()
+        .unwrap()
+}
+
+/// A junk flood: one local sender puts as many datagrams as it can at the robot's port for 4 s
+/// (random bytes, from its own address), beside an undisturbed run in the same test. The robot
+/// reads a bounded number a tick, so its watchdog, limits and e-stop hold run every tick: it
+/// keeps its period, takes the bridge's commands, and the run ends `degraded` naming the flood.
+#[test]
+fn a_junk_flood_leaves_the_robot_its_period_and_the_bridges_commands() {
+    let _one_at_a_time = one_link_at_a_time();
+    let dir = temp_dir("flood");
+    let mut figures = Vec::new();
+    for flooded in [false, true] {
+        let group = unique_group(if flooded { "flooded" } else { "calm" });
+        let ports = free_udp_ports();
+        let (mut sup, out, _) = attacked_group(&dir, &group, ports, None, "6");
+        std::thread::sleep(Duration::from_millis(500));
+        let mut sent = 0u64;
+        if flooded {
+            let sock = UdpSocket::bind("127.0.0.1:0").unwrap();
+            let target: SocketAddr = format!("127.0.0.1:{}", ports.0).parse().unwrap();
+            let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+            let mut junk = [0u8; 64];
+            let t0 = Instant::now();
+            while t0.elapsed() < Duration::from_secs(4) {
+                rng.fill(&mut junk[..]);
+                if sock.send_to(&junk, target).is_ok() {
+                    sent += 1;
+                }
+            }
+        }
+        assert!(sup.wait().unwrap().code().is_some());
+        let emu = counters(&out, "robot-emu");
+        let s = read_json(&out.join("summary.json"));
+        let jitter = p99(&out, "robot-emu", "jitter");
+        let (ticks, commands) = (
+            emu["ticks"].as_u64().unwrap(),
+            emu["commands"].as_u64().unwrap(),
+        );
+        eprintln!(
+            "{}: sent {sent} ({:.0}/s), robot read {} datagrams ({:.0}/s over the 4 s), took \
+             {commands} commands in {ticks} ticks, period jitter p99 {:.1} µs, receive calls \
+             cut at the bound {}, status {}",
+            if flooded { "flooded" } else { "calm" },
+            sent as f64 / 4.0,
+            emu["received"],
+            emu["received"].as_f64().unwrap() / 4.0,
+            jitter / 1e3,
+            emu["drain_limited"],
+            s["status"]
+        );
+        assert!(
+            commands * 10 >= ticks * 9,
+            "{commands} commands in {ticks} ticks"
+        );
+        assert_eq!(s["falls"], 0);
+        if flooded {
+            assert!(sent > 100_000, "the flood sent only {sent}");
+            assert_eq!(s["status"], "degraded");
+            assert!(events_of(&s).contains("malformed"), "{}", events_of(&s));
+        }
+        figures.push(jitter);
+    }
+    let ratio = (figures[1] + 1e6) / (figures[0] + 1e6);
+    eprintln!(
+        "the robot's period p99 flooded / calm: {:.3} (1 ms + jitter p99 {:.1} / {:.1} µs)",
+        ratio,
+        figures[1] / 1e3,
+        figures[0] / 1e3
+    );
+    // Generous here (timing belongs in benchmarks): a robot that drained the flood before its
+    // tick would miss whole periods.
+    assert!(
+        ratio < 2.0,
+        "the robot's period p99 grew {ratio:.2}x under the flood"
+    );
+}

@@ -104,11 +104,24 @@ pub fn list_services(domain: &Domain, name_prefix: &str) -> Result<Vec<ServiceIn
 }
 
 /// One member's connection to its group: the iceoryx2 node and the group's naming.
+///
+/// When it is dropped and no node of the domain is alive any more (the run is over: a tool or
+/// a test that left last), it removes the domain whole, so nothing of the run stays in
+/// /dev/shm. A run's domain is its own, so no later run can be joining it.
 pub struct GroupContext {
     group: String,
     member: String,
+    domain: Domain,
     config: Config,
-    node: Node<ipc::Service>,
+    node: std::mem::ManuallyDrop<Node<ipc::Service>>,
+}
+
+impl Drop for GroupContext {
+    fn drop(&mut self) {
+        // SAFETY: the node is dropped once, here, and never used after.
+        unsafe { std::mem::ManuallyDrop::drop(&mut self.node) };
+        crate::supervisor::shm::remove_domain_if_unused(&self.domain);
+    }
 }
 
 impl core::fmt::Debug for GroupContext {
@@ -162,8 +175,9 @@ impl GroupContext {
         Ok(Self {
             group: group.into(),
             member: member.into(),
+            domain: domain.clone(),
             config,
-            node,
+            node: std::mem::ManuallyDrop::new(node),
         })
     }
 

@@ -92,7 +92,15 @@ struct Received {
     robot_estop_ticks: u64,
     /// Authenticated e-stop releases taken.
     estop_releases: u64,
+    /// Realtime: commands refused because their tick is older than the watchdog's reach
+    /// behind the robot's own tick (a bridge stuck re-sending one command does not keep the
+    /// watchdog fed).
+    stale_commands: u64,
 }
+
+/// Most packets the realtime robot takes from its link in one tick before it steps (chosen
+/// here: the bridge sends one command a tick, and a control request now and then).
+const MAX_PACKETS_PER_TICK: usize = 8;
 
 impl Received {
     fn note(&mut self, w: &WireCommand, now: u64) {
@@ -272,6 +280,10 @@ impl EmuNode {
     }
 
     fn take_command(&mut self, c: &WireCommand, now: u64) {
+        if !self.lockstep && c.tick.saturating_add(self.watchdog_ticks) < self.ticks {
+            self.got.stale_commands += 1;
+            return;
+        }
         self.got.note(c, now);
         let t = self.guard(c);
         self.act.command(t, self.ticks);
@@ -294,8 +306,13 @@ impl EmuNode {
     }
 
     fn realtime_step(&mut self, cx: &StepContext) -> Result<Activity, NodeError> {
-        // Commands that came after last period's wait window: the newest applies.
-        while let Some(p) = self.link.recv(0).map_err(NodeError::other)? {
+        // Commands that came after last period's wait window: the newest applies. The link reads
+        // a bounded number of datagrams a call, and this takes a bounded number of packets, so
+        // the watchdog, the limits and the e-stop below run every tick whatever arrives.
+        for _ in 0..MAX_PACKETS_PER_TICK {
+            let Some(p) = self.link.recv(0).map_err(NodeError::other)? else {
+                break;
+            };
             match p {
                 Packet::Command(_, c) => self.take_command(&c, monotonic_ns()),
                 Packet::Control(_, c) => self.control(c),
@@ -402,6 +419,7 @@ impl Node for EmuNode {
             ("robot_estop_latches", g.robot_estop_latches),
             ("robot_estop_ticks", g.robot_estop_ticks),
             ("estop_releases", g.estop_releases),
+            ("stale_commands", g.stale_commands),
             ("authenticated", u64::from(self.link.authenticated())),
         ];
         c.extend(self.link.counters().named().iter().map(|&(k, v)| (k, v)));

@@ -72,8 +72,13 @@ pub struct LinkCounters {
     pub stale_session: u64,
     /// A hello that is not the step this end expects (v2).
     pub bad_hello: u64,
-    /// Opening hellos beyond one per `session::ANSWER_MIN_INTERVAL_NS` (v2).
+    /// Opening hellos beyond one answer per `session::ANSWER_MIN_INTERVAL_NS`, or without a
+    /// valid cookie beyond `session::OPENING_HELLOS_PER_MS` in a millisecond (v2).
     pub hello_limited: u64,
+    /// Opening hellos whose cookie is not this robot's now: recorded in an earlier run (v2).
+    pub stale_hello: u64,
+    /// Opening hellos whose nonce was answered already: replayed (v2).
+    pub replayed_hello: u64,
     /// Valid, but not from the configured peer address.
     pub foreign_source: u64,
     /// Valid, from the peer, but for another robot id.
@@ -82,6 +87,8 @@ pub struct LinkCounters {
     pub wrong_kind: u64,
     /// Sequence number not above the highest accepted (replayed, duplicated, reordered).
     pub out_of_window: u64,
+    /// This end's own packets sent back to it (v2: they verify under its own sending key).
+    pub reflected: u64,
     /// A sensor packet holding NaN or infinity.
     pub non_finite: u64,
     /// Packets sent.
@@ -92,7 +99,20 @@ pub struct LinkCounters {
     pub unsent_no_session: u64,
     /// Sessions opened (v2).
     pub sessions: u64,
+    /// Receives that stopped at [`MAX_DATAGRAMS_PER_RECV`] with datagrams still queued (a
+    /// flood): the rest wait for the next call, the caller's loop goes on.
+    pub drain_limited: u64,
 }
+
+/// Most datagrams one [`UdpLink::recv`] call reads before it returns (chosen here: a 1 kHz
+/// loop's socket work stays bounded, about 64 tag checks, whatever arrives; the genuine peer
+/// sends one or two per tick).
+pub const MAX_DATAGRAMS_PER_RECV: usize = 64;
+
+/// Datagrams of a noise class (malformed, foreign, reflected, of the wrong kind) a run may see
+/// before they are an alarm (chosen here: a stray datagram of an earlier run is not an attack;
+/// a stream of them is).
+pub const NOISE_ALARM_FLOOR: u64 = 10;
 
 impl LinkCounters {
     /// Datagrams dropped, all reasons together.
@@ -107,15 +127,28 @@ impl LinkCounters {
             + self.stale_session
             + self.bad_hello
             + self.hello_limited
+            + self.stale_hello
+            + self.replayed_hello
             + self.foreign_source
             + self.wrong_robot
             + self.wrong_kind
             + self.out_of_window
+            + self.reflected
             + self.non_finite
     }
 
+    /// Malformed datagrams, all reasons together.
+    pub fn malformed(&self) -> u64 {
+        self.truncated
+            + self.bad_magic
+            + self.bad_version
+            + self.unknown_kind
+            + self.bad_length
+            + self.bad_crc
+    }
+
     /// Every counter with its name (for reports).
-    pub fn named(&self) -> [(&'static str, u64); 23] {
+    pub fn named(&self) -> [(&'static str, u64); 27] {
         [
             ("received", self.received),
             ("accepted", self.accepted),
@@ -131,26 +164,39 @@ impl LinkCounters {
             ("stale_session", self.stale_session),
             ("bad_hello", self.bad_hello),
             ("hello_limited", self.hello_limited),
+            ("stale_hello", self.stale_hello),
+            ("replayed_hello", self.replayed_hello),
             ("foreign_source", self.foreign_source),
             ("wrong_robot", self.wrong_robot),
             ("wrong_kind", self.wrong_kind),
             ("out_of_window", self.out_of_window),
+            ("reflected", self.reflected),
             ("non_finite", self.non_finite),
             ("sent", self.sent),
             ("send_errors", self.send_errors),
             ("unsent_no_session", self.unsent_no_session),
             ("sessions", self.sessions),
+            ("drain_limited", self.drain_limited),
         ]
     }
 
     /// The refusals that make a run `degraded`: forged packets (`bad_mac`), packets of an
-    /// earlier session (`stale_session`), and refused packets of the live one
-    /// (`out_of_window`).
-    pub fn alarms(&self) -> [(&'static str, u64); 3] {
+    /// earlier session (`stale_session`), refused packets of the live one (`out_of_window`),
+    /// and, past [`NOISE_ALARM_FLOOR`] each, reflected packets, verified packets of the wrong
+    /// kind, stale and replayed hellos, malformed datagrams and datagrams from another address
+    /// (0 below the floor).
+    pub fn alarms(&self) -> [(&'static str, u64); 9] {
+        let noise = |n: u64| if n > NOISE_ALARM_FLOOR { n } else { 0 };
         [
             ("bad_mac", self.bad_mac),
             ("stale_session", self.stale_session),
             ("out_of_window", self.out_of_window),
+            ("reflected", noise(self.reflected)),
+            ("wrong_kind", noise(self.wrong_kind)),
+            ("stale_hello", noise(self.stale_hello)),
+            ("replayed_hello", noise(self.replayed_hello)),
+            ("malformed", noise(self.malformed())),
+            ("foreign_source", noise(self.foreign_source)),
         ]
     }
 
@@ -172,6 +218,10 @@ impl LinkCounters {
             Refusal::BadHello => self.bad_hello += 1,
             Refusal::HelloLimited => self.hello_limited += 1,
             Refusal::OutOfWindow => self.out_of_window += 1,
+            Refusal::Reflected => self.reflected += 1,
+            Refusal::StaleHello => self.stale_hello += 1,
+            Refusal::ReplayedHello => self.replayed_hello += 1,
+            Refusal::WrongKind => self.wrong_kind += 1,
         }
     }
 }
@@ -375,7 +425,8 @@ impl UdpLink {
     }
 
     /// The next valid packet, waiting at most `timeout_ns` (0: only what is queued). Invalid
-    /// datagrams are counted and skipped; handshake messages are answered here.
+    /// datagrams are counted and skipped, at most [`MAX_DATAGRAMS_PER_RECV`] a call (then it
+    /// returns `None` and counts `drain_limited`); handshake messages are answered here.
     pub fn recv(&mut self, timeout_ns: u64) -> Result<Option<Packet>, LinkError> {
         self.handshake()?;
         let t0 = if timeout_ns > 0 {
@@ -383,9 +434,15 @@ impl UdpLink {
         } else {
             0
         };
+        let mut read = 0usize;
         loop {
+            if read >= MAX_DATAGRAMS_PER_RECV {
+                self.counters.drain_limited += 1;
+                return Ok(None);
+            }
             match self.socket.recv_from(&mut self.rx) {
                 Ok((n, src)) => {
+                    read += 1;
                     if let Some(p) = self.check(n, src)? {
                         return Ok(Some(p));
                     }

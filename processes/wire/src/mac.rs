@@ -6,6 +6,10 @@
 //! * A **session key** is HMAC(link key, [`SESSION_LABEL`] ‖ robot id ‖ initiator nonce ‖
 //!   responder nonce), so each handshake, with both sides' fresh nonces, gives a key no earlier
 //!   session had. Its public **id** is the first 8 bytes of HMAC(session key, [`ID_LABEL`]).
+//! * Neither tags a packet itself: each is split into one key per **direction**
+//!   ([`DirectedKeys`]: HMAC(key, [`I2R_LABEL`]) for the initiator's packets, HMAC(key,
+//!   [`R2I_LABEL`]) for the responder's), so a packet sent back to its sender (a reflection)
+//!   does not verify there.
 //!
 //! Tags are HMAC-SHA256 truncated to [`TAG_LEN`] (16) bytes and compared in constant time
 //! (`hmac`'s `verify_truncated_left`). Why HMAC-SHA256 (and not BLAKE3 or an AEAD):
@@ -22,6 +26,10 @@ pub const HELLO_LABEL: &[u8] = b"cb-wire v2 hello key";
 pub const SESSION_LABEL: &[u8] = b"cb-wire v2 session key";
 /// Domain label of a session's public id.
 pub const ID_LABEL: &[u8] = b"cb-wire v2 session id";
+/// Domain label of the key of the initiator's (the bridge's) packets.
+pub const I2R_LABEL: &[u8] = b"cb-wire v2 initiator to responder";
+/// Domain label of the key of the responder's (the robot's) packets.
+pub const R2I_LABEL: &[u8] = b"cb-wire v2 responder to initiator";
 
 type HmacSha256 = Hmac<Sha256>;
 
@@ -77,18 +85,62 @@ impl MacKey {
     }
 }
 
-/// The hello key of a link key.
-pub fn hello_key(link_key: &[u8; 32]) -> MacKey {
-    MacKey::new(&hmac(link_key, &[HELLO_LABEL]))
+/// HMAC-SHA256 under `key` of the parts, concatenated (a cookie).
+pub fn keyed(key: &[u8; 32], parts: &[&[u8]]) -> [u8; 32] {
+    hmac(key, parts)
 }
 
-/// One session's key and public id.
+/// SHA-256-based digest of the parts (HMAC under a fixed label): a secret of last resort.
+pub fn hash(parts: &[&[u8]]) -> [u8; 32] {
+    hmac(b"cb-wire v2 digest", parts)
+}
+
+/// A key split by direction: one tags what the initiator sends, the other what the responder
+/// sends.
+#[derive(Clone, Debug)]
+pub struct DirectedKeys {
+    /// Tags the initiator's (the bridge's) packets.
+    pub i2r: MacKey,
+    /// Tags the responder's (the robot's) packets.
+    pub r2i: MacKey,
+}
+
+impl DirectedKeys {
+    /// The two directions' keys of `secret`.
+    pub fn of(secret: &[u8; 32]) -> Self {
+        Self {
+            i2r: MacKey::new(&hmac(secret, &[I2R_LABEL])),
+            r2i: MacKey::new(&hmac(secret, &[R2I_LABEL])),
+        }
+    }
+
+    /// The key of what this end sends (`initiator`: it is the initiator).
+    pub fn sending(&self, initiator: bool) -> &MacKey {
+        if initiator {
+            &self.i2r
+        } else {
+            &self.r2i
+        }
+    }
+
+    /// The key of what this end receives.
+    pub fn receiving(&self, initiator: bool) -> &MacKey {
+        self.sending(!initiator)
+    }
+}
+
+/// The hello keys of a link key (one per direction).
+pub fn hello_key(link_key: &[u8; 32]) -> DirectedKeys {
+    DirectedKeys::of(&hmac(link_key, &[HELLO_LABEL]))
+}
+
+/// One session's keys and public id.
 #[derive(Clone, Debug)]
 pub struct SessionKey {
     /// Public id, carried in every v2 header of the session (never 0).
     pub id: u64,
-    /// The key that tags the session's packets.
-    pub key: MacKey,
+    /// The keys that tag the session's packets, one per direction.
+    pub keys: DirectedKeys,
 }
 
 impl SessionKey {
@@ -110,7 +162,7 @@ impl SessionKey {
         let id = u64::from_le_bytes(id).max(1);
         Self {
             id,
-            key: MacKey::new(&k),
+            keys: DirectedKeys::of(&k),
         }
     }
 }
@@ -155,8 +207,10 @@ mod tests {
                 assert_ne!(ids[i], ids[j]);
             }
         }
-        let t = a.key.tag(b"x");
-        assert!(!b.key.verify(b"x", &t) && !d.key.verify(b"x", &t));
+        let t = a.keys.i2r.tag(b"x");
+        assert!(!b.keys.i2r.verify(b"x", &t) && !d.keys.i2r.verify(b"x", &t));
+        // The two directions of one session never share a key.
+        assert!(!a.keys.r2i.verify(b"x", &t));
         assert_eq!(SessionKey::derive(&psk, 1, &[2; 32], &[3; 32]).id, a.id);
     }
 }
