@@ -131,6 +131,9 @@ impl Admission {
             for loc in [l.src(), l.dst()] {
                 if let Some(p) = port_of(loc.as_str()) {
                     self.linked.insert(p);
+                    for g in &self.guards {
+                        g.established(p);
+                    }
                 }
             }
             if l.auth_identifier() != Some(self.peer_name.as_str()) {
