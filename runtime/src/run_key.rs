@@ -34,19 +34,7 @@ pub fn substitute(args: &[String], path: Option<&Path>) -> Vec<String> {
 /// Writes a fresh run key for `group` into `dir` (already private) and returns its path.
 pub fn create(dir: &Path, group: &str) -> std::io::Result<PathBuf> {
     let mut b = [0u8; LEN];
-    let mut got = 0;
-    while got < LEN {
-        // SAFETY: writes at most LEN - got bytes into the rest of `b`.
-        let r = unsafe { libc::getrandom(b[got..].as_mut_ptr().cast(), LEN - got, 0) };
-        if r < 0 {
-            let e = std::io::Error::last_os_error();
-            if e.kind() == std::io::ErrorKind::Interrupted {
-                continue;
-            }
-            return Err(e);
-        }
-        got += r as usize;
-    }
+    crate::domain::random_bytes(&mut b)?;
     let name = format!("{group}.run-key");
     crate::state_dir::write_file(dir, &name, &b)?;
     Ok(dir.join(name))
