@@ -49,7 +49,6 @@ impl Supervisor {
             // A folder another user made first (links planted in it) is refused.
             private_dir::ensure_run_folder(out)?;
         }
-        self.domain = Some(crate::domain::Domain::create(&self.group)?);
         if crate::run_key::wanted(self.launch.members.iter().flat_map(|m| m.args.iter())) {
             let p = crate::run_key::create(&dir, &self.group).map_err(|source| {
                 SupervisorError::Io {
@@ -59,6 +58,16 @@ impl Supervisor {
             })?;
             self.run_key = Some(p);
         }
+        // Made last before the run, so an error above leaves nothing of it behind.
+        self.domain = match crate::domain::Domain::create(&self.group) {
+            Ok(d) => Some(d),
+            Err(e) => {
+                if let Some(p) = self.run_key.take() {
+                    let _ = std::fs::remove_file(p);
+                }
+                return Err(e.into());
+            }
+        };
         self.start_ns = monotonic_ns();
         let mut watching = None;
         let result = self.run_inner(&mut watching);
