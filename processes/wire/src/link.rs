@@ -117,12 +117,7 @@ pub const NOISE_ALARM_FLOOR: u64 = 10;
 impl LinkCounters {
     /// Datagrams dropped, all reasons together.
     pub fn dropped(&self) -> u64 {
-        self.truncated
-            + self.bad_magic
-            + self.bad_version
-            + self.unknown_kind
-            + self.bad_length
-            + self.bad_crc
+        self.malformed()
             + self.bad_mac
             + self.stale_session
             + self.bad_hello
